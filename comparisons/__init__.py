@@ -1,0 +1,1 @@
+"""Shared driver: comparisons between engines, spectra by perturbation, studies, CLI."""

@@ -1,0 +1,133 @@
+"""Frozen result types shared by every engine (the reference defines the yardstick format).
+
+All times are non-dimensional (t = α1 τ, Eq. 16) and all rates are dψ/dt, so
+results of engines that integrate in physical time compare on one clock.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Status", "Impact", "ContactPhase", "Result", "EngineError", "SimulationError"]
+
+
+class EngineError(RuntimeError):
+    """An engine failed; the message names the engine and the cause."""
+
+
+class SimulationError(RuntimeError):
+    """A run cannot continue (non-finite state, impact accumulation, ...)."""
+
+
+class Status(enum.Enum):
+    """How a run ended; each member carries its message."""
+
+    SUCCESS = "reached t_end"
+    IMPACT_ACCUMULATION = "impacts accumulated (Zeno) and persistent contact was not allowed"
+    NONFINITE = "the state became non-finite"
+    MAX_EVENTS = "too many events in one step"
+    ENGINE_FAILURE = "the engine failed"
+
+    @property
+    def message(self) -> str:
+        return self.value
+
+    @property
+    def ok(self) -> bool:
+        return self is Status.SUCCESS
+
+
+@dataclass(frozen=True)
+class Impact:
+    """One impact: time, constraint (1, 2, 3 as in Eq. 36), velocities (shape (3,))."""
+
+    t: float
+    constraint: int
+    psi: np.ndarray
+    dpsi_minus: np.ndarray
+    dpsi_plus: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"t": float(self.t), "constraint": int(self.constraint),
+                "psi": [float(v) for v in self.psi],
+                "dpsi_minus": [float(v) for v in self.dpsi_minus],
+                "dpsi_plus": [float(v) for v in self.dpsi_plus]}
+
+
+@dataclass(frozen=True)
+class ContactPhase:
+    """A persistent-contact phase: gap ``constraint`` held at zero on [t_start, t_end]."""
+
+    t_start: float
+    t_end: float
+    constraint: int
+
+    def to_dict(self) -> dict:
+        return {"t_start": float(self.t_start), "t_end": float(self.t_end),
+                "constraint": int(self.constraint)}
+
+
+@dataclass(frozen=True)
+class Result:
+    """What an engine returns for one scenario.
+
+    Attributes:
+        engine: engine name.
+        t: sample times, shape (n,), non-dimensional.
+        x: samples, shape (n, 6), time-major, columns (ψ1, ψ2, ψ3, ψ̇1, ψ̇2, ψ̇3).
+        impacts: impact records in time order.
+        contacts: persistent-contact phases.
+        t_final, x_final: where the run ended (shape (6,)).
+        status: :class:`Status`; ``message`` adds detail (time, constraint).
+        stats: counters (steps, rhs evaluations, impacts, ...) and wall_time [s].
+        provenance: versions, options.
+    """
+
+    engine: str
+    t: np.ndarray
+    x: np.ndarray
+    impacts: tuple[Impact, ...]
+    t_final: float
+    x_final: np.ndarray
+    status: Status = Status.SUCCESS
+    message: str = ""
+    contacts: tuple[ContactPhase, ...] = ()
+    stats: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def psi(self) -> np.ndarray:
+        return self.x[:, :3]
+
+    @property
+    def dpsi(self) -> np.ndarray:
+        return self.x[:, 3:]
+
+    @property
+    def impact_times(self) -> np.ndarray:
+        return np.array([i.t for i in self.impacts], dtype=float)
+
+    @property
+    def impact_constraints(self) -> np.ndarray:
+        return np.array([i.constraint for i in self.impacts], dtype=int)
+
+    def to_dict(self, *, samples: bool = True) -> dict:
+        d = {
+            "engine": self.engine,
+            "time_unit": "non-dimensional (t = alpha1 * tau, Eq. 16)",
+            "status": self.status.name,
+            "message": self.message or self.status.message,
+            "impacts": [i.to_dict() for i in self.impacts],
+            "contacts": [c.to_dict() for c in self.contacts],
+            "final": {"t": float(self.t_final), "psi": [float(v) for v in self.x_final[:3]],
+                      "dpsi": [float(v) for v in self.x_final[3:]]},
+            "stats": {k: (float(v) if isinstance(v, (float, np.floating)) else v)
+                      for k, v in self.stats.items()},
+            "provenance": self.provenance,
+        }
+        if samples:
+            d["t"] = [float(v) for v in self.t]
+            d["x"] = [[float(v) for v in row] for row in self.x]
+        return d
