@@ -130,3 +130,10 @@ def test_errata_checks_separate_readings():
     # E2 and E4 are visible for both sets
     for k in ("E2", "E4"):
         assert min(rows[k]["discrepancy"].values()) > 1e-2
+
+
+def test_committed_errata_file_is_current():
+    from pathlib import Path
+    from mbxval.reference.errata import errata_markdown
+    committed = (Path(__file__).parents[1] / "reports" / "errata.md").read_text()
+    assert committed == errata_markdown(), "regenerate: python -m mbxval.reference.errata > reports/errata.md"

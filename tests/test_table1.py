@@ -1,0 +1,29 @@
+"""Table 1 columns of the impact-free periodic orbits, by Floquet analysis (errata E9, E10)."""
+import numpy as np
+import pytest
+
+from mbxval.comparisons.table1 import LN2, PAPER_TABLE1, floquet_exponents
+from mbxval.reference import load_scenario
+
+
+@pytest.mark.parametrize("column,scenario", [("5d", "paper-q0750-green"), ("6c", "paper-q07885-green")])
+def test_green_orbits_match_table1_in_bits(column, scenario):
+    sc = load_scenario(scenario)
+    lam, x, per_err, min_gap = floquet_exponents(sc.params, sc.x0)
+    assert per_err < 1e-8          # the scenario's initial state lies on the periodic orbit
+    assert min_gap > 0.1           # it never reaches the wall: no impacts, smooth Floquet theory applies
+    # the sum of the exponents equals the mean contraction -<tr M^-1 C> (checked independently
+    # in the reference engine's tests); here: complex pairs come out pairwise equal
+    assert lam[0] == pytest.approx(lam[1], abs=1e-9)
+    bits = np.r_[0.0, lam] / LN2    # the trivial exponent of Eq. 24 first, as in Table 1
+    printed = np.array(PAPER_TABLE1[column][2])
+    agree = [k for k in range(7) if abs(bits[k] - printed[k]) <= 0.006 + 0.005 * abs(printed[k])]
+    if column == "5d":
+        # E10: lambda2 = lambda3 are printed as -0.010 where the orbit has -0.098 bits
+        assert agree == [0, 3, 4, 5, 6]
+        assert bits[1] == pytest.approx(-0.098, abs=0.001)
+    else:
+        assert agree == list(range(7))
+    # E9: in nats the same columns do not match (the unit of Table 1 is bits)
+    nats = np.r_[0.0, lam]
+    assert sum(abs(nats[k] - printed[k]) <= 0.006 + 0.005 * abs(printed[k]) for k in range(7)) <= 2
