@@ -77,6 +77,8 @@ def output_grid(t0: float, t_end: float, dt_out: float) -> np.ndarray:
     grid = t0 + dt_out * np.arange(n + 1)
     if t_end - grid[-1] > 1e-9 * max(1.0, abs(t_end)):
         grid = np.append(grid, t_end)
+    else:  # the last point is t_end up to rounding: make it exactly t_end
+        grid[-1] = t_end
     return grid
 
 
