@@ -10,6 +10,14 @@ exactly ln|μ_k| / T for the eigenvalues μ_k of its monodromy matrix, and
 integrator independent of mbxval's compiled engine).  In bits they agree with
 the printed columns to the printed digits (λ4..λ7 of 5d, all of 6c); in nats
 they do not (errata E9, E10).
+
+Orbits with impacts get the same treatment from :func:`periodic_orbit`: the
+monodromy matrix is the product of the tangent flow and Müller's saltation
+matrices (Eq. 32-35) along one period, taken from the reference engine's
+variational integration, and Newton shooting on the Poincaré map converges
+the orbit first.  Column 6b (the weakly stable blue orbit, four impacts per
+period) then agrees with all printed digits, a check of the impact map and
+of the saltation algebra together.
 """
 from __future__ import annotations
 
@@ -17,7 +25,7 @@ import math
 
 import numpy as np
 
-__all__ = ["PAPER_TABLE1", "floquet_exponents", "LN2"]
+__all__ = ["PAPER_TABLE1", "floquet_exponents", "periodic_orbit", "LN2"]
 
 LN2 = math.log(2.0)
 
@@ -73,3 +81,38 @@ def floquet_exponents(params, x0, *, periods: int = 1, transient_periods: int = 
     mu = np.linalg.eigvals(mono)
     lam = np.sort(np.log(np.abs(mu)) / (periods * T))[::-1]
     return lam, xk, float(np.abs(xf - xk).max()), float(gaps.min())
+
+
+def periodic_orbit(scenario, x0=None, *, periods: int = 1, transient_periods: int = 300,
+                   newton_steps: int = 12, tol: float = 1e-11, rtol: float = 1e-12):
+    """Converge a periodic orbit with impacts by shooting; its exact exponents.
+
+    Args:
+        scenario: :class:`~mbxval.reference.scenario.Scenario` (its params; t0 = 0).
+        x0: start state (default ``scenario.x0``), shape (6,).
+        periods: the orbit's period in forcing periods.
+    Returns:
+        dict with ``exponents`` (6 non-trivial, nats per unit time, descending),
+        ``x`` (the orbit's state at t = 0 mod period), ``residual``,
+        ``impacts_per_period`` and ``monodromy`` (6, 6).
+    """
+    from mbxval.reference.integrator import Flow, IntegratorOptions
+
+    T = periods * 2.0 * math.pi / scenario.params.omega1
+    opts = IntegratorOptions(integrator="dopri5", rtol=rtol, atol=rtol * 0.1)
+    flow = Flow(scenario.params, scenario.x0 if x0 is None else x0, 0.0, options=opts)
+    flow.advance(transient_periods * 2.0 * math.pi / scenario.params.omega1)
+    x = flow.x.copy()
+    for _ in range(newton_steps):
+        f = Flow(scenario.params, x, 0.0, options=opts, variational=True)
+        f.reset_tangent(np.eye(6))
+        span = f.advance(T)
+        r = f.x - x
+        r[:3] = (r[:3] + math.pi) % (2.0 * math.pi) - math.pi  # angles count modulo 2π
+        mono = f.phi.copy()
+        if np.abs(r).max() < tol:
+            break
+        x = x - np.linalg.solve(mono - np.eye(6), r)
+    lam = np.sort(np.log(np.abs(np.linalg.eigvals(mono))) / T)[::-1]
+    return {"exponents": lam, "x": x, "residual": float(np.abs(r).max()),
+            "impacts_per_period": len(span.impacts) / periods, "monodromy": mono}

@@ -123,8 +123,10 @@ ERRATA: tuple[Erratum, ...] = (
             "nats per unit non-dimensional time everywhere, bits (÷ ln 2) next to Table 1",
             "the Floquet exponents of the two impact-free periodic orbits (monodromy matrix, exact) "
             "match columns 5d and 6c to the printed digits in bits (log2), as Wolf et al. (1985) "
-            "report them, and are ln 2 = 0.69 times smaller in nats",
-            "tests/test_table1.py (Floquet exponents vs Table 1, CasADi CVODES)"),
+            "report them, and are ln 2 = 0.69 times smaller in nats; the blue orbit with four impacts "
+            "per period at q1 = 0.7885 (monodromy with saltation matrices) matches column 6b to all "
+            "four printed decimals in bits",
+            "tests/test_table1.py (Floquet exponents vs Table 1: CVODES for 5d, 6c; shooting for 6b)"),
     Erratum("E10", "Table 1, column 5d", "λ2 = λ3 = -0.010", "λ2 = λ3 = -0.098 (bits)",
             "the monodromy matrix of the green orbit at q1 = 0.75 has a complex pair with "
             "ln|μ| / T = -0.068 nats = -0.098 bits; the printed column's other five entries match to "

@@ -27,3 +27,17 @@ def test_green_orbits_match_table1_in_bits(column, scenario):
     # E9: in nats the same columns do not match (the unit of Table 1 is bits)
     nats = np.r_[0.0, lam]
     assert sum(abs(nats[k] - printed[k]) <= 0.006 + 0.005 * abs(printed[k]) for k in range(7)) <= 2
+
+
+def test_blue_impacting_orbit_matches_table1_column_6b():
+    """Four impacts per period: monodromy = tangent flow x Müller saltation matrices (Eq. 32-35)."""
+    from mbxval.comparisons.table1 import periodic_orbit
+    orbit = periodic_orbit(load_scenario("paper-q07885-blue"))
+    assert orbit["residual"] < 1e-10
+    assert orbit["impacts_per_period"] == 4
+    bits = np.r_[0.0, orbit["exponents"]] / LN2
+    printed = np.array(PAPER_TABLE1["6b"][2])
+    # printed to 4 decimals: agreement to half a unit of the last digit (plus rounding slack)
+    np.testing.assert_allclose(bits, printed, atol=6e-5)
+    # phase volume: det S = e^2 = 1, so det(monodromy) = exp(integral of div f) < 1
+    assert 0 < np.linalg.det(orbit["monodromy"]) < 1
