@@ -41,3 +41,22 @@ def test_blue_impacting_orbit_matches_table1_column_6b():
     np.testing.assert_allclose(bits, printed, atol=6e-5)
     # phase volume: det S = e^2 = 1, so det(monodromy) = exp(integral of div f) < 1
     assert 0 < np.linalg.det(orbit["monodromy"]) < 1
+
+
+@pytest.mark.parametrize("column,scenario,t_transient,periods", [
+    ("5b/c", "paper-q0750-hyperchaotic", 2000.0, 1000),
+    ("7a/b/c", "paper-q0786-quasiperiodic", 5000.0, 600),
+])
+def test_chaotic_and_quasiperiodic_columns(column, scenario, t_transient, periods):
+    """Variational spectra (Müller's rule) against Table 1 in bits, within error bars."""
+    from mbxval.engines import make_engine
+    sc = load_scenario(scenario)
+    spec = make_engine("reference", sc).lyapunov(t_transient=t_transient,
+                                                 t_end=t_transient + periods * sc.period)
+    bits = spec.spectrum7 / LN2
+    se = np.sort(np.r_[0.0, spec.stderr_bits])  # order does not matter for the bound below
+    printed = np.array(PAPER_TABLE1[column][2])
+    printed_digits = 0.005 if column == "5b/c" else 0.00005
+    tol = 4 * spec.stderr_bits.max() + printed_digits
+    np.testing.assert_allclose(bits, printed, atol=tol)
+    assert spec.exponent_sum == pytest.approx(spec.contraction_rate, rel=1e-6)
