@@ -217,7 +217,34 @@ def bench_lyapunov(ctx) -> dict:
             "lyapunov_exponents": spec.exponents.tolist(), "lyapunov_stderr": spec.stderr.tolist()}
 
 
-SECTIONS = [bench_rk4_step, bench_run, bench_solve_ivp, bench_lyapunov]
+def bench_engines(ctx) -> dict:
+    """Every registered engine's CPU cost per simulated time unit, as a ratio to the reference.
+
+    All engines run the same impacting scenario (the red periodic orbit of
+    q1 = 0.7885, two impacts per period) over the same span in this process;
+    each engine is built once before timing.
+    """
+    from mbxval.engines import ENGINES, make_engine
+    from mbxval.reference import load_scenario
+
+    span = ctx.get("t_engines", 50.0)
+    sc = load_scenario("impacting-periodic", [f"run.t_end={span}"])
+    names = ctx.get("engines") or list(ENGINES)
+    costs, impacts = {}, {}
+    for name in names:
+        eng = make_engine(name, sc)
+        eng.simulate(t_end=sc.t0 + min(1.0, span), dt_out=0.0)  # warm-up (compilation, imports)
+        c0 = time.process_time()
+        res = eng.simulate(dt_out=0.0)
+        costs[name] = (time.process_time() - c0) / (sc.run.t_end - sc.t0)
+        impacts[name] = len(res.impacts)
+        _say(ctx, f"engine {name}: {costs[name] * 1e3:.4g} ms CPU per time unit")
+    ref = costs.get("reference")
+    return {"engine_cost_per_time_unit": costs, "engine_impacts": impacts,
+            "engine_cost_ratio_to_reference": ({k: v / ref for k, v in costs.items()} if ref else {})}
+
+
+SECTIONS = [bench_rk4_step, bench_run, bench_solve_ivp, bench_lyapunov, bench_engines]
 
 
 # --------------------------------------------------------------------- CLI --
@@ -255,6 +282,9 @@ def run(args) -> int:
                     "speedup_vs_solve_ivp", "speedup_rk4_vs_solve_ivp", "lyapunov_1e5_seconds"):
             if key in results:
                 print(f"  {key:32s} {results[key]:.4g}")
+        for name, ratio in results.get("engine_cost_ratio_to_reference", {}).items():
+            cost = results["engine_cost_per_time_unit"][name]
+            print(f"  engine {name:18s} {cost * 1e3:10.4g} ms per time unit  x{ratio:8.1f} reference")
         if "max_state_error" in results:
             print(f"  max state error over t <= {results['accuracy_window']:g}: {results['max_state_error']}")
     return 0

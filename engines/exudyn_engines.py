@@ -21,7 +21,7 @@ the reference model: gaps, contact normals, mass matrices and right-hand sides a
 
 Module functions for the driver: :func:`crosscheck_checks` (Exudyn's mass matrix, right-hand
 side and contact kinematics against the reference model, for ``mbxval crosscheck``),
-:func:`penalty_convergence` and :func:`bench_cost`.
+:func:`penalty_convergence` (engine costs are measured by ``mbxval bench``).
 """
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ from ._exudyn_steppers import RedundantStepper, TreeStepper
 from ._protocol import Capabilities, Engine, RawRun
 
 __all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine",
-           "crosscheck_checks", "penalty_convergence", "bench_cost", "fit_order"]
+           "crosscheck_checks", "penalty_convergence", "fit_order"]
 
 DEFAULT_STIFFNESS = 1e6  # non-dimensional, see ExudynPenaltyEngine
 
@@ -403,25 +403,3 @@ def fit_order(xs, ys) -> float:
     """Least-squares slope of log(ys) against log(xs) (the observed convergence order)."""
     lx, ly = np.log(np.asarray(xs, float)), np.log(np.asarray(ys, float))
     return float(np.polyfit(lx, ly, 1)[0])
-
-
-# ------------------------------------------------------------------------------ bench --
-
-def bench_cost(scenario: Scenario, t_end: float, engines=("exudyn-minimal", "exudyn-redundant",
-                                                            "exudyn-penalty")) -> dict:
-    """Wall-clock seconds per simulated non-dimensional time unit of each Exudyn engine.
-
-    Each engine is built once (not timed) and runs the scenario from its initial state to
-    ``t_end`` with output only at the end; the value is wall time / (t_end - t0).
-    """
-    classes = {c.name: c for c in (ExudynMinimalEngine, ExudynRedundantEngine, ExudynPenaltyEngine)}
-    span = float(t_end) - scenario.t0
-    if span <= 0:
-        raise EngineError(f"bench_cost: t_end must exceed the scenario's t0 = {scenario.t0}")
-    out = {}
-    for name in engines:
-        eng = classes[name](scenario)
-        start = time.perf_counter()
-        eng.simulate(t_end=t_end, dt_out=0.0)
-        out[name] = (time.perf_counter() - start) / span
-    return out

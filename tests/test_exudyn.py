@@ -20,7 +20,7 @@ from scipy.optimize import brentq
 
 from mbxval.engines import get_engine, make_engine
 from mbxval.engines.exudyn_engines import (ExudynMinimalEngine, ExudynPenaltyEngine, ExudynRedundantEngine,
-                                           bench_cost, crosscheck_checks, fit_order, penalty_convergence)
+                                           crosscheck_checks, fit_order, penalty_convergence)
 from mbxval.reference.model import model
 from mbxval.reference.params import paper_parameters
 from mbxval.reference.results import EngineError, SimulationError, Status
@@ -465,6 +465,3 @@ def test_crosscheck_checks():
         assert c["states"] == 20
 
 
-def test_bench_cost_reports_every_engine():
-    cost = bench_cost(load_scenario("smooth"), 1.0)
-    assert set(cost) == set(ENGINES) and all(v > 0 for v in cost.values())
