@@ -60,3 +60,21 @@ def test_chaotic_and_quasiperiodic_columns(column, scenario, t_transient, period
     tol = 4 * spec.stderr_bits.max() + printed_digits
     np.testing.assert_allclose(bits, printed, atol=tol)
     assert spec.exponent_sum == pytest.approx(spec.contraction_rate, rel=1e-6)
+
+
+def test_column_6d_belongs_to_the_four_impact_orbit():
+    """Column 6d is the 'red' solution; of the two impacting period-1 orbits besides blue
+    that coexist at q1 = 0.7885, the one with 4 impacts per period matches the column in
+    lambda1..lambda6 (lambda7 differs by 0.055 bits, the reason unknown: see the report);
+    the 2-impact orbit with the large basin does not match at all."""
+    from mbxval.comparisons.table1 import periodic_orbit
+    printed = np.array(PAPER_TABLE1["6d"][2])
+    four = periodic_orbit(load_scenario("paper-q07885-table1-6d"), transient_periods=0)
+    two = periodic_orbit(load_scenario("paper-q07885-red"), transient_periods=100)
+    assert (four["impacts_per_period"], two["impacts_per_period"]) == (4, 2)
+    bits4 = np.r_[0.0, four["exponents"]] / LN2
+    bits2 = np.r_[0.0, two["exponents"]] / LN2
+    close = np.abs(bits4 - printed) <= 0.005 + 0.0051   # printed to 2 decimals
+    assert close[:6].all() and not close[6]
+    assert abs(bits4[6] - printed[6]) == pytest.approx(0.055, abs=0.005)
+    assert np.sum(np.abs(bits2 - printed) <= 0.0101) <= 2
