@@ -244,7 +244,16 @@ def bench_engines(ctx) -> dict:
             "engine_cost_ratio_to_reference": ({k: v / ref for k, v in costs.items()} if ref else {})}
 
 
-SECTIONS = [bench_rk4_step, bench_run, bench_solve_ivp, bench_lyapunov, bench_engines]
+def bench_studies(ctx) -> dict:
+    """The paper's studies (issue 6): see :mod:`mbxval.comparisons.bench_studies`."""
+    if ctx.get("studies", "quick") == "skip":
+        return {}
+    from . import bench_studies as bs
+    _say(ctx, f"studies ({ctx.get('studies', 'quick')}) ...")
+    return {"studies": bs.run(quick=ctx.get("studies", "quick") != "full")}
+
+
+SECTIONS = [bench_rk4_step, bench_run, bench_solve_ivp, bench_lyapunov, bench_engines, bench_studies]
 
 
 # --------------------------------------------------------------------- CLI --
@@ -255,6 +264,11 @@ def add_arguments(parser):
     parser.add_argument("--t-run", type=float, default=None, help="span of the run section (1e5)")
     parser.add_argument("--t-lyapunov", type=float, default=None, help="span of the spectrum (1e5)")
     parser.add_argument("--skip-lyapunov", action="store_true")
+    parser.add_argument("--studies", choices=["quick", "full", "skip"], default="quick",
+                        help="studies benchmark: quick (per point/cell, extrapolated), full (Fig. 4a "
+                             "at 400 points and a 100x100 basin, ~20 min on 2 cores), or skip")
+    parser.add_argument("--engines", type=lambda s: s.split(","), default=None,
+                        help="comma-separated engines for the cost comparison (default: all)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
 
@@ -266,7 +280,7 @@ def run(args) -> int:
            "t_lyapunov": args.t_lyapunov or (1e4 if quick else 1e5),
            "t_ivp": 20.0 if quick else 100.0, "t_accuracy": 20.0,
            "n_steps": 200_000 if quick else 1_000_000,
-           "rtol": 1e-10, "atol": 1e-12}
+           "rtol": 1e-10, "atol": 1e-12, "studies": args.studies, "engines": args.engines}
     ctx["scenario"] = hyperchaotic_scenario(ctx["t_run"])
     results: dict = {"time_unit": "non-dimensional (t = alpha1 * tau)",
                      "clock": "CPU seconds of this process (wall seconds alongside)"}
@@ -285,6 +299,18 @@ def run(args) -> int:
         for name, ratio in results.get("engine_cost_ratio_to_reference", {}).items():
             cost = results["engine_cost_per_time_unit"][name]
             print(f"  engine {name:18s} {cost * 1e3:10.4g} ms per time unit  x{ratio:8.1f} reference")
+        st = results.get("studies")
+        if st:
+            b, c = st["bifurcation_point"], st["basin_cell"]
+            print(f"  studies: bifurcation point {b['serial']['s_per_point']:.3g} s serial, "
+                  f"{b['all_cores']['s_per_point']:.3g} s on {st['cores']} cores (x{b['speedup']:.2f}); "
+                  f"Fig. 4a at 400 points estimated {b['fig4a_400_estimate_s']['serial']:.0f} s serial")
+            print(f"  studies: basin cell {c['serial']['s_per_cell']:.3g} s serial, "
+                  f"{c['all_cores']['s_per_cell']:.3g} s on {st['cores']} cores (x{c['speedup']:.2f}); "
+                  f"100x100 basin estimated {c['basin_100x100_estimate_s']['all_cores']:.0f} s")
+            for key in ("fig4a_400", "basin_100x100"):
+                if key in st:
+                    print(f"  studies: {key} {st[key]['wall_s']:.0f} s (target {st[key]['target_s']:.0f} s)")
         if "max_state_error" in results:
             print(f"  max state error over t <= {results['accuracy_window']:g}: {results['max_state_error']}")
     return 0

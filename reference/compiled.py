@@ -73,7 +73,7 @@ STATUS_NAMES = {0: "ok", 1: "accumulation", 2: "nonfinite", 3: "max_events", 4: 
 CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-semantic-interposition", "-shared",
           "-fPIC", "-std=c99")
 _E_INDEX = NONDIM_FIELDS.index("e")
-_ABI = 5  # bump when the structs below change
+_ABI = 6  # bump when the structs below change
 
 
 class CompilerNotFound(EngineError):
@@ -338,7 +338,8 @@ class MbxOptions(ctypes.Structure):
                 ("persistent_contact", ctypes.c_int), ("max_events_per_step", ctypes.c_int),
                 ("h", ctypes.c_double), ("hmax", ctypes.c_double), ("rtol", ctypes.c_double),
                 ("atol", ctypes.c_double), ("event_tol", ctypes.c_double),
-                ("v_stick", ctypes.c_double), ("gap_tol", ctypes.c_double)]
+                ("v_stick", ctypes.c_double), ("gap_tol", ctypes.c_double),
+                ("max_rattle", ctypes.c_longlong)]
 
 
 class MbxState(ctypes.Structure):
@@ -352,7 +353,10 @@ class MbxState(ctypes.Structure):
                 ("impacts", ctypes.c_longlong), ("contact_phases", ctypes.c_longlong),
                 ("root_evals", ctypes.c_longlong),
                 ("contact", ctypes.c_int), ("just", ctypes.c_int),
-                ("status_constraint", ctypes.c_int), ("chain", ctypes.c_int)]
+                ("status_constraint", ctypes.c_int), ("chain", ctypes.c_int),
+                ("status_reason", ctypes.c_int), ("run_gap", ctypes.c_int),
+                ("run_count", ctypes.c_longlong), ("run_t", ctypes.c_double),
+                ("run_dt", ctypes.c_double), ("run_v", ctypes.c_double)]
 
 
 _dp = ctypes.POINTER(ctypes.c_double)

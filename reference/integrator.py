@@ -21,7 +21,15 @@ Hermite of h_i and refined), located on the integrator's own partial step to
 ``event_tol``; impact map Eq. 22-23; at one instant, touching gaps that
 approach are resolved sequentially in index order (re-reading the other gaps'
 rates after each impact); a gap that just had an event is never re-fired at
-the same instant.  Rattling rule: an impact with |hdot-| < v_stick while the
+the same instant.  A normal rate below round-off (|hdot| <= 1e-12 (1 + |ψ̇|_1))
+is zero: such a point is at rest, not hitting -- it enters persistent contact
+if the free gap acceleration pushes into the wall (so a plastic impact that
+leaves it pressing on the wall starts the contact at once) and is left alone
+otherwise; in particular a point released from contact is never given an
+impact at the release instant.  A run of ``max_rattle_impacts`` consecutive
+impacts on one constraint with shrinking intervals and rates stops the run
+with Status.IMPACT_ACCUMULATION (an e = 1 rattle under damping, which v_stick
+would end only after ~1/(k v_stick) impacts).  Rattling rule: an impact with |hdot-| < v_stick while the
 free gap acceleration pushes into the wall switches to persistent contact
 (gap held at zero as a bilateral constraint, integrated with the constrained
 field and projected back onto h_i = 0, hdot_i = 0) until the contact
@@ -80,6 +88,15 @@ class IntegratorOptions:
     persistent_contact: apply the rattling rule (else stop with
         Status.IMPACT_ACCUMULATION).
     max_events_per_step: cap on events without an event-free segment.
+    max_rattle_impacts: a run of this many consecutive impacts on one
+        constraint (no other event between), each with a smaller |hdot-| and
+        a shorter interval than the one before, stops the run with
+        Status.IMPACT_ACCUMULATION (0: never).  An e = 1 rattle under
+        viscous damping has no finite accumulation point (the rates decay
+        like 1/n, the intervals too, so the total time diverges): only
+        v_stick can end it, after ~1/(k v_stick) impacts; this guard ends it
+        early with a message instead.  e < 1 accumulations (rates shrink by
+        ~e per impact) reach v_stick within log(v_stick)/log(e) impacts.
     gap_tol: a start state with a gap below -gap_tol is an error.
     backend: 'compiled' or 'casadi'.
     """
@@ -92,6 +109,7 @@ class IntegratorOptions:
     v_stick: float = 1e-6
     persistent_contact: bool = True
     max_events_per_step: int = 1000
+    max_rattle_impacts: int = 20000
     gap_tol: float = 1e-10
     hmax: float | None = None
     h0: float | None = None
@@ -111,6 +129,10 @@ class IntegratorOptions:
                 raise ValueError(f"{name}: must be a positive number, got {v!r}")
         if int(self.max_events_per_step) < 1:
             raise ValueError(f"max_events_per_step: must be >= 1, got {self.max_events_per_step!r}")
+        if isinstance(self.max_rattle_impacts, bool) or int(self.max_rattle_impacts) != \
+                self.max_rattle_impacts or self.max_rattle_impacts < 0:
+            raise ValueError(f"max_rattle_impacts: expected an integer >= 0, got "
+                             f"{self.max_rattle_impacts!r}")
 
     @classmethod
     def from_run(cls, run, **overrides) -> "IntegratorOptions":
@@ -183,7 +205,7 @@ class Flow:
             h=(self.period / o.steps_per_period if o.integrator == "rk4"
                else (o.h0 or self.period / 200.0)),
             hmax=o.hmax or self.period / 16.0, rtol=o.rtol, atol=o.atol, event_tol=o.event_tol,
-            v_stick=o.v_stick, gap_tol=o.gap_tol)
+            v_stick=o.v_stick, gap_tol=o.gap_tol, max_rattle=int(o.max_rattle_impacts))
         self._state = MbxState()
         self._state.t = float(t0)
         self._state.min_gap = math.inf
@@ -257,6 +279,7 @@ class Flow:
         if t is not None:
             self._state.t = float(t)
         self._state.contact = 0
+        self._state.run_count = 0
         self._state.just = 0
         self._contact_start = None
         self._check_start()
@@ -332,6 +355,12 @@ class Flow:
         gi = int(s.status_constraint)
         where = f"constraint {gi} (point {POINT_NAMES[gi]})" if gi in POINT_NAMES else "no constraint"
         t = f"t = {s.status_t:.12g}"
+        if rc == 1 and s.status_reason == 1:
+            return (f"impacts accumulate on {where} at {t}: {int(s.run_count)} consecutive "
+                    f"impacts with shrinking intervals and rates (last interval {s.run_dt:.3g}, "
+                    f"|hdot-| = {s.run_v:.3g}, still above v_stick = {self.options.v_stick:g}); "
+                    "a rattle that v_stick would end only much later: raise v_stick to let the "
+                    "rattling rule hold the point, or max_rattle_impacts")
         if rc == 1:
             why = ("persistent contact is disabled (persistent_contact=False)"
                    if not self.options.persistent_contact else

@@ -340,20 +340,24 @@ def _record(c, kind, gi, t, xm, xp):
     c.n_ev.value += 1
 
 
-def _apply_impact(c, gi, t, z, inelastic):
-    z = z.copy()
-    xm = z[:NX].copy()
-    u = c.forcing(t)
-    if c.nz > NX:
-        name = f"mbx_stick{gi + 1}" if inelastic else f"mbx_salt{gi + 1}"
-        S = np.asarray(c.F[name](xm, u, c.p), float)
-        phi = z[NX:NX + 36].reshape(6, 6, order="F")
-        z[NX:NX + 36] = (S @ phi).ravel(order="F")
-    xp, _ = c.F[f"mbx_impact{gi + 1}"](xm, c.p_inel if inelastic else c.p)
-    z[:NX] = _np(xp)
-    _record(c, EV_IMPACT, gi, t, xm, z)
-    c.s.impacts += 1
-    return z
+def _rest_tol(z):
+    return 1e-12 * (1.0 + abs(z[3]) + abs(z[4]) + abs(z[5]))
+
+
+def _run_reset(s):
+    s.run_count = 0
+
+
+def _run_update(c, gi, t, v):
+    """Mirror of run_update (rattle detector): True when the run reaches max_rattle."""
+    s = c.s
+    dt = t - s.run_t
+    if s.run_count > 0 and s.run_gap == gi and v < s.run_v and dt < s.run_dt:
+        s.run_count += 1
+    else:
+        s.run_gap, s.run_count, dt = gi, 1, math.inf
+    s.run_t, s.run_dt, s.run_v = t, dt, v
+    return c.o.max_rattle > 0 and s.run_count >= c.o.max_rattle
 
 
 def _stop(c, status, t, gi):
@@ -367,13 +371,75 @@ def _close_contact(c, t, z):
     _record(c, EV_CONTACT_END, gi, t, z, z)
     c.s.contact = 0
     c.s.just |= 1 << gi
+    _run_reset(c.s)
+
+
+def _start_contact(c, gi, t, z):
+    z[:NX] = _project(c, gi, z[:NX])
+    c.s.contact = gi + 1
+    c.s.contact_t0 = t
+    c.s.contact_phases += 1
+    _record(c, EV_CONTACT_START, gi, t, z, z)
+    _run_reset(c.s)
+
+
+def _salt(c, name, xm, u, z):
+    S = np.asarray(c.F[name](xm, u, c.p), float)
+    phi = z[NX:NX + 36].reshape(6, 6, order="F")
+    z[NX:NX + 36] = (S @ phi).ravel(order="F")
+
+
+def _enter_contact(c, gi, t, z):
+    """Mirror of enter_contact(): returns (status, z)."""
+    if not c.o.persistent_contact or c.s.contact:
+        return _stop(c, ACCUMULATION, t, gi), z
+    z = z.copy()
+    _, hd, _ = c.gaps(z)
+    eps = _rest_tol(z)
+    xm = z[:NX].copy()
+    u = c.forcing(t)
+    if c.nz > NX and abs(hd[gi]) > eps:
+        _salt(c, f"mbx_stick{gi + 1}", xm, u, z)
+    xp, _ = c.F[f"mbx_impact{gi + 1}"](xm, c.p_inel)
+    z[:NX] = _np(xp)
+    if hd[gi] < -eps:
+        _record(c, EV_IMPACT, gi, t, xm, z)
+        c.s.impacts += 1
+    _start_contact(c, gi, t, z)
+    return OK, z
+
+
+def _newton_impact(c, gi, t, z):
+    """Mirror of newton_impact(): returns (status, z)."""
+    s = c.s
+    z = z.copy()
+    xm = z[:NX].copy()
+    u = c.forcing(t)
+    _, hd, _ = c.gaps(xm)
+    v = -hd[gi]
+    xp = _np(c.F[f"mbx_impact{gi + 1}"](xm, c.p)[0])
+    _, hdp, _ = c.gaps(xp)
+    enter = False
+    if abs(hdp[gi]) <= _rest_tol(xp):
+        enter = c.gapacc(t, xp)[gi] < 0.0 and bool(c.o.persistent_contact) and not s.contact
+    if c.nz > NX:
+        _salt(c, f"mbx_stick{gi + 1}" if enter else f"mbx_salt{gi + 1}", xm, u, z)
+    z[:NX] = xp
+    _record(c, EV_IMPACT, gi, t, xm, z)
+    s.impacts += 1
+    if enter:
+        _start_contact(c, gi, t, z)
+    elif _run_update(c, gi, t, v):
+        s.status_reason = 1
+        return _stop(c, ACCUMULATION, t, gi), z
+    return OK, z
 
 
 def _touch_tol(c, hd):
     return max(1e-13, 4.0 * c.o.event_tol * abs(hd))
 
 
-def _resolve(c, t, z, primary, stuck):
+def _resolve(c, t, z, primary, stuck, released):
     """Mirror of resolve(): returns (status, z)."""
     s, o = c.s, c.o
     for _ in range(3 * o.max_events_per_step + 3):
@@ -384,33 +450,31 @@ def _resolve(c, t, z, primary, stuck):
             if abs(hd[gi]) > o.v_stick:
                 _close_contact(c, t, z)
                 continue
+        eps = _rest_tol(z)
         for j in range(3):
             if j == s.contact - 1:
+                continue
+            if j == released and hd[j] >= -eps:
                 continue
             touching = j == primary or j == stuck or h[j] <= _touch_tol(c, hd[j])
             if not touching:
                 continue
+            if hd[j] > eps and j != stuck:
+                continue
+            resting = hd[j] >= -eps
             wants_contact = False
-            if j == stuck or (hd[j] < 0.0 and -hd[j] < o.v_stick):
+            if j == stuck or resting or -hd[j] < o.v_stick:
                 wants_contact = c.gapacc(t, z)[j] < 0.0
                 if j == stuck and not wants_contact:
                     return _stop(c, ACCUMULATION, t, j), z
-            if not wants_contact and hd[j] >= 0.0:
-                continue
+                if resting and not wants_contact:
+                    continue
             s.chain += 1
             if s.chain > o.max_events_per_step:
                 return _stop(c, MAX_EVENTS, t, j), z
-            if wants_contact:
-                if not o.persistent_contact or s.contact:
-                    return _stop(c, ACCUMULATION, t, j), z
-                z = _apply_impact(c, j, t, z, True)
-                z[:NX] = _project(c, j, z[:NX])
-                s.contact = j + 1
-                s.contact_t0 = t
-                s.contact_phases += 1
-                _record(c, EV_CONTACT_START, j, t, z, z)
-            else:
-                z = _apply_impact(c, j, t, z, False)
+            st, z = (_enter_contact if wants_contact else _newton_impact)(c, j, t, z)
+            if st:
+                return st, z
             primary = stuck = -1
             acted = True
             break
@@ -458,7 +522,8 @@ def integrate(p, o, s, t1, t_out, x_out, n_done, ev, ev_cap, n_ev) -> int:
     if ev_cap - n_ev.value < need:
         return BUFFER_FULL
     s.chain = 0
-    st, z = _resolve(c, s.t, z, -1, -1)
+    s.status_reason = 0
+    st, z = _resolve(c, s.t, z, -1, -1, -1)
     save(z)
     if st:
         return st
@@ -563,11 +628,11 @@ def integrate(p, o, s, t1, t_out, x_out, n_done, ev, ev_cap, n_ev) -> int:
                 if s.chain > o.max_events_per_step:
                     return _stop(c, MAX_EVENTS, t_ev, gi_ev)
                 _close_contact(c, t_ev, z_ev)
-                st, z_ev = _resolve(c, t_ev, z_ev, -1, -1)
+                st, z_ev = _resolve(c, t_ev, z_ev, -1, -1, gi_ev)
                 s.just |= 1 << gi_ev
             else:
                 st, z_ev = _resolve(c, t_ev, z_ev, gi_ev if kind == EVK_CROSS else -1,
-                                    gi_ev if kind == EVK_STUCK else -1)
+                                    gi_ev if kind == EVK_STUCK else -1, -1)
             s.t = t_ev
             z = z_ev
             save(z)

@@ -36,9 +36,21 @@
  *   - in persistent contact on gap i: release when the contact multiplier
  *     Lambda_i changes sign (Illinois root finding, to event_tol).
  * At an event time all touching gaps (h_j <= tol_touch or the located one)
- * with approaching rate are resolved sequentially in index order, re-reading
- * every gap's velocity after each impact, until none approaches (this is what
- * happens at exact simultaneity).  More than max_events_per_step events in
+ * are resolved sequentially in index order, re-reading every gap's velocity
+ * after each action, until none acts (this is what happens at exact
+ * simultaneity).  A rate with |hdot_j| <= rest_tol (1e-12 (1 + |dpsi|_1), far
+ * above the round-off of a projection or of a plastic impact) counts as zero:
+ * the point is at rest on the wall, and then it enters persistent contact if
+ * the free gap acceleration pushes into the wall and is left alone otherwise
+ * -- no impact is recorded for it, nothing hits.  So a plastic impact (e = 0,
+ * or e |hdot-| below rest_tol) that leaves the point pressing on the wall
+ * starts the contact at once, and a released gap (its multiplier just changed
+ * sign, so its free acceleration points away) is never re-impacted at the
+ * release instant; a release is followed by free flight, never by an impact
+ * record at the same time.  Rattle guard: a run of max_rattle consecutive
+ * impacts on one gap (no other event between), each with a smaller |hdot-|
+ * and a shorter interval than the one before, stops the run with status 1
+ * (status_reason 1).  More than max_events_per_step events in
  * one RK4 step (DOPRI5: in a window of one step length) stop the run with
  * status 3.  A non-finite state stops it with status 2.
  *
@@ -85,6 +97,7 @@ typedef struct {
   double event_tol;        /* precision of event times */
   double v_stick;          /* rattling threshold on |hdot-| */
   double gap_tol;          /* h_i < -gap_tol at a call start is an error */
+  long long max_rattle;    /* consecutive shrinking impacts on one gap before status 1 */
 } mbx_options;
 
 typedef struct {
@@ -100,6 +113,10 @@ typedef struct {
   int just;          /* bit i: gap i had an event at the current segment start */
   int status_constraint;
   int chain;         /* events in the current step (RK4) / window of one step (DOPRI5) */
+  int status_reason; /* with status 1: 0 generic, 1 a rattle (run of shrinking impacts) */
+  int run_gap;       /* rattle detector: gap of the current run of impacts (-1: none) */
+  long long run_count;        /* impacts in the run, each with a shorter interval and rate */
+  double run_t, run_dt, run_v; /* last impact time, interval before it, its |hdot-| */
 } mbx_state;
 
 int mbx_abi(void) { return MBX_ABI; }
@@ -583,24 +600,26 @@ static void matmul6(const double *S, double *Phi) { /* Phi <- S Phi, column-majo
   memcpy(Phi, out, sizeof(out));
 }
 
-/* impact on gap gi at (t, z): elastic map with p (inelastic: e = 0 map) */
-static void apply_impact(ctx_t *c, int gi, double t, double *z, int inelastic) {
-  double xp[NX], lam, S[36], xm[NX], u = forcing(c, t);
-  const double *p = inelastic ? c->p_inel : c->p;
-  memcpy(xm, z, sizeof(xm));
-  if (c->nz > NX) {
-    double *res_[1] = {S};
-    if (inelastic) CALLT(STICK_FN[gi], z, &u, c->p);
-    else CALLT(SALT_FN[gi], z, &u, c->p);
-    matmul6(S, z + NX);
-  }
-  {
-    double *res_[2] = {xp, &lam};
-    CALLT(IMPACT_FN[gi], xm, p);
-  }
-  memcpy(z, xp, sizeof(xp));
-  record(c, EV_IMPACT, gi, t, xm, z);
-  c->s->impacts++;
+/* Round-off bound on a normal rate that vanishes in exact arithmetic (after a
+ * projection onto the contact manifold, a plastic impact, at a release):
+ * |hdot_i| <= rest_tol means "at rest on the wall", neither approaching nor
+ * separating. */
+static double rest_tol(const double *z) {
+  return 1e-12 * (1.0 + fabs(z[3]) + fabs(z[4]) + fabs(z[5]));
+}
+
+static void run_reset(mbx_state *s) { s->run_count = 0; }
+
+/* Rattle detector: a run is a sequence of impacts on one gap, with no other
+ * event between, each with a smaller |hdot-| and a shorter interval than the
+ * one before.  Returns 1 when the run reaches max_rattle impacts. */
+static int run_update(ctx_t *c, int gi, double t, double v) {
+  mbx_state *s = c->s;
+  double dt = t - s->run_t;
+  if (s->run_count > 0 && s->run_gap == gi && v < s->run_v && dt < s->run_dt) s->run_count++;
+  else { s->run_gap = gi; s->run_count = 1; dt = INFINITY; }
+  s->run_t = t; s->run_dt = dt; s->run_v = v;
+  return c->o->max_rattle > 0 && s->run_count >= c->o->max_rattle;
 }
 
 static int stop(ctx_t *c, int status, double t, int gi) {
@@ -613,15 +632,103 @@ static void close_contact(ctx_t *c, double t, const double *z) {
   record(c, EV_CONTACT_END, gi, t, z, z);
   c->s->contact = 0;
   c->s->just |= 1 << gi;
+  run_reset(c->s);
+}
+
+/* Enter persistent contact on gap gi at (t, z): the e = 0 map (Eq. 22-23 with
+ * e = 0) removes the normal rate -- recorded as an impact only if the point was
+ * approaching (hdot_i < -rest_tol) --, Phi <- S0 Phi (mbx_stick; a point
+ * already at rest keeps Phi: S0 is singular there), then the projection onto
+ * h_i = 0, hdot_i = 0.  Status 1 if persistent contact is off or another gap
+ * is already held. */
+static int enter_contact(ctx_t *c, int gi, double t, double *z) {
+  mbx_state *s = c->s;
+  double h[3], hd[3], gh[9], xm[NX], xp[NX], lam, S[36], u = forcing(c, t);
+  if (!c->o->persistent_contact || s->contact) return stop(c, MBX_ACCUMULATION, t, gi);
+  gaps(c, z, h, hd, gh);
+  double eps = rest_tol(z);
+  memcpy(xm, z, sizeof(xm));
+  if (c->nz > NX && fabs(hd[gi]) > eps) {
+    double *res_[1] = {S};
+    CALLT(STICK_FN[gi], xm, &u, c->p);
+    matmul6(S, z + NX);
+  }
+  {
+    double *res_[2] = {xp, &lam};
+    CALLT(IMPACT_FN[gi], xm, c->p_inel);
+  }
+  memcpy(z, xp, sizeof(xp));
+  if (hd[gi] < -eps) { record(c, EV_IMPACT, gi, t, xm, z); s->impacts++; }
+  project(c, gi, z);
+  s->contact = gi + 1;
+  s->contact_t0 = t;
+  s->contact_phases++;
+  record(c, EV_CONTACT_START, gi, t, z, z);
+  run_reset(s);
+  return MBX_OK;
+}
+
+/* Newton impact on gap gi at (t, z) (Eq. 22-23, restitution e; recorded),
+ * Phi <- S Phi (Muller, Eq. 32-35).  A plastic impact (e = 0, or e |hdot-|
+ * below round-off) that leaves the point at rest (|hdot+| <= rest_tol) while
+ * the free gap acceleration pushes into the wall ends in persistent contact at
+ * once: Phi <- S0 Phi instead, projection, contact start (no second record). */
+static int newton_impact(ctx_t *c, int gi, double t, double *z) {
+  mbx_state *s = c->s;
+  double h[3], hd[3], gh[9], xm[NX], xp[NX], lam, S[36], acc[3], u = forcing(c, t);
+  memcpy(xm, z, sizeof(xm));
+  gaps(c, xm, h, hd, gh);
+  double v = -hd[gi];
+  {
+    double *res_[2] = {xp, &lam};
+    CALLT(IMPACT_FN[gi], xm, c->p);
+  }
+  gaps(c, xp, h, hd, gh);
+  int enter = 0;
+  if (fabs(hd[gi]) <= rest_tol(xp)) {
+    double *res_[1] = {acc};
+    CALLT(mbx_gapacc, xp, &u, c->p);
+    enter = acc[gi] < 0.0 && c->o->persistent_contact && !s->contact;
+  }
+  if (c->nz > NX) {
+    double *res_[1] = {S};
+    if (enter) CALLT(STICK_FN[gi], xm, &u, c->p);
+    else CALLT(SALT_FN[gi], xm, &u, c->p);
+    matmul6(S, z + NX);
+  }
+  memcpy(z, xp, sizeof(xp));
+  record(c, EV_IMPACT, gi, t, xm, z);
+  s->impacts++;
+  if (enter) {
+    project(c, gi, z);
+    s->contact = gi + 1;
+    s->contact_t0 = t;
+    s->contact_phases++;
+    record(c, EV_CONTACT_START, gi, t, z, z);
+    run_reset(s);
+  } else if (run_update(c, gi, t, v)) {
+    s->status_reason = 1;
+    return stop(c, MBX_ACCUMULATION, t, gi);
+  }
+  return MBX_OK;
 }
 
 static double touch_tol(ctx_t *c, double hd) { return dmax(1e-13, 4.0 * c->o->event_tol * fabs(hd)); }
 
-/* Resolve every touching, approaching gap at (t, z): impacts in index order,
- * re-reading all rates after each one; the rattling rule; contact bookkeeping.
+/* Resolve every touching gap at (t, z), re-reading all rates after each action:
+ *   approaching (hdot < -rest_tol): the rattling rule if |hdot| < v_stick and the
+ *     free gap acceleration pushes into the wall (enter_contact), else a Newton
+ *     impact (newton_impact; a plastic one may end in contact);
+ *   at rest (|hdot| <= rest_tol): persistent contact if the free gap
+ *     acceleration pushes into the wall (no impact is recorded: nothing hits),
+ *     else nothing (it leaves or grazes);
+ *   separating (hdot > rest_tol): nothing.
  * primary: the gap located by the root finder (-1: none); stuck: a gap that
- * must enter contact (its rebound cannot be resolved). */
-static int resolve(ctx_t *c, double t, double *z, int primary, int stuck) {
+ * must enter contact (its rebound cannot be resolved); released: the gap whose
+ * contact just ended (its multiplier changed sign, so its free acceleration
+ * points away from the wall): it is left alone unless an impact elsewhere
+ * drives it into the wall. */
+static int resolve(ctx_t *c, double t, double *z, int primary, int stuck, int released) {
   mbx_state *s = c->s;
   double h[3], hd[3], gh[9], acc[3];
   for (int round = 0; round < 3 * c->o->max_events_per_step + 3; round++) {
@@ -633,12 +740,15 @@ static int resolve(ctx_t *c, double t, double *z, int primary, int stuck) {
       int gi = s->contact - 1;
       if (fabs(hd[gi]) > c->o->v_stick) { close_contact(c, t, z); continue; }
     }
+    double eps = rest_tol(z);
     for (int j = 0; j < 3 && !acted; j++) {
       if (j == s->contact - 1) continue;
+      if (j == released && hd[j] >= -eps) continue;
       int touching = (j == primary) || (j == stuck) || h[j] <= touch_tol(c, hd[j]);
       if (!touching) continue;
-      int wants_contact = 0;
-      if (j == stuck || (hd[j] < 0.0 && -hd[j] < c->o->v_stick)) {
+      if (hd[j] > eps && j != stuck) continue; /* separating */
+      int resting = hd[j] >= -eps, wants_contact = 0;
+      if (j == stuck || resting || -hd[j] < c->o->v_stick) {
         double *res_[1] = {acc};
         double u = forcing(c, t);
         CALLT(mbx_gapacc, z, &u, c->p);
@@ -647,20 +757,11 @@ static int resolve(ctx_t *c, double t, double *z, int primary, int stuck) {
           /* cannot rebound and does not rest: nothing consistent to do */
           return stop(c, MBX_ACCUMULATION, t, j);
         }
+        if (resting && !wants_contact) continue; /* leaves the wall or grazes it */
       }
-      if (!wants_contact && hd[j] >= 0.0) continue; /* separating */
       if (++s->chain > c->o->max_events_per_step) return stop(c, MBX_MAX_EVENTS, t, j);
-      if (wants_contact) {
-        if (!c->o->persistent_contact || s->contact) return stop(c, MBX_ACCUMULATION, t, j);
-        apply_impact(c, j, t, z, 1);
-        project(c, j, z);
-        s->contact = j + 1;
-        s->contact_t0 = t;
-        s->contact_phases++;
-        record(c, EV_CONTACT_START, j, t, z, z);
-      } else {
-        apply_impact(c, j, t, z, 0);
-      }
+      int st = wants_contact ? enter_contact(c, j, t, z) : newton_impact(c, j, t, z);
+      if (st) return st;
       primary = -1; stuck = -1;
       acted = 1;
     }
@@ -723,7 +824,8 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
   }
   if (ev_cap - *n_ev < need) return MBX_BUFFER_FULL;
   s->chain = 0;
-  st = resolve(&c, s->t, s->z, -1, -1);
+  s->status_reason = 0;
+  st = resolve(&c, s->t, s->z, -1, -1, -1);
   if (st) return st;
   while (*n_done < n_out && t_out[*n_done] <= s->t) {
     memcpy(x_out + NX * (*n_done), s->z, sizeof(double) * NX);
@@ -814,10 +916,10 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
         s->chain++;
         if (s->chain > o->max_events_per_step) return stop(&c, MBX_MAX_EVENTS, t_ev, gi_ev);
         close_contact(&c, t_ev, z_ev);
-        st = resolve(&c, t_ev, z_ev, -1, -1);
+        st = resolve(&c, t_ev, z_ev, -1, -1, gi_ev);
         s->just |= 1 << gi_ev;
       } else {
-        st = resolve(&c, t_ev, z_ev, kind == EVK_CROSS ? gi_ev : -1, kind == EVK_STUCK ? gi_ev : -1);
+        st = resolve(&c, t_ev, z_ev, kind == EVK_CROSS ? gi_ev : -1, kind == EVK_STUCK ? gi_ev : -1, -1);
       }
       s->t = t_ev;
       memcpy(s->z, z_ev, sizeof(double) * c.nz);

@@ -361,3 +361,111 @@ def test_driver_sincos_is_accurate_to_an_ulp():
         ref = np.r_[np.sin(x), np.cos(x)]
         worst = max(worst, np.abs(sc - ref).max())
     assert worst <= 4.5e-16, worst  # about 2 ulp of values up to 1
+
+
+# ------------------------------------------- plastic impacts and releases --
+
+PLASTIC = paper_parameters(0.75, e=0.0)
+X_PLASTIC = [0.7677, 3.0722, -1.7888, -0.2351, -1.2674, 0.2713]  # tip: impact, rest, release, ...
+
+
+def normal_rates(params, imp):
+    """(hdot-, hdot+) of an impact's own constraint."""
+    i = imp.constraint - 1
+    _, minus = gaps(params, np.r_[imp.psi, imp.dpsi_minus])
+    _, plus = gaps(params, np.r_[imp.psi, imp.dpsi_plus])
+    return minus[i], plus[i]
+
+
+@pytest.fixture(scope="module")
+def plastic_runs():
+    sc = nd_scenario(PLASTIC, X_PLASTIC, t_end=22.0, dt_out=0.01)
+    return sc, {k: make_engine("reference", sc, integrator=k).simulate() for k in ("rk4", "dopri5")}
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
+def test_plastic_impacts_rest_at_once_and_releases_are_clean(plastic_runs, integrator):
+    """e = 0: every impact leaves the tip at rest -> contact at once; every release is clean.
+
+    Before the fix: zero-rate "impacts" (|hdot| ~ 1e-16) after releases, and MAX_EVENTS at
+    the release t = 18.4447 (DOPRI5) / 21.559 (RK4)."""
+    _, runs = plastic_runs
+    res = runs[integrator]
+    assert res.status is Status.SUCCESS, res.message
+    assert res.t_final == 22.0
+    assert len(res.impacts) == len(res.contacts) == 6
+    assert any(abs(c.t_end - 18.44476450) < 1e-6 for c in res.contacts)
+    for imp, phase in zip(res.impacts, res.contacts):
+        hd_minus, hd_plus = normal_rates(PLASTIC, imp)
+        assert hd_minus < -1e-3              # a real impact, no round-off record
+        assert abs(hd_plus) < 1e-12          # Eq. 22 with e = 0
+        assert phase.constraint == imp.constraint == 3
+        assert phase.t_start == imp.t        # the plastic impact itself starts the contact
+    ends = [c.t_end for c in res.contacts if c.t_end < res.t_final]
+    assert all(min([i.t - te for i in res.impacts if i.t >= te] or [1.0]) > 0.5
+               for te in ends)  # no re-impact after a release
+    # no sinking: held on the wall from the impact on, never below it
+    lam = np.array([1.0, PLASTIC.lambda2, PLASTIC.lambda3])
+    h = PLASTIC.eta - np.cumsum(lam * np.cos(res.x[:, :3]), axis=1)   # Eq. 36
+    assert h.min() > -1e-12 and res.stats["min_gap"] > -1e-12
+
+
+def test_plastic_contact_phases_match_pinocchio(plastic_runs):
+    sc, runs = plastic_runs
+    ref = runs["rk4"]
+    pin = make_engine("pinocchio", sc).simulate()
+    assert pin.status is Status.SUCCESS
+    assert len(pin.contacts) == len(ref.contacts)
+    for a, b in zip(ref.contacts, pin.contacts):
+        assert a.constraint == b.constraint
+        assert a.t_start == pytest.approx(b.t_start, abs=1e-7)
+        assert a.t_end == pytest.approx(b.t_end, abs=1e-7)
+    # Pinocchio records the entry into contact as a second (zero-rate) impact at the same time
+    distinct = [t for k, t in enumerate(pin.impact_times) if k == 0 or t - pin.impact_times[k - 1] > 1e-9]
+    np.testing.assert_allclose(ref.impact_times, distinct, rtol=0, atol=1e-7)
+    assert np.abs(ref.x - pin.x).max() < 1e-6
+
+
+def test_backends_agree_through_plastic_impacts_and_releases():
+    opts = dict(steps_per_period=200)
+    out = {}
+    for backend in ("compiled", "casadi"):
+        f = Flow(PLASTIC, X_PLASTIC, 0.0, options=IntegratorOptions(backend=backend, **opts))
+        out[backend] = (f.advance(8.5, t_out=np.linspace(0, 8.5, 35)), f)
+    (sa, fa), (sb, fb) = out["compiled"], out["casadi"]
+    assert sa.status.ok and sb.status.ok
+    assert len(sa.contacts) == len(sb.contacts) == len(sa.impacts) == len(sb.impacts) == 2
+    for a, b in zip(sa.contacts, sb.contacts):
+        assert a.t_start == pytest.approx(b.t_start, abs=1e-10)
+        assert a.t_end == pytest.approx(b.t_end, abs=1e-10)
+    np.testing.assert_allclose(sa.x, sb.x, rtol=0, atol=1e-9)
+    assert fa.stats["rhs_evaluations"] == fb.stats["rhs_evaluations"]
+
+
+def test_elastic_rattle_stops_quickly_with_a_clear_message():
+    """e = 1, q1 = 0: the tip's rates decay like 1/n (no finite accumulation point), so the
+    default v_stick = 1e-6 would take ~1e6 impacts; the run of shrinking impacts stops it."""
+    p = paper_parameters(0.0)
+    f = Flow(p, X_RATTLE, 0.0)
+    span = f.advance(40.0)
+    assert span.status is Status.IMPACT_ACCUMULATION
+    assert "constraint 3" in span.message and "t = 19.6" in span.message
+    assert "20000 consecutive impacts" in span.message and "v_stick" in span.message
+    assert len(span.impacts) == 20000 and f.stats["min_gap"] > -1e-10
+    rates = [-normal_rates(p, i)[0] for i in span.impacts[-50:]]
+    assert np.all(np.diff(rates) < 0) and rates[-1] > 1e-6
+    # the guard is a run length: with it off, or a larger v_stick, the rattling rule decides
+    g = Flow(p, X_RATTLE, 0.0, options=IntegratorOptions(v_stick=1e-3, max_rattle_impacts=0))
+    assert g.advance(14.0).status.ok and g.contact == 3 and g.impacts_total == 1229
+    with pytest.raises(ValueError, match="max_rattle_impacts"):
+        IntegratorOptions(max_rattle_impacts=-1)
+
+
+def test_rattle_with_larger_v_stick_matches_pinocchio():
+    sc = nd_scenario(paper_parameters(0.0), X_RATTLE, t_end=14.0, dt_out=0.5)
+    ref = make_engine("reference", sc, v_stick=1e-3).simulate()
+    pin = make_engine("pinocchio", sc, v_stick=1e-3).simulate()
+    assert ref.status.ok and pin.status.ok
+    assert len(ref.impacts) == len(pin.impacts) == 1229
+    assert [c.constraint for c in ref.contacts] == [c.constraint for c in pin.contacts] == [3]
+    assert ref.contacts[0].t_start == pytest.approx(pin.contacts[0].t_start, abs=1e-4)
