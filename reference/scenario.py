@@ -39,6 +39,7 @@ from .params import (NONDIM_FIELDS, NondimParams, ParameterError, PhysicalParams
                      realize, scaling, to_nondim)
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "scenario_toml",
+           "scenario_from_params",
            "BUILTIN_DIR", "RunOptions", "LyapunovOptions"]
 
 BUILTIN_DIR = Path(__file__).with_name("scenarios")
@@ -362,6 +363,22 @@ def load_scenario(source, overrides=()) -> Scenario:
     data.setdefault("name", name)
     for o in overrides:
         _apply_override(data, o)
+    return parse_scenario(data, name)
+
+
+def scenario_from_params(params: NondimParams, x0, *, t0: float = 0.0, run: dict | None = None,
+                         lyapunov: dict | None = None, name: str = "scenario") -> Scenario:
+    """A non-dimensional scenario from parameters and an initial state x0 (shape (6,))."""
+    d = params.as_dict()
+    if not params.has_wall:
+        d["eta"] = "inf"
+    x0 = [float(v) for v in x0]
+    data = {"name": name, "nondimensional": d,
+            "initial": {"psi": x0[:3], "dpsi": x0[3:], "t0": float(t0)}}
+    if run:
+        data["run"] = dict(run)
+    if lyapunov:
+        data["lyapunov"] = dict(lyapunov)
     return parse_scenario(data, name)
 
 

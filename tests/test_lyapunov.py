@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from mbxval.reference import load_scenario, paper_parameters
+from mbxval.reference import paper_parameters
+from mbxval.reference.scenario import scenario_from_params
 from mbxval.reference.compiled import functions
 from mbxval.reference.integrator import Flow, IntegratorOptions
 from mbxval.reference.lyapunov import (LN2, SpectrumAccumulator, batch_stderr, kaplan_yorke,
@@ -18,12 +19,7 @@ X_CHAOS = [0.0, 0.5, 1.7, 0.0, 0.0, 0.0]
 
 
 def scenario(params, x0, **lyap):
-    d = params.as_dict()
-    if not params.has_wall:
-        d["eta"] = "inf"
-    return load_scenario({"name": "t", "nondimensional": d,
-                          "initial": {"psi": list(x0[:3]), "dpsi": list(x0[3:])},
-                          **({"lyapunov": lyap} if lyap else {})})
+    return scenario_from_params(params, x0, lyapunov=lyap, name="t")
 
 
 # ------------------------------------------------------------- saltation --

@@ -8,7 +8,8 @@ import pytest
 from scipy.integrate import RK45, simpson
 
 from mbxval.engines import make_engine
-from mbxval.reference import (SimulationError, Status, load_scenario, model, paper_parameters)
+from mbxval.reference import (SimulationError, Status, model, paper_parameters)
+from mbxval.reference.scenario import scenario_from_params
 from mbxval.reference.integrator import Flow, IntegratorOptions
 
 NOWALL = paper_parameters(0.75, eta=math.inf)
@@ -19,12 +20,7 @@ X_SMOOTH = [0.2, 0.5, 1.0, 0.0, 0.0, 0.0]
 
 
 def nd_scenario(params, x0, **run):
-    d = params.as_dict()
-    if not params.has_wall:
-        d["eta"] = "inf"
-    return load_scenario({"name": "test", "nondimensional": d,
-                          "initial": {"psi": list(x0[:3]), "dpsi": list(x0[3:])},
-                          "run": {"t_end": 10.0, "dt_out": 0.1, **run}})
+    return scenario_from_params(params, x0, run={"t_end": 10.0, "dt_out": 0.1, **run}, name="test")
 
 
 def gaps(params, x):
@@ -108,7 +104,6 @@ def test_impacts_lie_on_the_wall_and_separate():
         assert abs(h[i]) <= 1e-11 * max(1.0, abs(hd_minus[i]))   # located on the gap
         assert hd_minus[i] < 0 and hd_plus[i] == pytest.approx(-hd_minus[i], rel=1e-10)  # Eq. 22, e = 1
     # never fired twice: consecutive impacts on one constraint are separated in time
-    t = span.impacts[0].t
     for a, b in zip(span.impacts, span.impacts[1:]):
         if a.constraint == b.constraint:
             assert b.t - a.t > 1e-6
