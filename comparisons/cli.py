@@ -19,6 +19,12 @@ COMMANDS = {
     "simulate": "mbxval.comparisons.simulate_cmd",
     "lyapunov": "mbxval.comparisons.lyapunov_cmd",
     "bench": "mbxval.comparisons.bench",
+    "bifurcation": "mbxval.comparisons.bifurcation_cmd",
+    "poincare": "mbxval.comparisons.poincare_cmd",
+    "basins": "mbxval.comparisons.basins_cmd",
+    "compare": "mbxval.comparisons.compare_cmd",
+    "check": "mbxval.comparisons.check",
+    "report": "mbxval.comparisons.report",
 }
 
 

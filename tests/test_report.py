@@ -1,0 +1,110 @@
+"""`mbxval report`: a self-contained HTML page and summary.json; checked in a headless browser if one exists."""
+import base64
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from mbxval.comparisons.cli import main
+
+PROFILE = """
+description = "report test profile"
+
+[tolerances]
+state_tol = 1e-5
+impact_time_tol = 1e-5
+
+[[check]]
+name = "walls"
+scenario = "unequal-rods"
+set = ["run.t_end=3"]
+engines = ["pinocchio"]
+
+[[check]]
+name = "spectra"
+scenario = "smooth"
+set = ["run.t_end=6"]
+engines = ["pinocchio"]
+spectra = true
+spectrum = { t_transient = 0.0, t_end = 25.2 }
+table1 = "5d"
+"""
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report")
+    prof = tmp / "rep.toml"
+    prof.write_text(PROFILE)
+    out = tmp / "reports" / "test"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MBXVAL_RESULTS", str(tmp / "results"))     # the raw runs
+        rc = main(["report", "--profile", str(prof), "--out", str(out), "--crosscheck-states", "3",
+                   "--workers", "2"])
+    assert (tmp / "results" / "report").is_dir()
+    return rc, out
+
+
+def test_report_files_and_verdict(report):
+    rc, out = report
+    page = (out / "index.html").read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    assert rc == 0 and summary["passed"]
+    assert [s["check"] for s in summary["scenarios"]] == ["walls", "spectra"]
+    assert {"crosscheck", "errata", "provenance", "engines"} <= set(summary)
+    assert summary["crosscheck"]["passed"] and len(summary["errata"]) >= 8
+    assert summary["provenance"]["versions"]["exudyn"] and summary["provenance"]["host"]["cpus"]
+    # the verdict comes before the first section
+    assert page.index("class='verdict pass'") < page.index("<h2")
+    assert "PASS: 2 of 2 engine comparisons agree" in page
+
+
+def test_report_is_self_contained(report):
+    _, out = report
+    page = (out / "index.html").read_text()
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page), "no network resources"
+    assert "<link" not in page and "@import" not in page
+    imgs = re.findall(r'<img alt="([^"]*)" src="data:image/png;base64,([^"]+)"', page)
+    # walls: psi, error, impacts; spectra: psi, error, impacts, spectra
+    assert len(imgs) == 7 == page.count("<img")
+    for alt, b64 in imgs:
+        assert base64.b64decode(b64)[:8] == b"\x89PNG\r\n\x1a\n", alt
+    assert (out / "index.html").stat().st_size < 3_000_000
+
+
+def test_report_shows_spectra_table1_crosscheck_errata(report):
+    _, out = report
+    page = (out / "index.html").read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    spectra = summary["scenarios"][1]["spectra"]
+    assert set(spectra) == {"reference", "pinocchio"}
+    assert spectra["reference"]["method"] == "variational" and spectra["pinocchio"]["method"] == "perturbation"
+    assert summary["scenarios"][1]["pairs"][0]["spectrum_max_sigma"] is not None
+    assert "Table 1, 5d" in page and "-2.4" in page          # the printed column
+    assert "Model crosscheck" in page and "E3" in page and "Provenance" in page
+    assert summary["scenarios"][0]["pairs"][0]["impacts_matched"] > 0
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no headless browser (chromium) installed; "
+                                                "`apt-get install chromium` enables this test")
+def test_report_renders_in_a_headless_browser_without_network(report, tmp_path):
+    _, out = report
+    # a dead proxy: any network request would fail, so every figure must come from the page itself
+    cmd = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--proxy-server=127.0.0.1:9",
+           f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000", "--dump-dom",
+           (out / "index.html").resolve().as_uri()]
+    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
+    m = re.search(r'data-figures-loaded="(\d+)/(\d+)"', dom)
+    assert m, "the page's load script did not run"
+    assert m.group(1) == m.group(2) == "7"
+    assert re.search(r"<div id=.broken. hidden", dom), "the broken-figure banner stays hidden"
