@@ -107,9 +107,61 @@ def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: boo
         except Exception as exc:  # the report still shows everything else
             cross = {"checks": [], "passed": False, "notes": [f"crosscheck failed: {type(exc).__name__}: {exc}"]}
     from mbxval.reference.errata import evaluate_errata
+
+    from .table1 import periodic_columns
     errata = evaluate_errata()
     return {"records": records, "crosscheck": cross, "errata": errata,
-            "wall_time": time.perf_counter() - start}
+            "table1_floquet": periodic_columns(), "wall_time": time.perf_counter() - start}
+
+
+#: figures of the studies (made by the commands in reports/figures/README.md) shown in the report
+STUDY_FIGURES = (
+    ("fig4ab-bifurcation-q1-0750-07885.png", "Fig. 4a/b: bifurcation diagram q1 in (0.75, 0.7885), two largest exponents"),
+    ("fig4c-bifurcation-q1-07880-07885.png", "Fig. 4c: zoom q1 in (0.7880, 0.7885)"),
+    ("fig5a-basins-q0750-100x100.png", "Fig. 5a: basins at q1 = 0.75"),
+    ("fig6a-basins-q07885-50x50.png", "Fig. 6a: basins at q1 = 0.7885"),
+    ("fig8-exponent-vs-step-q0750.png", "Fig. 8: largest exponent vs integration step"),
+)
+
+
+def _table1_section(rows) -> str:
+    if not rows:
+        return ""
+    body = []
+    for r in rows:
+        cells = " ".join(f"{b:+.4f}" for b in r["bits"])
+        printed = " ".join(f"{v:+.4f}" for v in r["printed"])
+        body.append([_e(r["column"]), _e(r["scenario"]), _fmt(r["impacts_per_period"]), _e(cells),
+                     _e(printed), _fmt(r["max_difference"])])
+    return ("<h2 id='table1'>Table 1: periodic columns by Floquet analysis</h2>"
+            "<p class='small'>Exact exponents (bits per unit time, erratum E9) from the monodromy matrix: "
+            "CVODES sensitivities for impact-free orbits, shooting with Müller's saltation matrices for "
+            "impacting ones. 5d differs only in λ2 = λ3 (erratum E10); 6d is a fourth periodic orbit with a "
+            "tiny basin, whose λ7 differs by 0.055 (unexplained: our value is exact and satisfies the sum "
+            "rule, so the printed column is not this orbit's exact spectrum).</p>"
+            + _table(["column", "scenario", "impacts / period", "ours (λ1..λ7)", "printed", "max |Δ|"], body))
+
+
+def _studies_section() -> str:
+    import base64
+    from pathlib import Path
+
+    # the repository's reports/figures: from the working directory (an installed copy has no
+    # reports/ folder of its own) or beside the package in a source checkout
+    candidates = [Path.cwd() / "reports" / "figures",
+                  Path(__file__).resolve().parents[1] / "reports" / "figures"]
+    folder = next((c for c in candidates if c.is_dir()), None)
+    if folder is None:
+        return ""
+    parts = ["<h2 id='studies'>Section 5 studies</h2>",
+             "<p class='small'>Made by <code>mbxval bifurcation</code>, <code>basins</code> and "
+             "<code>poincare --fig8</code> with the commands listed in reports/figures/README.md, which "
+             "also compares the transitions with the paper's.</p>"]
+    for name, alt in STUDY_FIGURES:
+        f = folder / name
+        if f.is_file():
+            parts.append(f"<h3>{_e(alt)}</h3>" + _img(base64.b64encode(f.read_bytes()).decode(), alt))
+    return "\n".join(parts) if len(parts) > 2 else ""
 
 
 # ----------------------------------------------------------------- figures --
@@ -510,6 +562,8 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
             "<li><a href='#provenance'>provenance</a></li></ul>"]
     for rec in records:
         body.append(_scenario_section(rec, figures.get(rec["check"].name, {})))
+    body.append(_table1_section(data.get("table1_floquet")))
+    body.append(_studies_section())
     body.append(_crosscheck_section(cross))
     body.append(_errata_section(data["errata"]))
     body.append(_provenance_section(summary["provenance"], profile))
@@ -533,6 +587,7 @@ def _summary(profile, data, prov) -> dict:
     passed = bool(scenarios) and all(s["passed"] for s in scenarios) and (cross is None or bool(cross.get("passed")))
     return {"passed": passed, "profile": profile.name, "description": profile.description,
             "engines": engines, "scenarios": scenarios, "crosscheck": cross, "errata": data["errata"],
+            "table1_floquet": data.get("table1_floquet"),
             "provenance": prov}
 
 

@@ -116,3 +116,34 @@ def periodic_orbit(scenario, x0=None, *, periods: int = 1, transient_periods: in
     lam = np.sort(np.log(np.abs(np.linalg.eigvals(mono))) / T)[::-1]
     return {"exponents": lam, "x": x, "residual": float(np.abs(r).max()),
             "impacts_per_period": len(span.impacts) / periods, "monodromy": mono}
+
+
+#: the periodic columns of Table 1 and the built-in scenario on each orbit
+PERIODIC_COLUMNS = {"5d": "paper-q0750-green", "6b": "paper-q07885-blue",
+                    "6c": "paper-q07885-green", "6d": "paper-q07885-table1-6d"}
+
+
+def periodic_columns() -> list[dict]:
+    """Exact (Floquet) exponents of Table 1's periodic columns, in bits, next to the printed ones.
+
+    Impact-free orbits by CVODES sensitivities (:func:`floquet_exponents`), impacting ones by
+    shooting with saltation matrices (:func:`periodic_orbit`).  A few seconds in all.
+    """
+    from mbxval.reference import load_scenario
+
+    rows = []
+    for column, name in PERIODIC_COLUMNS.items():
+        sc = load_scenario(name)
+        q1, label, printed = PAPER_TABLE1[column]
+        fl = floquet_exponents(sc.params, sc.x0)
+        if fl[3] > 0.0:  # never reaches the wall
+            lam, residual, impacts = fl[0], fl[2], 0.0
+        else:
+            orbit = periodic_orbit(sc, transient_periods=0 if name.endswith("6d") else 300)
+            lam, residual, impacts = orbit["exponents"], orbit["residual"], orbit["impacts_per_period"]
+        bits = np.r_[0.0, lam] / LN2
+        rows.append({"column": column, "scenario": name, "q1": q1, "attractor": label,
+                     "impacts_per_period": impacts, "residual": residual,
+                     "bits": bits.tolist(), "printed": list(printed),
+                     "max_difference": float(np.max(np.abs(bits - np.array(printed))))})
+    return rows
