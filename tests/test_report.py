@@ -67,8 +67,9 @@ def test_report_is_self_contained(report):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page), "no network resources"
     assert "<link" not in page and "@import" not in page
     imgs = re.findall(r'<img alt="([^"]*)" src="data:image/png;base64,([^"]+)"', page)
-    # walls: psi, error, impacts; spectra: psi, error, impacts, spectra
-    assert len(imgs) == 7 == page.count("<img")
+    # walls: psi, error, impacts; spectra: psi, error, impacts, spectra; plus the study figures
+    assert len(imgs) == page.count("<img")
+    assert len([alt for alt, _ in imgs if not alt.startswith("Fig.")]) == 7
     for alt, b64 in imgs:
         assert base64.b64decode(b64)[:8] == b"\x89PNG\r\n\x1a\n", alt
     assert (out / "index.html").stat().st_size < 3_000_000
@@ -106,5 +107,5 @@ def test_report_renders_in_a_headless_browser_without_network(report, tmp_path):
     dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
     m = re.search(r'data-figures-loaded="(\d+)/(\d+)"', dom)
     assert m, "the page's load script did not run"
-    assert m.group(1) == m.group(2) == "7"
+    assert m.group(1) == m.group(2) == str((out / "index.html").read_text().count("<img"))
     assert re.search(r"<div id=.broken. hidden", dom), "the broken-figure banner stays hidden"
