@@ -815,12 +815,7 @@ def find_transitions(points: list[dict],
     persists for ``_PERSIST`` points (:func:`_smoothed_signatures`).  Failed points are skipped.
     """
     out = []
-    by_branch: dict[str, list] = {}
-    for r in points:
-        if r.get("status") == "ok":
-            by_branch.setdefault(r["branch"], []).append(r)
-    for name, rs in sorted(by_branch.items()):
-        rs = sorted(rs, key=lambda r: r["index"])
+    for name, rs in _ok_by_branch(points, "index"):
         sigs = _smoothed_signatures(rs)
         for i, (a, b) in enumerate(zip(rs, rs[1:])):
             sa, sb = sigs[i], sigs[i + 1]
@@ -834,6 +829,15 @@ def find_transitions(points: list[dict],
     return out
 
 
+def _ok_by_branch(points: list[dict], order: str):
+    """(branch, its successful points sorted by ``order``) for each branch, by name."""
+    by_branch: dict[str, list] = {}
+    for r in points:
+        if r.get("status") == "ok":
+            by_branch.setdefault(r["branch"], []).append(r)
+    return [(name, sorted(rs, key=lambda r: r[order])) for name, rs in sorted(by_branch.items())]
+
+
 def find_windows(points: list[dict]) -> list[dict]:
     """Periodic windows: maximal runs of periodic points with non-periodic points on both sides.
 
@@ -841,12 +845,7 @@ def find_windows(points: list[dict]) -> list[dict]:
     with the outermost periodic values of each run (sorted by parameter).
     """
     out = []
-    by_branch: dict[str, list] = {}
-    for r in points:
-        if r.get("status") == "ok":
-            by_branch.setdefault(r["branch"], []).append(r)
-    for name, rs in sorted(by_branch.items()):
-        rs = sorted(rs, key=lambda r: r["value"])
+    for name, rs in _ok_by_branch(points, "value"):
         per = [r["kind"] == "periodic" for r in rs]
         i = 0
         while i < len(rs):
