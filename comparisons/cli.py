@@ -64,6 +64,9 @@ def main(argv=None) -> int:
     except (ScenarioError, ParameterError, SimulationError, EngineError, ValueError) as exc:
         print(f"mbxval {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. `head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"mbxval {args.command}: interrupted", file=sys.stderr)
         return 130
