@@ -205,16 +205,7 @@ def _root_gap(c, g, gi, a, fa, da, b, fb, guess, tol):
     x = None
     for _ in range(200):
         x, f, d = _gap_at(c, g, tau, gi)
-        if f > 0.0:
-            a, fa = tau, f
-            if side == 1:
-                fb *= 0.5
-            side = 1
-        else:
-            b, fb = tau, f
-            if side == -1:
-                fa *= 0.5
-            side = -1
+        a, fa, b, fb, side = _illinois(tau, f, a, fa, b, fb, side)
         if f == 0.0 or b - a <= tol:
             break
         tn = tau - f / d if d != 0.0 else math.nan
@@ -228,6 +219,21 @@ def _root_gap(c, g, gi, a, fa, da, b, fb, guess, tol):
     return tau, x
 
 
+def _illinois(tau, f, a, fa, b, fb, side):
+    """Shrink the bracket [a, b] (f(a) > 0 >= f(b)) to the new point tau with value f.
+
+    Illinois variant of regula falsi: when the same end is kept twice, the other
+    end's value is halved.  Returns (a, fa, b, fb, side).
+    """
+    if f > 0.0:
+        if side == 1:
+            fb *= 0.5
+        return tau, f, b, fb, 1
+    if side == -1:
+        fa *= 0.5
+    return a, fa, tau, f, -1
+
+
 def _root_release(c, g, gi, a, fa, b, fb, tol):
     side = 0
     for _ in range(200):
@@ -239,16 +245,7 @@ def _root_release(c, g, gi, a, fa, b, fb, tol):
         c.s.root_evals += 1
         x = _seg_state(c, g, tau, NX)
         f = c.multiplier(gi, g.t0 + tau, x)
-        if f > 0.0:
-            a, fa = tau, f
-            if side == 1:
-                fb *= 0.5
-            side = 1
-        else:
-            b, fb = tau, f
-            if side == -1:
-                fa *= 0.5
-            side = -1
+        a, fa, b, fb, side = _illinois(tau, f, a, fa, b, fb, side)
     c.s.root_evals += 1
     return b, _seg_state(c, g, b, NX)
 
