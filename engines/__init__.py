@@ -1,26 +1,39 @@
 """Engines: adapters that run a scenario on a real multibody engine.
 
-Every engine implements :class:`Engine` (build from a scenario, ``simulate``
-to a :class:`~mbxval.reference.results.Result`, ``advance`` from a state) and
-declares :class:`Capabilities`.  Engines are registered by name and imported
-lazily, so a missing optional library only disables its engine.
+Every engine implements :class:`Engine` (:mod:`.protocol`: build from a scenario;
+``simulate`` to a :class:`~mbxval.reference.results.Result`, ``advance`` from a
+state, ``flow`` span by span, ``tangent`` for spectra) and declares
+:class:`Capabilities`.  One subpackage per engine family (``reference``,
+``exudyn``, ``pinocchio``, ...), each with its own integration and event loop;
+:mod:`.plumbing` holds what they share that is not under test.  Engines are
+registered by name and imported lazily, so a missing optional library only
+disables its engine.
 """
 from __future__ import annotations
 
 import importlib
 
-from ._protocol import Capabilities, Engine, RawRun, output_grid
+from .protocol import (PROBE_QUANTITIES, Capabilities, Engine, Flow, ModelProbe, PerturbationTangent,
+                       RawRun, RestartFlow, TangentFlow, TangentStep, output_grid, spectrum_method)
 
-__all__ = ["Capabilities", "Engine", "RawRun", "output_grid", "ENGINES", "get_engine",
-           "engine_names", "make_engine"]
+__all__ = ["Capabilities", "Engine", "Flow", "RawRun", "RestartFlow", "TangentFlow", "TangentStep",
+           "PerturbationTangent", "output_grid", "spectrum_method", "ENGINES", "get_engine",
+           "engine_names", "make_engine", "model_probes", "PROBES", "ModelProbe", "PROBE_QUANTITIES"]
 
 #: name -> "module:Class"
 ENGINES = {
     "reference": "mbxval.engines.reference:ReferenceEngine",
-    "exudyn-minimal": "mbxval.engines.exudyn_engines:ExudynMinimalEngine",
-    "exudyn-redundant": "mbxval.engines.exudyn_engines:ExudynRedundantEngine",
-    "exudyn-penalty": "mbxval.engines.exudyn_engines:ExudynPenaltyEngine",
-    "pinocchio": "mbxval.engines.pinocchio_engine:PinocchioEngine",
+    "exudyn-minimal": "mbxval.engines.exudyn:ExudynMinimalEngine",
+    "exudyn-redundant": "mbxval.engines.exudyn:ExudynRedundantEngine",
+    "exudyn-penalty": "mbxval.engines.exudyn:ExudynPenaltyEngine",
+    "pinocchio": "mbxval.engines.pinocchio:PinocchioEngine",
+}
+
+#: engine family -> "module:function" returning its model probes for a PhysicalParams
+#: (what ``mbxval crosscheck`` compares with the reference model)
+PROBES = {
+    "pinocchio": "mbxval.engines.pinocchio.probe:probes",
+    "exudyn": "mbxval.engines.exudyn.probe:probes",
 }
 
 
@@ -41,3 +54,9 @@ def get_engine(name: str) -> type[Engine]:
 def make_engine(name: str, scenario, **options) -> Engine:
     """Build engine ``name`` for ``scenario``."""
     return get_engine(name)(scenario, **options)
+
+
+def model_probes(family: str, physical) -> list:
+    """The model probes of an engine family (see :data:`PROBES`) for ``physical`` parameters."""
+    module, fn = PROBES[family].split(":")
+    return getattr(importlib.import_module(module), fn)(physical)

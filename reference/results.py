@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Status", "Impact", "ContactPhase", "Result", "EngineError", "SimulationError"]
+__all__ = ["Status", "Impact", "ContactPhase", "Span", "Result", "EngineError", "SimulationError"]
 
 
 class EngineError(RuntimeError):
@@ -22,21 +22,37 @@ class SimulationError(RuntimeError):
 
 
 class Status(enum.Enum):
-    """How a run ended; each member carries its message."""
+    """How a run ended; each member carries its code and its message.
 
-    SUCCESS = "reached t_end"
-    IMPACT_ACCUMULATION = "impacts accumulated (Zeno) and persistent contact was not allowed"
-    NONFINITE = "the state became non-finite"
-    MAX_EVENTS = "too many events in one step"
-    ENGINE_FAILURE = "the engine failed"
+    The codes are the run statuses of every engine; the reference engine's C
+    driver uses the same numbers (its header is generated from this enum).
+    """
+
+    SUCCESS = (0, "reached t_end")
+    IMPACT_ACCUMULATION = (1, "impacts accumulated (Zeno) and persistent contact was not possible")
+    NONFINITE = (2, "the state became non-finite")
+    MAX_EVENTS = (3, "too many events in one step")
+    ENGINE_FAILURE = (8, "the engine failed")
+    TIME_LIMIT = (9, "the run reached its wall-clock limit")
+
+    def __init__(self, code: int, message: str):
+        self.code = code
+        self._message = message
 
     @property
     def message(self) -> str:
-        return self.value
+        return self._message
 
     @property
     def ok(self) -> bool:
         return self is Status.SUCCESS
+
+    @classmethod
+    def from_code(cls, code: int) -> "Status":
+        for member in cls:
+            if member.code == code:
+                return member
+        raise ValueError(f"status code {code!r}: unknown")
 
 
 @dataclass(frozen=True)
@@ -67,6 +83,23 @@ class ContactPhase:
     def to_dict(self) -> dict:
         return {"t_start": float(self.t_start), "t_end": float(self.t_end),
                 "constraint": int(self.constraint)}
+
+
+@dataclass
+class Span:
+    """What one advance of a trajectory (a flow, see :mod:`mbxval.engines`) produced.
+
+    t (k,), x (k, 6): the samples reached (all requested ones unless the run stopped);
+    impacts, contacts: events of this span (a contact phase appears when it ends);
+    status, message: Status.SUCCESS or why the run stopped (time, constraint).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    impacts: list = field(default_factory=list)
+    contacts: list = field(default_factory=list)
+    status: Status = Status.SUCCESS
+    message: str = ""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""Benchmarks (``mbxval bench``): numbers and ratios measured in one process, never asserted."""

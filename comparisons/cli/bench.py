@@ -1,0 +1,55 @@
+"""Benchmark the engines and the studies: ns per RK4 step, ratio to solve_ivp, every engine's cost
+relative to the reference, the studies' throughput (numbers and ratios, measured in one process)."""
+from __future__ import annotations
+
+from ._common import dump_json
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser):
+    parser.add_argument("--quick", action="store_true",
+                        help="short spans (t = 1e4 instead of 1e5; numbers are scaled)")
+    parser.add_argument("--t-run", type=float, default=None, help="span of the run section (1e5)")
+    parser.add_argument("--t-lyapunov", type=float, default=None, help="span of the spectrum (1e5)")
+    parser.add_argument("--skip-lyapunov", action="store_true")
+    parser.add_argument("--studies", choices=["quick", "full", "skip"], default="quick",
+                        help="studies benchmark: quick (per point/cell, extrapolated), full (Fig. 4a "
+                             "at 400 points and a 100x100 basin, ~20 min on 2 cores), or skip")
+    parser.add_argument("--engines", type=lambda s: s.split(","), default=None,
+                        help="comma-separated engines for the cost comparison (default: all)")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def run(args) -> int:
+    from ..bench.reference import run_sections
+    results = run_sections(quick=args.quick, t_run=args.t_run, t_lyapunov=args.t_lyapunov,
+                           skip_lyapunov=args.skip_lyapunov, studies=args.studies,
+                           engines=args.engines, quiet=args.quiet)
+    if args.json:
+        dump_json(results)
+    else:
+        print("mbxval bench (reference engine; CPU time)")
+        for key in ("rk4_ns_per_step", "rk4_variational_ns_per_step", "run_1e5_seconds",
+                    "speedup_vs_solve_ivp", "speedup_rk4_vs_solve_ivp", "lyapunov_1e5_seconds"):
+            if key in results:
+                print(f"  {key:32s} {results[key]:.4g}")
+        for name, ratio in results.get("engine_cost_ratio_to_reference", {}).items():
+            cost = results["engine_cost_per_time_unit"][name]
+            print(f"  engine {name:18s} {cost * 1e3:10.4g} ms per time unit  x{ratio:8.1f} reference")
+        st = results.get("studies")
+        if st:
+            b, c = st["bifurcation_point"], st["basin_cell"]
+            print(f"  studies: bifurcation point {b['serial']['s_per_point']:.3g} s serial, "
+                  f"{b['all_cores']['s_per_point']:.3g} s on {st['cores']} cores (x{b['speedup']:.2f}); "
+                  f"Fig. 4a at 400 points estimated {b['fig4a_400_estimate_s']['serial']:.0f} s serial")
+            print(f"  studies: basin cell {c['serial']['s_per_cell']:.3g} s serial, "
+                  f"{c['all_cores']['s_per_cell']:.3g} s on {st['cores']} cores (x{c['speedup']:.2f}); "
+                  f"100x100 basin estimated {c['basin_100x100_estimate_s']['all_cores']:.0f} s")
+            for key in ("fig4a_400", "basin_100x100"):
+                if key in st:
+                    print(f"  studies: {key} {st[key]['wall_s']:.0f} s (target {st[key]['target_s']:.0f} s)")
+        if "max_state_error" in results:
+            print(f"  max state error over t <= {results['accuracy_window']:g}: {results['max_state_error']}")
+    return 0

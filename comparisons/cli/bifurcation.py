@@ -1,0 +1,96 @@
+"""Bifurcation diagram on the Poincaré section with continuation (paper Fig. 4 a/b/c).
+
+Sweeps a non-dimensional parameter over --range in --points steps, in both
+directions, each point started from the previous point's final state, for
+--branches seeds: the scenario's x0 first, then states on further distinct
+attractors found at the scenario's own parameter value from deterministic
+initial states psi1 = 0, psi2, psi3 in (-pi, pi), at rest (or the x0 of
+--seed-scenario NAMEs, first).
+Each point runs --transient forcing periods and samples --periods section
+points x(kT); --exponents P adds the two largest exponents over P periods
+(Fig. 4b).  Transitions (period changes, onset of non-periodic motion, jumps
+where a branch vanishes, grazing) are located between neighbouring points and,
+with --refine TOL, bisected to width TOL.
+
+Example (Fig. 4a at 400 points, three seeds):
+  mbxval bifurcation paper-q07885-green --param q1 --range 0.75:0.7885 --points 400 --branches 3
+"""
+from __future__ import annotations
+
+
+from ._common import add_scenario_argument, add_sweep_arguments, dump_json, scenario_from_args
+
+
+def _range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--range {text!r}: expected LO:HI, e.g. 0.75:0.7885") from None
+    return lo, hi
+
+
+def add_arguments(p):
+    add_scenario_argument(p)
+    p.add_argument("--param", default="q1", help="non-dimensional parameter to sweep (default q1)")
+    p.add_argument("--range", required=True, metavar="LO:HI", help="parameter interval")
+    p.add_argument("--points", type=int, default=100, help="parameter values (default 100)")
+    p.add_argument("--branches", type=int, default=1, metavar="K",
+                   help="continuation seeds (default 1: the scenario's x0)")
+    p.add_argument("--seed-scenario", action="append", default=[], metavar="NAME",
+                   help="take a seed state from this scenario's x0 (repeatable; first)")
+    p.add_argument("--directions", default="down,up", help="down, up or down,up (default)")
+    p.add_argument("--transient", type=int, default=50,
+                   help="periods before sampling (default 50; the previous point is already "
+                        "on the attractor)")
+    p.add_argument("--first-transient", type=int, default=500,
+                   help="transient of a chain's first point (default 500)")
+    p.add_argument("--periods", type=int, default=100,
+                   help="section points per value (default 100; a periodic point stops "
+                        "once its cycle is confirmed)")
+    p.add_argument("--exponents", type=int, default=0, metavar="PERIODS",
+                   help="two largest exponents over PERIODS periods per point (default: off)")
+    p.add_argument("--refine", type=float, default=0.0, metavar="TOL",
+                   help="bisect every transition to width TOL (default: off)")
+    p.add_argument("--tol", type=float, default=1e-6, help="period-detection tolerance")
+    p.add_argument("--engine", default="reference", help="engine (default: reference)")
+    p.add_argument("--observable", default="yO4", help="figure ordinate (default yO4, Fig. 4)")
+    p.add_argument("--exponents-branch", default=None, metavar="NAME",
+                   help="branch of the Fig. 4b panel (default: the most chaotic one)")
+    p.add_argument("--zoom", default=None, metavar="LO:HI",
+                   help="also draw a zoom, e.g. 0.788:0.7885 (Fig. 4c)")
+    p.add_argument("--figure", default=None, metavar="STEM",
+                   help="write STEM.png and STEM.svg (and STEM-zoom.* with --zoom)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_sweep_arguments(p, "bifurcation")
+
+
+def run(args) -> int:
+    from mbxval.reference import load_scenario
+
+    from ..studies import studies
+
+    sc = scenario_from_args(args)
+    lo, hi = _range(args.range)
+    seeds = [load_scenario(name).x0 for name in args.seed_scenario]
+    dirs = tuple(d.strip() for d in args.directions.split(",") if d.strip())
+    res = studies.bifurcation(
+        sc, param=args.param, lo=lo, hi=hi, points=args.points,
+        branches=max(args.branches, len(seeds)), seeds=seeds, directions=dirs,
+        engine=args.engine, transient=args.transient, first_transient=args.first_transient,
+        periods=args.periods, exponent_periods=args.exponents,
+        classify=studies.ClassifySettings(tol=args.tol), store_path=args.store,
+        resume=args.resume, workers=args.workers, scheduler=args.scheduler,
+        progress=not args.quiet, refine=args.refine)
+    if args.figure:
+        from ..report.study_figures import bifurcation_figure
+        res["figures"] = bifurcation_figure(res, args.figure, observable=args.observable,
+                                            exponents_branch=args.exponents_branch)
+        if args.zoom:
+            res["figures"] += bifurcation_figure(res, args.figure + "-zoom",
+                                                 observable=args.observable,
+                                                 xlim=_range(args.zoom))
+    if args.json:
+        dump_json(res)
+        return 0
+    print(studies.bifurcation_summary(res))
+    return 0

@@ -1,0 +1,117 @@
+"""Run one scenario on several engines and compare each engine with the reference.
+
+  mbxval compare SCENARIO [--engines a,b,c] [--json] [--out DIR] [--set KEY=VALUE]
+                 [--spectra] [--lambda1 L] [--tol KEY=VALUE] [--perturb ENGINE:KEY=VALUE]
+
+The engines run in parallel processes (a progress bar on stderr).  Each engine is
+compared with the reference (`--reference`, default "reference") on the
+common output grid in non-dimensional time: the state error up to the
+predictability horizon (the whole run unless the largest exponent λ1 is
+positive; by default λ1 is the reference's finite-time exponent along this
+very run, `--lambda1 L` gives it, `--lambda1 none` compares the whole run),
+the impact sequences matched by constraint and time, the attractor statistics
+beyond the horizon, and with --spectra the Lyapunov spectra (the scenario's
+[lyapunov] window) in combined error bars.  The tolerances are those of a check
+profile (--profile, default ci: comparisons/runs/profiles/ci.toml, with its overrides for
+engines declaring e.g. a penalty wall), changed by --tol; see mbxval.comparisons.analysis
+for their definitions.
+
+--perturb ENGINE:KEY=VALUE gives that engine a modified scenario (same keys
+as --set, e.g. `--perturb pinocchio:wall.restitution=0.9` or
+`--perturb exudyn-minimal:nondimensional.e=0.9`): a deliberate fault, to see
+the comparison catch it.  The results (summary.json, scenario TOML, one
+JSON + NPZ per engine) go to --out, default results/compare/SCENARIO-STAMP/.
+Exit status: 0 if every pair passed, 1 if one failed, 2 on bad input.
+"""
+from __future__ import annotations
+
+from ..analysis.tolerances import Tolerances
+from ._common import add_scenario_argument, dump_json, parse_perturbations, scenario_from_args
+
+__all__ = ["add_arguments", "run", "parse_lambda1", "parse_tolerance_args"]
+
+
+def parse_lambda1(text):
+    """--lambda1: a number, 'auto' or 'none' (-> float | 'auto' | None)."""
+    t = str(text).strip().lower()
+    if t in ("auto", "none"):
+        return None if t == "none" else "auto"
+    try:
+        return float(t)
+    except ValueError:
+        raise ValueError(f"--lambda1: expected a number, auto or none, got {text!r}") from None
+
+
+def parse_tolerance_args(items) -> dict:
+    """``["KEY=VALUE", ...]`` -> {key: float}."""
+    out = {}
+    for item in items or ():
+        key, sep, value = str(item).partition("=")
+        if not sep:
+            raise ValueError(f"--tol {item!r}: expected KEY=VALUE (keys: {', '.join(Tolerances.keys())})")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"--tol {key.strip()}: expected a number, got {value!r}") from None
+    return out
+
+
+def add_arguments(parser):
+    add_scenario_argument(parser)
+    parser.add_argument("--engines", help="comma-separated engine names (default: every registered "
+                                          "engine, see `mbxval engines`)")
+    parser.add_argument("--reference", default="reference", help="the engine compared against "
+                                                                 "(default: reference)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--out", help="results folder (default: results/compare/SCENARIO-STAMP)")
+    parser.add_argument("--spectra", action="store_true",
+                        help="also compare Lyapunov spectra (the scenario's [lyapunov] times)")
+    parser.add_argument("--lambda1", default="auto", metavar="L|auto|none",
+                        help="largest Lyapunov exponent for the predictability horizon (default auto: "
+                             "the reference's finite-time exponent along the run; none: no horizon)")
+    parser.add_argument("--profile", default="ci",
+                        help="take the tolerances and capability overrides of this check profile "
+                             "(default: ci; see `mbxval check --help`)")
+    parser.add_argument("--tol", action="append", default=[], metavar="KEY=VALUE",
+                        help=f"a tolerance, on top of the profile's ({', '.join(Tolerances.keys())})")
+    parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
+                        help="give ENGINE a modified scenario, e.g. pinocchio:wall.restitution=0.9")
+    parser.add_argument("--workers", type=int, help="parallel processes (default: CPU count)")
+    parser.add_argument("--timeout", type=float, help="wall-clock limit per engine run [s] "
+                                                      "(default: none; needs --workers > 1)")
+
+
+def run(args) -> int:
+    from mbxval.engines import ENGINES
+
+    from ..runs.compare import format_pair, run_scenario, save_outcome
+    from ..runs.profiles import load_profile
+    from ..runs.store import new_run_dir, provenance
+    scenario = scenario_from_args(args)
+    engines = [e.strip() for e in args.engines.split(",") if e.strip()] if args.engines else list(ENGINES)
+    for e in engines + [args.reference]:
+        if e not in ENGINES:
+            raise ValueError(f"--engines: unknown engine {e!r} (known: {', '.join(ENGINES)})")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers: must be at least 1, got {args.workers}")
+    profile = load_profile(args.profile)
+    tol = profile.tolerances.updated(parse_tolerance_args(args.tol), where="--tol")
+    lambda1 = parse_lambda1(args.lambda1)
+    perturb = parse_perturbations(args.perturb)
+    outcome = run_scenario(scenario, engines, reference=args.reference, tolerances=tol,
+                           overrides=profile.overrides, perturb=perturb,
+                           spectra=args.spectra, lambda1=lambda1, timeout=args.timeout,
+                           workers=args.workers)
+    summary = outcome.to_dict()
+    summary["provenance"] = provenance(timings=outcome.timings)
+    folder = new_run_dir("compare", scenario.name, args.out)
+    save_outcome(folder, outcome, summary)
+    summary["results_folder"] = str(folder)
+    if args.json:
+        dump_json(summary)
+    else:
+        print(f"scenario {scenario.name}: {len(engines)} engines against {args.reference}")
+        for p in summary["pairs"]:
+            print(format_pair(p))
+        print(f"{'PASSED' if summary['passed'] else 'FAILED'}  (results in {folder})")
+    return 0 if summary["passed"] else 1

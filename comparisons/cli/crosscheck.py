@@ -1,0 +1,29 @@
+"""Cross-check the reference model against the Lagrangian derivation, Pinocchio and Exudyn
+at random states (identical and unequal rods); exit 1 if a check fails."""
+from __future__ import annotations
+
+import sys
+
+from ._common import dump_json
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser):
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--states", type=int, default=200, metavar="N",
+                        help="random states per check and rod set (default 200)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def run(args) -> int:
+    from ..analysis.crosscheck import format_table, run_crosscheck
+    if args.states < 1:
+        raise ValueError(f"--states: must be a positive integer, got {args.states}")
+    result = run_crosscheck(args.states, args.seed,
+                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    if args.json:
+        dump_json(result)
+    else:
+        print(format_table(result))
+    return 0 if result["passed"] else 1

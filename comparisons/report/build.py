@@ -1,0 +1,147 @@
+"""The verification report: run the checks, collect everything, write index.html + summary.json.
+
+Runs each scenario on the engines, compares them with the reference (as
+`mbxval compare`), runs the model crosscheck (`mbxval crosscheck`) and the
+errata checks, and writes OUT/index.html and OUT/summary.json (the engines'
+raw runs go to the results folder, results/report/NAME-STAMP/).  The page
+opens from disk with no network: figures are embedded PNGs, styles inline.
+It shows, at the top, the verdict; per scenario the engines' ψ(t) overlaid,
+the error growth against the predictability horizon, an impact timeline per
+engine, the Lyapunov spectra side by side with error bars and, where the
+scenario is one of the paper's, Table 1; then the crosscheck table, the
+errata and the provenance.
+
+Without SCENARIO the scenarios are the [[check]] entries of the profile
+(default ``paper``: comparisons/runs/profiles/paper.toml, the paper's cases -- edit
+or extend it there, its format is that of `mbxval check` profiles plus
+``table1``).  A SCENARIO named on the command line uses its profile entry if
+there is one, else every engine with the profile's tolerances.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from .figures import figure_error, figure_impacts, figure_psi, figure_spectra
+from .html import render_html
+
+__all__ = ["report_checks", "build_report", "write_report"]
+
+
+def report_checks(profile, names, *, engines=None, sets=(), spectra=None):
+    """The CheckSpecs to report: the profile's, or one per SCENARIO named."""
+    import dataclasses
+
+    from mbxval.engines import ENGINES
+    from mbxval.reference.scenario import builtin_scenarios
+
+    from ..runs.profiles import CheckSpec
+    specs = []
+    if names:
+        by_scenario = {}
+        for c in profile.checks:
+            by_scenario.setdefault(c.scenario, c)
+        timeout = profile.checks[0].timeout if profile.checks else None
+        for n in names:
+            if n in by_scenario:
+                specs.append(by_scenario[n])
+                continue
+            if n not in builtin_scenarios() and not Path(n).is_file():
+                raise ValueError(f"scenario {n!r}: not a built-in ({', '.join(builtin_scenarios())}) "
+                                 "and no such file")
+            specs.append(CheckSpec(name=Path(n).stem, scenario=n, overrides=[], engines=list(ENGINES),
+                                   reference="reference", tolerances=profile.tolerances,
+                                   override=profile.overrides, lambda1="auto", spectra=False, spectrum={},
+                                   options={}, timeout=timeout, table1=None))
+    else:
+        specs = list(profile.checks)
+    out = []
+    for c in specs:
+        changes = {}
+        if engines is not None:
+            changes["engines"] = list(engines)
+        if sets:
+            changes["overrides"] = list(c.overrides) + list(sets)
+        if spectra is not None:
+            changes["spectra"] = spectra
+        out.append(dataclasses.replace(c, **changes) if changes else c)
+    return out
+
+
+def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: bool = True,
+                 crosscheck_states: int = 50, progress: bool = True) -> dict:
+    """Run ``checks`` (CheckSpecs) and collect everything the page shows.
+
+    Returns {"records": [{"check", "outcome"}], "crosscheck": dict | None,
+    "errata": list, "wall_time": float}.
+    """
+    import dataclasses
+
+    from ..runs.check import run_profile
+    start = time.perf_counter()
+    sub = dataclasses.replace(profile, checks=list(checks))
+    records = run_profile(sub, perturb=perturb, workers=workers, progress=progress)
+    cross = None
+    if crosscheck:
+        from ..analysis.crosscheck import run_crosscheck
+        say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else None
+        try:
+            cross = run_crosscheck(crosscheck_states, 0, progress=say)
+        except Exception as exc:  # the report still shows everything else
+            cross = {"checks": [], "passed": False, "notes": [f"crosscheck failed: {type(exc).__name__}: {exc}"]}
+    from mbxval.reference.errata import evaluate_errata
+
+    from ..analysis.table1 import periodic_columns
+    errata = evaluate_errata()
+    return {"records": records, "crosscheck": cross, "errata": errata,
+            "table1_floquet": periodic_columns(), "wall_time": time.perf_counter() - start}
+
+
+def _summary(profile, data, prov) -> dict:
+    scenarios = []
+    engines = []
+    for rec in data["records"]:
+        c, o = rec["check"], rec["outcome"]
+        d = o.to_dict()
+        d["check"] = c.name
+        d["table1"] = c.table1
+        scenarios.append(d)
+        engines += [e for e in o.engines if e not in engines]
+    cross = data["crosscheck"]
+    passed = bool(scenarios) and all(s["passed"] for s in scenarios) and (cross is None or bool(cross.get("passed")))
+    return {"passed": passed, "profile": profile.name, "description": profile.description,
+            "engines": engines, "scenarios": scenarios, "crosscheck": cross, "errata": data["errata"],
+            "table1_floquet": data.get("table1_floquet"),
+            "provenance": prov}
+
+
+def write_report(out, profile, data: dict, *, results_dir=None) -> dict:
+    """Figures, index.html and summary.json into ``out``; returns the summary."""
+    from ..runs.compare import save_outcome
+    from ..runs.store import provenance, write_json
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {"total": data["wall_time"]}
+    for rec in data["records"]:
+        for k, v in rec["outcome"].timings.items():
+            if k != "total":
+                timings[f"{rec['check'].name}: {k}"] = v
+    if data["crosscheck"] is not None and "wall_time" in data["crosscheck"]:
+        timings["crosscheck"] = data["crosscheck"]["wall_time"]
+    prov = provenance(timings=timings)
+    summary = _summary(profile, data, prov)
+    figures = {}
+    for rec in data["records"]:
+        o = rec["outcome"]
+        figures[rec["check"].name] = {"psi": figure_psi(o), "error": figure_error(o),
+                                      "impacts": figure_impacts(o),
+                                      "spectra": figure_spectra(o, rec["check"].table1)}
+    page = render_html(profile, data, figures, summary)
+    (out / "index.html").write_text(page, encoding="utf-8")
+    write_json(out / "summary.json", summary)
+    if results_dir is not None:
+        for rec in data["records"]:
+            o = rec["outcome"]
+            save_outcome(Path(results_dir) / rec["check"].name, o, {**o.to_dict(), "provenance": prov})
+    return summary

@@ -1,0 +1,295 @@
+"""The report page: one self-contained HTML document (figures embedded, styles inline).
+
+:func:`render_html` turns the data of :func:`~.build.build_report` and the
+figures (base64 PNGs) into the page: the verdict, per scenario the comparison
+tables and figures, Table 1, the studies' figures, the crosscheck, the errata
+and the provenance.
+"""
+from __future__ import annotations
+
+import base64
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mbxval.reference.geometry import LN2
+
+from ..analysis.table1 import PAPER_TABLE1
+from .figures import seven_exponents
+
+__all__ = ["render_html", "STUDY_FIGURES"]
+
+#: figures of the studies (made by the commands in reports/figures/README.md) shown in the report
+STUDY_FIGURES = (
+    ("fig4ab-bifurcation-q1-0750-07885.png", "Fig. 4a/b: bifurcation diagram q1 in (0.75, 0.7885), two largest exponents"),
+    ("fig4c-bifurcation-q1-07880-07885.png", "Fig. 4c: zoom q1 in (0.7880, 0.7885)"),
+    ("fig5a-basins-q0750-100x100.png", "Fig. 5a: basins at q1 = 0.75"),
+    ("fig6a-basins-q07885-50x50.png", "Fig. 6a: basins at q1 = 0.7885"),
+    ("fig8-exponent-vs-step-q0750.png", "Fig. 8: largest exponent vs integration step"),
+)
+
+
+def _table1_section(rows) -> str:
+    if not rows:
+        return ""
+    body = []
+    for r in rows:
+        cells = " ".join(f"{b:+.4f}" for b in r["bits"])
+        printed = " ".join(f"{v:+.4f}" for v in r["printed"])
+        body.append([_e(r["column"]), _e(r["scenario"]), _fmt(r["impacts_per_period"]), _e(cells),
+                     _e(printed), _fmt(r["max_difference"])])
+    return ("<h2 id='table1'>Table 1: periodic columns by Floquet analysis</h2>"
+            "<p class='small'>Exact exponents (bits per unit time, erratum E9) from the monodromy matrix: "
+            "CVODES sensitivities for impact-free orbits, shooting with Müller's saltation matrices for "
+            "impacting ones. 5d differs only in λ2 = λ3 (erratum E10); 6d is a fourth periodic orbit with a "
+            "tiny basin, whose λ7 differs by 0.055 (unexplained: our value is exact and satisfies the sum "
+            "rule, so the printed column is not this orbit's exact spectrum).</p>"
+            + _table(["column", "scenario", "impacts / period", "ours (λ1..λ7)", "printed", "max |Δ|"], body))
+
+
+def _studies_section() -> str:
+    # the repository's reports/figures: from the working directory (an installed copy has no
+    # reports/ folder of its own) or beside the package in a source checkout
+    candidates = [Path.cwd() / "reports" / "figures",
+                  Path(__file__).resolve().parents[2] / "reports" / "figures"]
+    folder = next((c for c in candidates if c.is_dir()), None)
+    if folder is None:
+        return ""
+    parts = ["<h2 id='studies'>Section 5 studies</h2>",
+             "<p class='small'>Made by <code>mbxval bifurcation</code>, <code>basins</code> and "
+             "<code>poincare --fig8</code> with the commands listed in reports/figures/README.md, which "
+             "also compares the transitions with the paper's.</p>"]
+    for name, alt in STUDY_FIGURES:
+        f = folder / name
+        if f.is_file():
+            parts.append(f"<h3>{_e(alt)}</h3>" + _img(base64.b64encode(f.read_bytes()).decode(), alt))
+    return "\n".join(parts) if len(parts) > 2 else ""
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:0 auto;max-width:1100px;
+padding:1em 2em;color:#222;line-height:1.4}
+h1{font-size:1.6em;margin-bottom:.2em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
+h3{margin-top:1.4em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.85em} th,td{border:1px solid #ccc;padding:.25em .5em;
+text-align:left;vertical-align:top} th{background:#f3f3f3} td.num{text-align:right;font-family:monospace}
+.pass{color:#0a7d24;font-weight:bold} .fail{color:#b00020;font-weight:bold}
+.verdict{font-size:1.3em;padding:.6em 1em;border-radius:6px;margin:1em 0}
+.verdict.pass{background:#e5f6e9;border:1px solid #0a7d24} .verdict.fail{background:#fde8ec;border:1px solid #b00020}
+img{max-width:100%;display:block;margin:.4em 0} pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em}
+.small{font-size:.85em;color:#555} #broken{background:#fde8ec;padding:.5em;border:1px solid #b00020}
+"""
+
+_SCRIPT = """
+window.addEventListener('load', function () {
+  var imgs = document.images, ok = 0;
+  for (var i = 0; i < imgs.length; i++) { if (imgs[i].complete && imgs[i].naturalWidth > 0) ok++; }
+  document.body.setAttribute('data-figures-loaded', ok + '/' + imgs.length);
+  if (ok < imgs.length) {
+    var b = document.getElementById('broken');
+    b.textContent = (imgs.length - ok) + ' of ' + imgs.length + ' figures failed to load';
+    b.hidden = false;
+  }
+});
+"""
+
+
+def _e(v) -> str:
+    return html.escape(str(v))
+
+
+def _fmt(v, spec=".3g") -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(v)
+    if isinstance(v, (float, np.floating)):
+        return "–" if math.isnan(v) else format(float(v), spec)
+    return _e(v)
+
+
+def _verdict(ok: bool) -> str:
+    return f'<span class="{"pass" if ok else "fail"}">{"PASS" if ok else "FAIL"}</span>'
+
+
+def _table(headers, rows, num=()) -> str:
+    out = ["<table><tr>" + "".join(f"<th>{_e(h)}</th>" for h in headers) + "</tr>"]
+    for row in rows:
+        cells = []
+        for k, v in enumerate(row):
+            cls = ' class="num"' if k in num else ""
+            cells.append(f"<td{cls}>{v}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _img(b64: str | None, alt: str) -> str:
+    if not b64:
+        return ""
+    return f'<img alt="{_e(alt)}" src="data:image/png;base64,{b64}">'
+
+
+def _scenario_section(rec, figures: dict) -> str:
+    c, o = rec["check"], rec["outcome"]
+    sc = o.scenario
+    pairs = o.pair_dicts()
+    parts = [f'<h2 id="{_e(c.name)}">{_e(c.name)} {_verdict(o.passed)}</h2>',
+             f"<p>{_e(sc.description)}</p>",
+             f'<p class="small">scenario <code>{_e(sc.name)}</code> ({_e(sc.units)} units), '
+             f"t ∈ [{_fmt(sc.t0)}, {_fmt(sc.run.t_end)}] non-dimensional, forcing period {_fmt(sc.period)}; "
+             f"λ1 for the horizon: {_fmt(o.lambda1)} ({_e(o.lambda1_source)})</p>"]
+    rows = []
+    for p in pairs:
+        stats = p.get("statistics") or {}
+        stat = "–" if not stats else ("not evaluated" if not stats.get("evaluated") else
+                                      _verdict(stats.get("passed", False)))
+        rows.append([_e(p["engine"]), _verdict(p["passed"]), _fmt(p.get("max_state_error")),
+                     _fmt(p.get("tolerances", {}).get("state_tol")),
+                     _fmt(p.get("horizon"), ".4g") + (" (chaotic)" if p.get("chaotic") else ""),
+                     f"{p['impacts_matched']}/{p.get('impacts_reference_in_horizon', '–')}",
+                     _fmt(p["impacts_missed"]), _fmt(p["impacts_spurious"]),
+                     _fmt(p.get("max_impact_time_error")), stat, _fmt(p.get("spectrum_max_sigma")),
+                     "<br>".join(_e(r) for r in p.get("reasons", []))])
+    parts.append(_table(["engine", "verdict", "max |Δx|", "state_tol", "horizon", "impacts matched (to the horizon)",
+                         "missed", "spurious", "max |Δt| impact", "statistics", "spectrum σ", "reasons"],
+                        rows, num=(2, 3, 4, 5, 6, 7, 8, 10)))
+    runs = o.to_dict()["runs"]
+    parts.append(_table(["engine", "version", "status", "impacts", "contact phases", "samples", "wall [s]",
+                         "perturbed"],
+                        [[_e(n), _e(r.get("version", "–")), _e(r["status"]) + (
+                            f"<br><span class='small'>{_e(r['message'])}</span>" if r["status"] != "SUCCESS" else ""),
+                          _fmt(r.get("impacts")), _fmt(r.get("contact_phases")), _fmt(r.get("samples")),
+                          _fmt(r.get("wall_time"), ".2f"), _e(", ".join(r.get("perturbed", [])) or "–")]
+                         for n, r in runs.items()], num=(3, 4, 5, 6)))
+    parts.append(_img(figures.get("psi"), f"{c.name}: psi(t) of every engine"))
+    parts.append(_img(figures.get("error"), f"{c.name}: error growth"))
+    parts.append(_img(figures.get("impacts"), f"{c.name}: impact timeline"))
+    stat_rows = []
+    for p in pairs:
+        st = p.get("statistics") or {}
+        for name, test in (st.get("tests") or {}).items():
+            stat_rows.append([_e(p["engine"]), _e(name), _e(test["test"]), _fmt(test.get("statistic")),
+                              _fmt(test["p"]), _fmt(st["alpha_per_test"]), _verdict(test["passed"])])
+    if stat_rows:
+        parts.append("<h3>Attractor statistics beyond the predictability horizon</h3>")
+        parts.append("<p class='small'>Poincaré section at the forcing phase of t0; one family of eight tests "
+                     "at level α, each at α/8 (Bonferroni).</p>")
+        parts.append(_table(["engine", "quantity", "test", "statistic", "p", "α per test", "verdict"],
+                            stat_rows, num=(3, 4, 5)))
+    if o.spectra or o.spectrum_errors:
+        parts.append("<h3>Lyapunov spectra</h3>")
+        parts.append(_img(figures.get("spectra"), f"{c.name}: Lyapunov spectra"))
+        parts.append(_spectra_table(o, c.table1))
+        for name, err in o.spectrum_errors.items():
+            parts.append(f"<p class='small'>{_e(name)}: spectrum not computed: {_e(err)}</p>")
+    parts.append(f"<details><summary>scenario as run (TOML)</summary><pre>{_e(sc.to_toml())}</pre></details>")
+    return "\n".join(parts)
+
+
+def _spectra_table(o, table1) -> str:
+    headers = ["exponent"]
+    cols = []
+    for name in o.engines:
+        spec = o.spectra.get(name)
+        if spec is None:
+            continue
+        ex, er = seven_exponents(spec)
+        headers.append(f"{name} [bits/t]")
+        cols.append([f"{v / LN2:.4f} ± {s / LN2:.4f}" for v, s in zip(ex, er)])
+    if table1:
+        q1, what, vals = PAPER_TABLE1[table1]
+        headers.append(f"Table 1, {table1} (q1 = {q1}, {what})")
+        cols.append([f"{v:g}" for v in vals])
+    rows = [[f"λ{i + 1}"] + [col[i] for col in cols] for i in range(7)]
+    note = ("<p class='small'>mbxval's exponents are computed in nats per unit non-dimensional time and "
+            "shown in bits (λ / ln 2), the unit in which the paper's Table 1 agrees with the Floquet "
+            "exponents of its impact-free orbits (see comparisons/analysis/table1.py and the errata); ± one "
+            "standard error (batch means). The trivial exponent 0 of the phase ω1 t (Eq. 24) is included.</p>")
+    return _table(headers, rows, num=tuple(range(1, len(headers)))) + note
+
+
+def _crosscheck_section(cross) -> str:
+    if cross is None:
+        return "<h2 id='crosscheck'>Model crosscheck</h2><p>not run (--no-crosscheck)</p>"
+    rows = [[_e(c.get("name")), _e(c.get("rods", "")), _fmt(c.get("states")), _fmt(c.get("max_abs_error")),
+             _fmt(c.get("max_rel_error")), _fmt(c.get("tolerance")), _verdict(c.get("passed", False))]
+            for c in cross.get("checks", [])]
+    notes = "".join(f"<p class='small'>note: {_e(n)}</p>" for n in cross.get("notes", []))
+    return (f"<h2 id='crosscheck'>Model crosscheck {_verdict(cross.get('passed', False))}</h2>"
+            "<p>The hand-derived model (Eq. 2-8, 20-23, 32-36) against the generic Lagrangian derivation, "
+            "Pinocchio and Exudyn at random states (worst case per check).</p>"
+            + _table(["check", "rods", "states", "max abs", "max rel", "tolerance", "verdict"], rows,
+                     num=(2, 3, 4, 5)) + notes)
+
+
+def _errata_section(errata) -> str:
+    rows = []
+    for e in errata:
+        disc = e.get("discrepancy")
+        d = "–" if not disc else "<br>".join(f"{_e(k)}: {_fmt(v)}" for k, v in disc.items())
+        rows.append([_e(e["id"]), _e(e["where"]), _e(e["printed"]), _e(e["used"]), _e(e["reason"]),
+                     _e(e["revealed_by"]), d])
+    return ("<h2 id='errata'>Errata of the paper</h2><p class='small'>discrepancy: relative error of the "
+            "printed reading against the Lagrangian derivation (identical / unequal rods).</p>"
+            + _table(["id", "where", "printed", "used", "why", "revealed by", "discrepancy"], rows))
+
+
+def _provenance_section(prov, profile) -> str:
+    v = prov.get("versions", {})
+    git = prov.get("git") or {}
+    rows = [[_e(k), _e(val)] for k, val in v.items()]
+    rows += [["git", _e(f"{git.get('commit', 'unknown')}{' (modified)' if git.get('dirty') else ''}")],
+             ["host", _e(f"{prov['host']['name']} — {prov['host']['platform']}, {prov['host']['cpus']} CPUs")],
+             ["created", _e(prov.get("created"))], ["command", f"<code>{_e(prov.get('command'))}</code>"],
+             ["profile", _e(f"{profile.name}: {profile.description}")]]
+    timing = [[_e(k), _fmt(val, ".2f")] for k, val in prov.get("timings", {}).items()]
+    return ("<h2 id='provenance'>Provenance</h2>" + _table(["", ""], rows)
+            + "<details><summary>timings [s]</summary>" + _table(["", "wall [s]"], timing, num=(1,))
+            + "</details>")
+
+
+def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
+    """The report page (a str) from :func:`build_report` data and the figures (base64 PNGs)."""
+    records = data["records"]
+    cross = data["crosscheck"]
+    passed = summary["passed"]
+    n_pairs = sum(len(r["outcome"].pairs) for r in records)
+    n_fail = sum(not p["passed"] for r in records for p in r["outcome"].pair_dicts())
+    lines = [f"{'PASS' if passed else 'FAIL'}: {n_pairs - n_fail} of {n_pairs} engine comparisons agree "
+             f"with the reference on {len(records)} scenarios"]
+    if cross is not None:
+        lines.append(f"model crosscheck {'passed' if cross.get('passed') else 'FAILED'} "
+                     f"({len(cross.get('checks', []))} checks)")
+    toc = "".join(f"<li><a href='#{_e(r['check'].name)}'>{_e(r['check'].name)}</a> "
+                  f"{_verdict(r['outcome'].passed)}</li>" for r in records)
+    overview = _table(["scenario"] + [e for e in summary["engines"]],
+                      [[f"<a href='#{_e(r['check'].name)}'>{_e(r['check'].name)}</a>"] +
+                       [(_verdict(p["passed"]) if p else ("reference" if e == r["outcome"].reference else "–"))
+                        for e in summary["engines"]
+                        for p in [next((q for q in r["outcome"].pair_dicts() if q["engine"] == e), None)]]
+                       for r in records])
+    body = ["<h1>mbxval verification report</h1>",
+            "<p class='small'>Cross-validation of multibody engines on the damped, forced triple physical "
+            "pendulum with a rigid wall of Awrejcewicz, Kudra &amp; Lamarque (DETC2001/VIB-21451). "
+            "All times non-dimensional, t = α1 τ (Eq. 16).</p>",
+            f"<div class='verdict {'pass' if passed else 'fail'}'>" + "<br>".join(_e(x) for x in lines) + "</div>",
+            "<div id='broken' hidden></div>",
+            overview,
+            f"<ul>{toc}<li><a href='#crosscheck'>model crosscheck</a></li><li><a href='#errata'>errata</a></li>"
+            "<li><a href='#provenance'>provenance</a></li></ul>"]
+    for rec in records:
+        body.append(_scenario_section(rec, figures.get(rec["check"].name, {})))
+    body.append(_table1_section(data.get("table1_floquet")))
+    body.append(_studies_section())
+    body.append(_crosscheck_section(cross))
+    body.append(_errata_section(data["errata"]))
+    body.append(_provenance_section(summary["provenance"], profile))
+    return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+            "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+            f"<title>mbxval report — {'PASS' if passed else 'FAIL'}</title><style>{_CSS}</style></head>\n"
+            f"<body>\n{chr(10).join(body)}\n<script>{_SCRIPT}</script>\n</body></html>\n")

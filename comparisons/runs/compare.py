@@ -1,0 +1,304 @@
+"""One scenario on several engines, each compared with the reference.
+
+:func:`plan_scenario` turns a scenario, the engines and the comparison settings
+into :class:`~.jobs.Job` s (one run per engine, spectra where asked, the
+reference's finite-time exponent for the predictability horizon);
+:func:`run_scenario` runs them (:func:`~.jobs.run_jobs`) and
+:func:`assemble` compares every engine with the reference
+(:func:`mbxval.comparisons.analysis.compare.compare_pair`) into a
+:class:`ScenarioOutcome`.  :func:`perturb_scenario` gives one engine a modified
+scenario: a deliberate fault, to see a comparison catch it.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+from ..analysis.compare import PairComparison, compare_pair
+from ..analysis.lyapunov import Spectrum
+from ..analysis.tolerances import Tolerances
+from .jobs import Job, run_jobs
+from .profiles import tolerances_for
+from .store import save_run
+
+__all__ = ["perturbation_applies", "perturb_scenario", "ScenarioOutcome", "Plan", "plan_scenario",
+           "run_scenario", "assemble", "save_outcome", "format_pair"]
+
+#: first key segments that only a physical / only a non-dimensional scenario has
+_PHYSICAL_KEYS = {"rods", "gravity", "joint_damping", "forcing", "wall"}
+_NONDIM_KEYS = {"nondimensional"}
+
+
+def perturbation_applies(assignment: str, scenario) -> bool:
+    """Whether a KEY=VALUE change belongs to this scenario's kind of model."""
+    head = assignment.split("=", 1)[0].strip().split(".")[0]
+    head = "rods" if head.startswith("rods[") else head
+    if scenario.units == "physical":
+        return head not in _NONDIM_KEYS
+    return head not in _PHYSICAL_KEYS
+
+
+def perturb_scenario(scenario, assignments, *, strict: bool = True):
+    """The scenario with ``assignments`` applied, or None if none applies to its kind of model.
+
+    A key of the other kind of model (``wall.*`` on a non-dimensional
+    scenario, ``nondimensional.*`` on a physical one) does not apply: an
+    error when ``strict``, else skipped.  A perturbation that applies but
+    changes nothing (parameters, initial state, run options) is an error.
+    """
+    from mbxval.reference import load_scenario
+    use = [a for a in assignments if perturbation_applies(a, scenario)]
+    skipped = [a for a in assignments if a not in use]
+    if skipped and strict:
+        kind = "a physical" if scenario.units == "physical" else "a non-dimensional"
+        raise ValueError(f"perturbation {skipped[0]}: does not apply to scenario {scenario.name!r}, "
+                         f"{kind} model")
+    if not use:
+        return None
+    new = load_scenario(scenario, use)
+    same = (new.params == scenario.params and new.run == scenario.run and new.t0 == scenario.t0
+            and (new.x0 == scenario.x0).all()
+            and (scenario.units != "physical" or new.physical == scenario.physical))
+    if same:
+        raise ValueError(f"perturbation {', '.join(use)}: changes nothing in scenario {scenario.name!r}")
+    return new
+
+
+@dataclass
+class ScenarioOutcome:
+    """Everything one scenario's comparison produced (what summary.json and the report show)."""
+
+    scenario: object
+    engines: list
+    reference: str
+    results: dict
+    run_errors: dict
+    spectra: dict
+    spectrum_errors: dict
+    pairs: list
+    perturbed: dict
+    scenarios_run: dict
+    lambda1: float | None
+    lambda1_source: str
+    timings: dict
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.pairs) and all(p["passed"] for p in self.pair_dicts())
+
+    def pair_dicts(self) -> list[dict]:
+        return [p.to_dict() if isinstance(p, PairComparison) else p for p in self.pairs]
+
+    def to_dict(self) -> dict:
+        runs = {}
+        for name in self.engines:
+            if name in self.results:
+                r = self.results[name]
+                runs[name] = {"status": r.status.name, "message": r.message or r.status.message,
+                              "t_final": r.t_final, "samples": int(r.t.size), "impacts": len(r.impacts),
+                              "contact_phases": len(r.contacts), "wall_time": r.stats.get("wall_time"),
+                              "version": r.provenance.get("version"), "perturbed": self.perturbed.get(name, [])}
+            else:
+                runs[name] = {"status": "ERROR", "message": self.run_errors.get(name, "did not run"),
+                              "perturbed": self.perturbed.get(name, [])}
+        spectra = {name: s.to_dict() for name, s in self.spectra.items()}
+        spectra.update({name: {"error": e} for name, e in self.spectrum_errors.items()})
+        return {"scenario": self.scenario.name, "engines": list(self.engines),
+                "reference": self.reference, "time_unit": "non-dimensional (t = alpha1 * tau, Eq. 16)",
+                "t0": self.scenario.t0, "t_end": self.scenario.run.t_end, "period": self.scenario.period,
+                "lambda1": self.lambda1, "lambda1_source": self.lambda1_source,
+                "pairs": self.pair_dicts(), "runs": runs, "spectra": spectra,
+                "timings": self.timings, "passed": self.passed}
+
+
+def _failed_pair(engine: str, reference: str, reason: str) -> dict:
+    return {"engine": engine, "reference": reference, "max_state_error": None, "horizon": None,
+            "impacts_matched": 0, "impacts_missed": 0, "impacts_spurious": 0,
+            "max_impact_time_error": None, "spectrum_max_sigma": None, "passed": False,
+            "reasons": [reason]}
+
+
+@dataclass
+class Plan:
+    """The jobs of one scenario's comparison and what :meth:`assemble` needs afterwards."""
+
+    scenario: object
+    engines: list
+    jobs: list
+    reference: str
+    tolerances: Tolerances
+    overrides: list | None
+    lambda1: float | None
+    perturbed: dict
+    scenarios_run: dict
+    label: str
+
+    def assemble(self, outcomes: dict, wall: float = float("nan")) -> "ScenarioOutcome":
+        return assemble(self.scenario, self.engines, self.jobs, outcomes, reference=self.reference,
+                        tolerances=self.tolerances, overrides=self.overrides, lambda1=self.lambda1,
+                        perturbed=self.perturbed, scenarios_run=self.scenarios_run, wall=wall)
+
+
+def plan_scenario(scenario, engines, *, reference: str = "reference",
+                  tolerances: Tolerances | None = None, overrides: list | None = None,
+                  perturb: dict | None = None, strict_perturb: bool = True, spectra=False,
+                  spectrum_options: dict | None = None, spectrum_perturbation: dict | None = None,
+                  lambda1: float | str | None = "auto",
+                  engine_options: dict | None = None, timeout: float | None = None,
+                  label: str | None = None) -> Plan:
+    """The jobs comparing ``engines`` with ``reference`` on ``scenario`` (see :func:`run_scenario`)."""
+    tolerances = tolerances or Tolerances()
+    engines = [reference] + [e for e in dict.fromkeys(engines) if e != reference]
+    label = label or scenario.name
+    perturb = perturb or {}
+    engine_options = engine_options or {}
+    sc_for, perturbed = {}, {}
+    for name in engines:
+        new = perturb_scenario(scenario, perturb[name], strict=strict_perturb) if name in perturb else None
+        sc_for[name] = new or scenario
+        if new is not None:
+            perturbed[name] = [a for a in perturb[name] if perturbation_applies(a, scenario)]
+    from mbxval.engines import get_engine, spectrum_method
+
+    def method(name):
+        try:
+            return spectrum_method(get_engine(name).capabilities)
+        except ImportError:
+            return None
+    sp_opts = {"t_transient": scenario.lyapunov.t_transient, "t_end": scenario.lyapunov.t_end,
+               **(spectrum_options or {})}
+    with_spectra = set(engines) if spectra is True else set(spectra or ())
+    unknown = sorted(with_spectra - set(engines))
+    if unknown:
+        raise ValueError(f"spectra: {unknown[0]!r} is not one of the engines compared ({', '.join(engines)})")
+    jobs = []
+    for name in engines:
+        jobs.append(Job(f"{label}|simulate|{name}", name, sc_for[name].data, engine_options.get(name, {}),
+                        timeout=timeout))
+        if name in with_spectra:
+            opts = {**sp_opts, **((spectrum_perturbation or {}) if method(name) == "perturbation" else {})}
+            jobs.append(Job(f"{label}|spectrum|{name}", name, sc_for[name].data, engine_options.get(name, {}),
+                            kind="spectrum", spectrum_options=opts, timeout=timeout))
+    if lambda1 == "auto":
+        if method(reference) is not None:
+            jobs.append(Job(f"{label}|lambda1|{reference}", reference, sc_for[reference].data,
+                            engine_options.get(reference, {}), kind="lambda1", timeout=timeout,
+                            spectrum_options={"t_transient": scenario.t0, "t_end": scenario.run.t_end}))
+        lambda1 = None
+    elif lambda1 is not None and not isinstance(lambda1, (int, float)):
+        raise ValueError(f"lambda1: expected a number, 'auto' or none, got {lambda1!r}")
+    return Plan(scenario=scenario, engines=engines, jobs=jobs, reference=reference, tolerances=tolerances,
+                overrides=overrides, lambda1=lambda1, perturbed=perturbed, scenarios_run=sc_for, label=label)
+
+
+def run_scenario(scenario, engines, *, workers: int | None = None, progress=True,
+                 **kwargs) -> "ScenarioOutcome":
+    """Run ``scenario`` on ``engines`` (the reference first) and compare each with the reference.
+
+    Keyword arguments of :func:`plan_scenario`: reference; tolerances;
+    overrides (capability-matched tolerance changes, :func:`tolerances_for`);
+    perturb ({engine: [KEY=VALUE, ...]} scenario changes for that engine
+    only, :func:`perturb_scenario`); spectra (True or a list of engines: also
+    compute those engines' Lyapunov spectra, by the method their capabilities
+    allow (:func:`spectrum_method`), with ``spectrum_options`` -- default the
+    scenario's [lyapunov] times -- updated by ``spectrum_perturbation`` for
+    engines using the (seven times dearer) perturbation method); lambda1 (a
+    number, None for no horizon, or "auto": the reference's finite-time
+    exponent along the run); engine_options ({engine: options}); timeout
+    (wall-clock limit [s] per engine run, in worker processes); label.
+    workers: processes (1: this process); progress: a progress bar on stderr.
+    """
+    plan = plan_scenario(scenario, engines, **kwargs)
+    start = time.perf_counter()
+    outcomes = run_jobs(plan.jobs, workers=workers, progress=progress or None,
+                        desc=f"compare {plan.label}")
+    return plan.assemble(outcomes, wall=time.perf_counter() - start)
+
+
+def assemble(scenario, engines, jobs, outcomes, *, reference, tolerances, overrides,
+             lambda1, perturbed, scenarios_run, wall) -> ScenarioOutcome:
+    """Turn finished jobs into a :class:`ScenarioOutcome` (the comparisons run here)."""
+    results, run_errors, spectra, spectrum_errors, timings = {}, {}, {}, {}, {"total": wall}
+    finite_time = {}
+    for job in jobs:
+        res = outcomes[job.key]
+        timings[f"{job.kind} {job.engine}"] = res["wall"]
+        target = {"simulate": (results, run_errors), "spectrum": (spectra, spectrum_errors),
+                  "lambda1": (finite_time, finite_time)}[job.kind]
+        if res["ok"]:
+            target[0][job.engine] = res["value"]
+        else:
+            target[1][job.engine] = res["error"]
+    source = "given" if lambda1 is not None else "unknown"
+    growth = None
+    if lambda1 is None and isinstance(finite_time.get(reference), Spectrum):
+        lambda1 = float(finite_time[reference].exponents[0])
+        growth = finite_time[reference].growth
+        source = "finite-time exponent of the reference over the run"
+    elif lambda1 is None and reference in spectra:
+        lambda1, source = float(spectra[reference].exponents[0]), "reference spectrum"
+    elif lambda1 is None and reference in finite_time:
+        source = f"unknown (finite-time exponent failed: {finite_time[reference]})"
+    if lambda1 is not None and not math.isfinite(lambda1):
+        lambda1, source = None, f"unknown (the reference's exponent is {lambda1})"
+    pairs = []
+    ref = results.get(reference)
+    any_spectra = any(j.kind == "spectrum" for j in jobs)
+    for name in engines:
+        if name == reference:
+            continue
+        if ref is None:
+            pairs.append(_failed_pair(name, reference, f"reference failed: {run_errors.get(reference)}"))
+            continue
+        if name not in results:
+            pairs.append(_failed_pair(name, reference, f"{name} failed: {run_errors.get(name)}"))
+            continue
+        tol = tolerances_for(name, tolerances, overrides)
+        sp = (spectra.get(reference), spectra.get(name)) if any_spectra else None
+        pair = compare_pair(ref, results[name], scenario, tol, lambda1=lambda1, lambda1_source=source,
+                            growth=growth, spectra=sp)
+        if any_spectra and pair.spectrum is None:
+            missing = {k: v for k, v in spectrum_errors.items() if k in (reference, name)}
+            # an engine without any spectrum method is not a failure of the comparison
+            if any("declares no spectrum method" not in v for v in missing.values()):
+                pair.reasons.append("spectrum failed: " + "; ".join(f"{k}: {v}" for k, v in missing.items()))
+                pair.passed = False
+        pairs.append(pair)
+    if not pairs:
+        if ref is None:
+            pairs.append(_failed_pair(reference, reference, f"reference failed: {run_errors.get(reference)}"))
+        elif not ref.status.ok:
+            pairs.append(_failed_pair(reference, reference, f"reference run ended early: {ref.message}"))
+    return ScenarioOutcome(scenario=scenario, engines=engines, reference=reference, results=results,
+                           run_errors=run_errors, spectra=spectra, spectrum_errors=spectrum_errors,
+                           pairs=pairs, perturbed=perturbed, scenarios_run=scenarios_run,
+                           lambda1=lambda1, lambda1_source=source, timings=timings)
+
+
+def save_outcome(folder, outcome: ScenarioOutcome, summary: dict, *, prefix: str = "") -> None:
+    """The scenario(s) as run, one JSON + NPZ per engine, and ``summary.json`` into ``folder``."""
+    scen = {f"{prefix}scenario": outcome.scenario}
+    for name, sc in outcome.scenarios_run.items():
+        if sc is not outcome.scenario:
+            scen[f"{prefix}scenario.{name}"] = sc
+    save_run(folder, summary, scenarios=scen,
+             results={f"{prefix}{name}": r for name, r in outcome.results.items()})
+
+
+def format_pair(p: dict, name: str | None = None, width: int = 17) -> str:
+    """One human-readable line for a pair entry of the JSON (``name``: label, default the engine)."""
+    def num(v, fmt=".2e"):
+        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+    head = "PASS" if p["passed"] else "FAIL"
+    parts = [f"{head}  {name or p['engine']:<{width}}", f"max|Δx| {num(p['max_state_error'])}"]
+    if p.get("horizon") is not None and p.get("chaotic"):
+        parts.append(f"horizon t={p['horizon']:.4g}")
+    parts.append(f"impacts {p['impacts_matched']} matched, {p['impacts_missed']} missed, "
+                 f"{p['impacts_spurious']} spurious, max|Δt| {num(p['max_impact_time_error'])}")
+    if p.get("spectrum_max_sigma") is not None:
+        parts.append(f"spectrum {p['spectrum_max_sigma']:.2f}σ")
+    line = "  ".join(parts)
+    if not p["passed"]:
+        line += "\n      " + "\n      ".join(p.get("reasons", []))
+    return line

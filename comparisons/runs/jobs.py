@@ -1,0 +1,177 @@
+"""Engine runs as jobs, in parallel worker processes with per-job wall-clock limits.
+
+A :class:`Job` is one engine run ('simulate' -> Result) or one spectrum
+('spectrum', 'lambda1' -> Spectrum) of a scenario; :func:`run_jobs` runs a
+list of them, each in the first free worker process (started with ``spawn``,
+so it begins clean), killing a worker whose job exceeds its ``timeout``.  A job
+never raises: a failure comes back as text.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.connection as mpc
+import os
+import time
+import traceback
+from dataclasses import dataclass, field
+
+from tqdm.auto import tqdm
+
+__all__ = ["Job", "run_jobs"]
+
+
+@dataclass
+class Job:
+    """One engine run: ``kind`` 'simulate' (-> Result), 'spectrum' or 'lambda1' (-> Spectrum).
+
+    'lambda1' is the finite-time spectrum along the scenario's own run
+    (t_transient = t0, t_end = the run's end): the growth rate that sets
+    this run's predictability horizon.
+    """
+
+    key: str
+    engine: str
+    scenario_data: dict
+    options: dict = field(default_factory=dict)
+    kind: str = "simulate"
+    spectrum_options: dict = field(default_factory=dict)
+    timeout: float | None = None
+
+
+def _execute(job: Job) -> dict:
+    """Run a job (in a worker process); never raises: failures come back as text."""
+    start = time.perf_counter()
+    try:
+        from mbxval.engines import make_engine
+        from mbxval.reference import load_scenario
+
+        from ..analysis.lyapunov import lyapunov_spectrum
+        sc = load_scenario(job.scenario_data)
+        engine = make_engine(job.engine, sc, **job.options)
+        if job.kind == "simulate":
+            value = engine.simulate()
+        else:  # 'spectrum' or 'lambda1': by the best method the engine declares
+            value = lyapunov_spectrum(engine, **job.spectrum_options)
+        return {"key": job.key, "ok": True, "value": value, "wall": time.perf_counter() - start}
+    except Exception as exc:  # an engine that cannot be built, or fails: reported, not fatal
+        detail = traceback.format_exc(limit=3) if not isinstance(exc, (ValueError, RuntimeError,
+                                                                       NotImplementedError)) else ""
+        return {"key": job.key, "ok": False, "error": f"{type(exc).__name__}: {exc}",
+                "detail": detail, "wall": time.perf_counter() - start}
+
+
+def _worker_main(conn):
+    """A worker process: run jobs received on ``conn`` until it closes."""
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, KeyboardInterrupt):
+            return
+        if job is None:
+            return
+        conn.send(_execute(job))
+
+
+class _Worker:
+    def __init__(self, ctx):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc.start()
+        child.close()
+        self.job, self.started = None, 0.0
+
+    def submit(self, job: Job):
+        self.job, self.started = job, time.monotonic()
+        self.conn.send(job)
+
+    def stop(self, kill: bool = False):
+        try:
+            if kill:
+                self.proc.kill()
+            else:
+                self.conn.send(None)
+        except (OSError, BrokenPipeError):
+            pass
+        self.proc.join(timeout=None if kill else 5)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join()
+        self.conn.close()
+
+
+def run_jobs(jobs: list[Job], *, workers: int | None = None, progress=None,
+             desc: str = "runs") -> dict[str, dict]:
+    """Run ``jobs`` and return {key: outcome of :func:`_execute`}.
+
+    workers > 1: in that many worker processes (started with ``spawn``, so
+    they begin clean instead of forking a parent that holds engine
+    libraries), each job in the first free one; a job running longer than
+    its ``timeout`` [s] has its worker killed (and replaced) and comes back as
+    a failure.  workers = 1: in this process, one after another, without
+    timeouts.  ``progress``: a tqdm bar (True), or a callable ``progress(done, total,
+    outcome)`` called here as each job ends, or None.
+    """
+    out: dict[str, dict] = {}
+    n = min(len(jobs), workers or os.cpu_count() or 1)
+    bar = None
+    if progress is True:
+        bar = tqdm(total=len(jobs), desc=desc, unit="run", leave=False)
+
+        def progress(done, total, res):
+            bar.update()
+            if not res["ok"]:
+                bar.write(f"{desc}: {res['key'].replace('|', ' ')} FAILED: {res['error']}")
+    try:
+        return _run_jobs(jobs, n, out, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _run_jobs(jobs, n, out, progress):
+    if n <= 1:
+        for job in jobs:
+            out[job.key] = _execute(job)
+            if progress:
+                progress(len(out), len(jobs), out[job.key])
+        return out
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(jobs)
+    pool = [_Worker(ctx) for _ in range(n)]
+
+    def finish(res):
+        out[res["key"]] = res
+        if progress:
+            progress(len(out), len(jobs), res)
+    try:
+        while len(out) < len(jobs):
+            for w in pool:
+                if w.job is None and pending:
+                    w.submit(pending.pop(0))
+            busy = [w for w in pool if w.job is not None]
+            limits = [w.started + w.job.timeout - time.monotonic() for w in busy if w.job.timeout]
+            wait = max(0.0, min(limits)) if limits else None
+            ready = mpc.wait([w.conn for w in busy], timeout=wait)
+            for i, w in enumerate(pool):
+                if w.job is None:
+                    continue
+                job = w.job
+                if w.conn in ready:
+                    try:
+                        finish(w.conn.recv())
+                        w.job = None
+                        continue
+                    except (EOFError, OSError):
+                        reason = f"the worker process died (exit code {w.proc.exitcode})"
+                elif job.timeout and time.monotonic() - w.started > job.timeout:
+                    reason = f"timed out after {job.timeout:g} s"
+                else:
+                    continue
+                w.stop(kill=True)
+                finish({"key": job.key, "ok": False, "error": f"{job.engine}: {reason}", "detail": "",
+                        "wall": time.monotonic() - w.started})
+                pool[i] = _Worker(ctx)
+    finally:
+        for w in pool:
+            w.stop(kill=w.job is not None)
+    return out

@@ -1,0 +1,287 @@
+"""Check profiles: which scenarios run on which engines, with which tolerances.
+
+The built-in profiles are ``profiles/*.toml`` beside this module: ``ci`` (the
+CI gate, about two minutes on two cores), ``full`` (long chaotic runs,
+statistics beyond the predictability horizon, Lyapunov spectra) and ``paper``
+(the scenarios of the committed verification report).  A profile file of
+one's own works the same way.  Tolerances follow what an engine *declares*
+(:class:`~mbxval.engines.Capabilities`), never its name.
+
+Profile file (TOML), every key documented::
+
+    description = "..."            # one line, shown in the report
+    workers = 2                    # optional: processes (default: the CPU count)
+    timeout = 120                  # optional: wall-clock limit per engine run [s]
+
+    [tolerances]                   # defaults of every check: the fields of
+    state_tol = 1e-6               # mbxval.comparisons.analysis.tolerances.Tolerances
+
+    [[override]]                   # tolerance changes for engines that declare a capability
+    when = { contact = "penalty" } # capability = value (tuple capabilities: contains it)
+    tolerances = { state_tol = 0.05 }
+
+    [[check]]
+    name = "smooth"                # unique; the testcases are CHECK/ENGINE
+    scenario = "smooth"            # built-in name, or a TOML file relative to the profile
+    set = ["run.t_end=20"]         # optional: --set overrides of the scenario
+    engines = ["pinocchio"]        # engines compared with the reference, or "all"
+    when = { persistent_contact = true }   # optional: keep only engines declaring these
+                                   # capabilities (same matching as [[override]].when)
+    reference = "reference"        # optional
+    tolerances = { ... }           # optional: this check's tolerance changes
+    override = [ { when = {...}, tolerances = {...} } ]   # optional, after the profile's
+    lambda1 = 0.06                 # optional: largest exponent for the horizon, or "auto"
+                                   # (default: the reference's finite-time exponent along
+                                   # the run) or "none" (no horizon: the whole run pointwise)
+    spectra = false                # optional: also compare Lyapunov spectra (true: of every
+                                   # engine; or a list of engines)
+    spectrum = { t_transient = 100.0, t_end = 1000.0 }    # optional: spectrum options (default:
+                                   # the scenario's [lyapunov] window; also stop_stderr, blocks)
+    spectrum_perturbation = { t_end = 300.0 }   # optional: changes for engines whose spectrum
+                                   # is by perturbation (7 runs per period: a shorter window)
+    options = { pinocchio = { integrator = "rk45" } }     # optional: engine options
+    timeout = 60                   # optional: this check's limit per engine run [s]
+    table1 = "5b/c"                # optional: the paper's Table 1 column shown by `mbxval report`
+                                   # (a key of mbxval.comparisons.analysis.table1.PAPER_TABLE1)
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..analysis.tolerances import Tolerances
+
+__all__ = ["PROFILE_DIR", "Profile", "CheckSpec", "load_profile", "select_engines",
+           "capabilities_match", "tolerances_for"]
+
+PROFILE_DIR = Path(__file__).with_name("profiles")
+
+_PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "override", "check"}
+_CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "override",
+               "lambda1", "spectra", "spectrum", "spectrum_perturbation", "options", "timeout", "table1"}
+
+
+@dataclass
+class CheckSpec:
+    """One [[check]] of a profile, validated."""
+
+    name: str
+    scenario: str
+    overrides: list
+    engines: list
+    reference: str
+    tolerances: Tolerances
+    override: list
+    lambda1: float | None
+    spectra: object
+    spectrum: dict
+    options: dict
+    timeout: float | None
+    table1: str | None = None
+    spectrum_perturbation: dict = field(default_factory=dict)
+
+
+@dataclass
+class Profile:
+    """A profile: its checks plus the profile-wide tolerances and overrides (what `compare` uses)."""
+
+    name: str
+    description: str
+    workers: int | None
+    checks: list = field(default_factory=list)
+    path: Path | None = None
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    overrides: list = field(default_factory=list)
+
+
+def _profile_path(profile: str) -> Path:
+    path = PROFILE_DIR / f"{profile}.toml"
+    if path.is_file():
+        return path
+    path = Path(profile)
+    if path.is_file():
+        return path
+    known = ", ".join(sorted(p.stem for p in PROFILE_DIR.glob("*.toml")))
+    raise ValueError(f"--profile {profile!r}: not a built-in profile ({known}) and no such file")
+
+
+def _unknown(where: str, table: dict, allowed: set):
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: expected a table, got {table!r}")
+    extra = sorted(set(table) - allowed)
+    if extra:
+        raise ValueError(f"{where}.{extra[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def _overrides(where: str, items) -> list:
+    if not isinstance(items, list):
+        raise ValueError(f"{where}: expected a list of {{when, tolerances}} tables")
+    import dataclasses
+
+    from mbxval.engines import Capabilities
+    caps = [f.name for f in dataclasses.fields(Capabilities)]
+    for k, ov in enumerate(items):
+        _unknown(f"{where}[{k}]", ov, {"when", "tolerances"})
+        if not isinstance(ov.get("when", {}), dict) or not ov.get("when"):
+            raise ValueError(f"{where}[{k}].when: expected a table of capability = value")
+        for key in ov["when"]:
+            if key not in caps:
+                raise ValueError(f"{where}[{k}].when.{key}: not a capability (known: {', '.join(caps)})")
+        Tolerances().updated(ov.get("tolerances", {}), where=f"{where}[{k}].tolerances")
+    return items
+
+
+def _timeout(where: str, v):
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+        raise ValueError(f"{where}: expected a positive number of seconds, got {v!r}")
+    return float(v)
+
+
+def load_profile(profile: str) -> Profile:
+    """A profile by built-in name (``ci``, ``full``) or path, validated (errors name the key)."""
+    from mbxval.engines import ENGINES
+    from mbxval.reference.scenario import builtin_scenarios
+    path = _profile_path(profile)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"profile {path.name}: invalid TOML: {exc}") from None
+    _unknown("profile", data, _PROFILE_KEYS)
+    base = Tolerances().updated(data.get("tolerances", {}), where="tolerances")
+    overrides = _overrides("override", data.get("override", []))
+    timeout = _timeout("timeout", data.get("timeout"))
+    workers = data.get("workers")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers: expected a positive integer, got {workers!r}")
+    checks = data.get("check", [])
+    if not isinstance(checks, list) or not checks:
+        raise ValueError("check: a profile needs at least one [[check]]")
+    out = Profile(name=path.stem, description=str(data.get("description", "")), workers=workers, path=path,
+                  tolerances=base, overrides=overrides)
+    seen = set()
+    for i, c in enumerate(checks):
+        where = f"check[{i}]"
+        _unknown(where, c, _CHECK_KEYS)
+        for key in ("name", "scenario", "engines"):
+            if key not in c:
+                raise ValueError(f"{where}.{key}: missing")
+        name = str(c["name"])
+        if name in seen or "/" in name or "|" in name:
+            raise ValueError(f"{where}.name: {name!r} is repeated or contains '/' or '|'")
+        seen.add(name)
+        scen = str(c["scenario"])
+        if scen not in builtin_scenarios():
+            rel = (path.parent / scen)
+            if not rel.is_file():
+                raise ValueError(f"{where}.scenario: {scen!r} is not a built-in scenario "
+                                 f"({', '.join(builtin_scenarios())}) and no such file")
+            scen = str(rel)
+        engines = c["engines"]
+        if engines == "all":
+            engines = list(ENGINES)
+        if not isinstance(engines, list) or not all(isinstance(e, str) for e in engines):
+            raise ValueError(f"{where}.engines: expected a list of engine names or \"all\"")
+        reference = str(c.get("reference", "reference"))
+        for e in engines + [reference]:
+            if e not in ENGINES:
+                raise ValueError(f"{where}.engines: unknown engine {e!r} (known: {', '.join(ENGINES)})")
+        if "when" in c:
+            engines = select_engines(engines, c["when"], f"{where}.when")
+        sets = c.get("set", [])
+        if not isinstance(sets, list) or not all(isinstance(s, str) for s in sets):
+            raise ValueError(f"{where}.set: expected a list of \"KEY=VALUE\" strings")
+        lam = c.get("lambda1", "auto")
+        if isinstance(lam, str) and lam in ("auto", "none"):
+            lam = None if lam == "none" else "auto"
+        elif isinstance(lam, bool) or not isinstance(lam, (int, float)):
+            raise ValueError(f"{where}.lambda1: expected a number, \"auto\" or \"none\", got {lam!r}")
+        else:
+            lam = float(lam)
+        table1 = c.get("table1")
+        if table1 is not None:
+            from ..analysis.table1 import PAPER_TABLE1
+            if table1 not in PAPER_TABLE1:
+                raise ValueError(f"{where}.table1: {table1!r} is not a column of Table 1 "
+                                 f"({', '.join(PAPER_TABLE1)})")
+        options = c.get("options", {})
+        _unknown(f"{where}.options", options, set(ENGINES))
+        spectrum = c.get("spectrum", {})
+        sp_pert = c.get("spectrum_perturbation", {})
+        for key, val in (("spectrum", spectrum), ("spectrum_perturbation", sp_pert)):
+            if not isinstance(val, dict):
+                raise ValueError(f"{where}.{key}: expected a table of spectrum options")
+        spectra = c.get("spectra", False)
+        if isinstance(spectra, list):
+            bad = [e for e in spectra if e not in engines + [reference]]
+            if bad:
+                raise ValueError(f"{where}.spectra: {bad[0]!r} is not an engine of this check")
+        elif not isinstance(spectra, bool):
+            raise ValueError(f"{where}.spectra: expected true, false or a list of engines")
+        out.checks.append(CheckSpec(
+            name=name, scenario=scen, overrides=sets, engines=engines, reference=reference,
+            tolerances=base.updated(c.get("tolerances", {}), where=f"{where}.tolerances"),
+            override=overrides + _overrides(f"{where}.override", c.get("override", [])),
+            lambda1=lam, spectra=spectra, spectrum=spectrum, spectrum_perturbation=sp_pert, options=options,
+            timeout=_timeout(f"{where}.timeout", c.get("timeout", timeout)), table1=table1))
+    return out
+
+
+def select_engines(engines: list, when: dict, where: str = "when") -> list:
+    """The engines among ``engines`` whose capabilities match ``when`` (see ``tolerances_for``)."""
+    from mbxval.engines import get_engine
+
+    if not isinstance(when, dict) or not when:
+        raise ValueError(f"{where}: expected a table of capability = value")
+    keep = []
+    for e in engines:
+        try:
+            caps = get_engine(e).capabilities
+        except ImportError:
+            keep.append(e)  # cannot tell: run it, and let the run report the missing library
+            continue
+        if capabilities_match(caps, when, where.rsplit(".when", 1)[0]):
+            keep.append(e)
+    return keep
+
+
+def capabilities_match(caps, when: dict, where: str) -> bool:
+    """Whether ``caps`` has every capability = value of ``when`` (tuple capabilities: contains it)."""
+    for key, want in when.items():
+        if not hasattr(caps, key):
+            raise ValueError(f"{where}.when.{key}: not a capability (known: "
+                             f"{', '.join(caps.to_dict())})")
+        have = getattr(caps, key)
+        wants = want if isinstance(want, list) else [want]
+        values = have if isinstance(have, tuple) else (have,)
+        if not any(w in values for w in wants):
+            return False
+    return True
+
+
+def tolerances_for(engine: str, base: Tolerances, overrides: list | None) -> Tolerances:
+    """``base`` with every matching override applied, in order.
+
+    overrides: ``[{"when": {capability: value}, "tolerances": {key: value}}]``;
+    an override matches when each named capability of the engine (see
+    :class:`~mbxval.engines.Capabilities`) equals the value or, for a tuple
+    capability such as ``contact`` or ``integrators``, contains it (a list of
+    values: any of them).  Tolerances follow what an engine declares (a
+    penalty wall has finite contact durations, a second-order integrator has
+    larger truncation errors), never its name.
+    """
+    if not overrides:
+        return base
+    from mbxval.engines import get_engine
+    try:
+        caps = get_engine(engine).capabilities
+    except ImportError:
+        return base
+    tol = base
+    for k, ov in enumerate(overrides):
+        where = f"override[{k}]"
+        if capabilities_match(caps, ov.get("when", {}), where):
+            tol = tol.updated(ov.get("tolerances"), where=f"{where}.tolerances")
+    return tol

@@ -1,0 +1,412 @@
+"""Parallel sweeps over study points: executors, a resumable JSONL results store, progress.
+
+A sweep is a set of *chains*.  A chain is a sequence of tasks in which each
+task may start from the previous task's record (continuation in a
+bifurcation diagram); independent tasks (basin cells) are chains of length
+one.  The main process owns the chains and the store: it submits the next
+task of a chain when the previous one finishes, writes every finished record
+to the store at once (one JSON line, flushed and fsync'ed), and on
+``resume`` takes a task's record from the store instead of running it.
+
+Executors (:func:`open_executor`):
+
+* ``workers=1``: in this process, one task after another (what the serial
+  benchmark and the tests that count engine runs use);
+* ``workers=N`` (default: all cores): a local :class:`ProcessPoolExecutor`;
+* ``scheduler="tcp://host:8786"``: an existing Dask distributed cluster
+  (``pip install mbxval[dask]``; the workers need mbxval installed); a
+  ``distributed.Client`` (e.g. on a ``LocalCluster``) can be passed as is.
+
+Task functions must be picklable (module-level) and return JSON-serialisable
+dicts; a task's record may carry ``"carry"``, which the chain hands to the
+next task.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from .store import jsonable
+
+__all__ = ["Chain", "ListChain", "Store", "Progress", "open_executor", "run_chains", "run_map",
+           "config_hash", "SweepStats", "StoreError", "store_path"]
+
+
+class StoreError(ValueError):
+    """A results store cannot be used (other settings, malformed); the message says why."""
+
+
+def config_hash(config: dict) -> str:
+    """A short stable hash of a JSON-able settings dict (what a store is valid for)."""
+    text = json.dumps(jsonable(config), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+# ------------------------------------------------------------------ chains --
+
+class Chain:
+    """A sequence of tasks; subclasses give :meth:`first` and :meth:`next`.
+
+    Each returns ``(key, payload)`` or ``None`` (chain finished); ``key`` is a
+    unique string naming the task in the store, ``payload`` the task
+    function's argument.  :meth:`next` sees the record of the task just done.
+    """
+
+
+    def first(self):
+        raise NotImplementedError
+
+    def next(self, record: dict):
+        raise NotImplementedError
+
+    def __len__(self) -> int:  # number of tasks if known, for the progress bar
+        return 0
+
+
+@dataclass
+class ListChain(Chain):
+    """Fixed tasks run in order, each payload extended with the previous record's carry.
+
+    items: ``(key, payload)`` pairs; the task function receives
+    ``(payload, carry)`` where carry is ``carry0`` for the first task and the
+    previous record's ``"carry"`` afterwards.
+    """
+
+    name: str
+    items: list
+    carry0: Any = None
+    _i: int = field(default=0, init=False, repr=False)
+
+    def first(self):
+        self._i = 0
+        return self._item(self.carry0)
+
+    def next(self, record):
+        self._i += 1
+        return self._item(record.get("carry"))
+
+    def _item(self, carry):
+        if self._i >= len(self.items):
+            return None
+        key, payload = self.items[self._i]
+        return key, (payload, carry)
+
+    def __len__(self):
+        return len(self.items)
+
+
+# ------------------------------------------------------------------- store --
+
+class Store:
+    """An append-only JSON-lines results store.
+
+    Line 1 is a header ``{"store": "mbxval-sweep", "study", "config_hash",
+    "config"}``; every further line is ``{"key": ..., "record": {...}}``,
+    written when the task finishes (flushed and fsync'ed), so an interrupted
+    sweep loses no finished point.  A truncated last line (a crash mid-write)
+    is ignored on reading.
+
+    ``resume=True`` keeps an existing store made with the same settings (same
+    ``config_hash``; anything else is a :class:`StoreError` naming both
+    hashes) and exposes its records in :attr:`done`; ``resume=False`` starts
+    the file afresh.
+    """
+
+    def __init__(self, path, *, study: str, config: dict, resume: bool = False):
+        self.path = Path(path)
+        self.study = study
+        self.config = jsonable(config)
+        self.hash = config_hash(config)
+        self.done: dict[str, dict] = {}
+        if resume and self.path.exists() and self.path.stat().st_size > 0:
+            self._load()
+            self._fh = open(self.path, "a", encoding="utf-8")
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "w", encoding="utf-8")
+            self._write({"store": "mbxval-sweep", "study": study, "config_hash": self.hash,
+                         "config": self.config})
+
+    def _load(self):
+        with open(self.path, "rb") as fh:
+            data = fh.read()
+        lines = data.split(b"\n")
+        try:
+            header = json.loads(lines[0])
+        except json.JSONDecodeError:
+            raise StoreError(f"--resume: {self.path.name}: first line is not a store "
+                             "header") from None
+        if header.get("store") != "mbxval-sweep":
+            raise StoreError(f"--resume: {self.path.name}: not an mbxval results store")
+        if header.get("study") != self.study or header.get("config_hash") != self.hash:
+            raise StoreError(
+                f"--resume: {self.path.name} holds a {header.get('study')} sweep with settings "
+                f"{header.get('config_hash')}, this run is a {self.study} sweep with settings "
+                f"{self.hash}; use the same settings or another --store")
+        good = len(lines[0]) + 1  # bytes of complete, valid lines
+        for n, line in enumerate(lines[1:], start=2):
+            if not line.strip():
+                good += len(line) + 1
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                if all(not rest.strip() for rest in lines[n:]):
+                    break  # a truncated final line (crash mid-write): that task is redone
+                raise StoreError(f"--resume: {self.path.name}: line {n} is not JSON") from None
+            self.done[row["key"]] = row["record"]
+            good += len(line) + 1
+        if good < len(data) or not data.endswith(b"\n"):
+            with open(self.path, "rb+") as fh:  # drop the partial line before appending
+                fh.truncate(min(good, len(data)))
+                if not data[:good].endswith(b"\n"):
+                    fh.seek(0, os.SEEK_END)
+                    fh.write(b"\n")
+
+    def _write(self, obj):
+        self._fh.write(json.dumps(jsonable(obj), separators=(",", ":")) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def add(self, key: str, record: dict):
+        self._write({"key": key, "record": record})
+        self.done[key] = record
+
+    def close(self):
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ---------------------------------------------------------------- progress --
+
+class Progress:
+    """A progress line on stderr: tasks done of total, how many reused, rate, time left.
+
+    On a terminal the line is redrawn in place (at most 10 times a second);
+    otherwise a line is printed at most every ``every`` seconds and at the end.
+    """
+
+    def __init__(self, total: int | None, label: str = "points", *, stream=None,
+                 enabled: bool = True, every: float = 10.0, title: str = "sweep"):
+        self.total, self.label, self.title = total, label, title
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.every = every
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.done = self.reused = 0
+        self.start = time.perf_counter()
+        self._last = 0.0
+
+    def update(self, *, reused: bool = False):
+        self.done += 1
+        self.reused += int(reused)
+        self._show()
+
+    def _line(self) -> str:
+        el = time.perf_counter() - self.start
+        ran = self.done - self.reused
+        rate = ran / el if el > 0 else 0.0
+        tot = f"/{self.total}" if self.total else ""
+        bar = ""
+        if self.total:
+            k = int(24 * min(1.0, self.done / self.total))
+            bar = "[" + "#" * k + "." * (24 - k) + "] "
+        s = f"{self.title}: {bar}{self.done}{tot} {self.label}"
+        if self.reused:
+            s += f" ({self.reused} from the store)"
+        s += f", {rate:.2f} {self.label}/s, {el:.0f} s"
+        if self.total and rate > 0 and self.done < self.total:
+            s += f", ~{(self.total - self.done) / rate:.0f} s left"
+        return s
+
+    def _show(self, final: bool = False):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.tty:
+            if final or now - self._last > 0.1:
+                self.stream.write("\r" + self._line() + ("\n" if final else ""))
+                self.stream.flush()
+                self._last = now
+        elif final or now - self._last > self.every:
+            self.stream.write(self._line() + "\n")
+            self.stream.flush()
+            self._last = now
+
+    def close(self):
+        self._show(final=True)
+
+
+# --------------------------------------------------------------- executors --
+
+class _InProcess(cf.Executor):
+    """Runs each task at submission, in this process (``workers=1``)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
+            if isinstance(exc, KeyboardInterrupt):
+                raise
+            fut.set_exception(exc)
+        return fut
+
+
+@dataclass
+class SweepStats:
+    """What :func:`run_chains` did: tasks run, taken from the store, wall time, executor."""
+
+    ran: int = 0
+    reused: int = 0
+    wall_time: float = 0.0
+    executor: str = ""
+    workers: int = 1
+
+    def to_dict(self):
+        return {"ran": self.ran, "reused": self.reused, "wall_time": self.wall_time,
+                "executor": self.executor, "workers": self.workers}
+
+
+def open_executor(*, workers: int | None = None, scheduler=None):
+    """``(executor, description, n_workers, closer)`` for the requested parallelism.
+
+    scheduler: ``None`` (local), an address ``"tcp://host:8786"`` of a running
+    Dask scheduler, or a ``distributed.Client``.  workers: local processes
+    (default ``os.cpu_count()``; 1 runs in this process).
+    """
+    if scheduler is not None:
+        try:
+            import distributed
+        except ImportError:
+            raise ValueError("--scheduler: Dask distributed is not installed "
+                             "(pip install 'mbxval[dask]')") from None
+        own = isinstance(scheduler, str)
+        if own:
+            try:
+                client = distributed.Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise ValueError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        else:
+            client = scheduler
+        n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
+        ex = client.get_executor(pure=False)
+
+        def close():
+            if own:
+                client.close()
+        return ex, f"dask {client.scheduler.address}", n, close
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers: must be at least 1, got {workers}")
+    n = workers or os.cpu_count() or 1
+    if n == 1:
+        return _InProcess(), "serial (this process)", 1, lambda: None
+    ex = cf.ProcessPoolExecutor(max_workers=n)
+    return ex, f"local processes ({n})", n, lambda: ex.shutdown(wait=True, cancel_futures=True)
+
+
+def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = None,
+               workers: int | None = None, scheduler=None, progress: Progress | None = None,
+               on_record: Callable | None = None) -> tuple[dict, SweepStats]:
+    """Run every chain's tasks with ``fn(payload)`` and return ``({key: record}, stats)``.
+
+    Tasks of different chains run concurrently; a chain's next task is
+    submitted when its previous one finished.  Each finished record goes to
+    ``store`` at once; a key already in ``store.done`` is not run again.
+    ``on_record(key, record)`` is called in this process for every record.
+    """
+    chains = list(chains)
+    ex, desc, n, close = open_executor(workers=workers, scheduler=scheduler)
+    stats = SweepStats(executor=desc, workers=n)
+    done_before = store.done if store is not None else {}
+    results: dict[str, dict] = {}
+    pending: dict[cf.Future, tuple[Chain, str]] = {}
+    t0 = time.perf_counter()
+
+    def finish(chain, key, record, reused):
+        results[key] = record
+        if reused:
+            stats.reused += 1
+        else:
+            stats.ran += 1
+            if store is not None:
+                store.add(key, record)
+        if on_record is not None:
+            on_record(key, record)
+        if progress is not None:
+            progress.update(reused=reused)
+        return chain.next(record)
+
+    def feed(chain, item):
+        while item is not None:
+            key, payload = item
+            if key in results:
+                raise ValueError(f"sweep: task key {key!r} occurs twice")
+            if key in done_before:
+                item = finish(chain, key, done_before[key], True)
+                continue
+            fut = ex.submit(fn, payload)
+            pending[fut] = (chain, key)
+            return
+
+    try:
+        for chain in chains:
+            feed(chain, chain.first())
+        while pending:
+            finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            for fut in finished:
+                chain, key = pending.pop(fut)
+                feed(chain, finish(chain, key, fut.result(), False))
+    except BaseException:
+        for fut in pending:
+            fut.cancel()
+        raise
+    finally:
+        close()
+        stats.wall_time = time.perf_counter() - t0
+        if progress is not None:
+            progress.close()
+    return results, stats
+
+
+def run_map(fn: Callable, items: list, **kwargs) -> tuple[dict, SweepStats]:
+    """Independent tasks: ``items`` are ``(key, payload)``; ``fn(payload)`` each."""
+    chains = [_Single(key, payload) for key, payload in items]
+    return run_chains(fn, chains, **kwargs)
+
+
+@dataclass
+class _Single(Chain):
+    key: str
+    payload: Any
+
+    def first(self):
+        return self.key, self.payload
+
+    def next(self, record):
+        return None
+
+    def __len__(self):
+        return 1
+
+
+# -------------------------------------------------------------- arguments --
+
+def store_path(template: str | None, *, scenario: str, config: dict) -> Path | None:
+    """The store path from a ``--store`` template ({scenario}, {hash}); None if empty."""
+    if not template:
+        return None
+    return Path(template.replace("{scenario}", scenario).replace("{hash}", config_hash(config)))

@@ -1,0 +1,4 @@
+"""The reference engine: the hand-derived model on its compiled event-driven driver."""
+from .engine import ReferenceEngine
+
+__all__ = ["ReferenceEngine"]

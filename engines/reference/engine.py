@@ -1,0 +1,108 @@
+"""The reference engine: the hand-derived model, event-driven, compiled (the yardstick).
+
+It integrates the paper's non-dimensional equations (Eq. 2-8) directly with
+the gaps of Eq. 36 and the impact map of Eq. 22-23, through
+:class:`mbxval.reference.driver.flow.Flow` (a C driver around CasADi-generated
+code), and offers the variational tangent map with Müller's transition rule
+(Eq. 26-27, 29-35) for the Lyapunov spectrum.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.reference.results import SimulationError
+
+from ..protocol import Capabilities, Engine, RawRun, TangentStep
+
+__all__ = ["ReferenceEngine"]
+
+
+class ReferenceEngine(Engine):
+    """Hand-derived reference model: CasADi-generated C, event-driven impacts, variational spectra.
+
+    Options (override the scenario's ``[run]`` table): integrator ('rk4' |
+    'dopri5'), steps_per_period, rtol, atol, event_tol, h0, hmax, and the
+    rattling-rule settings v_stick, persistent_contact, max_events_per_step,
+    max_rattle_impacts, gap_tol (see
+    :class:`~mbxval.reference.driver.flow.IntegratorOptions`).
+    """
+
+    name = "reference"
+    capabilities = Capabilities(contact=("rigid",), integrators=("rk4", "dopri5"),
+                                spectra=("variational", "perturbation"), restart=True,
+                                persistent_contact=True, coordinates="minimal",
+                                time="nondimensional")
+
+    def __init__(self, scenario, **options):
+        super().__init__(scenario, **options)
+        self.integrator_options = IntegratorOptions.from_run(scenario.run, **options)
+
+    @classmethod
+    def version(cls) -> str:
+        return f"mbxval reference (CasADi {ca.__version__})"
+
+    def flow(self, x0=None, t0: float | None = None, *, variational: bool = False) -> Flow:
+        """A :class:`Flow` of this scenario (default: its initial state and time); it keeps its
+        integrator state and contact mode between spans."""
+        sc = self.scenario
+        return Flow(sc.params, sc.x0 if x0 is None else x0, sc.t0 if t0 is None else t0,
+                    options=self.integrator_options, variational=variational)
+
+    def _simulate_impl(self, x0: np.ndarray, t0: float, grid: np.ndarray, t_end: float) -> RawRun:
+        flow = self.flow(x0, t0)
+        span = flow.advance(t_end, t_out=grid)
+        contacts = list(span.contacts)
+        open_phase = flow.open_contact()
+        if open_phase is not None:
+            contacts.append(open_phase)
+        return RawRun(t=span.t, x=span.x, t_final=flow.t, x_final=flow.x, impacts=span.impacts,
+                      contacts=contacts, stats=flow.stats, status=span.status,
+                      message=span.message)
+
+    def _variational_tangent(self, x0, t0):
+        return _VariationalTangent(self.flow(x0, t0), self.integrator_options)
+
+
+class _VariationalTangent:
+    """The variational tangent map (Eq. 26-27, Φ ← S Φ at impacts, Eq. 32-35) of one flow.
+
+    The state part runs alone until the first interval with a basis (a transient);
+    from then on Φ is propagated from the basis over each interval, together with
+    the integral of the divergence tr A.
+    """
+
+    method = "variational"
+
+    def __init__(self, flow: Flow, options: IntegratorOptions):
+        self._flow, self._options = flow, options
+
+    @property
+    def t(self) -> float:
+        return self._flow.t
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._flow.x
+
+    def advance(self, t1: float, basis=None):
+        f = self._flow
+        if basis is not None:
+            if not f.variational:
+                f.enable_variational()
+            f.reset_tangent(basis)
+        imp0, cp0 = f.impacts_total, f.stats["contact_phases"]
+        span = f.advance(t1)
+        if not span.status.ok:
+            raise SimulationError(f"reference: {span.message}")
+        if basis is None:
+            return None
+        return TangentStep(phi=f.phi, impacts=f.impacts_total - imp0,
+                           contact_phases=f.stats["contact_phases"] - cp0,
+                           divergence=f.divergence_integral)
+
+    def describe(self) -> dict:
+        o = self._options
+        return {"integrator": o.integrator, "steps_per_period": o.steps_per_period,
+                "backend": o.backend}

@@ -1,0 +1,381 @@
+"""Event-driven integration of the impacting triple pendulum (the reference engine's core).
+
+A :class:`Flow` is one trajectory in non-dimensional time: state x (6,),
+optionally the variational matrix Phi (6, 6) and the integral of the
+divergence tr(df/dx); :meth:`Flow.advance` integrates it over a span
+[t, t1] through every impact, sampling on a requested grid.  Everything
+inside a span (steps, event location, impact map, persistent contact) runs in
+one call of the backend:
+
+* ``"compiled"``: the C driver ``solver.c`` around CasADi-generated code
+  (:mod:`mbxval.reference.driver.compiled`);
+* ``"casadi"``: the same algorithm in Python with CasADi-evaluated functions
+  (:mod:`mbxval.reference.driver.pysolver`), ~1000x slower, for checking and for
+  machines without a C compiler.
+
+The algorithm (documented in detail at the top of ``solver.c``): fixed-step
+RK4 with step 2π/(ω1 N) (grid anchored at the start of each span) or
+adaptive Dormand-Prince 5(4); every crossing of a gap h_i = 0 (Eq. 36),
+including a penetrating dip inside a step (grazing, found with a cubic
+Hermite of h_i and refined), located on the integrator's own partial step to
+``event_tol``; impact map Eq. 22-23; at one instant, touching gaps that
+approach are resolved sequentially in index order (re-reading the other gaps'
+rates after each impact); a gap that just had an event is never re-fired at
+the same instant.  A normal rate below round-off (|hdot| <= 1e-12 (1 + |ψ̇|_1))
+is zero: such a point is at rest, not hitting -- it enters persistent contact
+if the free gap acceleration pushes into the wall (so a plastic impact that
+leaves it pressing on the wall starts the contact at once) and is left alone
+otherwise; in particular a point released from contact is never given an
+impact at the release instant.  A run of ``max_rattle_impacts`` consecutive
+impacts on one constraint with shrinking intervals and rates stops the run
+with Status.IMPACT_ACCUMULATION (an e = 1 rattle under damping, which v_stick
+would end only after ~1/(k v_stick) impacts).  Rattling rule: an impact with |hdot-| < v_stick while the
+free gap acceleration pushes into the wall switches to persistent contact
+(gap held at zero as a bilateral constraint, integrated with the constrained
+field and projected back onto h_i = 0, hdot_i = 0) until the contact
+multiplier changes sign (release, located to ``event_tol``); with
+``persistent_contact=False`` the run stops with Status.IMPACT_ACCUMULATION.
+More than ``max_events_per_step`` events in one step stops it with
+Status.MAX_EVENTS.  Samples are partial steps from the last step start (exact
+to the integrator's order); a sample exactly at an event time gets the
+pre-event state.
+
+Variational part: dΦ/dt = A Φ (Eq. 26-27), Φ ← S Φ at impacts (Müller's
+saltation matrix, Eq. 32-35); entering persistent contact, Φ ← S0 Φ with the
+saltation matrix of the e = 0 map into the constrained field (singular: two
+directions collapse, so a window with contact has exponents of -inf); during
+contact the full-space Jacobian of the constrained field; at release nothing.
+
+Example::
+
+    flow = Flow(params, x0, t0, variational=True)
+    for k in range(n_periods):
+        flow.reset_tangent(Q)              # Phi <- Q, divergence integral <- 0
+        span = flow.advance(flow.t + period)
+        Phi = flow.phi                     # (6, 6): tangent map of the period applied to Q
+"""
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import POINT_NAMES
+from ..params import NondimParams
+from ..results import ContactPhase, Impact, SimulationError, Span, Status
+from .compiled import EV_SIZE, MbxOptions, MbxState
+
+__all__ = ["IntegratorOptions", "Flow", "Span", "BACKENDS"]
+
+BACKENDS = ("compiled", "casadi")
+INTEGRATORS = ("rk4", "dopri5")
+_EV_CAP_MIN = 4096
+#: driver return codes that are run statuses (the others are the driver's own)
+_RUN_CODES = {s.code for s in Status}
+
+
+@dataclass(frozen=True)
+class IntegratorOptions:
+    """Options of the event-driven integrator (non-dimensional time).
+
+    integrator: 'rk4' (fixed step 2π/(ω1 steps_per_period)) or 'dopri5'
+        (adaptive; rtol/atol on the state, first step ``h0``, largest ``hmax``,
+        default a sixteenth of the forcing period).
+    event_tol: precision of event times.
+    v_stick: rattling threshold on the pre-impact normal rate |hdot-|.
+    persistent_contact: apply the rattling rule (else stop with
+        Status.IMPACT_ACCUMULATION).
+    max_events_per_step: cap on events without an event-free segment.
+    max_rattle_impacts: a run of this many consecutive impacts on one
+        constraint (no other event between), each with a smaller |hdot-| and
+        a shorter interval than the one before, stops the run with
+        Status.IMPACT_ACCUMULATION (0: never).  An e = 1 rattle under
+        viscous damping has no finite accumulation point (the rates decay
+        like 1/n, the intervals too, so the total time diverges): only
+        v_stick can end it, after ~1/(k v_stick) impacts; this guard ends it
+        early with a message instead.  e < 1 accumulations (rates shrink by
+        ~e per impact) reach v_stick within log(v_stick)/log(e) impacts.
+    gap_tol: a start state with a gap below -gap_tol is an error.
+    backend: 'compiled' or 'casadi'.
+    """
+
+    integrator: str = "rk4"
+    steps_per_period: int = 1000
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    event_tol: float = 1e-12
+    v_stick: float = 1e-6
+    persistent_contact: bool = True
+    max_events_per_step: int = 1000
+    max_rattle_impacts: int = 20000
+    gap_tol: float = 1e-10
+    hmax: float | None = None
+    h0: float | None = None
+    backend: str = "compiled"
+
+    def __post_init__(self):
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {self.integrator!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {BACKENDS}, got {self.backend!r}")
+        if isinstance(self.steps_per_period, bool) or int(self.steps_per_period) != self.steps_per_period \
+                or self.steps_per_period < 4:
+            raise ValueError(f"steps_per_period: expected an integer >= 4, got {self.steps_per_period!r}")
+        for name in ("rtol", "atol", "event_tol", "v_stick", "gap_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be a positive number, got {v!r}")
+        if int(self.max_events_per_step) < 1:
+            raise ValueError(f"max_events_per_step: must be >= 1, got {self.max_events_per_step!r}")
+        if isinstance(self.max_rattle_impacts, bool) or int(self.max_rattle_impacts) != \
+                self.max_rattle_impacts or self.max_rattle_impacts < 0:
+            raise ValueError(f"max_rattle_impacts: expected an integer >= 0, got "
+                             f"{self.max_rattle_impacts!r}")
+
+    @classmethod
+    def from_run(cls, run, **overrides) -> "IntegratorOptions":
+        """From a scenario's RunOptions, with keyword overrides (None values ignored)."""
+        kw = {k: getattr(run, k) for k in ("integrator", "steps_per_period", "rtol", "atol",
+                                            "event_tol")}
+        names = {f.name for f in dataclasses.fields(cls)}
+        for k, v in overrides.items():
+            if k not in names:
+                raise ValueError(f"{k}: unknown reference-engine option (known: {', '.join(sorted(names))})")
+            if v is not None:
+                kw[k] = v
+        return cls(**kw)
+
+    def replace(self, **changes) -> "IntegratorOptions":
+        return dataclasses.replace(self, **changes)
+
+
+
+class Flow:
+    """One trajectory of the reference model, advanced span by span.
+
+    Args:
+        params: non-dimensional parameters.
+        x0: initial state (ψ, ψ̇), shape (6,).
+        t0: initial non-dimensional time.
+        options: :class:`IntegratorOptions`.
+        variational: also propagate Phi (6, 6) (Eq. 26 with Müller's rule at
+            impacts, Eq. 32-35) and the divergence integral; Phi starts at I.
+
+    A span of a variational flow updates Phi in place; call
+    :meth:`reset_tangent` to restart it (e.g. with the Q of a QR step).
+    """
+
+    def __init__(self, params: NondimParams, x0, t0: float = 0.0, *,
+                 options: IntegratorOptions | None = None, variational: bool = False):
+        self.params = params
+        self.options = options or IntegratorOptions()
+        self.variational = bool(variational)
+        self._p = np.ascontiguousarray(params.vector(), dtype=float)
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (6,) or not np.all(np.isfinite(x0)):
+            raise SimulationError(f"reference: initial state must be 6 finite numbers, got {x0.tolist()}")
+        self.period = 2.0 * math.pi / params.omega1
+        o = self.options
+        self._opts = MbxOptions(
+            integrator=INTEGRATORS.index(o.integrator), variational=int(self.variational),
+            persistent_contact=int(o.persistent_contact),
+            max_events_per_step=int(o.max_events_per_step),
+            h=(self.period / o.steps_per_period if o.integrator == "rk4"
+               else (o.h0 or self.period / 200.0)),
+            hmax=o.hmax or self.period / 16.0, rtol=o.rtol, atol=o.atol, event_tol=o.event_tol,
+            v_stick=o.v_stick, gap_tol=o.gap_tol, max_rattle=int(o.max_rattle_impacts))
+        self._state = MbxState()
+        self._state.t = float(t0)
+        self._state.min_gap = math.inf
+        self._zview = np.ctypeslib.as_array(self._state.z)
+        self._zview[:6] = x0
+        self.reset_tangent()
+        # the driver returns "buffer full" (and is called again) when fewer than
+        # 3 * max_events_per_step + 8 records are free at a step start
+        self._ev_cap = max(_EV_CAP_MIN, 4 * int(o.max_events_per_step) + 16)
+        self._ev = np.zeros((self._ev_cap, EV_SIZE))
+        self._contact_start: tuple[float, int] | None = None
+        if self.options.backend == "compiled":
+            from .compiled import library
+            self._lib = library()
+            self._backend = self._call_compiled
+        else:
+            from .pysolver import integrate as py_integrate
+            self._py_integrate = py_integrate
+            self._backend = self._call_casadi
+        self._check_start()
+
+    # -- state -------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return float(self._state.t)
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current state, shape (6,) (a copy)."""
+        return self._zview[:6].copy()
+
+    @property
+    def phi(self) -> np.ndarray:
+        """Current variational matrix, shape (6, 6) (a copy)."""
+        return self._zview[6:42].reshape(6, 6, order="F").copy()
+
+    @property
+    def divergence_integral(self) -> float:
+        """Integral of tr(df/dx) since the last :meth:`reset_tangent`."""
+        return float(self._zview[42])
+
+    @property
+    def contact(self) -> int:
+        """0 when free, else the constraint (1-3) held at zero."""
+        return int(self._state.contact)
+
+    @property
+    def impacts_total(self) -> int:
+        return int(self._state.impacts)
+
+    def reset_tangent(self, phi=None):
+        """Phi <- phi (default identity, shape (6, 6)); divergence integral <- 0."""
+        phi = np.eye(6) if phi is None else np.asarray(phi, dtype=float)
+        if phi.shape != (6, 6):
+            raise ValueError(f"phi: expected shape (6, 6), got {phi.shape}")
+        self._zview[6:42] = phi.ravel(order="F")
+        self._zview[42] = 0.0
+
+    def enable_variational(self, phi=None):
+        """Switch the tangent part on from now (Phi <- phi, default I); e.g. after a transient."""
+        self.variational = True
+        self._opts.variational = 1
+        self.reset_tangent(phi)
+
+    def set_state(self, x, t: float | None = None):
+        """Restart the flow from state x (6,) (and time t); contact mode is cleared."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            raise SimulationError(f"reference: state must be 6 finite numbers, got {x.tolist()}")
+        self._zview[:6] = x
+        if t is not None:
+            self._state.t = float(t)
+        self._state.contact = 0
+        self._state.run_count = 0
+        self._state.just = 0
+        self._contact_start = None
+        self._check_start()
+
+    @property
+    def stats(self) -> dict:
+        s = self._state
+        return {"steps": int(s.steps), "segments": int(s.segments), "rejected_steps": int(s.rejected),
+                "rhs_evaluations": int(s.rhs_evals), "impacts": int(s.impacts),
+                "contact_phases": int(s.contact_phases), "root_evaluations": int(s.root_evals),
+                "min_gap": float(s.min_gap) if s.min_gap < 1e29 else math.inf,
+                "backend": self.options.backend,
+                "integrator": self.options.integrator}
+
+    def _check_start(self):
+        p = self.params
+        if not p.has_wall:
+            return
+        c = np.cos(self._zview[:3])
+        h = p.eta - np.cumsum(np.array([1.0, p.lambda2, p.lambda3]) * c)
+        for i, hi in enumerate(h):
+            if hi < -self.options.gap_tol and self.contact != i + 1:
+                raise SimulationError(
+                    f"reference: the state at t = {self.t:.12g} penetrates the wall: h{i+1} = {hi:.6g} < 0 "
+                    f"(Eq. 36, point {POINT_NAMES[i+1]}); give a state with every gap >= 0")
+
+    # -- backends ----------------------------------------------------------
+    def _call_compiled(self, t1, t_out, x_out, n_done, n_ev):
+        dp = ctypes.POINTER(ctypes.c_double)
+        return self._lib.mbx_integrate(
+            self._p.ctypes.data_as(dp), ctypes.byref(self._opts), ctypes.byref(self._state),
+            float(t1), t_out.ctypes.data_as(dp), int(len(t_out)), x_out.ctypes.data_as(dp),
+            ctypes.byref(n_done), self._ev.ctypes.data_as(dp), int(self._ev_cap), ctypes.byref(n_ev))
+
+    def _call_casadi(self, t1, t_out, x_out, n_done, n_ev):
+        return self._py_integrate(self._p, self._opts, self._state, float(t1), t_out, x_out,
+                                  n_done, self._ev, self._ev_cap, n_ev)
+
+    # -- integration -------------------------------------------------------
+    def advance(self, t1: float, t_out=None) -> Span:
+        """Integrate to t1, sampling at ``t_out`` (ascending, within [t, t1]; shape (k,))."""
+        t1 = float(t1)
+        if not math.isfinite(t1) or t1 < self.t:
+            raise ValueError(f"t1: must be finite and >= the current time {self.t}, got {t1}")
+        t_out = (np.zeros(0) if t_out is None else
+                 np.ascontiguousarray(np.asarray(t_out, dtype=float).ravel()))
+        if t_out.size and (np.any(np.diff(t_out) < 0) or t_out[0] < self.t - 1e-12
+                           or t_out[-1] > t1 + 1e-12):
+            raise ValueError("t_out: sample times must be ascending and within [t, t1]")
+        x_out = np.zeros((len(t_out), 6))
+        n_done = ctypes.c_int(0)
+        impacts, contacts = [], []
+        while True:
+            n_ev = ctypes.c_int(0)
+            rc = self._backend(t1, t_out, x_out, n_done, n_ev)
+            self._collect(n_ev.value, impacts, contacts)
+            if rc != 4:  # buffer full: drained, continue
+                break
+        k = n_done.value
+        span = Span(t=t_out[:k].copy(), x=x_out[:k], impacts=impacts, contacts=contacts)
+        if rc == 5:
+            gi = int(self._state.status_constraint)
+            raise SimulationError(
+                f"reference: the state at t = {self._state.status_t:.12g} penetrates the wall "
+                f"(h{gi} < -{self.options.gap_tol:g}, Eq. 36, point {POINT_NAMES.get(gi, '?')})")
+        span.status = Status.from_code(rc) if rc in _RUN_CODES else Status.ENGINE_FAILURE
+        if rc != 0:
+            span.message = self._message(rc)
+        return span
+
+    def _message(self, rc: int) -> str:
+        s = self._state
+        gi = int(s.status_constraint)
+        where = f"constraint {gi} (point {POINT_NAMES[gi]})" if gi in POINT_NAMES else "no constraint"
+        t = f"t = {s.status_t:.12g}"
+        if rc == 1 and s.status_reason == 1:
+            return (f"impacts accumulate on {where} at {t}: {int(s.run_count)} consecutive "
+                    f"impacts with shrinking intervals and rates (last interval {s.run_dt:.3g}, "
+                    f"|hdot-| = {s.run_v:.3g}, still above v_stick = {self.options.v_stick:g}); "
+                    "a rattle that v_stick would end only much later: raise v_stick to let the "
+                    "rattling rule hold the point, or max_rattle_impacts")
+        if rc == 1:
+            why = ("persistent contact is disabled (persistent_contact=False)"
+                   if not self.options.persistent_contact else
+                   "a second constraint would rest on the wall while one already does, or the "
+                   "point can neither rebound nor rest")
+            return f"impacts accumulate on {where} at {t}: {why}"
+        if rc == 2:
+            return f"the state became non-finite at {t} (last finite state {self.x.tolist()})"
+        if rc == 3:
+            return (f"more than {self.options.max_events_per_step} events in one step at {t} on "
+                    f"{where} (max_events_per_step): a point rattling on the wall; raise v_stick "
+                    f"(now {self.options.v_stick:g}) to let the rattling rule hold it, or "
+                    "max_events_per_step")
+        return f"backend status {rc} at {t}"
+
+    def _collect(self, n: int, impacts: list, contacts: list):
+        block = self._ev[:n].copy()  # the Impact arrays below are views of this copy
+        meta = block[:, :3].tolist()
+        for i, (t, kind, gi) in enumerate(meta):
+            kind, gi = int(kind), int(gi)
+            if kind == 0:
+                row = block[i]
+                impacts.append(Impact(t=t, constraint=gi, psi=row[3:6], dpsi_minus=row[6:9],
+                                      dpsi_plus=row[9:12]))
+            elif kind == 1:
+                self._contact_start = (t, gi)
+            else:
+                t0, g0 = self._contact_start if self._contact_start else (t, gi)
+                contacts.append(ContactPhase(t_start=t0, t_end=t, constraint=g0))
+                self._contact_start = None
+
+    def open_contact(self) -> ContactPhase | None:
+        """The contact phase in progress (ending now), if any."""
+        if self._contact_start is None:
+            return None
+        return ContactPhase(t_start=self._contact_start[0], t_end=self.t,
+                            constraint=self._contact_start[1])

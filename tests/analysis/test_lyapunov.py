@@ -1,0 +1,198 @@
+"""Variational Lyapunov spectra (Section 4): Müller's rule, sum rule, periodic orbits, statistics."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mbxval.reference import paper_parameters
+from mbxval.reference.scenario import scenario_from_params
+from mbxval.reference.driver.compiled import functions
+from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.comparisons.analysis.lyapunov import (SpectrumAccumulator, batch_stderr, kaplan_yorke,
+                                                  lyapunov_spectrum, qr_positive)
+from mbxval.engines import make_engine
+from mbxval.reference.geometry import LN2
+
+X_CHAOS = [0.0, 0.5, 1.7, 0.0, 0.0, 0.0]
+
+
+def scenario(params, x0, **lyap):
+    return scenario_from_params(params, x0, lyapunov=lyap, name="t")
+
+
+def variational_spectrum(sc, **kw):
+    return lyapunov_spectrum(make_engine("reference", sc), method="variational", **kw)
+
+
+# ------------------------------------------------------------- saltation --
+
+def _impacting_states(params, n, rng):
+    """States with the tip on the wall (h3 = 0) moving into it."""
+    out = []
+    while len(out) < n:
+        psi = rng.uniform(-1.0, 1.0, 3)
+        c = math.cos(psi[0]) + params.lambda2 * math.cos(psi[1])
+        rest = (params.eta - c) / params.lambda3
+        if abs(rest) > 1:
+            continue
+        psi[2] = math.copysign(math.acos(rest), psi[2])
+        x = np.r_[psi, rng.normal(size=3)]
+        hd = np.asarray(functions()["mbx_gaps"](x, params.vector())[1]).ravel()[2]
+        if hd < -0.05:
+            out.append(x)
+    return out
+
+
+@pytest.mark.parametrize("e", [1.0, 0.7, 0.3])
+def test_saltation_determinant_is_e_squared(e):
+    p = paper_parameters(0.75, e=e)
+    S = functions()["mbx_salt3"]
+    for x in _impacting_states(p, 5, np.random.default_rng(1)):
+        det = np.linalg.det(np.asarray(S(x, 0.3, p.vector())))
+        assert det == pytest.approx(e * e, rel=1e-9)
+
+
+def test_contact_entry_map_projects_onto_the_contact_manifold():
+    p = paper_parameters(0.75)
+    S0 = functions()["mbx_stick3"]
+    gaps = functions()["mbx_gaps"]
+    for x in _impacting_states(p, 3, np.random.default_rng(2)):
+        x = x.copy()
+        x[3:] *= 1e-4  # a slow impact, as the rattling rule requires
+        S = np.asarray(S0(x, 0.3, p.vector()))
+        assert abs(np.linalg.det(S)) < 1e-10
+        # perturbed states after the map keep h3 = 0 and hdot3 = 0 to first order
+        xp = np.asarray(functions()["mbx_impact3"](x, np.r_[p.vector()[:-1], 0.0])[0]).ravel()
+        eps = 1e-7
+        J = np.array([(np.asarray(gaps(xp + eps * col, p.vector())[0]).ravel()[2],
+                       np.asarray(gaps(xp + eps * col, p.vector())[1]).ravel()[2]) for col in S.T]) / eps
+        assert np.abs(J).max() < 1e-4
+
+
+def test_variational_matrix_matches_perturbed_trajectories():
+    """Φ over a span with impacts (Müller's rule, Eq. 32-35) = finite differences of the flow map."""
+    p = paper_parameters(0.75)
+    t1 = 4.5
+    flow = Flow(p, X_CHAOS, 0.0, variational=True)
+    span = flow.advance(t1)
+    assert len(span.impacts) >= 4
+    phi = flow.phi
+    eps = 1e-6
+    fd = np.zeros((6, 6))
+    for j in range(6):
+        d = np.zeros(6)
+        d[j] = eps
+        plus = Flow(p, np.add(X_CHAOS, d), 0.0)
+        minus = Flow(p, np.subtract(X_CHAOS, d), 0.0)
+        plus.advance(t1)
+        minus.advance(t1)
+        assert plus.impacts_total == minus.impacts_total == len(span.impacts)
+        fd[:, j] = (plus.x - minus.x) / (2 * eps)
+    np.testing.assert_allclose(phi, fd, rtol=0, atol=2e-5 * np.abs(fd).max())
+    # without the saltation correction the two would differ at O(1)
+    assert np.abs(fd).max() > 1.0
+
+
+def test_variational_compiled_and_casadi_agree():
+    p = paper_parameters(0.75)
+    out = []
+    for backend in ("compiled", "casadi"):
+        f = Flow(p, X_CHAOS, 0.0, options=IntegratorOptions(backend=backend, steps_per_period=100),
+                 variational=True)
+        f.advance(3.2)
+        out.append((f.phi, f.divergence_integral, f.impacts_total))
+    assert out[0][2] == out[1][2] >= 2
+    np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-9, atol=1e-9)
+    assert out[0][1] == pytest.approx(out[1][1], rel=1e-10)
+
+
+# --------------------------------------------------------------- spectra --
+
+def test_exponent_sum_equals_mean_contraction_rate():
+    """Σλ = (∫ tr A dt + 2 N ln e) / T, with e < 1 so that the impact term matters."""
+    p = paper_parameters(0.75, e=0.8)
+    spec = variational_spectrum(scenario(p, X_CHAOS), t_transient=50.0, t_end=50.0 + 40 * 2 * math.pi)
+    assert spec.impacts > 20
+    impact_term = 2 * spec.impacts * math.log(0.8) / (spec.t_end - spec.t_transient)
+    assert abs(impact_term) > 0.01
+    assert spec.exponent_sum == pytest.approx(spec.contraction_rate, abs=1e-6)
+    np.testing.assert_allclose(spec.exponents_bits, spec.exponents / LN2)
+    assert np.all(np.diff(spec.exponents) <= 0)
+
+
+def test_stable_periodic_orbit_has_only_the_trivial_zero():
+    """No wall, from rest: a stable forced oscillation; the 7-D spectrum (Eq. 24) is 0 and six negatives."""
+    p = paper_parameters(0.75, eta=math.inf)
+    spec = variational_spectrum(scenario(p, [0.0] * 6), t_transient=150.0, t_end=150.0 + 100 * 2 * math.pi)
+    lam7 = spec.spectrum7
+    assert np.sum(np.abs(lam7) < 1e-3) == 1 and lam7[0] == 0.0
+    assert np.all(spec.exponents < -0.03), spec.exponents
+    assert np.all(spec.stderr < 0.02)
+    assert spec.kaplan_yorke == 1.0  # a limit cycle of the 7-D flow
+    assert spec.impacts == 0 and spec.exponent_sum == pytest.approx(spec.contraction_rate, abs=1e-6)
+
+
+def test_stopping_rule_and_history():
+    p = paper_parameters(0.75)
+    sc = scenario(p, X_CHAOS)
+    spec = variational_spectrum(sc, t_transient=20.0, t_end=20.0 + 2000 * 2 * math.pi,
+                                stop_stderr=0.05, min_periods=100, blocks=10)
+    assert spec.stopped_early and spec.t_end < 20.0 + 2000 * 2 * math.pi
+    assert np.all(spec.stderr < 0.05)
+    assert spec.history.shape == (len(spec.history_t), 6)
+    assert np.all(np.diff(spec.history_t) > 0)
+    d = spec.to_dict()
+    assert {"exponents", "exponents_bits", "stderr", "kaplan_yorke", "impacts", "t_transient",
+            "t_end", "method"} <= set(d)
+
+
+# ------------------------------------------------------------ statistics --
+
+def test_kaplan_yorke_dimension():
+    assert kaplan_yorke([0.06, 0.01, 0.0, -0.67, -0.94, -1.48, -2.10]) == pytest.approx(3 + 0.07 / 0.67)
+    assert kaplan_yorke([-0.1, -0.2]) == 0.0
+    assert kaplan_yorke([0.0, -0.5, -1.0]) == pytest.approx(1.0)
+    assert kaplan_yorke([0.5, 0.2]) == 2.0
+
+
+def test_batch_stderr_matches_iid_theory():
+    rng = np.random.default_rng(3)
+    n, dt, sigma = 4000, 0.5, 0.3
+    logs = rng.normal(0.1 * dt, sigma, size=(n, 2))
+    se = batch_stderr(logs, np.full(n, dt), blocks=40)
+    expected = sigma / math.sqrt(n) / dt
+    assert np.all(np.abs(se / expected - 1) < 0.35), (se, expected)
+
+
+def test_qr_positive_and_accumulator():
+    rng = np.random.default_rng(4)
+    m = rng.normal(size=(6, 6))
+    q, r = qr_positive(m)
+    np.testing.assert_allclose(q.T @ q, np.eye(6), atol=1e-12)
+    assert np.all(r > 0)
+    np.testing.assert_allclose(np.abs(np.linalg.det(m)), np.prod(r), rtol=1e-10)
+    acc = SpectrumAccumulator(0.0)
+    for _ in range(100):
+        acc.add(np.log([2.0, 1.0, 0.5, 0.25, 0.1, 3.0]), 1.0, impacts=1, divergence=-1.0)
+    spec = acc.result(method="perturbation", e=1.0)
+    np.testing.assert_allclose(spec.exponents, np.sort(np.log([2.0, 1.0, 0.5, 0.25, 0.1, 3.0]))[::-1])
+    assert spec.contraction_rate == pytest.approx(-1.0) and spec.impacts == 100
+    assert spec.method == "perturbation" and spec.t_end == 100.0
+
+
+# ------------------------------------------------------------------- CLI --
+
+def test_lyapunov_cli_json(capsys):
+    from mbxval.comparisons.cli import main
+    assert main(["lyapunov", "smooth", "--t-transient", "0", "--t-end", "120", "--json", "--quiet"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["exponents"]) == 6 and d["method"] == "variational"
+    assert d["exponents"] == sorted(d["exponents"], reverse=True)
+    np.testing.assert_allclose(d["exponents_bits"], np.array(d["exponents"]) / LN2)
+    assert main(["lyapunov", "smooth", "--t-transient", "0", "--t-end", "13", "--method",
+                 "perturbation", "--json", "--quiet"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["method"] == "perturbation" and len(d["exponents"]) == 6

@@ -1,0 +1,467 @@
+"""The Exudyn engines (exudyn-minimal, exudyn-redundant, exudyn-penalty) against independent
+solutions of the reference model: smooth runs to each integrator's accuracy, impacts matched
+in time, the redundant impact map equal to the minimal one, the penalty wall's k^(-1/2)
+convergence, rattling, restarts, bad input.
+
+Independent solutions used here (the engines never evaluate the reference model):
+
+* CVODES (CasADi, rtol = atol = 1e-12) on Eq. 2 -- accurate to ~1e-9 on the smooth run;
+* the classical RK4 on the same lattice t0 + k h, written here in CasADi on Eq. 2, crossings
+  located by Brent's method on partial RK4 steps and the reference impact map (Eq. 22-23):
+  the same discrete problem as exudyn-minimal solves, so impact times must agree to the
+  event precision (plus round-off), not just to the RK4 error.
+"""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from mbxval.engines import get_engine, make_engine
+from mbxval.engines.exudyn.engines import (ExudynMinimalEngine, ExudynPenaltyEngine, ExudynRedundantEngine,
+                                           crosscheck_checks, fit_order, penalty_convergence)
+from mbxval.reference.model import model
+from mbxval.reference.params import paper_parameters
+from mbxval.reference.results import EngineError, SimulationError, Status
+from mbxval.reference.scenario import load_scenario
+
+ENGINES = ("exudyn-minimal", "exudyn-redundant", "exudyn-penalty")
+
+
+def impacting(t_end=40.0, steps=1000, psi=(0.0, 0.6, 2.0), dpsi=(0.0, 0.0, 0.0), **nd):
+    """The paper's rods (q1 = 0.75, c = 0.1, eta = 2.5, e = 1) from psi: first impact t = 1.26."""
+    params = paper_parameters(**{"q1": 0.75, **nd})
+    return load_scenario({"name": "impacting", "nondimensional": params.as_dict(),
+                          "initial": {"psi": list(psi), "dpsi": list(dpsi)},
+                          "run": {"t_end": t_end, "dt_out": 0.1, "steps_per_period": steps}})
+
+
+# ------------------------------------------------------------------ independent solutions --
+
+def cvodes_solution(sc, grid):
+    """Eq. 2 (reference model) by CVODES at rtol = atol = 1e-12, sampled on grid; (n, 6)."""
+    md = model()
+    z = ca.SX.sym("z", 7)  # (x, t)
+    ode = ca.vertcat(ca.substitute(md.f, ca.vertcat(md.x, md.t, md.p), ca.vertcat(z, sc.params.vector())), 1)
+    grid = np.asarray(grid, float)
+    out = [sc.x0]
+    I = ca.integrator("I", "cvodes", {"x": z, "ode": ode}, float(grid[0]), grid[1:].tolist(),
+                      {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000})
+    zf = np.array(I(x0=np.r_[sc.x0, grid[0]])["xf"])
+    out.extend(zf[:6].T)
+    return np.array(out)
+
+
+class Accumulation(Exception):
+    """An impact slower than v_stick = 1e-6: the run ends here (t, constraint)."""
+
+
+class LatticeRK4:
+    """Classical RK4 on the lattice t0 + k h with event location, on the reference model."""
+
+    def __init__(self, sc):
+        md = model()
+        p = sc.params.vector()
+        x, t, s = md.x, md.t, ca.SX.sym("s")
+        f = ca.Function("f", [x, t], [ca.substitute(md.f, md.p, p)])
+        k1 = f(x, t)
+        k2 = f(x + s / 2 * k1, t + s / 2)
+        k3 = f(x + s / 2 * k2, t + s / 2)
+        k4 = f(x + s * k3, t + s)
+        xn = x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        gap = ca.Function("g", [x], [ca.substitute(md.h, md.p, p)])
+        self.rate = ca.Function("hdot", [x], [ca.substitute(md.hdot, md.p, p)])
+        self.step = ca.Function("step", [x, t, s], [xn, gap(xn)])
+        self.block = self.step.mapaccum("block", 256)
+        self.gap = gap
+        self.impact = [ca.Function(f"imp{i}", [x], [ca.substitute(md.impact[i](x, md.p)[0], md.p, p)])
+                       for i in range(3)]
+        self.h, self.wall = sc.step, sc.params.has_wall
+
+    def run(self, x0, t0, t_end, event_tol=1e-12):
+        """Final state and impacts [(t, constraint, dpsi_plus)] up to t_end (or up to an
+        accumulation: then the state is None and the last entry is (t, constraint, None))."""
+        impacts = []
+        try:
+            return self._run(x0, t0, t_end, event_tol, impacts)
+        except Accumulation as acc:
+            return None, impacts + [(acc.args[0], acc.args[1], None)]
+
+    def _run(self, x0, t0, t_end, event_tol, impacts):
+        h, x, k = self.h, np.array(x0, float), 0
+        n_nodes = int(math.floor((t_end - t0) / h + 1e-9))
+        while k < n_nodes:
+            nb = min(256, n_nodes - k)
+            ts = t0 + h * (k + np.arange(256))
+            X, G = (np.array(a) for a in self.block(x, ts.reshape(1, -1), np.full((1, 256), h)))
+            bad = np.where((G[:, :nb] < 0).any(axis=0))[0] if self.wall else []
+            if len(bad) == 0:
+                x, k = X[:, nb - 1], k + nb
+                continue
+            j = bad[0]
+            x = x if j == 0 else X[:, j - 1]
+            x = self.step_with_impacts(x, t0 + h * (k + j), h, impacts, event_tol)
+            k += j + 1
+        t = t0 + h * k
+        if t_end - t > 1e-12:
+            x = self.step_with_impacts(x, t, t_end - t, impacts, event_tol)
+        return x, impacts
+
+    def step_with_impacts(self, x, t, h, impacts, event_tol):
+        """One lattice step [t, t + h] from x, with every crossing located and resolved."""
+        while True:
+            xe, g = (np.array(a).ravel() for a in self.step(x, t, h))
+            if not self.wall or np.all(g >= 0):
+                return xe
+            g0 = np.array(self.gap(x)).ravel()
+            gap = lambda s, i: float(np.array(self.step(x, t, s)[1]).ravel()[i])  # noqa: E731
+            roots = []
+            for i in np.where(g < 0)[0]:
+                a = 0.0
+                if g0[i] <= 0:  # just bounced off: start where the gap is open again
+                    a = h / 2
+                    while gap(a, i) <= 0:
+                        a /= 2
+                roots.append((brentq(gap, a, h, args=(i,), xtol=event_tol, rtol=4 * np.finfo(float).eps), i))
+            s_hit, i = min(roots)
+            xc = np.array(self.step(x, t, s_hit)[0]).ravel()
+            if abs(float(np.array(self.rate(xc)).ravel()[i])) < 1e-6:  # the project's v_stick
+                raise Accumulation(t + s_hit, i + 1)
+            x = np.array(self.impact[i](xc)).ravel()
+            impacts.append((t + s_hit, i + 1, x[3:]))
+            t, h = t + s_hit, h - s_hit
+
+
+# ---------------------------------------------------------------------------- basics --
+
+def test_registry_capabilities_version():
+    import exudyn
+    for name in ENGINES:
+        cls = get_engine(name)
+        assert cls.name == name and cls.version() == exudyn.__version__
+        caps = cls.capabilities
+        assert caps.spectra == ("perturbation",) and caps.restart and not caps.persistent_contact
+    assert get_engine("exudyn-minimal").capabilities.contact == ("rigid",)
+    assert get_engine("exudyn-redundant").capabilities.integrators == ("trapezoidal",)
+    assert get_engine("exudyn-penalty").capabilities.contact == ("penalty",)
+
+
+# Tolerances (max over the output grid of |x - x_cvodes|, smooth run t = 30):
+#   RK44 at h = 2π/1000: the measured RK4 error is 1.5e-7 (final 1.2e-8); bound 5e-7.
+#   DOPRI5 at rtol 1e-10 / atol 1e-12: measured 3e-11; bound 1e-8 (CVODES itself ~1e-9).
+#   penalty (no wall -> no contact force): DOPRI5 as above.
+#   trapezoidal at h = 2π/1000 (second order): measured 1.9e-3; bound 4e-3, and halving h
+#   must divide the error by 4 (order 2 +- 0.25).
+SMOOTH = [("exudyn-minimal", {}, 5e-7), ("exudyn-minimal", {"integrator": "dopri5"}, 1e-8),
+          ("exudyn-penalty", {}, 1e-8), ("exudyn-redundant", {}, 4e-3)]
+
+
+@pytest.fixture(scope="module")
+def smooth():
+    sc = load_scenario("smooth")
+    from mbxval.engines import output_grid
+    grid = output_grid(sc.t0, sc.run.t_end, sc.run.dt_out)
+    return sc, grid, cvodes_solution(sc, grid)
+
+
+@pytest.mark.parametrize("name,options,tol", SMOOTH)
+def test_smooth_run_agrees_with_cvodes(smooth, name, options, tol):
+    sc, grid, truth = smooth
+    r = make_engine(name, sc, **options).simulate()
+    assert r.status is Status.SUCCESS and not r.impacts
+    np.testing.assert_allclose(r.t, grid, rtol=0, atol=1e-12)
+    assert np.max(np.abs(r.x - truth)) < tol
+
+
+def test_redundant_is_second_order(smooth):
+    sc, grid, truth = smooth
+    errors = []
+    for n in (1000, 2000):
+        r = ExudynRedundantEngine(sc.with_run(steps_per_period=n)).simulate(dt_out=0.0)
+        errors.append(np.max(np.abs(r.x_final - truth[-1])))
+    order = math.log2(errors[0] / errors[1])
+    assert 1.75 < order < 2.25, errors
+
+
+def test_minimal_rk4_is_the_classical_rk4_of_eq2(smooth):
+    """Same lattice, same method: Exudyn's tree + RK44 and RK4 on Eq. 2 differ by round-off only."""
+    sc = smooth[0]
+    x_ref, _ = LatticeRK4(sc).run(sc.x0, sc.t0, sc.run.t_end)
+    x = ExudynMinimalEngine(sc).simulate(dt_out=0.0).x_final
+    assert np.max(np.abs(x - x_ref)) < 1e-10
+
+
+# ---------------------------------------------------------------------------- impacts --
+
+@pytest.fixture(scope="module")
+def impacts40():
+    sc = impacting(40.0)
+    x_ref, imps = LatticeRK4(sc).run(sc.x0, sc.t0, sc.run.t_end)
+    assert len(imps) >= 20
+    return sc, x_ref, imps
+
+
+def test_minimal_first_20_impacts_match_in_time(impacts40):
+    """Impact times to the event precision (event_tol 1e-12; measured 1.7e-12 over 20 impacts,
+    against 3.9e-8 to a DOP853 solution at rtol 1e-12: the RK4 truncation error)."""
+    sc, x_ref, imps = impacts40
+    r = ExudynMinimalEngine(sc).simulate(dt_out=0.0)
+    assert r.status is Status.SUCCESS
+    assert len(r.impacts) == len(imps)
+    for a, (t, con, dpsi_plus) in zip(r.impacts[:20], imps[:20]):
+        assert a.constraint == con
+        assert abs(a.t - t) < 1e-10
+        assert np.max(np.abs(a.dpsi_plus - dpsi_plus)) < 1e-8
+    assert np.max(np.abs(r.x_final - x_ref)) < 1e-7
+
+
+def test_minimal_matches_the_reference_engine_when_available(impacts40):
+    """Same method, same lattice as the reference engine's RK4: measured 1.8e-12 on the
+    first 20 impact times and 1.4e-11 on the samples (skipped if it cannot be built)."""
+    sc = impacts40[0]
+    try:
+        ref = make_engine("reference", sc)
+    except Exception as exc:  # noqa: BLE001 - built in parallel; any failure means "not here"
+        pytest.skip(f"reference engine unavailable: {exc}")
+    a, b = ExudynMinimalEngine(sc).simulate(), ref.simulate()
+    assert [i.constraint for i in a.impacts[:20]] == [i.constraint for i in b.impacts[:20]]
+    assert max(abs(i.t - j.t) for i, j in zip(a.impacts[:20], b.impacts[:20])) < 1e-10
+    assert np.max(np.abs(a.x - b.x)) < 1e-8
+
+
+def test_redundant_impacts_match_to_second_order_accuracy(impacts40):
+    """Trapezoidal rule: impact time errors (against the RK4 sequence, itself 4e-8 from the
+    exact one) are O(h^2): measured over the first 9 impacts 4.4e-5 at 2π/1000, 1.1e-5 at
+    2π/2000, 2.8e-6 at 2π/4000; bound 1e-4 at 2π/2000 and a ratio 4 (3 to 5.5) per halving."""
+    sc, _, imps = impacts40
+    errs = []
+    for n in (2000, 4000):
+        r = ExudynRedundantEngine(sc.with_run(steps_per_period=n, t_end=20.0)).simulate(dt_out=0.0)
+        assert [a.constraint for a in r.impacts] == [c for t, c, _ in imps if t < 20.0]
+        errs.append(max(abs(a.t - t) for a, (t, _, _) in zip(r.impacts, imps)))
+    assert errs[0] < 1e-4
+    assert 3.0 < errs[0] / errs[1] < 5.5, errs
+
+
+def test_unequal_rods_impacts_and_inelastic_collapse():
+    """Physical scenario, unequal rods, e = 0.8: 79 impacts, then the tip's impacts accumulate
+    (intervals shrink by e per bounce); both the lattice RK4 and the engine stop at the first
+    impact slower than v_stick = 1e-6, on constraint 3, at the same time."""
+    sc = load_scenario("unequal-rods")
+    _, imps = LatticeRK4(sc).run(sc.x0, sc.t0, sc.run.t_end)
+    t_stop, con_stop, _ = imps.pop()
+    r = ExudynMinimalEngine(sc).simulate(dt_out=0.0)
+    assert r.status is Status.IMPACT_ACCUMULATION and "v_stick" in r.message
+    assert f"constraint {con_stop}" in r.message and r.t_final == pytest.approx(t_stop, abs=1e-9)
+    assert len(r.impacts) == len(imps) > 50
+    for a, (t, con, dpsi_plus) in zip(r.impacts, imps):
+        assert a.constraint == con and abs(a.t - t) < 1e-9
+        assert np.max(np.abs(a.dpsi_plus - dpsi_plus)) < 1e-7
+
+
+@pytest.mark.parametrize("cls,depth", [(ExudynMinimalEngine, 1e-9), (ExudynRedundantEngine, 1e-8)])
+def test_grazing_touch_inside_a_step_is_found(cls, depth):
+    """Put the wall just above the deepest point of the tip's free swing (t = 2.576), so the
+    tip dips ``depth`` into it for ~1e-4 time units, well inside one step: both step ends see
+    a positive gap, and only the grazing check (minimum of the gap over the step) finds it."""
+    base = load_scenario("smooth").with_run(t_end=6.0)
+    far = base.with_params(eta=10.0)  # a wall never reached: gaps() = 10 - depth
+    eng = cls(far)
+    r = eng.simulate(dt_out=far.step)  # samples on the lattice nodes
+    k = int(np.argmin([eng.gaps(x)[0][2] for x in r.x]))
+    from scipy.optimize import minimize_scalar
+    res = minimize_scalar(lambda t: float(eng.gaps(eng.advance(r.x[k - 1], r.t[k - 1], t))[0][2]),
+                          bounds=(r.t[k - 1], r.t[k + 1]), method="bounded", options={"xatol": 1e-12})
+    wall = base.with_params(eta=10.0 - res.fun - depth).with_run(t_end=res.x + 0.2)
+    hit = cls(wall).simulate(dt_out=0.0)
+    assert [i.constraint for i in hit.impacts] == [3]
+    assert 0 < res.x - hit.impacts[0].t < 1e-3  # the entry, just before the deepest point
+    assert hit.stats["grazing_checks"] >= 1
+    if cls is ExudynMinimalEngine:
+        # safety net: with the grazing test switched off, an output sample inside the dip
+        # still turns into a located impact instead of a penetrating sample
+        import mbxval.engines.exudyn.events as events
+        original = events._hermite_min
+        events._hermite_min = lambda *args: 1.0
+        try:
+            dense = cls(wall).simulate(x0=r.x[k - 1], t0=r.t[k - 1], t_end=res.x + 1e-3, dt_out=1e-5)
+        finally:
+            events._hermite_min = original
+        assert [i.constraint for i in dense.impacts] == [3] and dense.stats["grazing_checks"] == 0
+        assert dense.impacts[0].t == pytest.approx(hit.impacts[0].t, abs=1e-9)
+        assert min(cls(wall).gaps(x)[0].min() for x in dense.x) > -1e-12
+
+
+@pytest.mark.parametrize("rods", ["identical", "unequal"])
+def test_redundant_impact_map_equals_minimal(rods):
+    """KKT impact in redundant coordinates == generalised Newton rule in minimal ones."""
+    sc = impacting(e=0.7) if rods == "identical" else load_scenario("unequal-rods")
+    mi, re = ExudynMinimalEngine(sc), ExudynRedundantEngine(sc)
+    rng = np.random.default_rng(3)
+    md, p = model(), sc.params.vector()
+    for _ in range(30):
+        x = np.r_[rng.uniform(-np.pi, np.pi, 3), rng.normal(0.0, 2.0, 3)]
+        con = int(rng.integers(1, 4))
+        xm, xr = mi.impact_map(x, con), re.impact_map(x, con)
+        scale = max(1.0, np.max(np.abs(x[3:])))
+        assert np.max(np.abs(xr - xm)) < 1e-11 * scale  # KKT (16x16) vs 3x3 solve: round-off
+        # and both are Eq. 22-23 of the reference model
+        x_ref = np.array(md.impact[con - 1](x, p)[0]).ravel()
+        assert np.max(np.abs(xm - x_ref)) < 1e-12 * scale
+
+
+def test_impact_map_properties():
+    """e = 1 keeps the kinetic energy (Exudyn's mass matrix); the normal velocity flips."""
+    sc = impacting()
+    eng = ExudynMinimalEngine(sc)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        x = np.r_[rng.uniform(-1.0, 1.0, 3), rng.normal(0.0, 1.0, 3)]
+        xp = eng.impact_map(x, 3)
+        eng.stepper.set_state(x, 0.0)
+        M = eng.stepper.mass_matrix()
+        from mbxval.engines.exudyn.build import RELATIVE_INV
+        T = lambda v: RELATIVE_INV @ v  # noqa: E731
+        assert T(xp[3:]) @ M @ T(xp[3:]) == pytest.approx(T(x[3:]) @ M @ T(x[3:]), rel=1e-12)
+        _, gd = eng.gaps(x)
+        _, gdp = eng.gaps(xp)
+        assert gdp[2] == pytest.approx(-gd[2], rel=1e-10, abs=1e-13)
+
+
+# ----------------------------------------------------------------------- rattling --
+
+def test_rattling_stops_with_a_clear_message():
+    """Unforced, e = 1, damped: the tip ends up bouncing ever faster on the wall."""
+    sc = impacting(60.0, psi=(0.3, 0.5, 0.9), dpsi=(0.0, 0.0, 0.5), q1=0.0).with_run(dt_out=0.01)
+    for cls in (ExudynMinimalEngine, ExudynRedundantEngine):
+        eng = cls(sc)
+        r = eng.simulate()
+        assert r.status is Status.IMPACT_ACCUMULATION
+        assert "constraint 3" in r.message and f"t = {r.t_final:.12g}" in r.message
+        assert r.t_final < 60.0 and r.impacts[-1].t == pytest.approx(r.t_final, abs=1e-9)
+        assert len(r.t) == len(r.x) and r.t[-1] <= r.t_final
+        worst = min(eng.gaps(x)[0].min() for x in r.x)
+        assert worst > -1e-10  # never penetrates
+
+
+def test_no_silent_penetration_with_tiny_step_budget():
+    """A cap of 3 impacts per step turns the rattling into MAX_EVENTS, not a penetration."""
+    sc = impacting(60.0, psi=(0.3, 0.5, 0.9), dpsi=(0.0, 0.0, 0.5), q1=0.0)
+    r = ExudynMinimalEngine(sc, max_events_per_step=3, rattle_impacts=0).simulate()
+    assert r.status in (Status.MAX_EVENTS, Status.IMPACT_ACCUMULATION) and "t =" in r.message
+
+
+# ------------------------------------------------------------------------- penalty --
+
+def test_penalty_converges_like_k_to_the_minus_half():
+    """First contact: time of maximum penetration and the state one time unit later, against
+    the rigid impact; slope of log(error) vs log(k) is -1/2 within 0.05 (measured -0.5005)."""
+    sc = impacting(3.0)
+    res = penalty_convergence(sc, [1e4, 1e5, 1e6, 1e7], rigid=ExudynMinimalEngine(sc))
+    ks = [r["stiffness"] for r in res]
+    assert abs(fit_order(ks, [r["impact_time_error"] for r in res]) + 0.5) < 0.05
+    assert abs(fit_order(ks, [r["state_error"] for r in res]) + 0.5) < 0.05
+    assert res[-1]["impact_time_error"] < 1e-3 and res[-1]["state_error"] < 1e-3
+    assert all(r["constraint"] == 3 for r in res)
+
+
+def test_penalty_force_is_the_contact_law_on_exudyn_markers():
+    """The symbolic force law on the tree == sum over penetrating points of N_k * dy_k/dtheta
+    with y_k, y_k' and dy_k/dtheta from Exudyn's markers; N = k d in, e^2 k d out."""
+    sc = impacting(e=0.6)
+    pen, mi = ExudynPenaltyEngine(sc, stiffness=1e5), ExudynMinimalEngine(sc)
+    kp, e2, l1 = pen.stiffness_physical, 0.36, sc.scaling.l1
+    rng = np.random.default_rng(8)
+    hits = 0
+    for _ in range(40):
+        x = np.r_[rng.uniform(-0.6, 0.6, 3), rng.normal(0.0, 1.0, 3)]
+        pen.stepper.set_state(x, 0.3)
+        mi.stepper.set_state(x, 0.3)
+        extra = pen.stepper._mass_and_rhs()[1] - mi.stepper._mass_and_rhs()[1]
+        g, gd = mi.stepper.gap_values(), mi.stepper.gap_rates()
+        want = np.zeros(3)
+        for k in range(3):
+            if g[k] < 0:
+                hits += 1
+                want += -kp * g[k] * l1 * (1.0 if gd[k] < 0 else e2) * mi.stepper.normal(k)
+        assert np.max(np.abs(extra - want)) <= 1e-10 * max(1.0, np.max(np.abs(want)))
+    assert hits > 10
+
+
+def test_penalty_contact_record_and_restitution():
+    """e = 0.8: across a stiff contact the normal velocity comes out at -e times the inflow."""
+    sc = impacting(2.0, e=0.8)
+    eng = ExudynPenaltyEngine(sc, stiffness=1e7)
+    r = eng.simulate(dt_out=0.0)
+    assert r.impacts and r.impacts[0].constraint == 3
+    a = r.impacts[0]
+    # gap rates at first touch and at separation (Exudyn's marker velocities)
+    mi = ExudynMinimalEngine(sc)
+    _, gd_in = mi.gaps(np.r_[a.psi, a.dpsi_minus])
+    _, gd_out = mi.gaps(np.r_[a.psi, a.dpsi_plus])
+    assert gd_out[2] / gd_in[2] == pytest.approx(-0.8, abs=2e-2)  # O(k^-1/2) configuration drift
+    assert 0 < r.stats["max_penetration"] < 1e-3
+
+
+# ------------------------------------------------------------------ restarts, output --
+
+def test_advance_restarts_from_a_state_exactly():
+    sc = impacting(10.0)
+    eng = ExudynMinimalEngine(sc)
+    h = sc.step
+    t1, t2 = 400 * h, 1000 * h  # lattice nodes: the chained run sees the same lattice
+    full = eng.simulate(t_end=t2, dt_out=0.0).x_final
+    mid = eng.advance(sc.x0, 0.0, t1)
+    assert np.max(np.abs(eng.advance(mid, t1, t2) - full)) < 1e-12
+    # and repeated restarts reuse the one solver (same answer every time)
+    assert np.array_equal(eng.advance(sc.x0, 0.0, t1), mid)
+
+
+@pytest.mark.parametrize("name", ["exudyn-minimal", "exudyn-redundant"])
+def test_output_grid_does_not_change_the_solution(name):
+    sc = impacting(8.0)
+    eng = make_engine(name, sc)
+    a = eng.simulate(dt_out=0.0)
+    b = eng.simulate(dt_out=0.05)
+    assert np.max(np.abs(a.x_final - b.x_final)) < 1e-12
+    assert [i.t for i in a.impacts] == pytest.approx([i.t for i in b.impacts], abs=1e-13)
+
+
+# ---------------------------------------------------------------------- bad input --
+
+@pytest.mark.parametrize("name,options,match", [
+    ("exudyn-minimal", {"integrator": "euler"}, r"option integrator: expected one of"),
+    ("exudyn-redundant", {"integrator": "rk4"}, r"option integrator"),
+    ("exudyn-minimal", {"stiffnes": 1e5}, r"option stiffnes: unknown"),
+    ("exudyn-penalty", {"stiffness": -1.0}, r"option stiffness: must be a positive"),
+    ("exudyn-penalty", {"stiffness": 1e5, "stiffness_physical": 1e5}, r"give only one"),
+])
+def test_bad_options_name_the_option(name, options, match):
+    with pytest.raises(EngineError, match=match):
+        make_engine(name, impacting(), **options)
+
+
+def test_penetrating_state_is_rejected():
+    eng = ExudynMinimalEngine(impacting())
+    with pytest.raises(SimulationError, match=r"penetrates the wall: h3"):
+        eng.simulate(x0=np.zeros(6), t_end=1.0)  # hanging straight: tip 3 l1 deep, wall at 2.5
+
+
+def test_unrealizable_scenario_is_a_clear_error():
+    sc = impacting().with_params(nu12=0.5)  # breaks nu12/mu2 = nu13/mu3: no rod chain
+    with pytest.raises(EngineError, match=r"physical"):
+        ExudynMinimalEngine(sc)
+
+
+# ------------------------------------------------------------- crosscheck, bench --
+
+def test_crosscheck_checks():
+    checks = crosscheck_checks(np.random.default_rng(11), 20)
+    assert {c["rods"] for c in checks} == {"identical", "unequal"}
+    for c in checks:
+        assert set(c) >= {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states", "rods"}
+        assert c["passed"], c
+        assert c["states"] == 20
+
+
