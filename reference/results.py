@@ -74,15 +74,30 @@ class Impact:
 
 @dataclass(frozen=True)
 class ContactPhase:
-    """A persistent-contact phase: gap ``constraint`` held at zero on [t_start, t_end]."""
+    """A persistent-contact phase: gap ``constraint`` held at zero on [t_start, t_end].
+
+    ``force_t``, ``force``: samples of the wall's normal force on the point during the
+    phase, where the engine exposes it (non-dimensional, units of M1/l1: the multiplier
+    Λ of the constraint h_i = 0, whose generalised force is Λ ∇h_i); empty otherwise.
+    """
 
     t_start: float
     t_end: float
     constraint: int
+    force_t: tuple = field(default=(), compare=False)
+    force: tuple = field(default=(), compare=False)
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
 
     def to_dict(self) -> dict:
-        return {"t_start": float(self.t_start), "t_end": float(self.t_end),
-                "constraint": int(self.constraint)}
+        d = {"t_start": float(self.t_start), "t_end": float(self.t_end),
+             "constraint": int(self.constraint)}
+        if self.force:
+            d["force_t"] = [float(v) for v in self.force_t]
+            d["force"] = [float(v) for v in self.force]
+        return d
 
 
 @dataclass

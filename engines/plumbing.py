@@ -1,0 +1,221 @@
+"""What the engines' event loops share and that is not under test: options, stop signal,
+grazing check, rattle guard, wall-clock limit.
+
+Each engine's integration and event loop stays its own (independence is the
+point of a cross-check); what is here decides nothing about the physics:
+
+* :func:`parse_options` -- one set of option names, meanings and defaults
+  (:data:`COMMON_OPTIONS`: the run options of a scenario, the rattling rule, the
+  penetration tolerance, the wall-clock limit) plus an engine's own
+  :class:`Option` s, validated once, errors naming the engine and the option
+  (:class:`EngineOptionError`, a ``ValueError``: bad input);
+* :class:`Stop` -- raised inside a loop to end a run with a named
+  :class:`~mbxval.reference.results.Status` and a message;
+* :func:`hermite_min` -- the minimum of the cubic Hermite interpolant of a gap
+  over a step (the grazing test: a gap positive at both ends may dip inside);
+* :class:`RattleGuard` -- ends a run of ever faster impacts of one point (an
+  e = 1 rattle under damping has no finite accumulation point);
+* :class:`WallClock` -- the run's wall-clock limit.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from mbxval.reference.results import Status
+
+__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "parse_options", "Stop",
+           "hermite_min", "RattleGuard", "WallClock", "GAP_TOL"]
+
+#: a gap below -GAP_TOL (units of l1) is a penetration: an initial state that penetrates is an
+#: error, and no engine leaves a gap below it (the default of the ``gap_tol`` option)
+GAP_TOL = 1e-9
+
+
+class EngineOptionError(ValueError):
+    """An engine option is unknown or has a bad value; the message names the engine and option."""
+
+
+@dataclass(frozen=True)
+class Option:
+    """One engine option: its kind, default and meaning.
+
+    kind: 'positive' (finite number > 0), 'nonnegative', 'count' (integer >= minimum),
+    'bool', 'choice' (one of ``choices``), 'number' (any finite number);
+    default: a value, or ``"run"`` to take the scenario's ``[run]`` field of that name.
+    """
+
+    kind: str
+    default: Any = None
+    doc: str = ""
+    choices: tuple = ()
+    minimum: int = 0
+
+
+#: options every engine understands (engines add their own, and may change a default)
+COMMON_OPTIONS = {
+    "integrator": Option("choice", "run", "the integrator (see the engine's capabilities)"),
+    "steps_per_period": Option("count", "run", "fixed steps per forcing period 2π/ω1", minimum=4),
+    "rtol": Option("positive", "run", "relative tolerance of adaptive integrators"),
+    "atol": Option("positive", "run", "absolute tolerance (non-dimensional states)"),
+    "event_tol": Option("positive", "run", "precision of event times (non-dimensional)"),
+    "v_stick": Option("positive", 1e-6, "rattling rule: an impact slower than this (|ḣ⁻|, "
+                      "non-dimensional) while the free motion presses into the wall holds the "
+                      "point on the wall (or stops the run where the engine cannot)"),
+    "persistent_contact": Option("bool", True, "hold resting points on the wall (False: stop "
+                                 "with IMPACT_ACCUMULATION instead)"),
+    "max_events_per_step": Option("count", 1000, "events allowed within one step 2π/(ω1 N) "
+                                  "before Status.MAX_EVENTS", minimum=1),
+    "max_rattle_impacts": Option("count", 20000, "a run of this many consecutive impacts of one "
+                                 "point, each slower and sooner than the last, stops the run "
+                                 "(0: never)", minimum=0),
+    "gap_tol": Option("positive", GAP_TOL, "penetration tolerance on h_i (units of l1)"),
+    "wall_clock_limit": Option("positive", 3600.0, "seconds of wall time after which a run "
+                               "stops with Status.TIME_LIMIT"),
+}
+
+
+def _check(engine: str, name: str, spec: Option, value):
+    where = f"{engine}: option {name}"
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise EngineOptionError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if spec.kind == "choice":
+        if spec.choices and value not in spec.choices:
+            raise EngineOptionError(f"{where}: expected one of {', '.join(map(str, spec.choices))}, "
+                                    f"got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise EngineOptionError(f"{where}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise EngineOptionError(f"{where}: must be finite, got {value!r}")
+    if spec.kind == "count":
+        if v != int(v) or v < spec.minimum:
+            raise EngineOptionError(f"{where}: expected an integer >= {spec.minimum}, got {value!r}")
+        return int(v)
+    if spec.kind == "positive" and v <= 0:
+        raise EngineOptionError(f"{where}: must be positive, got {value!r}")
+    if spec.kind == "nonnegative" and v < 0:
+        raise EngineOptionError(f"{where}: must be non-negative, got {value!r}")
+    return v
+
+
+def parse_options(engine: str, options: dict, run, own: dict | None = None, *,
+                  integrators: tuple = (), defaults: dict | None = None) -> dict:
+    """The engine's options, complete and validated: {name: value}.
+
+    engine: its name (for messages); options: as given; run: the scenario's
+    ``RunOptions`` (defaults marked ``"run"``); own: the engine's own
+    :class:`Option` s (override common ones of the same name); integrators: the
+    accepted ``integrator`` values (the first is the default if the scenario's is not
+    among them); defaults: changed defaults of common options.  Unknown names are an
+    error listing the known ones.
+    """
+    specs = {**COMMON_OPTIONS, **(own or {})}
+    if integrators:
+        specs["integrator"] = Option("choice", specs["integrator"].default,
+                                     specs["integrator"].doc, choices=tuple(integrators))
+    unknown = sorted(set(options) - set(specs))
+    if unknown:
+        raise EngineOptionError(f"{engine}: option {unknown[0]}: unknown "
+                                f"(known: {', '.join(sorted(specs))})")
+    out = {}
+    for name, spec in specs.items():
+        if name in options and options[name] is not None:
+            out[name] = _check(engine, name, spec, options[name])
+            continue
+        default = (defaults or {}).get(name, spec.default)
+        if default == "run":
+            default = getattr(run, name, None)
+            if name == "integrator" and integrators and default not in integrators:
+                default = integrators[0]
+        out[name] = default
+    return out
+
+
+class Stop(Exception):
+    """Ends an engine's run early with ``status`` and ``message`` (caught by its own loop)."""
+
+    def __init__(self, status: Status, message: str):
+        super().__init__(message)
+        self.status, self.message = status, message
+
+
+def hermite_min(y0: float, d0: float, y1: float, d1: float) -> float:
+    """Minimum over s in [0, 1] of the cubic with values y0, y1 and slopes d0, d1 (per unit s).
+
+    A gap known at both ends of a step of length T, with rates r0, r1, has
+    d0 = r0 T and d1 = r1 T.
+    """
+    # p(s) = a s^3 + b s^2 + d0 s + y0
+    a = 2 * y0 - 2 * y1 + d0 + d1
+    b = -3 * y0 + 3 * y1 - 2 * d0 - d1
+    cands = [0.0, 1.0]
+    if abs(a) > 1e-300:
+        disc = b * b - 3 * a * d0
+        if disc >= 0:
+            r = math.sqrt(disc)
+            cands += [(-b + r) / (3 * a), (-b - r) / (3 * a)]
+    elif abs(b) > 1e-300:
+        cands.append(-d0 / (2 * b))
+    return min(((a * s + b) * s + d0) * s + y0 for s in cands if 0.0 <= s <= 1.0)
+
+
+class RattleGuard:
+    """Counts runs of impacts of one point, each slower and sooner than the one before.
+
+    ``update(constraint, t, speed)`` after every impact (speed = |ḣ⁻|); it returns True
+    when a run reaches ``max_impacts`` (0: never).  Any other event (an impact of
+    another point, a contact phase) should call :meth:`reset`.  This is the
+    reference engine's rule (its C driver has its own copy): an e < 1 accumulation
+    reaches v_stick within log(v_stick)/log(e) impacts; an e = 1 rattle under viscous
+    damping never does in reasonable time, and this ends it with a message instead.
+    """
+
+    def __init__(self, max_impacts: int):
+        self.max_impacts = int(max_impacts)
+        self.reset()
+
+    def reset(self):
+        self.constraint, self.count = None, 0
+        self.t = self.dt = self.speed = math.inf
+
+    def update(self, constraint: int, t: float, speed: float) -> bool:
+        dt = t - self.t if self.count else math.inf
+        if self.count and constraint == self.constraint and speed < self.speed and dt < self.dt:
+            self.count += 1
+        else:
+            self.constraint, self.count, dt = constraint, 1, math.inf
+        self.t, self.dt, self.speed = t, dt, speed
+        return self.max_impacts > 0 and self.count >= self.max_impacts
+
+    def message(self, engine: str, point: str) -> str:
+        return (f"{engine}: impacts accumulate on constraint {self.constraint} (point {point}) at "
+                f"t = {self.t:.12g}: {self.count} consecutive impacts with shrinking intervals and "
+                f"rates (last interval {self.dt:.3g}, |hdot-| = {self.speed:.3g}); raise v_stick "
+                "to let the rattling rule hold the point, or max_rattle_impacts")
+
+
+class WallClock:
+    """A run's wall-clock limit: :meth:`check` raises :class:`Stop` (Status.TIME_LIMIT) once
+    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``."""
+
+    def __init__(self, engine: str, limit: float, cause: Callable[[], str] | None = None):
+        self.engine, self.limit = engine, float(limit)
+        self.cause = cause
+        self.start = time.perf_counter()
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def check(self, t: float, t_end: float) -> None:
+        if self.elapsed > self.limit:
+            why = f": {self.cause()}" if self.cause is not None else ""
+            raise Stop(Status.TIME_LIMIT,
+                       f"{self.engine}: wall-clock limit of {self.limit:g} s reached at t = {t:.6g} "
+                       f"of {t_end:.6g}{why}")
