@@ -18,7 +18,7 @@ from .protocol import (PROBE_QUANTITIES, Capabilities, Engine, Flow, ModelProbe,
 
 __all__ = ["Capabilities", "Engine", "Flow", "RawRun", "RestartFlow", "TangentFlow", "TangentStep",
            "PerturbationTangent", "output_grid", "spectrum_method", "ENGINES", "get_engine",
-           "engine_names", "make_engine", "model_probes", "PROBES", "ModelProbe", "PROBE_QUANTITIES"]
+           "engine_names", "make_engine", "available_engines", "unavailable_reason", "model_probes", "PROBES", "ModelProbe", "PROBE_QUANTITIES"]
 
 #: name -> "module:Class"
 ENGINES = {
@@ -49,6 +49,20 @@ def get_engine(name: str) -> type[Engine]:
         raise ValueError(f"engine {name!r}: unknown (known: {', '.join(ENGINES)})") from None
     module, cls = target.split(":")
     return getattr(importlib.import_module(module), cls)
+
+
+def unavailable_reason(name: str) -> str | None:
+    """None if engine ``name`` can be used here, else why not (its library is missing)."""
+    try:
+        get_engine(name)
+    except ImportError as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def available_engines() -> list[str]:
+    """The registered engines whose libraries import here."""
+    return [n for n in ENGINES if unavailable_reason(n) is None]
 
 
 def make_engine(name: str, scenario, **options) -> Engine:

@@ -19,6 +19,8 @@ point of a cross-check); what is here decides nothing about the physics:
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import time
 from dataclasses import dataclass
@@ -27,7 +29,7 @@ from typing import Any, Callable
 from mbxval.reference.results import Status
 
 __all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "parse_options", "Stop",
-           "hermite_min", "RattleGuard", "WallClock", "GAP_TOL"]
+           "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting"]
 
 #: a gap below -GAP_TOL (units of l1) is a penetration: an initial state that penetrates is an
 #: error, and no engine leaves a gap below it (the default of the ``gap_tol`` option)
@@ -200,20 +202,46 @@ class RattleGuard:
                 "to let the rattling rule hold the point, or max_rattle_impacts")
 
 
+#: the progress callback of the run in progress (see :func:`reporting`)
+_PROGRESS: contextvars.ContextVar = contextvars.ContextVar("mbxval_progress", default=None)
+
+
+@contextlib.contextmanager
+def reporting(callback: Callable[[float], None] | None):
+    """Within this block every :class:`WallClock` check reports the run's time t to ``callback``
+    (what :meth:`mbxval.engines.Engine.run` uses for progress bars)."""
+    token = _PROGRESS.set(callback)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
+
+
 class WallClock:
     """A run's wall-clock limit: :meth:`check` raises :class:`Stop` (Status.TIME_LIMIT) once
-    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``."""
+    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``.
+
+    Engines call :meth:`check` once per step; it also reports the time reached to the
+    progress callback of :func:`reporting`, if any (at most ten times a second).
+    """
 
     def __init__(self, engine: str, limit: float, cause: Callable[[], str] | None = None):
         self.engine, self.limit = engine, float(limit)
         self.cause = cause
         self.start = time.perf_counter()
+        self._progress = _PROGRESS.get()
+        self._shown = 0.0
 
     @property
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
 
     def check(self, t: float, t_end: float) -> None:
+        if self._progress is not None:
+            now = time.perf_counter()
+            if now - self._shown > 0.1:
+                self._shown = now
+                self._progress(t)
         if self.elapsed > self.limit:
             why = f": {self.cause()}" if self.cause is not None else ""
             raise Stop(Status.TIME_LIMIT,

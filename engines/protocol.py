@@ -37,8 +37,10 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from mbxval.reference.results import EngineError, Result, SimulationError, Span, Status
+from mbxval.reference.results import EngineError, Result, RunStopped, SimulationError, Span, Status
 from mbxval.reference.scenario import Scenario
+
+from .plumbing import reporting
 
 __all__ = ["Capabilities", "Engine", "RawRun", "output_grid", "Flow", "RestartFlow",
            "TangentFlow", "TangentStep", "PerturbationTangent", "spectrum_method", "ModelProbe",
@@ -222,16 +224,20 @@ class Engine(abc.ABC):
 
     # -- shared bookkeeping --------------------------------------------------
     def simulate(self, *, t_end: float | None = None, dt_out: float | None = None,
-                 x0=None, t0: float | None = None) -> Result:
+                 x0=None, t0: float | None = None, progress=None) -> Result:
         """Run the scenario (or from ``x0`` at ``t0``) and return a frozen :class:`Result`."""
         sc = self.scenario
         t0 = sc.t0 if t0 is None else float(t0)
         t_end = sc.run.t_end if t_end is None else float(t_end)
         dt_out = sc.run.dt_out if dt_out is None else float(dt_out)
-        return self.run(x0, t0, output_grid(t0, t_end, dt_out), t_end)
+        return self.run(x0, t0, output_grid(t0, t_end, dt_out), t_end, progress=progress)
 
-    def run(self, x0, t0: float, grid, t_end: float) -> Result:
-        """The run from (x0, t0) to t_end sampled on ``grid``: validation and error wrapping, once."""
+    def run(self, x0, t0: float, grid, t_end: float, *, progress=None) -> Result:
+        """The run from (x0, t0) to t_end sampled on ``grid``: validation and error wrapping, once.
+
+        progress: a callable receiving the time reached, from the engine's loop (through
+        :func:`mbxval.engines.plumbing.reporting`), or None.
+        """
         sc = self.scenario
         x0 = np.array(sc.x0 if x0 is None else x0, dtype=float)
         if x0.shape != (6,) or not np.all(np.isfinite(x0)):
@@ -241,7 +247,8 @@ class Engine(abc.ABC):
         grid = np.asarray(grid, dtype=float).ravel()
         start = time.perf_counter()
         try:
-            raw = self._simulate_impl(x0, float(t0), grid, float(t_end))
+            with reporting(progress):
+                raw = self._simulate_impl(x0, float(t0), grid, float(t_end))
         except (SimulationError, EngineError, ValueError):
             raise
         except Exception as exc:  # an engine failing mid-run
@@ -265,11 +272,11 @@ class Engine(abc.ABC):
 
         The restart primitive of the perturbation spectrum: each call starts
         afresh from ``x`` and goes through its own impacts.  Raises
-        :class:`SimulationError` if the run stops early.
+        :class:`RunStopped` (with the run's status) if the run stops early.
         """
         res = self.run(x, float(t0), np.array([float(t1)]), float(t1))
         if not res.status.ok:
-            raise SimulationError(f"{self.name}: {res.message or res.status.message}")
+            raise RunStopped(f"{self.name}: {res.message or res.status.message}", res.status)
         return np.asarray(res.x_final, float)
 
     def flow(self, x0=None, t0: float | None = None) -> Flow:
@@ -361,7 +368,7 @@ class PerturbationTangent:
         eng, t0, t1 = self.engine, self.t, float(t1)
         res = eng.run(self.x, t0, np.array([t1]), t1)
         if not res.status.ok:
-            raise SimulationError(f"{eng.name}: {res.message or res.status.message}")
+            raise RunStopped(f"{eng.name}: {res.message or res.status.message}", res.status)
         nominal = np.asarray(res.x_final, float)
         step = None
         if basis is not None:

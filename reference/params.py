@@ -80,6 +80,15 @@ def _triple(name: str, values, check) -> tuple[float, float, float]:
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(seq))  # type: ignore[return-value]
 
 
+def _frequency(name: str, value, unit: str = "") -> float:
+    v = _finite(name, value)
+    if v <= 0.0:
+        raise ParameterError(f"{name}: the forcing frequency must be positive (the forcing period "
+                             f"2π/ω sets the integration step and the Poincaré section), got "
+                             f"{v:g}{' ' + unit if unit else ''}")
+    return v
+
+
 def _nonnegative(name: str, value) -> float:
     v = _finite(name, value)
     if v < 0.0:
@@ -94,12 +103,14 @@ class PhysicalParams:
     Attributes (each per-rod field has 3 entries, rod 1 at the fixed joint):
         mass: m_i [kg] > 0.
         length: l_i [m] > 0, joint-to-joint distance (rod 3: joint to tip).
-        com: e_yi [m] > 0, distance from the upper joint O_i to the centre of mass.
+        com: e_yi [m], distance from the upper joint O_i to the centre of mass, on the rod
+            (0 < e_yi <= l_i).
         inertia: J_zi [kg m^2] > 0, central principal moment about z.
         gravity: g [m/s^2] > 0.
         joint_damping: c̄_i [N m s/rad] >= 0, damper at joint O_i.
         forcing_amplitude: q̄_1 [N m], torque on rod 1.
-        forcing_frequency: ω̄_1 [rad/s].
+        forcing_frequency: ω̄_1 [rad/s] > 0 (its period 2π/ω̄_1 sets the integration step
+            and the Poincaré section).
         wall_depth: h [m] > 0 below O_1.
         restitution: e in [0, 1].
     """
@@ -124,7 +135,11 @@ class PhysicalParams:
         s(self, "gravity", _positive("gravity", self.gravity))
         s(self, "joint_damping", _triple("joint_damping", self.joint_damping, _nonnegative))
         s(self, "forcing_amplitude", _finite("forcing.amplitude", self.forcing_amplitude))
-        s(self, "forcing_frequency", _finite("forcing.frequency", self.forcing_frequency))
+        s(self, "forcing_frequency", _frequency("forcing.frequency", self.forcing_frequency, "rad/s"))
+        for i, (e, l) in enumerate(zip(self.com, self.length)):
+            if e > l:
+                raise ParameterError(f"rods[{i}].com: the centre of mass must lie on the rod "
+                                     f"(0 < com <= length = {l:g} m), got {e:g} m")
         wd = float(self.wall_depth) if self.wall_depth is not None else math.inf
         if wd != math.inf:
             wd = _positive("wall.depth", wd)
@@ -172,8 +187,9 @@ class NondimParams:
         s = object.__setattr__
         for name in ("beta2", "beta3", "mu2", "mu3", "lambda2", "lambda3"):
             s(self, name, _positive(name, getattr(self, name)))
-        for name in ("nu12", "nu13", "nu23", "q1", "omega1"):
+        for name in ("nu12", "nu13", "nu23", "q1"):
             s(self, name, _finite(name, getattr(self, name)))
+        s(self, "omega1", _frequency("omega1", self.omega1))
         for name in ("c1", "c2", "c3"):
             s(self, name, _nonnegative(name, getattr(self, name)))
         eta = float(self.eta) if self.eta is not None else math.inf

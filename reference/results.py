@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Status", "Impact", "ContactPhase", "Span", "Result", "EngineError", "SimulationError"]
+__all__ = ["Status", "Impact", "ContactPhase", "Span", "Result", "EngineError", "SimulationError",
+           "RunStopped"]
 
 
 class EngineError(RuntimeError):
@@ -18,7 +19,15 @@ class EngineError(RuntimeError):
 
 
 class SimulationError(RuntimeError):
-    """A run cannot continue (non-finite state, impact accumulation, ...)."""
+    """A run cannot start or continue (a state that penetrates the wall, non-finite, ...)."""
+
+
+class RunStopped(SimulationError):
+    """A run that had to go on stopped early with a named :class:`Status` (e.g. inside a spectrum)."""
+
+    def __init__(self, message: str, status: "Status | None" = None):
+        super().__init__(message)
+        self.status = status if status is not None else Status.ENGINE_FAILURE
 
 
 class Status(enum.Enum):

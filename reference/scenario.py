@@ -105,6 +105,11 @@ class Scenario:
         return scaling(self.physical)
 
     @property
+    def time_scale(self) -> float:
+        """Non-dimensional time per unit of the scenario's own time (α1 for a physical one, else 1)."""
+        return self.scaling.alpha1 if self.units == "physical" else 1.0
+
+    @property
     def period(self) -> float:
         """Forcing period 2π/ω1 (non-dimensional)."""
         return 2.0 * math.pi / self.params.omega1
@@ -265,12 +270,15 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     t0 = _num("initial.t0", init.get("t0", 0.0)) * time_scale
     _check_feasible(nd, x0, "initial")
 
+    # times are checked as given (seconds in a physical scenario), then converted
+    unit = " s" if units == "physical" else ""
+    t0_given = t0 / time_scale
     run_in = dict(data.get("run", {}))
     run_kw = {}
     for k, v in run_in.items():
         if k == "integrator":
             if v not in INTEGRATORS:
-                raise ScenarioError(f"run.integrator: expected one of {INTEGRATORS}, got {v!r}")
+                raise ScenarioError(f"run.integrator: expected one of {', '.join(INTEGRATORS)}, got {v!r}")
             run_kw[k] = v
         elif k == "steps_per_period":
             if isinstance(v, bool) or not isinstance(v, int) or v < 4:
@@ -278,20 +286,30 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
             run_kw[k] = v
         else:
             val = _num(f"run.{k}", v)
+            if k in ("rtol", "atol", "event_tol") and val <= 0:
+                raise ScenarioError(f"run.{k}: must be positive, got {v!r}")
+            if k == "dt_out" and val < 0:
+                raise ScenarioError(f"run.dt_out: must be non-negative (0: only the final state), "
+                                    f"got {v!r}{unit}")
+            if k == "t_end" and val <= t0_given:
+                raise ScenarioError(f"run.t_end: must exceed initial.t0 = {t0_given:g}{unit}, "
+                                    f"got {v!r}{unit}")
             if k in ("t_end", "dt_out"):
                 val *= time_scale
-            if k in ("rtol", "atol", "event_tol") and val <= 0:
-                raise ScenarioError(f"run.{k}: must be positive, got {val}")
-            if k == "dt_out" and val < 0:
-                raise ScenarioError(f"run.dt_out: must be non-negative, got {val}")
             run_kw[k] = val
     run = RunOptions(**run_kw)
     if run.t_end <= t0:
-        raise ScenarioError(f"run.t_end: must exceed initial.t0 ({run.t_end} <= {t0})")
-    ly_kw = {k: _num(f"lyapunov.{k}", v) * time_scale for k, v in data.get("lyapunov", {}).items()}
+        raise ScenarioError(f"run.t_end: must exceed initial.t0 = {t0_given:g}{unit}, got "
+                            f"{run.t_end / time_scale:g}{unit} (the default; set run.t_end)")
+    ly_in = data.get("lyapunov", {})
+    ly_kw = {k: _num(f"lyapunov.{k}", v) * time_scale for k, v in ly_in.items()}
     ly = LyapunovOptions(**ly_kw)
+    if ly.t_transient < t0:
+        raise ScenarioError(f"lyapunov.t_transient: must be at least initial.t0 = {t0_given:g}{unit}, "
+                            f"got {ly.t_transient / time_scale:g}{unit}")
     if ly.t_end <= ly.t_transient:
-        raise ScenarioError("lyapunov.t_end: must exceed lyapunov.t_transient")
+        raise ScenarioError(f"lyapunov.t_end: must exceed lyapunov.t_transient = "
+                            f"{ly.t_transient / time_scale:g}{unit}, got {ly.t_end / time_scale:g}{unit}")
     return Scenario(name=name, params=nd, physical=ph, units=units, x0=x0, t0=t0, run=run,
                     lyapunov=ly, description=str(data.get("description", "")), data=data)
 
@@ -352,13 +370,21 @@ def load_scenario(source, overrides=()) -> Scenario:
         src = str(source)
         builtins = builtin_scenarios()
         path = builtins.get(src, Path(src))
+        if path.is_dir():
+            raise ScenarioError(f"scenario {src!r}: is a directory, not a scenario file (TOML) or "
+                                f"a built-in ({', '.join(builtins)})")
         if not path.is_file():
             raise ScenarioError(f"scenario {src!r}: not a built-in ({', '.join(builtins)}) "
                                 "and no such file")
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"scenario {src}: not UTF-8 text (byte {exc.start}): a scenario is a "
+                                "TOML file") from None
+        except OSError as exc:
+            raise ScenarioError(f"scenario {src}: cannot be read: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
+            raise ScenarioError(f"scenario {src}: invalid TOML: {exc}") from None
         name = path.stem
     data.setdefault("name", name)
     for o in overrides:

@@ -51,9 +51,16 @@ time); with det S = e² at every impact (Eq. 32-33: det G = e² and the rank-one
 correction keeps it, see the tests) the time average of the phase-space
 contraction rate is (∫ tr A dt + 2 N ln e) / T, which
 :attr:`Spectrum.contraction_rate` reports next to :attr:`Spectrum.exponent_sum`.
-A persistent-contact phase collapses two directions (its entry map is
-singular), so a window containing one has exponents of -inf and a contraction
-rate of -inf.
+Persistent contact.  The entry into a persistent-contact phase maps every
+perturbation onto the tangent space of {h_i = 0, ḣ_i = 0}: its saltation
+matrix is singular and two directions collapse for good (the product of the
+window's tangent maps has rank 4).  So a window with a contact phase has
+exactly two exponents of -inf, a sum of -inf and a contraction rate of -inf;
+the two QR columns of the collapsed directions only carry round-off, and are
+reported as -inf (:attr:`Spectrum.collapsed` = 2) rather than as the large
+finite numbers their logarithms happen to give, so that the sum and the
+contraction rate are counted on the same footing (the sum rule then holds
+trivially, -inf = -inf, and says nothing: :attr:`Spectrum.sum_rule_applies`).
 """
 from __future__ import annotations
 
@@ -64,7 +71,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mbxval.reference.geometry import LN2
-from mbxval.reference.results import SimulationError
+from mbxval.reference.results import RunStopped, SimulationError
 
 __all__ = ["Spectrum", "SpectrumAccumulator", "qr_positive", "kaplan_yorke", "batch_stderr",
            "lyapunov_spectrum", "compare_spectra", "UNIT_NATS", "UNIT_BITS"]
@@ -148,6 +155,7 @@ class Spectrum:
         stopped_early: the stopping rule on the standard error ended the run.
         contact_phases: persistent-contact phases entered in the window.
         engine: the engine that computed it.
+        collapsed: directions collapsed by persistent contact (their exponents are -inf).
     """
 
     exponents: np.ndarray
@@ -170,6 +178,12 @@ class Spectrum:
     trivial_exponent: float = 0.0
     extra: dict = field(default_factory=dict)
     engine: str = ""
+    collapsed: int = 0
+
+    @property
+    def sum_rule_applies(self) -> bool:
+        """Whether Σλ = mean contraction rate is a real check (no direction collapsed)."""
+        return self.collapsed == 0 and math.isfinite(self.contraction_rate)
 
     @property
     def spectrum7(self) -> np.ndarray:
@@ -191,7 +205,7 @@ class Spectrum:
                 np.r_[0.0, lead * (self.history_t - self.t_transient)])
 
     @classmethod
-    def from_dict(cls, d: dict, engine: str = "") -> "Spectrum":
+    def from_dict(cls, d: dict, engine: str = "") -> Spectrum:
         """A spectrum from a mapping with ``exponents`` and optionally ``stderr`` (as JSON holds it)."""
         if "exponents" not in d:
             raise ValueError(f"spectrum of {engine or d.get('engine') or 'an engine'}: no "
@@ -217,7 +231,8 @@ class Spectrum:
              "t_transient": self.t_transient, "t_end": self.t_end, "method": self.method,
              "contraction_rate": self.contraction_rate, "exponent_sum": self.exponent_sum,
              "periods": self.periods, "blocks": self.blocks, "stopped_early": self.stopped_early,
-             "contact_phases": self.contact_phases, "engine": self.engine}
+             "contact_phases": self.contact_phases, "engine": self.engine,
+             "collapsed": self.collapsed, "sum_rule_applies": self.sum_rule_applies}
         d.update(self.extra)
         if history:
             d["history_t"] = self.history_t.tolist()
@@ -327,8 +342,14 @@ class SpectrumAccumulator:
             jumps = self.log_det_jumps
         with np.errstate(invalid="ignore"):
             rate = (self.divergence + jumps) / self.elapsed if self.elapsed > 0 else math.nan
-        if self.contact_phases:
+        collapsed = 0
+        if self.contact_phases:  # two directions collapse at the entry into contact
             rate = -math.inf
+            collapsed = min(2, lam.size)
+            lam = lam.copy()
+            lam[lam.size - collapsed:] = -math.inf
+            se = se.copy()
+            se[se.size - collapsed:] = 0.0
         nb = min(int(blocks), self.periods // 2)
         return Spectrum(
             exponents=lam, exponents_bits=lam / LN2, stderr=se, history_t=np.array(self._hist_t),
@@ -337,7 +358,7 @@ class SpectrumAccumulator:
             t_end=self.t_start + self.elapsed, method=method, contraction_rate=float(rate),
             exponent_sum=float(np.sum(lam)), periods=self.periods, blocks=nb if nb >= 2 else 0,
             stopped_early=stopped_early, contact_phases=self.contact_phases, extra=extra or {},
-            engine=engine)
+            engine=engine, collapsed=collapsed)
 
 
 # ------------------------------------------------------------- the QR loop --
@@ -378,7 +399,7 @@ def lyapunov_spectrum(engine, *, method: str | None = None, t_transient: float |
             try:
                 flow.advance(min(t_transient, flow.t + 100 * period))
             except SimulationError as exc:
-                raise SimulationError(f"lyapunov: transient stopped: {exc}") from None
+                raise RunStopped(f"lyapunov: transient stopped: {exc}", _status(exc)) from None
         acc = SpectrumAccumulator(flow.t, history_points=history_points)
         q = np.eye(6)
         start = flow.t
@@ -389,7 +410,8 @@ def lyapunov_spectrum(engine, *, method: str | None = None, t_transient: float |
                 try:
                     step = flow.advance(start + (k + 1) * period, q)
                 except SimulationError as exc:
-                    raise SimulationError(f"lyapunov: run stopped at period {k + 1}: {exc}") from None
+                    raise RunStopped(f"lyapunov: run stopped at period {k + 1}: {exc}",
+                                     _status(exc)) from None
                 mismatched += int(step.mismatched)
                 q, r = qr_positive(step.phi)
                 acc.add(np.log(r), period, impacts=step.impacts, divergence=step.divergence,
@@ -408,6 +430,10 @@ def lyapunov_spectrum(engine, *, method: str | None = None, t_transient: float |
     return acc.result(method=flow.method, t_transient=t_transient, blocks=blocks,
                       e=sc.params.e if flow.method == "variational" else None,
                       stopped_early=stopped, extra=extra, engine=engine.name)
+
+
+def _status(exc):
+    return getattr(exc, "status", None)
 
 
 def compare_spectra(ref: Spectrum, other: Spectrum, *, floor: float = 1e-4) -> dict:

@@ -52,7 +52,7 @@ class Tolerances:
     def keys(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
 
-    def updated(self, changes: dict | None, where: str = "tolerances") -> "Tolerances":
+    def updated(self, changes: dict | None, where: str = "tolerances") -> Tolerances:
         """A copy with ``changes`` applied; unknown keys and bad values name the field."""
         if not changes:
             return self

@@ -5,12 +5,24 @@ Each subcommand lives in its own module of this package that defines
 parse, call the library (:mod:`mbxval.comparisons.analysis`, ``.runs``,
 ``.studies``, ``.report``), print.  Its docstring's first line is the
 subcommand's help.  The CLI is a leaf: no library module imports it.
+
+Exit codes (the same for every command; ``mbxval --help`` repeats them):
+
+* 0 -- success;
+* 1 -- a comparison or check failed, or a run stopped early with a named status
+  (impact accumulation, non-finite state, wall-clock limit, ...);
+* 2 -- bad input (a flag, a scenario or profile file, an option), reported in one
+  line naming the flag or field, before any computation where it can be checked;
+* 3 -- an internal error (a crash of mbxval or of an engine library), in one line;
+  ``--debug`` adds the traceback;
+* 130 -- interrupted (Ctrl-C); sweeps keep every finished point in their store.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+import traceback
 
 #: subcommand -> module implementing it
 COMMANDS = {
@@ -29,48 +41,81 @@ COMMANDS = {
 }
 
 
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+EPILOG = """exit codes: 0 success; 1 a comparison or check failed, or a run stopped early with a
+named status; 2 bad input (one line naming the flag or field); 3 internal error (one line;
+--debug shows the traceback); 130 interrupted."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2) instead of a usage block."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _available():
     for name, module in COMMANDS.items():
-        try:
-            yield name, importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
+        yield name, importlib.import_module(module)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="mbxval",
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true",
+                        help="show the traceback of an internal error")
+    parser = _Parser(
+        prog="mbxval", parents=[common], epilog=EPILOG,
         description="Cross-validation harness for multibody engines on the impacting triple "
                     "pendulum of Awrejcewicz, Kudra & Lamarque (DETC2001/VIB-21451).")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, mod in _available():
         doc = (mod.__doc__ or name).strip()
-        p = sub.add_parser(name, help=doc.splitlines()[0], description=doc,
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p = sub.add_parser(name, help=doc.splitlines()[0], description=doc, epilog=EPILOG,
+                           parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv=None) -> int:
+    """Run ``mbxval`` with ``argv``; returns the exit code (see the module docstring)."""
+    from mbxval.reference import EngineError, SimulationError
+    from mbxval.reference.results import RunStopped
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or an argparse error (2, already printed)
+        return int(exc.code or 0)
     if not getattr(args, "_run", None):
         parser.print_help()
-        return 2
-    from mbxval.reference import EngineError, ParameterError, ScenarioError, SimulationError
+        return EXIT_BAD_INPUT
+    name = f"mbxval {args.command}"
     try:
         return int(args._run(args) or 0)
-    except (ScenarioError, ParameterError, SimulationError, EngineError, ValueError) as exc:
-        print(f"mbxval {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # output piped into e.g. `head`
-        sys.stderr.close()
-        return 0
+    except RunStopped as exc:
+        print(f"{name}: {exc.status.name}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except (ValueError, SimulationError) as exc:   # scenario, parameter, option, flag, state
+        print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:  # output piped into e.g. `head`: end quietly
+        sys.stdout = None
+        return EXIT_OK
     except KeyboardInterrupt:
-        print(f"mbxval {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print(f"{name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (EngineError, Exception) as exc:  # noqa: BLE001 - the contract: one line, exit 3
+        if args.debug:
+            traceback.print_exc()
+        kind = "engine error" if isinstance(exc, EngineError) else "internal error"
+        print(f"{name}: {kind}: {type(exc).__name__}: {_one_line(exc)}"
+              + ("" if args.debug else " (run with --debug for the traceback)"), file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -1,11 +1,105 @@
-"""Small helpers shared by the command modules: scenario arguments, KEY=VALUE lists, JSON output."""
+"""Small helpers shared by the command modules: flag types, scenario arguments, KEY=VALUE lists,
+output locations checked before any work, JSON output.
+
+Flag values are validated by the ``type=`` functions here, so a bad value is a one-line
+argparse error naming the flag (exit 2); values that are scenario fields (``--t-end``) go
+through the scenario's own validation, and its message is reworded to name the flag.
+"""
 from __future__ import annotations
 
+import argparse
 import json
+import math
+import os
 import sys
 import tomllib
+from pathlib import Path
 
 from ..runs.store import jsonable
+
+__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float",
+           "finite_float", "name_list", "add_scenario_argument", "scenario_from_args",
+           "dump_json", "parse_options", "parse_perturbations", "add_sweep_arguments",
+           "check_output_dir", "check_output_file", "engine_list", "exit_code"]
+
+
+def _number(text: str) -> float:
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return v
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number."""
+    return _number(text)
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    v = _number(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return v
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    v = _number(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be non-negative, got {text!r}")
+    return v
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    v = _integer(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    v = _integer(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return v
+
+
+def name_list(text: str) -> list[str]:
+    """argparse type: a non-empty comma-separated list of names."""
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of names, got {text!r}")
+    return names
+
+
+def engine_list(names, flag: str) -> list[str]:
+    """Engine names checked against the registry and this machine; the error names ``flag``.
+
+    ``names`` None: every engine available here.
+    """
+    from mbxval.engines import ENGINES, available_engines, unavailable_reason
+    if names is None:
+        return available_engines()
+    for e in names:
+        if e not in ENGINES:
+            raise ValueError(f"{flag}: unknown engine {e!r} (known: {', '.join(ENGINES)})")
+        why = unavailable_reason(e)
+        if why:
+            raise ValueError(f"{flag}: engine {e!r} is unavailable here ({why})")
+    return list(dict.fromkeys(names))
 
 
 def add_scenario_argument(parser, *, optional: bool = False):
@@ -17,9 +111,29 @@ def add_scenario_argument(parser, *, optional: bool = False):
                              "--set nondimensional.q1=0.7885 (repeatable)")
 
 
-def scenario_from_args(args):
-    from mbxval.reference import load_scenario
-    return load_scenario(args.scenario, args.set)
+def scenario_from_args(args, flags: dict | None = None):
+    """The scenario of ``args.scenario`` with ``--set`` overrides and scenario-field flags.
+
+    flags: {flag: scenario key}, e.g. {"--t-end": "run.t_end"}: a flag given on the command
+    line becomes that override (in the scenario's units) and is validated by the scenario;
+    an error about the key names the flag instead.
+    """
+    from mbxval.reference import ScenarioError, load_scenario
+    sets = list(args.set)
+    given = {}
+    for flag, key in (flags or {}).items():
+        value = getattr(args, flag.lstrip("-").replace("-", "_"), None)
+        if value is not None:
+            sets.append(f"{key}={value!r}")
+            given[key] = flag
+    try:
+        return load_scenario(args.scenario, sets)
+    except ScenarioError as exc:
+        msg = str(exc)
+        for key, flag in given.items():
+            if msg.startswith(f"{key}:"):
+                raise ScenarioError(flag + msg[len(key):]) from None
+        raise
 
 
 def dump_json(obj, stream=None):
@@ -62,7 +176,7 @@ def parse_perturbations(specs) -> dict[str, list[str]]:
 def add_sweep_arguments(parser, study: str):
     """The options every sweep command shares: parallelism, store, progress."""
     g = parser.add_argument_group("parallel sweep")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
+    g.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="local worker processes (default: all cores; 1 runs in this process)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on an existing Dask distributed cluster, e.g. tcp://host:8786 "
@@ -72,6 +186,50 @@ def add_sweep_arguments(parser, study: str):
                    help="results store (JSON lines, one per finished point); {scenario} and "
                         "{hash} (of the settings) are filled in (default: %(default)s)")
     g.add_argument("--resume", action="store_true",
-                   help="reuse the finished points of the store (same settings) instead of "
-                        "starting it afresh")
+                   help="reuse the finished points of the store (same settings)")
+    g.add_argument("--overwrite", action="store_true",
+                   help="start an existing store afresh (the old one is kept as PATH.old); "
+                        "without --resume or --overwrite an existing store is an error")
     g.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+
+
+def _writable_dir(path: Path, flag: str) -> None:
+    """The nearest existing ancestor of ``path`` must be a writable directory."""
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{flag} {path}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {path}: {probe} is not writable")
+
+
+def check_output_dir(path, flag: str) -> Path:
+    """A folder to write into: checked before any computation (exists as a folder, or can be made)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {path}: is a file; a folder is needed")
+    _writable_dir(path, flag)
+    return path
+
+
+def check_output_file(path, flag: str) -> Path:
+    """A file to write: checked before any computation (not a folder; its folder can be made)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path}: is a folder; a file name is needed")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ValueError(f"{flag} {path}: is not writable")
+    _writable_dir(path.parent, flag)
+    return path
+
+
+def exit_code(crashes, passed: bool) -> int:
+    """3 if any run crashed (reported on stderr, one line each), else 0 or 1 by ``passed``."""
+    for c in crashes:
+        print(f"mbxval: internal error in {c['engine']} ({c['job']}): {c['error']}", file=sys.stderr)
+    if crashes:
+        return 3
+    return 0 if passed else 1

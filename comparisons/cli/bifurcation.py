@@ -17,7 +17,6 @@ Example (Fig. 4a at 400 points, three seeds):
 """
 from __future__ import annotations
 
-
 from ._common import add_scenario_argument, add_sweep_arguments, dump_json, scenario_from_args
 
 

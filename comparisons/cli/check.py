@@ -58,10 +58,11 @@ Profile file (TOML), every key documented::
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
-from ._common import dump_json, parse_perturbations
+from ._common import check_output_dir, check_output_file, dump_json, exit_code, parse_perturbations, positive_int
 
 __all__ = ["add_arguments", "run"]
 
@@ -75,26 +76,44 @@ def add_arguments(parser):
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario wherever KEY applies (tests the gate), "
                              "e.g. pinocchio:wall.restitution=0.9")
-    parser.add_argument("--workers", type=int, help="parallel processes (default: the profile's, "
-                                                    "else the CPU count)")
+    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: the "
+                                                             "profile's, else the CPU count)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="write into an --out that already holds a run")
 
 
 def run(args) -> int:
-    from ..runs.check import check_cases, junit_xml, run_profile
-    from ..runs.compare import save_outcome
     from ..runs.profiles import load_profile
-    from ..runs.store import new_run_dir, provenance, write_json
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers: must be at least 1, got {args.workers}")
+    from ..runs.store import claim_folder, new_run_dir
     profile = load_profile(args.profile)
     perturb = parse_perturbations(args.perturb)
+    known = [c.name for c in profile.checks]
+    for name in args.only or ():
+        if name not in known:
+            raise ValueError(f"--only {name}: no such check in profile {profile.name} "
+                             f"({', '.join(known)})")
+    if args.junit:
+        check_output_file(args.junit, "--junit")
+    with contextlib.ExitStack() as stack:
+        if args.out is not None:
+            check_output_dir(args.out, "--out")
+            new_run_dir("check", profile.name, args.out, overwrite=args.overwrite)
+            stack.enter_context(claim_folder(args.out))
+        return _run(args, profile, perturb)
+
+
+def _run(args, profile, perturb) -> int:
+    from ..runs.check import check_cases, junit_xml, run_profile
+    from ..runs.compare import save_outcome
+    from ..runs.store import new_run_dir, provenance, write_json
     start = time.perf_counter()
     records = run_profile(profile, perturb=perturb, only=args.only, workers=args.workers)
     wall = time.perf_counter() - start
     cases = check_cases(records)
-    passed = bool(cases) and all(c["passed"] for c in cases)
+    crashes = [c for rec in records for c in rec["outcome"].crashes]
+    passed = bool(cases) and all(c["passed"] for c in cases) and not crashes
     prov = provenance(timings={"total": wall})
-    folder = new_run_dir("check", profile.name, args.out)
+    folder = new_run_dir("check", profile.name, args.out, overwrite=True)
     checks_json = []
     for rec in records:
         c, o = rec["check"], rec["outcome"]
@@ -127,4 +146,4 @@ def run(args) -> int:
         verdict = "PASSED" if passed else f"FAILED ({n_fail} of {len(cases)} checks)"
         print(f"{verdict}  profile {profile.name}, {len(cases)} checks in {wall:.0f} s "
               f"(results in {folder})")
-    return 0 if passed else 1
+    return exit_code(crashes, passed)

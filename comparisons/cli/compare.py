@@ -26,7 +26,18 @@ Exit status: 0 if every pair passed, 1 if one failed, 2 on bad input.
 from __future__ import annotations
 
 from ..analysis.tolerances import Tolerances
-from ._common import add_scenario_argument, dump_json, parse_perturbations, scenario_from_args
+from ._common import (
+    add_scenario_argument,
+    check_output_dir,
+    dump_json,
+    engine_list,
+    exit_code,
+    name_list,
+    parse_perturbations,
+    positive_float,
+    positive_int,
+    scenario_from_args,
+)
 
 __all__ = ["add_arguments", "run", "parse_lambda1", "parse_tolerance_args"]
 
@@ -58,12 +69,15 @@ def parse_tolerance_args(items) -> dict:
 
 def add_arguments(parser):
     add_scenario_argument(parser)
-    parser.add_argument("--engines", help="comma-separated engine names (default: every registered "
-                                          "engine, see `mbxval engines`)")
+    parser.add_argument("--engines", type=name_list,
+                        help="comma-separated engine names (default: every engine available here, "
+                             "see `mbxval engines`)")
     parser.add_argument("--reference", default="reference", help="the engine compared against "
                                                                  "(default: reference)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--out", help="results folder (default: results/compare/SCENARIO-STAMP)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="write into an --out that already holds a run")
     parser.add_argument("--spectra", action="store_true",
                         help="also compare Lyapunov spectra (the scenario's [lyapunov] times)")
     parser.add_argument("--lambda1", default="auto", metavar="L|auto|none",
@@ -76,42 +90,46 @@ def add_arguments(parser):
                         help=f"a tolerance, on top of the profile's ({', '.join(Tolerances.keys())})")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario, e.g. pinocchio:wall.restitution=0.9")
-    parser.add_argument("--workers", type=int, help="parallel processes (default: CPU count)")
-    parser.add_argument("--timeout", type=float, help="wall-clock limit per engine run [s] "
-                                                      "(default: none; needs --workers > 1)")
+    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: CPU count)")
+    parser.add_argument("--timeout", type=positive_float,
+                        help="wall-clock limit per engine run [s] (default: the profile's)")
 
 
 def run(args) -> int:
-    from mbxval.engines import ENGINES
-
-    from ..runs.compare import format_pair, run_scenario, save_outcome
     from ..runs.profiles import load_profile
-    from ..runs.store import new_run_dir, provenance
+    from ..runs.store import claim_folder, new_run_dir
     scenario = scenario_from_args(args)
-    engines = [e.strip() for e in args.engines.split(",") if e.strip()] if args.engines else list(ENGINES)
-    for e in engines + [args.reference]:
-        if e not in ENGINES:
-            raise ValueError(f"--engines: unknown engine {e!r} (known: {', '.join(ENGINES)})")
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers: must be at least 1, got {args.workers}")
+    engines = engine_list(args.engines, "--engines")
+    engine_list([args.reference], "--reference")
     profile = load_profile(args.profile)
     tol = profile.tolerances.updated(parse_tolerance_args(args.tol), where="--tol")
     lambda1 = parse_lambda1(args.lambda1)
     perturb = parse_perturbations(args.perturb)
+    if args.out is None:
+        return _run(args, scenario, engines, profile, tol, lambda1, perturb)
+    check_output_dir(args.out, "--out")  # before any work
+    new_run_dir("compare", scenario.name, args.out, overwrite=args.overwrite)
+    with claim_folder(args.out):
+        return _run(args, scenario, engines, profile, tol, lambda1, perturb)
+
+
+def _run(args, scenario, engines, profile, tol, lambda1, perturb) -> int:
+    from ..runs.compare import format_pair, run_scenario, save_outcome
+    from ..runs.store import new_run_dir, provenance
     outcome = run_scenario(scenario, engines, reference=args.reference, tolerances=tol,
                            overrides=profile.overrides, perturb=perturb,
-                           spectra=args.spectra, lambda1=lambda1, timeout=args.timeout,
-                           workers=args.workers)
+                           spectra=args.spectra, lambda1=lambda1, workers=args.workers,
+                           timeout=args.timeout or profile.timeout)
     summary = outcome.to_dict()
     summary["provenance"] = provenance(timings=outcome.timings)
-    folder = new_run_dir("compare", scenario.name, args.out)
+    folder = new_run_dir("compare", scenario.name, args.out, overwrite=True)
     save_outcome(folder, outcome, summary)
     summary["results_folder"] = str(folder)
     if args.json:
         dump_json(summary)
     else:
-        print(f"scenario {scenario.name}: {len(engines)} engines against {args.reference}")
+        print(f"scenario {scenario.name}: {len(outcome.engines)} engines against {args.reference}")
         for p in summary["pairs"]:
             print(format_pair(p))
         print(f"{'PASSED' if summary['passed'] else 'FAILED'}  (results in {folder})")
-    return 0 if summary["passed"] else 1
+    return exit_code(outcome.crashes, summary["passed"])

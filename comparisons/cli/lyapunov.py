@@ -7,9 +7,19 @@ Eq. 24 adds an exact 0.  The averaging window is [t-transient, t-end]
 """
 from __future__ import annotations
 
+import argparse
 import sys
 
-from ._common import add_scenario_argument, dump_json, parse_options, scenario_from_args
+from ._common import (
+    add_scenario_argument,
+    dump_json,
+    engine_list,
+    finite_float,
+    parse_options,
+    positive_float,
+    positive_int,
+    scenario_from_args,
+)
 
 __all__ = ["add_arguments", "run"]
 
@@ -17,12 +27,16 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser):
     add_scenario_argument(parser)
     parser.add_argument("--engine", default="reference", help="engine name (see `mbxval engines`)")
-    parser.add_argument("--t-transient", type=float, default=None, help="start of the averaging window")
-    parser.add_argument("--t-end", type=float, default=None, help="end of the averaging window")
-    parser.add_argument("--method", choices=("variational", "perturbation"), default="variational")
-    parser.add_argument("--stop-stderr", type=float, default=None,
+    parser.add_argument("--t-transient", type=finite_float, default=None,
+                        help="start of the averaging window (the scenario's lyapunov.t_transient)")
+    parser.add_argument("--t-end", type=finite_float, default=None,
+                        help="end of the averaging window (the scenario's lyapunov.t_end)")
+    parser.add_argument("--method", choices=("variational", "perturbation"), default=None,
+                        help="tangent map (default: the best the engine declares)")
+    parser.add_argument("--stop-stderr", type=positive_float, default=None,
                         help="stop once every standard error is below this (nats)")
-    parser.add_argument("--blocks", type=int, default=20, help="blocks of the batch-means error")
+    parser.add_argument("--blocks", type=at_least_two, default=20,
+                        help="blocks of the batch-means error (>= 2, default 20)")
     parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                         help="engine option, e.g. --option steps_per_period=400 (repeatable)")
     parser.add_argument("--history", action="store_true", help="include the running estimates in --json")
@@ -30,18 +44,26 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print the spectrum as JSON")
 
 
+def at_least_two(text: str) -> int:
+    v = positive_int(text)
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2, got {text!r}")
+    return v
+
+
 def run(args) -> int:
     from mbxval.engines import make_engine
 
     from ..analysis.lyapunov import lyapunov_spectrum
-    sc = scenario_from_args(args)
+    sc = scenario_from_args(args, {"--t-transient": "lyapunov.t_transient",
+                                   "--t-end": "lyapunov.t_end"})
+    engine_list([args.engine], "--engine")
     engine = make_engine(args.engine, sc, **parse_options(args.option))
-    if args.method == "variational" and "variational" not in engine.capabilities.spectra:
-        raise ValueError(f"--method variational: engine {engine.name} has no variational "
-                         "spectrum; use --method perturbation")
-    spec = lyapunov_spectrum(engine, method=args.method, t_transient=args.t_transient,
-                             t_end=args.t_end, stop_stderr=args.stop_stderr, blocks=args.blocks,
-                             progress=not args.quiet)
+    if args.method and args.method not in engine.capabilities.spectra:
+        raise ValueError(f"--method {args.method}: engine {engine.name} offers "
+                         f"{', '.join(engine.capabilities.spectra) or 'no spectrum'}")
+    spec = lyapunov_spectrum(engine, method=args.method, stop_stderr=args.stop_stderr,
+                             blocks=args.blocks, progress=not args.quiet)
     if args.json:
         d = spec.to_dict(history=args.history)
         d.update(engine=engine.name, scenario=sc.name)
@@ -53,6 +75,12 @@ def run(args) -> int:
     for i, (lam, lb, se) in enumerate(zip(spec.exponents, spec.exponents_bits, spec.stderr), 1):
         print(f"  lambda{i} = {lam: .5f} +- {se:.5f} nats   ({lb: .5f} bits)")
     print(f"  Kaplan-Yorke dimension (7-D): {spec.kaplan_yorke:.4f}")
-    print(f"  sum of exponents {spec.exponent_sum:.6f}; mean contraction rate {spec.contraction_rate:.6f}")
+    if spec.sum_rule_applies or not spec.collapsed:
+        print(f"  sum of exponents {spec.exponent_sum:.6f}; mean contraction rate "
+              f"{spec.contraction_rate:.6f} (the sum rule of Eq. 29-35 says they are equal)")
+    else:
+        print(f"  sum of exponents -inf = mean contraction rate -inf: {spec.contact_phases} "
+              f"persistent-contact phase(s) collapse {spec.collapsed} directions (their exponents "
+              "are -inf), so the sum rule says nothing here")
     sys.stdout.flush()
     return 0

@@ -25,7 +25,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import dump_json, parse_perturbations
+from ._common import check_output_dir, dump_json, engine_list, exit_code, name_list, parse_perturbations, positive_int
 
 __all__ = ["add_arguments", "run"]
 
@@ -36,7 +36,8 @@ def add_arguments(parser):
     parser.add_argument("--out", help="output folder (default: reports/PROFILE)")
     parser.add_argument("--profile", default="paper", help="profile with the scenario list and tolerances "
                                                            "(default: paper)")
-    parser.add_argument("--engines", help="comma-separated engines (default: the profile's, or all)")
+    parser.add_argument("--engines", type=name_list,
+                        help="comma-separated engines (default: the profile's, or all available)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of every scenario (repeatable)")
     sp = parser.add_mutually_exclusive_group()
@@ -44,35 +45,25 @@ def add_arguments(parser):
                     help="compute Lyapunov spectra for every scenario")
     sp.add_argument("--no-spectra", dest="spectra", action="store_false", help="skip all spectra")
     parser.add_argument("--no-crosscheck", action="store_true", help="skip the model crosscheck")
-    parser.add_argument("--crosscheck-states", type=int, default=50, metavar="N",
+    parser.add_argument("--crosscheck-states", type=positive_int, default=50, metavar="N",
                         help="random states per crosscheck (default 50)")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario (see `mbxval check --help`)")
-    parser.add_argument("--workers", type=int, help="parallel processes (default: the CPU count)")
+    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: the CPU count)")
     parser.add_argument("--json", action="store_true", help="print summary.json")
 
 
 def run(args) -> int:
-    from mbxval.engines import ENGINES
-
     from ..report.build import build_report, report_checks, write_report
     from ..runs.profiles import load_profile
     from ..runs.store import new_run_dir
-    if args.crosscheck_states < 1:
-        raise ValueError(f"--crosscheck-states: must be a positive integer, got {args.crosscheck_states}")
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers: must be at least 1, got {args.workers}")
     profile = load_profile(args.profile)
-    engines = None
-    if args.engines:
-        engines = [e.strip() for e in args.engines.split(",") if e.strip()]
-        for e in engines:
-            if e not in ENGINES:
-                raise ValueError(f"--engines: unknown engine {e!r} (known: {', '.join(ENGINES)})")
+    engines = engine_list(args.engines, "--engines") if args.engines else None
     checks = report_checks(profile, args.scenarios, engines=engines, sets=args.set, spectra=args.spectra)
+    out = Path(args.out) if args.out else Path("reports") / profile.name
+    check_output_dir(out, "--out")
     data = build_report(profile, checks, perturb=parse_perturbations(args.perturb), workers=args.workers,
                         crosscheck=not args.no_crosscheck, crosscheck_states=args.crosscheck_states)
-    out = Path(args.out) if args.out else Path("reports") / profile.name
     results = new_run_dir("report", out.name)
     summary = write_report(out, profile, data, results_dir=results)
     if args.json:
@@ -80,4 +71,5 @@ def run(args) -> int:
     size = (out / "index.html").stat().st_size
     print(f"{'PASS' if summary['passed'] else 'FAIL'}: report {out / 'index.html'} ({size / 1e6:.2f} MB), "
           f"summary {out / 'summary.json'}; runs in {results}", file=sys.stderr if args.json else sys.stdout)
-    return 0 if summary["passed"] else 1
+    crashes = [c for rec in data["records"] for c in rec["outcome"].crashes]
+    return exit_code(crashes, summary["passed"])

@@ -1,6 +1,9 @@
 """Simulate a scenario on an engine and print its impacts and final state.
 
-All times are non-dimensional (t = alpha1 * tau, Eq. 16) and rates are dpsi/dt.
+Times printed are non-dimensional (t = alpha1 * tau, Eq. 16) and rates are dpsi/dt;
+--t-end and --dt-out are in the scenario's units.  A run whose output would not
+fit in memory, or whose time (estimated from its first two forcing periods)
+exceeds the engine's wall-clock limit, is refused before it starts.
 Engine options (e.g. integrator, steps_per_period, rtol, backend) go through
 repeatable --option KEY=VALUE; the scenario's [run] table gives the defaults.
 """
@@ -8,7 +11,15 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_scenario_argument, dump_json, parse_options, scenario_from_args
+from ._common import (
+    add_scenario_argument,
+    dump_json,
+    engine_list,
+    finite_float,
+    nonnegative_float,
+    parse_options,
+    scenario_from_args,
+)
 
 __all__ = ["add_arguments", "run"]
 
@@ -16,21 +27,47 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser):
     add_scenario_argument(parser)
     parser.add_argument("--engine", default="reference", help="engine name (see `mbxval engines`)")
-    parser.add_argument("--t-end", type=float, default=None,
-                        help="end time (non-dimensional; default: the scenario's run.t_end)")
-    parser.add_argument("--dt-out", type=float, default=None,
-                        help="sample spacing (default: the scenario's run.dt_out)")
+    parser.add_argument("--t-end", type=finite_float, default=None,
+                        help="end time, in the scenario's units (seconds for a physical scenario; "
+                             "default: the scenario's run.t_end)")
+    parser.add_argument("--dt-out", type=nonnegative_float, default=None,
+                        help="sample spacing in the scenario's units (0: only the final state; "
+                             "default: the scenario's run.dt_out)")
     parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                        help="engine option, e.g. --option integrator=dopri5 (repeatable)")
+                        help="engine option, e.g. --option integrator=dopri5 (repeatable); "
+                             "--option wall_clock_limit=SECONDS allows a longer run")
     parser.add_argument("--samples", action="store_true", help="include the samples in --json output")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def run(args) -> int:
+    from tqdm.auto import tqdm
+
     from mbxval.engines import make_engine
-    sc = scenario_from_args(args)
+
+    from ..runs.limits import BYTES_PER_SAMPLE, check_memory, check_time, measure_cost, sample_count
+    sc = scenario_from_args(args, {"--t-end": "run.t_end", "--dt-out": "run.dt_out"})
+    engine_list([args.engine], "--engine")
     engine = make_engine(args.engine, sc, **parse_options(args.option))
-    res = engine.simulate(t_end=args.t_end, dt_out=args.dt_out)
+    span = sc.run.t_end - sc.t0
+    n = sample_count(sc.t0, sc.run.t_end, sc.run.dt_out)
+    check_memory(n * BYTES_PER_SAMPLE, f"the output grid ({n:.3g} samples)",
+                 "raise --dt-out (run.dt_out) or shorten --t-end (run.t_end)")
+    limit = engine.options.get("wall_clock_limit") or 3600.0
+    if span > 20 * sc.period:
+        cost = measure_cost(engine)
+        unit = "s" if sc.units == "physical" else "time units"
+        check_time(cost * span, limit,
+                   f"{engine.name} over {span / sc.time_scale:.4g} {unit}",
+                   f"{cost:.3g} s per time unit, measured over the first two forcing periods",
+                   "shorten --t-end (run.t_end) or allow more with --option wall_clock_limit=SECONDS")
+    with tqdm(total=span, desc=f"{engine.name} {sc.name}", unit="t", delay=2.0, leave=False,
+              disable=args.quiet, bar_format="{l_bar}{bar}| t = {n:.4g} / {total:.4g} [{elapsed}<{remaining}]"
+              ) as bar:
+        def progress(t):
+            bar.update(max(0.0, min(t - sc.t0, span) - bar.n))
+        res = engine.simulate(progress=progress)
     if args.json:
         dump_json(res.to_dict(samples=args.samples))
     else:
@@ -48,6 +85,6 @@ def run(args) -> int:
         print(f"  final psi  = {res.x_final[:3].tolist()}")
         print(f"  final dpsi = {res.x_final[3:].tolist()}")
     if not res.status.ok:
-        print(f"mbxval simulate: {res.status.name}: {res.message}", file=sys.stderr)
+        print(f"mbxval simulate: {res.status.name}: {' '.join(res.message.split())}", file=sys.stderr)
         return 1
     return 0

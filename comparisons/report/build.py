@@ -33,7 +33,7 @@ def report_checks(profile, names, *, engines=None, sets=(), spectra=None):
     """The CheckSpecs to report: the profile's, or one per SCENARIO named."""
     import dataclasses
 
-    from mbxval.engines import ENGINES
+    from mbxval.engines import available_engines
     from mbxval.reference.scenario import builtin_scenarios
 
     from ..runs.profiles import CheckSpec
@@ -48,9 +48,9 @@ def report_checks(profile, names, *, engines=None, sets=(), spectra=None):
                 specs.append(by_scenario[n])
                 continue
             if n not in builtin_scenarios() and not Path(n).is_file():
-                raise ValueError(f"scenario {n!r}: not a built-in ({', '.join(builtin_scenarios())}) "
+                raise ValueError(f"SCENARIO {n!r}: not a built-in ({', '.join(builtin_scenarios())}) "
                                  "and no such file")
-            specs.append(CheckSpec(name=Path(n).stem, scenario=n, overrides=[], engines=list(ENGINES),
+            specs.append(CheckSpec(name=Path(n).stem, scenario=n, overrides=[], engines=available_engines(),
                                    reference="reference", tolerances=profile.tolerances,
                                    override=profile.overrides, lambda1="auto", spectra=False, spectrum={},
                                    options={}, timeout=timeout, table1=None))

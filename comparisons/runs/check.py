@@ -29,7 +29,7 @@ def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, wor
     if only:
         missing = sorted(set(only) - {c.name for c in checks})
         if missing:
-            raise ValueError(f"--only {missing[0]}: no such check in profile {profile.name} "
+            raise ValueError(f"only: {missing[0]!r} is no check of profile {profile.name} "
                              f"({', '.join(c.name for c in profile.checks)})")
     perturb = perturb or {}
     plans = []
@@ -43,7 +43,7 @@ def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, wor
     for engine, assignments in perturb.items():
         for a in assignments:
             if not any(engine in p.engines and perturbation_applies(a, p.scenario) for p in plans):
-                raise ValueError(f"--perturb {engine}:{a}: applies to no check of profile {profile.name} "
+                raise ValueError(f"perturbation {engine}:{a}: applies to no check of profile {profile.name} "
                                  f"(the engine is not run, or the key belongs to the other kind of model)")
     jobs = [j for p in plans for j in p.jobs]
     start = time.perf_counter()

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..analysis.compare import PairComparison, compare_pair
 from ..analysis.lyapunov import Spectrum
@@ -82,10 +82,11 @@ class ScenarioOutcome:
     lambda1: float | None
     lambda1_source: str
     timings: dict
+    crashes: list = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
-        return bool(self.pairs) and all(p["passed"] for p in self.pair_dicts())
+        return bool(self.pairs) and not self.crashes and all(p["passed"] for p in self.pair_dicts())
 
     def pair_dicts(self) -> list[dict]:
         return [p.to_dict() if isinstance(p, PairComparison) else p for p in self.pairs]
@@ -109,7 +110,7 @@ class ScenarioOutcome:
                 "t0": self.scenario.t0, "t_end": self.scenario.run.t_end, "period": self.scenario.period,
                 "lambda1": self.lambda1, "lambda1_source": self.lambda1_source,
                 "pairs": self.pair_dicts(), "runs": runs, "spectra": spectra,
-                "timings": self.timings, "passed": self.passed}
+                "crashes": list(self.crashes), "timings": self.timings, "passed": self.passed}
 
 
 def _failed_pair(engine: str, reference: str, reason: str) -> dict:
@@ -134,7 +135,7 @@ class Plan:
     scenarios_run: dict
     label: str
 
-    def assemble(self, outcomes: dict, wall: float = float("nan")) -> "ScenarioOutcome":
+    def assemble(self, outcomes: dict, wall: float = float("nan")) -> ScenarioOutcome:
         return assemble(self.scenario, self.engines, self.jobs, outcomes, reference=self.reference,
                         tolerances=self.tolerances, overrides=self.overrides, lambda1=self.lambda1,
                         perturbed=self.perturbed, scenarios_run=self.scenarios_run, wall=wall)
@@ -193,7 +194,7 @@ def plan_scenario(scenario, engines, *, reference: str = "reference",
 
 
 def run_scenario(scenario, engines, *, workers: int | None = None, progress=True,
-                 **kwargs) -> "ScenarioOutcome":
+                 **kwargs) -> ScenarioOutcome:
     """Run ``scenario`` on ``engines`` (the reference first) and compare each with the reference.
 
     Keyword arguments of :func:`plan_scenario`: reference; tolerances;
@@ -220,10 +221,13 @@ def assemble(scenario, engines, jobs, outcomes, *, reference, tolerances, overri
              lambda1, perturbed, scenarios_run, wall) -> ScenarioOutcome:
     """Turn finished jobs into a :class:`ScenarioOutcome` (the comparisons run here)."""
     results, run_errors, spectra, spectrum_errors, timings = {}, {}, {}, {}, {"total": wall}
-    finite_time = {}
+    finite_time, crashes = {}, []
     for job in jobs:
         res = outcomes[job.key]
         timings[f"{job.kind} {job.engine}"] = res["wall"]
+        if not res["ok"] and res.get("kind") == "crash":
+            crashes.append({"engine": job.engine, "job": job.kind, "error": res["error"],
+                            "detail": res.get("detail", "")})
         target = {"simulate": (results, run_errors), "spectrum": (spectra, spectrum_errors),
                   "lambda1": (finite_time, finite_time)}[job.kind]
         if res["ok"]:
@@ -273,7 +277,7 @@ def assemble(scenario, engines, jobs, outcomes, *, reference, tolerances, overri
     return ScenarioOutcome(scenario=scenario, engines=engines, reference=reference, results=results,
                            run_errors=run_errors, spectra=spectra, spectrum_errors=spectrum_errors,
                            pairs=pairs, perturbed=perturbed, scenarios_run=scenarios_run,
-                           lambda1=lambda1, lambda1_source=source, timings=timings)
+                           lambda1=lambda1, lambda1_source=source, timings=timings, crashes=crashes)
 
 
 def save_outcome(folder, outcome: ScenarioOutcome, summary: dict, *, prefix: str = "") -> None:

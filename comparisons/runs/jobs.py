@@ -4,7 +4,11 @@ A :class:`Job` is one engine run ('simulate' -> Result) or one spectrum
 ('spectrum', 'lambda1' -> Spectrum) of a scenario; :func:`run_jobs` runs a
 list of them, each in the first free worker process (started with ``spawn``,
 so it begins clean), killing a worker whose job exceeds its ``timeout``.  A job
-never raises: a failure comes back as text.
+never raises: a failure comes back as text with its ``kind``: 'stopped' (a run
+that ended early with a named status, or its wall-clock limit), 'input' (bad
+options or scenario) or 'crash' (anything else: an engine library or mbxval
+failing, a worker process dying), which commands report as an internal error,
+never as a failed comparison.
 """
 from __future__ import annotations
 
@@ -54,10 +58,12 @@ def _execute(job: Job) -> dict:
             value = lyapunov_spectrum(engine, **job.spectrum_options)
         return {"key": job.key, "ok": True, "value": value, "wall": time.perf_counter() - start}
     except Exception as exc:  # an engine that cannot be built, or fails: reported, not fatal
-        detail = traceback.format_exc(limit=3) if not isinstance(exc, (ValueError, RuntimeError,
-                                                                       NotImplementedError)) else ""
-        return {"key": job.key, "ok": False, "error": f"{type(exc).__name__}: {exc}",
-                "detail": detail, "wall": time.perf_counter() - start}
+        from mbxval.reference.results import SimulationError
+        kind = ("stopped" if isinstance(exc, SimulationError) else
+                "input" if isinstance(exc, ValueError) else "crash")
+        return {"key": job.key, "ok": False, "kind": kind, "error": f"{type(exc).__name__}: {exc}",
+                "detail": traceback.format_exc(limit=4) if kind == "crash" else "",
+                "wall": time.perf_counter() - start}
 
 
 def _worker_main(conn):
@@ -162,13 +168,15 @@ def _run_jobs(jobs, n, out, progress):
                         w.job = None
                         continue
                     except (EOFError, OSError):
-                        reason = f"the worker process died (exit code {w.proc.exitcode})"
+                        reason, kind = (f"the worker process died (exit code {w.proc.exitcode})",
+                                        "crash")
                 elif job.timeout and time.monotonic() - w.started > job.timeout:
-                    reason = f"timed out after {job.timeout:g} s"
+                    reason, kind = f"TIME_LIMIT: timed out after {job.timeout:g} s", "stopped"
                 else:
                     continue
                 w.stop(kill=True)
-                finish({"key": job.key, "ok": False, "error": f"{job.engine}: {reason}", "detail": "",
+                finish({"key": job.key, "ok": False, "kind": kind, "error": f"{job.engine}: {reason}",
+                        "detail": "",
                         "wall": time.monotonic() - w.started})
                 pool[i] = _Worker(ctx)
     finally:

@@ -93,6 +93,7 @@ class Profile:
     path: Path | None = None
     tolerances: Tolerances = field(default_factory=Tolerances)
     overrides: list = field(default_factory=list)
+    timeout: float | None = None
 
 
 def _profile_path(profile: str) -> Path:
@@ -100,6 +101,8 @@ def _profile_path(profile: str) -> Path:
     if path.is_file():
         return path
     path = Path(profile)
+    if path.is_dir():
+        raise ValueError(f"--profile {profile!r}: is a directory, not a profile file (TOML)")
     if path.is_file():
         return path
     known = ", ".join(sorted(p.stem for p in PROFILE_DIR.glob("*.toml")))
@@ -146,9 +149,13 @@ def load_profile(profile: str) -> Profile:
     from mbxval.reference.scenario import builtin_scenarios
     path = _profile_path(profile)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"--profile {profile}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ValueError(f"--profile {profile}: cannot be read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"profile {path.name}: invalid TOML: {exc}") from None
+        raise ValueError(f"--profile {profile}: invalid TOML: {exc}") from None
     _unknown("profile", data, _PROFILE_KEYS)
     base = Tolerances().updated(data.get("tolerances", {}), where="tolerances")
     overrides = _overrides("override", data.get("override", []))
@@ -160,7 +167,7 @@ def load_profile(profile: str) -> Profile:
     if not isinstance(checks, list) or not checks:
         raise ValueError("check: a profile needs at least one [[check]]")
     out = Profile(name=path.stem, description=str(data.get("description", "")), workers=workers, path=path,
-                  tolerances=base, overrides=overrides)
+                  tolerances=base, overrides=overrides, timeout=timeout)
     seen = set()
     for i, c in enumerate(checks):
         where = f"check[{i}]"
@@ -180,8 +187,9 @@ def load_profile(profile: str) -> Profile:
                                  f"({', '.join(builtin_scenarios())}) and no such file")
             scen = str(rel)
         engines = c["engines"]
-        if engines == "all":
-            engines = list(ENGINES)
+        if engines == "all":  # every engine available here
+            from mbxval.engines import available_engines
+            engines = available_engines()
         if not isinstance(engines, list) or not all(isinstance(e, str) for e in engines):
             raise ValueError(f"{where}.engines: expected a list of engine names or \"all\"")
         reference = str(c.get("reference", "reference"))

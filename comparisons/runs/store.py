@@ -29,6 +29,7 @@ command writes ``ROOT/COMMAND/NAME-YYYYmmddTHHMMSSZ/`` unless given ``--out``.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -44,9 +45,9 @@ import numpy as np
 
 from mbxval.reference.results import ContactPhase, Impact, Result, Status
 
-
 __all__ = ["results_root", "new_run_dir", "provenance", "save_result", "load_result", "save_run",
-           "load_run", "git_revision", "versions", "jsonable", "write_json"]
+           "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock",
+           "release_lock", "claim_folder"]
 
 #: distribution name -> label in the provenance
 _PACKAGES = {"mbxval": "mbxval", "exudyn": "exudyn", "pin": "pinocchio", "casadi": "casadi",
@@ -78,16 +79,65 @@ def write_json(path, obj) -> None:
         fh.write("\n")
 
 
+def acquire_lock(path: Path, what: str, flag: str):
+    """An exclusive lock beside ``path`` (``PATH.lock``), held by this process until
+    :func:`release_lock`; a ValueError naming ``what`` if another process holds it."""
+    import fcntl
+    lock_path = path.with_name(path.name + ".lock")
+    fh = open(lock_path, "a+")
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        holder = fh.read().strip() or "another process"
+        fh.close()
+        raise ValueError(f"{what}: in use by {holder}; wait for it or use another {flag}") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"mbxval process {os.getpid()}")
+    fh.flush()
+    return fh
+
+
+def release_lock(fh):
+    if fh is not None and not fh.closed:
+        try:
+            os.unlink(fh.name)
+        except OSError:
+            pass
+        fh.close()
+
+
+@contextlib.contextmanager
+def claim_folder(path, flag: str = "--out"):
+    """Hold ``path`` (created) for this process: a second command writing there is refused."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    lock = acquire_lock(path / ".mbxval", f"{flag} {path}", flag)
+    try:
+        yield path
+    finally:
+        release_lock(lock)
+
+
 def results_root() -> Path:
     return Path(os.environ.get("MBXVAL_RESULTS", "results"))
 
 
-def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None) -> Path:
-    """The folder a command writes to (created): ``out`` if given, else a fresh stamped one."""
+def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *,
+                overwrite: bool = False) -> Path:
+    """The folder a command writes to (created): ``out`` if given, else a fresh stamped one.
+
+    An ``out`` that already holds a run (a ``summary.json``) is refused unless
+    ``overwrite``: two runs into one folder would mix their files.
+    """
     if out is not None:
         path = Path(out)
+        if (path / "summary.json").exists() and not overwrite:
+            raise ValueError(f"--out {path}: already holds a run (summary.json); choose another "
+                             "folder or pass --overwrite")
     else:
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         path = results_root() / command / f"{_safe(name)}-{stamp}"
         n = 1
         while path.exists():
@@ -130,7 +180,7 @@ def git_revision() -> dict | None:
 def provenance(*, command: str | None = None, timings: dict | None = None, extra: dict | None = None) -> dict:
     """Versions, git revision, host and timings of a command (JSON-able)."""
     prov = {
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command": command if command is not None else " ".join(["mbxval", *sys.argv[1:]]),
         "versions": versions(),
         "git": git_revision(),

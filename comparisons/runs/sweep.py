@@ -29,18 +29,23 @@ import json
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from .store import jsonable
+from .store import acquire_lock, jsonable, release_lock
 
 __all__ = ["Chain", "ListChain", "Store", "Progress", "open_executor", "run_chains", "run_map",
-           "config_hash", "SweepStats", "StoreError", "store_path"]
+           "config_hash", "SweepStats", "StoreError", "SweepError", "StoreWarning", "store_path"]
 
 
 class StoreError(ValueError):
     """A results store cannot be used (other settings, malformed); the message says why."""
+
+
+class SweepError(RuntimeError):
+    """A sweep could not finish (a worker died); finished points are in the store."""
 
 
 def config_hash(config: dict) -> str:
@@ -104,52 +109,88 @@ class ListChain(Chain):
 
 # ------------------------------------------------------------------- store --
 
+class StoreWarning(UserWarning):
+    """Something about a store the user should know but that stops nothing (a cut-short line)."""
+
+
 class Store:
-    """An append-only JSON-lines results store.
+    """An append-only JSON-lines results store, one line per finished task.
 
     Line 1 is a header ``{"store": "mbxval-sweep", "study", "config_hash",
     "config"}``; every further line is ``{"key": ..., "record": {...}}``,
     written when the task finishes (flushed and fsync'ed), so an interrupted
-    sweep loses no finished point.  A truncated last line (a crash mid-write)
-    is ignored on reading.
+    sweep loses no finished point.
 
-    ``resume=True`` keeps an existing store made with the same settings (same
-    ``config_hash``; anything else is a :class:`StoreError` naming both
-    hashes) and exposes its records in :attr:`done`; ``resume=False`` starts
-    the file afresh.
+    Opening, by what is on disk:
+
+    * no file (or an empty one): a new store;
+    * an existing store and ``resume``: its records are checked line by line
+      before any work (a line that is not a record is a :class:`StoreError` naming
+      file and line; settings other than this run's too) and exposed in
+      :attr:`done`; a last line cut short by a crash mid-write is dropped with a
+      :class:`StoreWarning` (that task runs again);
+    * an existing store and ``overwrite``: it is moved aside to ``PATH.old`` and a
+      new one started;
+    * an existing store and neither: a :class:`StoreError` (finished work is never
+      emptied silently).
+
+    While open, the store holds an exclusive lock (``PATH.lock``): a second process
+    writing to the same store is refused.  ``validate(record)`` (optional) returns an
+    error text for a record that cannot be used, checked at opening.
     """
 
-    def __init__(self, path, *, study: str, config: dict, resume: bool = False):
+    def __init__(self, path, *, study: str, config: dict, resume: bool = False,
+                 overwrite: bool = False, validate=None):
         self.path = Path(path)
         self.study = study
         self.config = jsonable(config)
         self.hash = config_hash(config)
         self.done: dict[str, dict] = {}
-        if resume and self.path.exists() and self.path.stat().st_size > 0:
-            self._load()
-            self._fh = open(self.path, "a", encoding="utf-8")
-        else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._validate = validate
+        if self.path.is_dir():
+            raise StoreError(f"store {self.path}: is a folder; a file name is needed")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = acquire_lock(self.path, f"store {self.path}", "--store")
+        try:
+            existing = self.path.exists() and self.path.stat().st_size > 0
+            if existing and resume:
+                self._load()
+                self._fh = open(self.path, "a", encoding="utf-8")
+                return
+            if existing and not overwrite:
+                raise StoreError(
+                    f"store {self.path}: exists and holds {self._count_lines()} finished points; "
+                    "pass --resume to reuse them, --overwrite to start afresh (the old store is "
+                    "kept as .old), or another --store")
+            if existing:
+                os.replace(self.path, self.path.with_name(self.path.name + ".old"))
             self._fh = open(self.path, "w", encoding="utf-8")
             self._write({"store": "mbxval-sweep", "study": study, "config_hash": self.hash,
                          "config": self.config})
+        except BaseException:
+            release_lock(self._lock)
+            raise
+
+    def _count_lines(self) -> int:
+        with open(self.path, "rb") as fh:
+            return max(sum(1 for line in fh if line.strip()) - 1, 0)
 
     def _load(self):
         with open(self.path, "rb") as fh:
             data = fh.read()
         lines = data.split(b"\n")
+        where = f"store {self.path}"
         try:
             header = json.loads(lines[0])
-        except json.JSONDecodeError:
-            raise StoreError(f"--resume: {self.path.name}: first line is not a store "
-                             "header") from None
-        if header.get("store") != "mbxval-sweep":
-            raise StoreError(f"--resume: {self.path.name}: not an mbxval results store")
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise StoreError(f"{where}:1: not a store header (is this an mbxval store?)") from None
+        if not isinstance(header, dict) or header.get("store") != "mbxval-sweep":
+            raise StoreError(f"{where}:1: not an mbxval results store")
         if header.get("study") != self.study or header.get("config_hash") != self.hash:
             raise StoreError(
-                f"--resume: {self.path.name} holds a {header.get('study')} sweep with settings "
+                f"{where}: holds a {header.get('study')} sweep with settings "
                 f"{header.get('config_hash')}, this run is a {self.study} sweep with settings "
-                f"{self.hash}; use the same settings or another --store")
+                f"{self.hash}; use the same settings, --overwrite, or another --store")
         good = len(lines[0]) + 1  # bytes of complete, valid lines
         for n, line in enumerate(lines[1:], start=2):
             if not line.strip():
@@ -157,10 +198,19 @@ class Store:
                 continue
             try:
                 row = json.loads(line)
-            except json.JSONDecodeError:
-                if all(not rest.strip() for rest in lines[n:]):
-                    break  # a truncated final line (crash mid-write): that task is redone
-                raise StoreError(f"--resume: {self.path.name}: line {n} is not JSON") from None
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                if all(not rest.strip() for rest in lines[n:]) and not data.endswith(b"\n"):
+                    warnings.warn(f"{where}:{n}: the last line was cut short (an interrupted "
+                                  "write); that point runs again", StoreWarning, stacklevel=3)
+                    break
+                raise StoreError(f"{where}:{n}: not a JSON line (damaged store; fix or remove "
+                                 "that line, or --overwrite)") from None
+            if not (isinstance(row, dict) and isinstance(row.get("key"), str)
+                    and isinstance(row.get("record"), dict)):
+                raise StoreError(f"{where}:{n}: not a {{key, record}} line (damaged store)")
+            problem = self._validate(row["record"]) if self._validate else None
+            if problem:
+                raise StoreError(f"{where}:{n}: record {row['key']!r} {problem} (damaged store)")
             self.done[row["key"]] = row["record"]
             good += len(line) + 1
         if good < len(data) or not data.endswith(b"\n"):
@@ -182,6 +232,7 @@ class Store:
     def close(self):
         if not self._fh.closed:
             self._fh.close()
+        release_lock(self._lock)
 
     def __enter__(self):
         return self
@@ -325,8 +376,11 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
 
     Tasks of different chains run concurrently; a chain's next task is
     submitted when its previous one finished.  Each finished record goes to
-    ``store`` at once; a key already in ``store.done`` is not run again.
-    ``on_record(key, record)`` is called in this process for every record.
+    ``store`` at once, whatever the executor (in this process: right after the
+    task), so an interruption or a dead worker loses no finished point; a key
+    already in ``store.done`` is not run again.  ``on_record(key, record)`` is
+    called in this process for every record.  A worker process that dies
+    raises :class:`SweepError` naming how many points are safe in the store.
     """
     chains = list(chains)
     ex, desc, n, close = open_executor(workers=workers, scheduler=scheduler)
@@ -359,6 +413,9 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
                 item = finish(chain, key, done_before[key], True)
                 continue
             fut = ex.submit(fn, payload)
+            if isinstance(ex, _InProcess):  # already done: store it before the next task
+                item = finish(chain, key, fut.result(), False)
+                continue
             pending[fut] = (chain, key)
             return
 
@@ -369,7 +426,14 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
             finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
             for fut in finished:
                 chain, key = pending.pop(fut)
-                feed(chain, finish(chain, key, fut.result(), False))
+                try:
+                    record = fut.result()
+                except cf.process.BrokenProcessPool:
+                    where = f" in {store.path}" if store is not None else ""
+                    raise SweepError(f"sweep: a worker process died (killed, or out of memory) "
+                                     f"while running {key!r}; {stats.ran + stats.reused} finished "
+                                     f"points are safe{where}; rerun with --resume") from None
+                feed(chain, finish(chain, key, record, False))
     except BaseException:
         for fut in pending:
             fut.cancel()
@@ -409,4 +473,5 @@ def store_path(template: str | None, *, scenario: str, config: dict) -> Path | N
     """The store path from a ``--store`` template ({scenario}, {hash}); None if empty."""
     if not template:
         return None
-    return Path(template.replace("{scenario}", scenario).replace("{hash}", config_hash(config)))
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in str(scenario)).strip(".") or "scenario"
+    return Path(template.replace("{scenario}", safe).replace("{hash}", config_hash(config)))

@@ -1,0 +1,90 @@
+"""Up-front estimates of memory and time, so that nothing runs unbounded.
+
+Before a long run or a large sweep starts, :func:`check_memory` refuses one whose
+results would not fit in memory, and :func:`check_time` one whose estimated
+wall time exceeds its limit; both raise a ``ValueError`` (bad input, exit 2)
+that says what the estimate is, how it was made and which setting to change.
+The time estimate comes from :func:`measure_cost`, a short run of the engine
+itself (two forcing periods), so it holds for any engine and setting.
+
+Limits: :data:`MEMORY_LIMIT` bytes (``$MBXVAL_MEMORY_LIMIT`` overrides it, in
+GiB) and the run's own wall-clock limit (the engines' ``wall_clock_limit``
+option, default one hour), which also ends a run that takes longer than
+estimated (Status.TIME_LIMIT).
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+
+__all__ = ["MEMORY_LIMIT", "memory_limit", "sample_count", "check_memory", "measure_cost",
+           "check_time", "format_seconds", "format_bytes"]
+
+#: default memory a single command may plan to hold in results (4 GiB)
+MEMORY_LIMIT = 4 * 2**30
+#: bytes per output sample of a run: t (8) and x (48), twice (engine buffers and the Result)
+BYTES_PER_SAMPLE = 2 * 56
+
+
+def memory_limit() -> int:
+    env = os.environ.get("MBXVAL_MEMORY_LIMIT")
+    if env:
+        try:
+            return int(float(env) * 2**30)
+        except ValueError:
+            raise ValueError(f"MBXVAL_MEMORY_LIMIT: expected a number of GiB, got {env!r}") from None
+    return MEMORY_LIMIT
+
+
+def format_bytes(n: float) -> str:
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def format_seconds(s: float) -> str:
+    if s >= 86400:
+        return f"{s / 86400:.3g} days"
+    if s >= 3600:
+        return f"{s / 3600:.3g} h"
+    if s >= 60:
+        return f"{s / 60:.3g} min"
+    return f"{s:.3g} s"
+
+
+def sample_count(t0: float, t_end: float, dt_out: float) -> float:
+    """Samples of the output grid t0, t0 + dt_out, ..., t_end (2 when dt_out is 0)."""
+    if dt_out <= 0:
+        return 2.0
+    return math.floor((t_end - t0) / dt_out) + 2.0
+
+
+def check_memory(nbytes: float, what: str, advice: str) -> None:
+    """Refuse (ValueError) a plan that would hold more than :func:`memory_limit` bytes."""
+    limit = memory_limit()
+    if nbytes > limit:
+        raise ValueError(f"{what} would need about {format_bytes(nbytes)} of memory (limit "
+                         f"{format_bytes(limit)}, $MBXVAL_MEMORY_LIMIT in GiB); {advice}")
+
+
+def measure_cost(engine, x0=None, t0: float | None = None, span: float | None = None) -> float:
+    """Wall seconds per unit of non-dimensional time of ``engine`` here, from a short run.
+
+    The run covers ``span`` (default two forcing periods) from (x0, t0) (default the
+    scenario's start); its cost includes the impacts it meets.
+    """
+    sc = engine.scenario
+    t0 = sc.t0 if t0 is None else float(t0)
+    span = 2.0 * sc.period if span is None else float(span)
+    start = time.perf_counter()
+    engine.run(sc.x0 if x0 is None else x0, t0, [t0 + span], t0 + span)
+    return max(time.perf_counter() - start, 1e-6) / span
+
+
+def check_time(seconds: float, limit: float, what: str, how: str, advice: str) -> None:
+    """Refuse (ValueError) a plan estimated to run longer than ``limit`` seconds."""
+    if seconds > limit:
+        raise ValueError(f"{what} is estimated to take {format_seconds(seconds)} ({how}), over its "
+                         f"wall-clock limit of {format_seconds(limit)}; {advice}")
