@@ -23,7 +23,7 @@ import numpy as np
 
 from mbxval.reference.results import Result
 
-from .impacts import ImpactMatch, contact_mismatch, match_impacts
+from .impacts import ContactMatch, ImpactMatch, contact_mismatch, match_contacts, match_impacts
 from .lyapunov import compare_spectra
 from .statistics import compare_statistics
 from .tolerances import Tolerances
@@ -52,6 +52,7 @@ class PairComparison:
     impacts: ImpactMatch
     impact_counts: tuple
     contact_mismatch: float
+    contacts: ContactMatch | None
     statistics: dict | None
     spectrum: dict | None
     tolerances: Tolerances
@@ -83,6 +84,7 @@ class PairComparison:
             "max_impact_time_error": m.max_time_error,
             "first_divergence": m.first_divergence,
             "contact_mismatch": self.contact_mismatch,
+            "contact_phases": None if self.contacts is None else self.contacts.to_dict(),
             "statistics": self.statistics,
             "spectrum_max_sigma": None if self.spectrum is None else self.spectrum["max_sigma"],
             "spectrum": self.spectrum,
@@ -148,10 +150,23 @@ def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
                        f"t={other.impacts[match.spurious[0]].t:.6g}")
     if match.max_time_error > tol.impact_time_tol:
         reasons.append(f"impact time error {match.max_time_error:.3g} > impact_time_tol {tol.impact_time_tol:.3g}")
-    contact = contact_mismatch(ref, other, min(horizon, t_end)) if (ref.contacts or other.contacts) else 0.0
-    if contact > tol.contact_time_tol:
-        reasons.append(f"persistent-contact phases differ for {contact:.3g} > contact_time_tol "
-                       f"{tol.contact_time_tol:.3g}")
+    contact, cmatch = 0.0, None
+    if ref.contacts or other.contacts:
+        t_stop = min(horizon, t_end)
+        contact = contact_mismatch(ref, other, t_stop)
+        cmatch = match_contacts(ref.contacts, other.contacts, window=tol.match_window, t_stop=t_stop)
+        if contact > tol.contact_time_tol:
+            reasons.append(f"persistent-contact phases differ for {contact:.3g} > contact_time_tol "
+                           f"{tol.contact_time_tol:.3g}")
+        if cmatch.missed or cmatch.spurious:
+            reasons.append(f"contact phases: {len(cmatch.missed)} missed, {len(cmatch.spurious)} "
+                           "spurious (per constraint, starts within match_window)")
+        if cmatch.max_time_error > tol.contact_time_tol:
+            reasons.append(f"contact phase start/end error {cmatch.max_time_error:.3g} > "
+                           f"contact_time_tol {tol.contact_time_tol:.3g}")
+        if cmatch.max_force_error > tol.contact_force_tol:
+            reasons.append(f"contact force error {cmatch.max_force_error:.3g} > contact_force_tol "
+                           f"{tol.contact_force_tol:.3g} (relative to the reference's force)")
 
     statistics = None
     if horizon < t_end:
@@ -177,6 +192,6 @@ def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
         impact_counts=(len(ref.impacts), len(other.impacts),
                        int(np.sum(ref.impact_times <= horizon + 1e-12)) if len(ref.impacts) else 0,
                        sum(1 for p, _ in match.pairs if ref.impacts[p].t <= horizon + 1e-12)),
-        contact_mismatch=contact, statistics=statistics, spectrum=spectrum, tolerances=tol, error=err,
+        contact_mismatch=contact, contacts=cmatch, statistics=statistics, spectrum=spectrum, tolerances=tol, error=err,
         first_state_exceedance=first_exceed, status=status)
 

@@ -20,7 +20,8 @@ import numpy as np
 from mbxval.reference.geometry import lengths
 from mbxval.reference.results import Result
 
-__all__ = ["impact_speeds", "ImpactMatch", "match_impacts", "contact_mismatch"]
+__all__ = ["impact_speeds", "ImpactMatch", "match_impacts", "contact_mismatch", "ContactMatch",
+           "match_contacts"]
 
 def impact_speeds(impacts, params) -> np.ndarray:
     """|ḣ⁻| = |∇h_i(ψ) · ψ̇⁻| of each impact (Eq. 36: ∂h_i/∂ψ_k = λ_k sin ψ_k, k <= i); shape (k,)."""
@@ -176,13 +177,84 @@ def contact_mismatch(ref: Result, other: Result, t_stop: float) -> float:
     """Summed duration (per constraint) covered by one run's contact phases but not the other's."""
     total = 0.0
     for c in (1, 2, 3):
-        cuts = sorted({0.0, t_stop} | {min(v, t_stop) for r in (ref, other) for ph in r.contacts
-                                       if ph.constraint == c for v in (ph.t_start, ph.t_end)})
-
-        def inside(r, t):
-            return any(ph.constraint == c and ph.t_start <= t <= ph.t_end for ph in r.contacts)
+        phases = {id(r): [ph for ph in r.contacts if ph.constraint == c] for r in (ref, other)}
+        cuts = sorted({0.0, t_stop} | {min(v, t_stop) for r in (ref, other) for ph in phases[id(r)]
+                                       for v in (ph.t_start, ph.t_end)})
         for lo, hi in zip(cuts[:-1], cuts[1:]):
             mid = 0.5 * (lo + hi)
-            if hi > lo and inside(ref, mid) != inside(other, mid):
+            inside = [any(ph.t_start <= mid <= ph.t_end for ph in phases[id(r)]) for r in (ref, other)]
+            if hi > lo and inside[0] != inside[1]:
                 total += hi - lo
     return total
+
+
+@dataclass
+class ContactMatch:
+    """Result of :func:`match_contacts`: contact phases paired like impacts.
+
+    pairs: (i_ref, i_other) index pairs; dt_start, dt_end: (len(pairs),) start and end
+    time errors (other - reference); missed / spurious: unmatched phases of the
+    reference / the other run, before the stop time; force_error: per pair, the largest
+    difference of the normal forces over the common part of the two phases, relative
+    to the reference's largest force there (nan where either run has no force samples).
+    """
+
+    pairs: list
+    dt_start: np.ndarray
+    dt_end: np.ndarray
+    missed: list
+    spurious: list
+    force_error: np.ndarray
+
+    @property
+    def max_time_error(self) -> float:
+        if not self.pairs:
+            return 0.0
+        return float(max(np.abs(self.dt_start).max(), np.abs(self.dt_end).max()))
+
+    @property
+    def max_force_error(self) -> float:
+        f = self.force_error[np.isfinite(self.force_error)] if self.force_error.size else self.force_error
+        return float(f.max()) if f.size else math.nan
+
+    def to_dict(self) -> dict:
+        return {"matched": len(self.pairs), "missed": len(self.missed), "spurious": len(self.spurious),
+                "max_time_error": self.max_time_error, "max_force_error": self.max_force_error,
+                "start_errors": self.dt_start.tolist(), "end_errors": self.dt_end.tolist()}
+
+
+def _force_error(a, b) -> float:
+    if len(a.force) < 2 or len(b.force) < 2:
+        return math.nan
+    lo, hi = max(a.t_start, b.t_start), min(a.t_end, b.t_end)
+    ta = np.asarray(a.force_t, float)
+    sel = (ta >= lo) & (ta <= hi)
+    if not np.any(sel):
+        return math.nan
+    fa = np.asarray(a.force, float)[sel]
+    fb = np.interp(ta[sel], np.asarray(b.force_t, float), np.asarray(b.force, float))
+    scale = max(float(np.abs(fa).max()), 1e-300)
+    return float(np.abs(fb - fa).max() / scale)
+
+
+def match_contacts(ref_contacts, other_contacts, *, window: float,
+                   t_stop: float = math.inf) -> ContactMatch:
+    """Pair the contact phases of two runs per constraint by their start times (monotone, at most
+    ``window`` apart, the most pairs and then the smallest total error, as for impacts)."""
+    ref_contacts, other_contacts = list(ref_contacts), list(other_contacts)
+    pairs = []
+    for c in (1, 2, 3):
+        ia = [i for i, ph in enumerate(ref_contacts) if int(ph.constraint) == c]
+        ib = [j for j, ph in enumerate(other_contacts) if int(ph.constraint) == c]
+        ta = np.array([ref_contacts[i].t_start for i in ia])
+        tb = np.array([other_contacts[j].t_start for j in ib])
+        pairs += [(ia[p], ib[q]) for p, q in _monotone_match(ta, tb, window)]
+    pairs.sort(key=lambda pq: ref_contacts[pq[0]].t_start)
+    ma, mb = {p for p, _ in pairs}, {q for _, q in pairs}
+    return ContactMatch(
+        pairs=pairs,
+        dt_start=np.array([other_contacts[q].t_start - ref_contacts[p].t_start for p, q in pairs]),
+        dt_end=np.array([other_contacts[q].t_end - ref_contacts[p].t_end for p, q in pairs]),
+        missed=[i for i, ph in enumerate(ref_contacts) if i not in ma and ph.t_start <= t_stop],
+        spurious=[j for j, ph in enumerate(other_contacts) if j not in mb and ph.t_start <= t_stop],
+        force_error=np.array([_force_error(ref_contacts[p], other_contacts[q]) for p, q in pairs]))

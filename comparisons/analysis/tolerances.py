@@ -19,8 +19,12 @@ class Tolerances:
         error too (default 0: only those between the two impact times); for a compliant
         wall, whose contact lasts, at least the contact duration.
     impact_speed_floor: impacts with |ḣ⁻| below this may be missing on either side.
-    contact_time_tol: largest total duration (per constraint, summed) covered by a
-        persistent-contact phase of one engine but not the other, up to the horizon.
+    contact_time_tol: largest start or end time error of a matched persistent-contact
+        phase, and largest total duration (per constraint, summed) covered by a phase of
+        one engine but not the other, up to the horizon.
+    contact_force_tol: largest normal-force difference over matched contact phases,
+        relative to the reference's largest force there (only where both engines expose
+        their contact forces).
     horizon_safety: s in t_h = t_s + s ln(state_tol/δ0)/λ1, in (0, 1].
     initial_periods: forcing periods [t0, t_s] over which δ0 is measured.
     lambda_chaos: λ1 at or below this counts as regular (horizon = whole run).
@@ -38,6 +42,7 @@ class Tolerances:
     impact_exclusion: float = 0.0
     impact_speed_floor: float = 1e-4
     contact_time_tol: float = 1e-3
+    contact_force_tol: float = 1e-3
     horizon_safety: float = 0.5
     initial_periods: int = 2
     lambda_chaos: float = 1e-3

@@ -215,6 +215,29 @@ def test_contact_phases_must_agree():
     assert not pair.passed and "persistent-contact" in pair.reasons[0]
 
 
+def test_contact_phases_are_matched_with_start_end_and_force_errors():
+    t = np.linspace(0, 10, 101)
+    x = np.zeros((101, 6))
+    ft = np.linspace(2.0, 5.0, 31)
+    a = result(t, x, contacts=[ContactPhase(2.0, 5.0, 3, tuple(ft), tuple(1.0 + 0 * ft)),
+                               ContactPhase(7.0, 8.0, 1)])
+    b = result(t, x, contacts=[ContactPhase(2.0 + 2e-4, 5.0 - 1e-4, 3, tuple(ft), tuple(1.001 + 0 * ft))])
+    m = cmp.match_contacts(a.contacts, b.contacts, window=0.05)
+    assert m.pairs == [(0, 0)] and m.missed == [1] and m.spurious == []
+    assert m.dt_start[0] == pytest.approx(2e-4) and m.dt_end[0] == pytest.approx(-1e-4)
+    assert m.max_time_error == pytest.approx(2e-4) and m.max_force_error == pytest.approx(1e-3)
+    sc = load_scenario("smooth", ["run.t_end=10"])
+    pair = cmp.compare_pair(a, b, sc, cmp.Tolerances(contact_time_tol=1e-3, contact_force_tol=2e-3),
+                            lambda1=None)
+    assert not pair.passed and any("1 missed" in r for r in pair.reasons)
+    one = result(t, x, contacts=a.contacts[:1])
+    assert cmp.compare_pair(one, b, sc, cmp.Tolerances(contact_time_tol=1e-3, contact_force_tol=2e-3),
+                            lambda1=None).passed
+    tight = cmp.compare_pair(one, b, sc, cmp.Tolerances(contact_time_tol=1e-3, contact_force_tol=5e-4),
+                             lambda1=None)
+    assert not tight.passed and "contact force error" in tight.reasons[0]
+
+
 def test_engine_stopping_early_fails():
     t = np.linspace(0, 10, 101)
     a = result(t, np.zeros((101, 6)))
