@@ -15,12 +15,14 @@ point of a cross-check); what is here decides nothing about the physics:
   over a step (the grazing test: a gap positive at both ends may dip inside);
 * :class:`RattleGuard` -- ends a run of ever faster impacts of one point (an
   e = 1 rattle under damping has no finite accumulation point);
-* :class:`WallClock` -- the run's wall-clock limit.
+* :class:`WallClock` -- the run's wall-clock limit (and a count of the events of the
+  last second, for its message).
 """
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -202,16 +204,35 @@ class RattleGuard:
 
 class WallClock:
     """A run's wall-clock limit: :meth:`check` raises :class:`Stop` (Status.TIME_LIMIT) once
-    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``."""
+    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``.
+
+    A loop may note its events (impacts) with :meth:`event`; :meth:`recent` counts those
+    of the last second of wall time, for a ``cause`` such as "N impacts in the last second".
+    """
 
     def __init__(self, engine: str, limit: float, cause: Callable[[], str] | None = None):
         self.engine, self.limit = engine, float(limit)
         self.cause = cause
         self.start = time.perf_counter()
+        self._events: deque[float] = deque()
 
     @property
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
+
+    def event(self) -> None:
+        """Note one event (an impact) now; only those of the last second are kept."""
+        now = time.perf_counter()
+        self._events.append(now)
+        while self._events[0] < now - 1.0:
+            self._events.popleft()
+
+    def recent(self) -> int:
+        """How many events :meth:`event` noted in the last second of wall time."""
+        now = time.perf_counter()
+        while self._events and self._events[0] < now - 1.0:
+            self._events.popleft()
+        return len(self._events)
 
     def check(self, t: float, t_end: float) -> None:
         if self.elapsed > self.limit:

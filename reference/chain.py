@@ -15,7 +15,8 @@ joint dampers R = ½ Σ c̄_k (ψ̇_k - ψ̇_{k-1})² (ψ̇_{-1} = 0).  Lagrange
 are formed by symbolic differentiation only.  For n = 3 they must equal the
 hand-derived Eq. 2-7 scaled back to physical units:
 M = B1 M_nd, h = B1 B_nd ψ̇² (ψ̇ = dψ/dτ), ∂V/∂ψ = M1 D_nd, ∂R/∂ψ̇ = √(M1 B1) C_nd ψ̇;
-:func:`crosscheck_checks` measures that at random states.
+``mbxval crosscheck`` measures that at random states (the Lagrangian probe of
+:mod:`mbxval.comparisons.analysis.crosscheck`), :mod:`.errata` uses it to reveal misprints.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["Chain", "chain_from_physical", "crosscheck_checks"]
+__all__ = ["Chain", "chain_from_physical"]
 
 
 @dataclass(frozen=True)
@@ -85,49 +86,3 @@ def chain_from_physical(mass, length, com, inertia, gravity, joint_damping=None)
         energy=ca.Function("E", [psi, dpsi], [T, V]),
         forward=ca.Function("fd", [psi, dpsi, tau], [acc]),
     )
-
-
-def _check(name, errs, refs, tol, states, rods):
-    errs, refs = np.asarray(errs), np.asarray(refs)
-    rel = errs / np.maximum(refs, 1e-300)
-    return {"name": name, "max_abs_error": float(errs.max()), "max_rel_error": float(rel.max()),
-            "tolerance": tol, "passed": bool(rel.max() <= tol), "states": int(states), "rods": rods}
-
-
-def crosscheck_checks(rng: np.random.Generator, n_states: int = 200, tol: float = 1e-12) -> list[dict]:
-    """Hand-derived Eq. 2-7 (n = 3) against the Lagrangian chain, identical and unequal rods."""
-    from .model import model
-    from .params import paper_parameters, realize, scaling, to_nondim
-    from .scenario import load_scenario
-
-    sets = {"identical": realize(paper_parameters()),
-            "unequal": load_scenario("unequal-rods").physical}
-    mdl = model(False)  # the printed form, cos(ψi - ψj)
-    out = []
-    for rods, ph in sets.items():
-        ch = chain_from_physical(ph.mass, ph.length, ph.com, ph.inertia, ph.gravity, ph.joint_damping)
-        nd = to_nondim(ph)
-        p = nd.vector()
-        sc = scaling(ph)
-        root = np.sqrt(sc.M1 * sc.B1)
-        acc = {k: ([], []) for k in ("M", "h", "G", "R")}
-        for _ in range(n_states):
-            psi = rng.uniform(-np.pi, np.pi, 3)
-            w = rng.normal(0.0, 2.0, 3) * sc.alpha1       # physical rates dψ/dτ
-            Mn, Bn, Cn, Dn, _F = (np.array(a) for a in mdl.terms(np.r_[psi, 0, 0, 0], 0.0, p))
-            pairs = {
-                "M": (np.array(ch.mass_matrix(psi)), sc.B1 * Mn),
-                "h": (np.array(ch.velocity_terms(psi, w)).ravel(), sc.B1 * (Bn @ w**2)),
-                "G": (np.array(ch.gravity(psi)).ravel(), sc.M1 * Dn.ravel()),
-                "R": (np.array(ch.damping(w)).ravel(), root * (Cn @ w)),
-            }
-            for k, (a, b) in pairs.items():
-                acc[k][0].append(np.linalg.norm(a - b))
-                acc[k][1].append(np.linalg.norm(b))
-        names = {"M": "lagrangian: mass matrix (Eq. 4, 12, 15)",
-                 "h": "lagrangian: velocity terms (Eq. 5)",
-                 "G": "lagrangian: gravity (Eq. 7, 13)",
-                 "R": "lagrangian: joint damping (Eq. 6, 10)"}
-        for k, (e, r) in acc.items():
-            out.append(_check(names[k], e, r, tol, n_states, rods))
-    return out

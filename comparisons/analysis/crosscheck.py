@@ -1,75 +1,113 @@
-"""Cross-check the hand-derived reference model against Pinocchio, the Lagrangian chain and Exudyn.
+"""Cross-check the hand-derived reference model against the engines' own models.
 
-The same chain is built in Pinocchio from the physical parameters (three
-revolute joints about z, spatial inertias, gravity -g e_y, frames at O2, O3,
-O4) and compared with the reference model (Eq. 2-8, 36) at random states
-(ψ uniform in (-π, π), dψ/dt ~ N(0, 2²), t uniform over a forcing period) in
-absolute angles after the relative -> absolute map θ = T ψ
-(θ1 = ψ1, θ2 = ψ2 - ψ1, θ3 = ψ3 - ψ2; dθ = T dψ, M_abs = Tᵀ M_rel T,
-generalised forces Q_abs = Tᵀ Q_rel) and in the scales of Eq. 12-17:
+Every engine family offers model probes (:class:`~mbxval.engines.protocol.ModelProbe`,
+registered in :data:`mbxval.engines.PROBES`): its model built from physical parameters with
+its own API, evaluated at a state and mapped to the reference's non-dimensional
+absolute-angle terms (:data:`~mbxval.engines.protocol.PROBE_QUANTITIES`).  This module adds
+one probe of its own, the generic n-rod Lagrangian derivation of
+:mod:`mbxval.reference.chain` (:class:`LagrangianProbe`), and compares every probe's
+quantities with the reference model (:func:`mbxval.reference.model.model`, Eq. 2-8, 20-23,
+27, 34, 36) -- computed here and only here -- for each parameter set of
+:func:`parameter_sets` (the paper's identical rods, two chains of unequal rods) at random
+states: ψ uniform in (-π, π), dψ/dt ~ N(0, 2²), t uniform over a forcing period, the
+impact's constraint uniform in {1, 2, 3}.
 
-* CRBA mass matrix            Tᵀ M T           = B1 M_nd            (Eq. 4)
-* velocity terms              Tᵀ (RNEA(q, v, 0) - g(q)) = B1 B_nd ψ'²   (Eq. 5)
-* generalised gravity         Tᵀ g(q)          = M1 D_nd            (Eq. 7)
-* ABA forward dynamics        T⁻¹ θ''/α1²      = ψ̈ of Eq. 2 (dampers, forcing as joint torques)
-* ABA derivatives             T⁻¹ ∂θ''/∂(θ, θ') T (1/α1², 1/α1) = ∂ψ̈/∂(ψ, ψ̇) (Eq. 27)
-* frame positions, Jacobians  (x, y)(O_{i+1}) / l1, J (LOCAL_WORLD_ALIGNED) T / l1
-* gaps                         (y + h)/l1 = h_i, y rows of J T / l1 = ∇h_i (Eq. 36, 34)
-* gap rates                    v_y / (α1 l1) = ḣ_i
-* contact impulse             ``impulseDynamics`` = generalised Newton rule (Eq. 20-23)
-
-for the paper's identical rods and two chains of unequal rods.  The generic
-n-rod Lagrangian check (:func:`mbxval.reference.chain.crosscheck_checks`) and
-the Exudyn checks (:func:`mbxval.engines.exudyn_engines.crosscheck_checks`)
-are run too.  Each check reports max over states of ‖err‖ and of
-‖err‖ / max(‖ref‖, tiny); it passes if the relative error is within its
-tolerance.  Exit status 1 if any check fails.
+Each (probe, quantity, set) is one :class:`CheckRecord`: max over states of ‖err‖ and of
+‖err‖ / max(‖ref‖, tiny) (Frobenius norms, per state; the worst state's index); it passes
+if the relative error is within :func:`tolerance` (the one table :data:`TOLERANCES`).  A
+family whose probes cannot be built (library missing, a probe raising) gives a failed
+"unavailable" record; a registered probe module that does not exist yet gives a note.
 """
 from __future__ import annotations
 
-import importlib
-import inspect
+import dataclasses
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["run_crosscheck", "pinocchio_checks", "parameter_sets", "TOLERANCES", "format_table"]
+__all__ = ["run_crosscheck", "check_probe", "parameter_sets", "random_states", "reference_values",
+           "probe_families", "LagrangianProbe", "lagrangian_probes", "CheckRecord", "TOLERANCES",
+           "tolerance", "REFERENCES", "format_table"]
 
-#: relative tolerance per Pinocchio check (measured worst cases are 1e-15 .. 1e-13)
-TOLERANCES = {
-    "mass matrix": 1e-12,
-    "velocity terms": 1e-12,
-    "gravity": 1e-12,
-    "forward dynamics": 1e-12,
-    "dynamics derivatives": 1e-12,
-    "positions": 1e-12,
-    "point jacobians": 1e-12,
-    "gaps": 1e-12,
-    "gap gradients": 1e-12,
-    "gap rates": 1e-12,
-    "impact": 1e-12,
+#: relative tolerance of a check, by (probe label, quantity); "default" for every other one.
+#: Every quantity is a short, well-conditioned computation in each model, so they agree to
+#: round-off: measured worst cases 2e-16 .. 1e-13 (`mbxval crosscheck --seed 0..3`, 200 states
+#: per set).  The two redundant-coordinate checks solve a 15x15 (accelerations) or 16x16
+#: (impact) KKT system in centre-of-mass coordinates instead of a 3x3 one: 1e-11 (measured
+#: 1.3e-14 and 5e-15; the impact map was off by up to 3.4e-9 near a vanishing contact normal
+#: before it projected the normal off the joint reactions, see RedundantStepper.apply_impact).
+TOLERANCES: dict = {
+    "default": 1e-12,
+    ("exudyn redundant", "accelerations"): 1e-11,
+    ("exudyn redundant", "impact"): 1e-11,
 }
 
-_LABELS = {
-    "mass matrix": "CRBA mass matrix vs B1 M (Eq. 4)",
-    "velocity terms": "RNEA(q, v, 0) - g vs B1 B psi'^2 (Eq. 5)",
-    "gravity": "generalized gravity vs M1 D (Eq. 7)",
-    "forward dynamics": "ABA forward dynamics vs Eq. 2",
-    "dynamics derivatives": "ABA derivatives vs Jacobian (Eq. 27)",
-    "positions": "frame positions O2, O3, O4",
-    "point jacobians": "frame Jacobians (LWA x, y rows) of O2, O3, O4",
-    "gaps": "gaps from frame placements vs h (Eq. 36)",
-    "gap gradients": "frame Jacobian y rows vs grad h (Eq. 34)",
-    "gap rates": "frame velocities vs dh/dt",
-    "impact": "impulseDynamics vs generalized Newton rule (Eq. 20-23)",
+#: quantity -> (what it is, the reference's name for it): the words of a check's name
+REFERENCES = {
+    "mass_matrix": ("mass matrix", "M (Eq. 4)"),
+    "velocity_terms": ("velocity terms", "B ψ̇² (Eq. 5)"),
+    "gravity": ("gravity", "D (Eq. 7)"),
+    "bias_forces": ("bias forces", "B ψ̇² + D (Eq. 5, 7)"),
+    "generalized_forces": ("generalized forces", "F - B ψ̇² - C ψ̇ - D (Eq. 2-8)"),
+    "accelerations": ("accelerations", "ψ̈ of Eq. 2"),
+    "acceleration_jacobian": ("acceleration Jacobian", "∂ψ̈/∂(ψ, ψ̇) (Eq. 27)"),
+    "points": ("points O2, O3, O4", "the chain's geometry (Eq. 36)"),
+    "point_jacobians": ("point Jacobians", "∂(x, y)/∂ψ"),
+    "gaps": ("gaps", "h (Eq. 36)"),
+    "gap_gradients": ("gap gradients", "∇h (Eq. 34)"),
+    "gap_rates": ("gap rates", "dh/dt"),
+    "impact": ("impact", "generalized Newton rule (Eq. 20-23)"),
 }
 
 _TINY = 1e-300
 
 
+def tolerance(label: str, quantity: str) -> float:
+    """The relative tolerance of probe ``label``'s ``quantity`` (:data:`TOLERANCES`)."""
+    return float(TOLERANCES.get((label, quantity), TOLERANCES["default"]))
+
+
+@dataclass(frozen=True)
+class CheckRecord:
+    """One check: a probe's quantity against the reference model on one parameter set.
+
+    engine: the engine family (a key of :data:`mbxval.engines.PROBES`, or 'lagrangian');
+    quantity: a key of PROBE_QUANTITIES ('' for an unavailable family); set, rods: the
+    parameter set and its kind ('identical' or 'unequal'); worst_state: index of the
+    state with the largest relative error.
+    """
+
+    name: str
+    engine: str
+    quantity: str
+    max_abs_error: float
+    max_rel_error: float
+    tolerance: float
+    passed: bool
+    states: int
+    rods: str
+    set: str
+    worst_state: int
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def unavailable(cls, label: str, engine: str, why: str, *, quantity: str = "", set_name: str = "",
+                    rods: str = "identical") -> CheckRecord:
+        """A failed record for a probe (or a whole family) that could not be evaluated."""
+        return cls(name=f"{label}: unavailable ({why})", engine=engine, quantity=quantity,
+                   max_abs_error=math.nan, max_rel_error=math.nan, tolerance=0.0, passed=False,
+                   states=0, rods=rods, set=set_name, worst_state=0)
+
+
+# ------------------------------------------------------------------------- parameter sets --
+
 def parameter_sets() -> list[tuple[str, str, object]]:
-    """(set name, rods kind, PhysicalParams) of the chains the Pinocchio checks run on.
+    """(set name, rods kind, PhysicalParams) of the chains every probe runs on.
 
     * ``paper``: the identical rods of Section 5, realized from Eq. 39;
     * ``unequal-rods``: the built-in physical scenario;
@@ -87,143 +125,218 @@ def parameter_sets() -> list[tuple[str, str, object]]:
             ("lopsided", "unequal", lopsided)]
 
 
-def _check(name, errs, refs, tol, states, rods, set_name):
-    errs = np.asarray(errs, float)
-    rel = errs / np.maximum(np.asarray(refs, float), _TINY)
-    worst = int(np.argmax(rel)) if rel.size else 0
-    max_rel = float(rel.max()) if rel.size else math.nan
-    return {"name": name, "max_abs_error": float(errs.max()) if errs.size else math.nan,
-            "max_rel_error": max_rel, "tolerance": float(tol),
-            "passed": bool(rel.size and max_rel <= tol), "states": int(states), "rods": rods,
-            "set": set_name, "worst_state": worst}
+def _with_wall(ph):
+    """``ph`` with a wall (10 chain lengths down if it has none), so gaps and impacts exist."""
+    return ph if math.isfinite(ph.wall_depth) else ph.replace(wall_depth=10.0 * sum(ph.length))
 
 
-def pinocchio_checks(physical, set_name: str, rods: str, rng: np.random.Generator,
-                     n_states: int = 200, *, build_from=None) -> list[dict]:
-    """The Pinocchio checks of one chain: reference from ``physical``, Pinocchio from
-    ``build_from`` (default the same parameters; a different set must fail)."""
-    from mbxval.engines.pinocchio.engine import T_ABS, T_REL, PinocchioChain
-    from mbxval.reference import model, scaling, to_nondim
-
-    ph = physical
-    nd = to_nondim(ph)
-    if not nd.has_wall:
-        ph = ph.replace(wall_depth=10.0 * sum(ph.length))
-        nd = to_nondim(ph)
-    p = nd.vector()
-    sc = scaling(ph)
-    B1, M1, a1, l1 = sc.B1, sc.M1, sc.alpha1, sc.l1
-    chain = PinocchioChain(build_from if build_from is not None else ph)
-    mdl = model()
-    T, Ti = T_REL, T_ABS
-    period = 2.0 * math.pi / nd.omega1 if nd.omega1 else 2.0 * math.pi
-    acc = {k: ([], []) for k in TOLERANCES}
-
-    def add(key, got, ref):
-        acc[key][0].append(float(np.linalg.norm(np.asarray(got) - np.asarray(ref))))
-        acc[key][1].append(float(np.linalg.norm(ref)))
-
-    for _ in range(n_states):
-        psi = rng.uniform(-math.pi, math.pi, 3)
-        dpsi = rng.normal(0.0, 2.0, 3)            # non-dimensional dψ/dt
-        t = rng.uniform(0.0, period)
-        x = np.r_[psi, dpsi]
-        w = a1 * dpsi                              # physical dψ/dτ
-        q, v, tau = T @ psi, T @ w, t / a1
-        Mn, Bn, _Cn, Dn, _F = (np.array(z) for z in mdl.terms(x, t, p))
-        add("mass matrix", T.T @ chain.mass_matrix(q) @ T, B1 * Mn)
-        add("velocity terms", T.T @ chain.velocity_terms(q, v), B1 * (Bn @ w**2))
-        add("gravity", T.T @ chain.gravity_torque(q), M1 * Dn.ravel())
-        f_ref = np.array(mdl.rhs(x, t, p)).ravel()
-        add("forward dynamics", Ti @ chain.acceleration(tau, q, v) / a1**2, f_ref[3:])
-        A_ref = np.array(mdl.jacobian(x, t, p))[3:, :]
-        dq, dv = chain.acceleration_derivatives(tau, q, v)
-        A_pin = np.hstack((Ti @ dq @ T / a1**2, Ti @ dv @ T / a1))
-        add("dynamics derivatives", A_pin, A_ref)
-        pts_ref, pjac_ref = (np.array(z) for z in mdl.points(x, p))
-        pos, jac, vel = chain.kinematics(q, v)
-        add("positions", pos[:, :2].ravel() / l1, pts_ref.ravel())
-        add("point jacobians", np.vstack([jac[i, :2, :] @ T for i in range(3)]) / l1, pjac_ref)
-        h_ref, hdot_ref, grad_ref = (np.array(z) for z in mdl.gaps(x, p))
-        add("gaps", (pos[:, 1] + ph.wall_depth) / l1, h_ref.ravel())
-        add("gap gradients", jac[:, 1, :] @ T / l1, grad_ref)
-        add("gap rates", vel[:, 1] / (a1 * l1), hdot_ref.ravel())
-        i = int(rng.integers(3))
-        x_plus = np.array(mdl.impact[i](x, p)[0]).ravel()
-        v_plus, _ = chain.impulse(q, v, [i], nd.e)
-        add("impact", Ti @ v_plus / a1, x_plus[3:])
-    return [_check(f"pinocchio: {_LABELS[k]} [{set_name}]", e, r, TOLERANCES[k], n_states, rods,
-                   set_name) for k, (e, r) in acc.items()]
+def random_states(rng: np.random.Generator, n: int, period: float):
+    """n random states: x (n, 6), t (n,), constraint (n,) (see the module docstring)."""
+    x = np.hstack((rng.uniform(-math.pi, math.pi, (n, 3)), rng.normal(0.0, 2.0, (n, 3))))
+    t = rng.uniform(0.0, period, n)
+    constraint = rng.integers(1, 4, n)
+    return x, t, constraint
 
 
-def _external(module: str, label: str, rng, n_states, notes: list) -> list[dict]:
-    """``module.crosscheck_checks(rng, n_states)``; a module not written yet is a note,
-    any other failure a failed check."""
+# ---------------------------------------------------------------------- reference values --
+
+def reference_values(physical, states) -> list[dict]:
+    """Every quantity of PROBE_QUANTITIES from the reference model (shapes there), one dict
+    per state of ``states`` = (x (n, 6), t (n,), constraint (n,))."""
+    from mbxval.reference import model, to_nondim
+    md, p = model(), to_nondim(physical).vector()
+    return [_reference(md, p, np.asarray(x, float), float(t), int(c)) for x, t, c in zip(*states)]
+
+
+def _reference(md, p, x, t, constraint) -> dict:
+    dpsi = x[3:]
+    M, B, C, D, F = (np.array(a) for a in md.terms(x, t, p))
+    D, F = D.ravel(), F.ravel()
+    vel = B @ dpsi**2
+    points, pjac = (np.array(a) for a in md.points(x, p))
+    h, hdot, grad = (np.array(a) for a in md.gaps(x, p))
+    return {
+        "mass_matrix": M,
+        "velocity_terms": vel,
+        "gravity": D,
+        "bias_forces": vel + D,
+        "generalized_forces": F - vel - C @ dpsi - D,
+        "accelerations": np.array(md.rhs(x, t, p)).ravel()[3:],
+        "acceleration_jacobian": np.array(md.jacobian(x, t, p))[3:, :],
+        "points": points.reshape(3, 2),
+        "point_jacobians": pjac.reshape(3, 2, 3),
+        "gaps": h.ravel(),
+        "gap_gradients": grad,
+        "gap_rates": hdot.ravel(),
+        "impact": np.array(md.impact[constraint - 1](x, p)[0]).ravel()[3:],
+    }
+
+
+# ------------------------------------------------------------------ the Lagrangian probe --
+
+class LagrangianProbe:
+    """The generic n-rod Lagrangian chain (:func:`mbxval.reference.chain.chain_from_physical`,
+    n = 3) in the reference's terms: its M, h, ∂V/∂ψ, ∂R/∂ψ̇ and ψ̈ are physical (rates
+    w = dψ/dτ = α1 ψ̇), so M / B1 (Eq. 4), h / M1 (B ψ̇², Eq. 5; α1² = M1 / B1), ∂V/∂ψ / M1
+    (D, Eq. 7), (Q - h - ∂R/∂ψ̇ - ∂V/∂ψ) / M1 with Q = (q̄1 cos ω̄1 τ, 0, 0) the forcing
+    torque on joint 1 (Eq. 2-8, the dampers of Eq. 6, 10) and ψ̈_τ / α1² (Eq. 2)."""
+
+    label = "lagrangian"
+    quantities = ("mass_matrix", "velocity_terms", "gravity", "generalized_forces", "accelerations")
+    methods = {"mass_matrix": "∂²T/∂ψ̇²", "velocity_terms": "Lagrange's h", "gravity": "∂V/∂ψ",
+               "generalized_forces": "Q - h - ∂R/∂ψ̇ - ∂V/∂ψ", "accelerations": "M⁻¹ (Q - ...)"}
+
+    def __init__(self, physical):
+        from mbxval.reference.chain import chain_from_physical
+        from mbxval.reference.params import scaling
+        ph = physical
+        self.chain = chain_from_physical(ph.mass, ph.length, ph.com, ph.inertia, ph.gravity,
+                                         ph.joint_damping)
+        self.scaling = scaling(ph)
+        self.amplitude, self.frequency = ph.forcing_amplitude, ph.forcing_frequency
+
+    def evaluate(self, quantity: str, x, t: float, constraint: int = 1) -> np.ndarray:
+        ch, sc = self.chain, self.scaling
+        x = np.asarray(x, float)
+        psi, w, tau = x[:3], sc.alpha1 * x[3:], float(t) / sc.alpha1
+        torque = np.array([self.amplitude * math.cos(self.frequency * tau), 0.0, 0.0])
+        if quantity == "mass_matrix":
+            return np.array(ch.mass_matrix(psi)) / sc.B1
+        if quantity == "velocity_terms":
+            return np.array(ch.velocity_terms(psi, w)).ravel() / sc.M1
+        if quantity == "gravity":
+            return np.array(ch.gravity(psi)).ravel() / sc.M1
+        if quantity == "generalized_forces":
+            rest = (np.array(ch.velocity_terms(psi, w)) + np.array(ch.damping(w))
+                    + np.array(ch.gravity(psi))).ravel()
+            return (torque - rest) / sc.M1
+        if quantity == "accelerations":
+            return np.array(ch.forward(psi, w, torque)).ravel() / sc.alpha1**2
+        raise ValueError(f"lagrangian probe: quantity {quantity!r}: not offered "
+                         f"(offered: {', '.join(self.quantities)})")
+
+
+def lagrangian_probes(physical) -> list[LagrangianProbe]:
+    return [LagrangianProbe(physical)]
+
+
+def probe_families() -> dict[str, Callable]:
+    """family -> probes(physical): the Lagrangian chain and every family of :data:`mbxval.engines.PROBES`."""
+    from mbxval.engines import PROBES, model_probes
+    out: dict[str, Callable] = {f: (lambda ph, f=f: model_probes(f, ph)) for f in PROBES}
+    out["lagrangian"] = lagrangian_probes
+    return out
+
+
+# ------------------------------------------------------------------------------- checking --
+
+def _name(probe, quantity: str, set_name: str) -> str:
+    noun, ref = REFERENCES[quantity]
+    method = getattr(probe, "methods", {}).get(quantity)
+    return f"{probe.label}: {noun}{f' ({method})' if method else ''} vs {ref} [{set_name}]"
+
+
+def check_probe(probe, physical, set_name: str, rods: str, states, *, engine: str,
+                references: list | None = None) -> list[CheckRecord]:
+    """One record per quantity of ``probe`` against the reference model of ``physical``.
+
+    states: (x (n, 6), t (n,), constraint (n,)) (:func:`random_states`); references: the
+    :func:`reference_values` of those states, if already computed.  A quantity whose
+    evaluation raises is an unavailable (failed) record.
+    """
+    xs, ts, cs = states
+    if references is None:
+        references = reference_values(physical, states)
+    out = []
+    for quantity in probe.quantities:
+        name = _name(probe, quantity, set_name)
+        errs, refs = [], []
+        try:
+            for x, t, c, ref in zip(xs, ts, cs, references):
+                got = np.asarray(probe.evaluate(quantity, x, float(t), int(c)), float)
+                want = ref[quantity]
+                if got.shape != want.shape:
+                    raise ValueError(f"shape {got.shape}, expected {want.shape}")
+                errs.append(float(np.linalg.norm(got - want)))
+                refs.append(float(np.linalg.norm(want)))
+        except Exception as exc:  # a probe failing is a failed check, not a crash
+            out.append(CheckRecord.unavailable(name, engine, f"{type(exc).__name__}: {exc}",
+                                               quantity=quantity, set_name=set_name, rods=rods))
+            continue
+        errs_a = np.asarray(errs)
+        rel = errs_a / np.maximum(np.asarray(refs), _TINY)
+        tol = tolerance(probe.label, quantity)
+        max_rel = float(rel.max()) if rel.size else math.nan
+        out.append(CheckRecord(name=name, engine=engine, quantity=quantity,
+                               max_abs_error=float(errs_a.max()) if errs_a.size else math.nan,
+                               max_rel_error=max_rel, tolerance=tol,
+                               passed=bool(rel.size) and max_rel <= tol, states=len(errs),
+                               rods=rods, set=set_name, worst_state=int(np.argmax(rel)) if rel.size else 0))
+    return out
+
+
+def _family_probes(family: str, make: Callable, physical, notes: list):
+    """(probes, why, missing): the family's probes of ``physical``, or why they cannot be
+    built (missing: an ImportError, the same on every set).  A registered probe module
+    that does not exist yet adds a note and gives no probes."""
+    from mbxval.engines import PROBES
     try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name == module:
-            notes.append(f"{label}: skipped ({module} does not exist yet)")
-            return []
-        return [_unavailable(label, f"{type(exc).__name__}: {exc}")]
-    except Exception as exc:  # a broken module or a library that fails to load
-        return [_unavailable(label, f"{type(exc).__name__}: {exc}")]
-    fn = getattr(mod, "crosscheck_checks", None)
-    if fn is None:
-        return [_unavailable(label, f"{module} has no crosscheck_checks")]
-    try:
-        params = inspect.signature(fn).parameters
-        kwargs = {"n_states": n_states} if "n_states" in params else {}
-        checks = list(fn(rng, **kwargs)) if kwargs else list(fn(rng, n_states))
-    except Exception as exc:
-        return [_unavailable(label, f"{type(exc).__name__}: {exc}")]
-    return checks
-
-
-def _unavailable(label, why):
-    return {"name": f"{label}: unavailable ({why})", "max_abs_error": math.nan,
-            "max_rel_error": math.nan, "tolerance": 0.0, "passed": False, "states": 0,
-            "rods": "identical"}
+        return list(make(physical)), None, False
+    except ImportError as exc:  # ModuleNotFoundError included: the library is not installed
+        module = PROBES.get(family, "").split(":")[0]
+        if module and getattr(exc, "name", None) == module:
+            notes.append(f"{family}: skipped ({module} does not exist yet)")
+            return [], None, True
+        return None, f"{type(exc).__name__}: {exc}", True
+    except Exception as exc:  # a broken library, a probe failing to build
+        return None, f"{type(exc).__name__}: {exc}", False
 
 
 def run_crosscheck(n_states: int = 200, seed: int = 0, *, progress=None) -> dict:
-    """All checks; ``{"checks": [...], "passed": bool, "notes": [...], "seed", "wall_time"}``.
+    """All checks: ``{"checks": [record dicts], "passed", "notes", "seed", "wall_time"}``.
 
     ``progress``: a callable taking a one-line message (e.g. printing to stderr).
     """
     if isinstance(n_states, bool) or not isinstance(n_states, (int, np.integer)) or n_states < 1:
         raise ValueError(f"crosscheck: states must be a positive integer, got {n_states!r}")
+    from mbxval.reference import to_nondim
     say = progress or (lambda msg: None)
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
-    checks, notes = [], []
-    try:
-        sets = parameter_sets()
-        importlib.import_module("pinocchio")  # fails clearly without the library
-    except Exception as exc:
-        checks.append(_unavailable("pinocchio", f"{type(exc).__name__}: {exc}"))
-        sets = []
-    for set_name, rods, ph in sets:
-        say(f"crosscheck: pinocchio on {set_name} ({n_states} states)")
-        checks += pinocchio_checks(ph, set_name, rods, rng, n_states)
-    say("crosscheck: symbolic vs Lagrangian chain")
-    checks += _external("mbxval.reference.chain", "lagrangian", rng, n_states, notes)
-    say("crosscheck: exudyn")
-    checks += _external("mbxval.engines.exudyn.engines", "exudyn", rng, n_states, notes)
-    return {"checks": checks, "passed": bool(checks) and all(c["passed"] for c in checks),
+    sets = []
+    for set_name, rods, ph in parameter_sets():
+        ph = _with_wall(ph)
+        omega = to_nondim(ph).omega1
+        states = random_states(rng, int(n_states), 2.0 * math.pi / omega if omega else 2.0 * math.pi)
+        sets.append((set_name, rods, ph, states, reference_values(ph, states)))
+    records: list[CheckRecord] = []
+    notes: list[str] = []
+    for family, make in probe_families().items():
+        for set_name, rods, ph, states, refs in sets:
+            say(f"crosscheck: {family} on {set_name} ({n_states} states)")
+            probes, why, missing = _family_probes(family, make, ph, notes)
+            if why is not None:
+                label = family if missing else f"{family} [{set_name}]"
+                records.append(CheckRecord.unavailable(label, family, why, set_name=set_name, rods=rods))
+            if missing:
+                break  # the same on every set
+            for probe in probes or ():
+                records += check_probe(probe, ph, set_name, rods, states, engine=family, references=refs)
+    return {"checks": [r.to_dict() for r in records],
+            "passed": bool(records) and all(r.passed for r in records),
             "notes": notes, "seed": seed, "wall_time": time.perf_counter() - start}
 
 
 def format_table(result: dict) -> str:
     """The checks as a text table, worst case per check, and the verdict."""
-    rows = [f"{'check':<80} {'rods':<9} {'states':>6} {'max abs':>9} {'max rel':>9} "
-            f"{'tol':>7}  ok"]
-    for c in result["checks"]:
-        rows.append(f"{c['name'][:80]:<80} {c['rods']:<9} {c['states']:>6} "
+    checks = result["checks"]
+    width = max([len("check")] + [len(c["name"]) for c in checks])
+    rows = [f"{'check':<{width}} {'rods':<9} {'states':>6} {'max abs':>9} {'max rel':>9} {'tol':>7}  ok"]
+    for c in checks:
+        rows.append(f"{c['name']:<{width}} {c['rods']:<9} {c['states']:>6} "
                     f"{c['max_abs_error']:>9.2e} {c['max_rel_error']:>9.2e} "
                     f"{c['tolerance']:>7.0e}  {'PASS' if c['passed'] else 'FAIL'}")
     rows += [f"note: {n}" for n in result.get("notes", [])]
-    n_fail = sum(not c["passed"] for c in result["checks"])
-    rows.append(f"{len(result['checks'])} checks, {n_fail} failed: "
-                f"{'PASSED' if result['passed'] else 'FAILED'}")
+    n_fail = sum(not c["passed"] for c in checks)
+    rows.append(f"{len(checks)} checks, {n_fail} failed: {'PASSED' if result['passed'] else 'FAILED'}")
     return "\n".join(rows)

@@ -1,5 +1,6 @@
-"""Cross-check the reference model against the Lagrangian derivation, Pinocchio and Exudyn
-at random states (identical and unequal rods); exit 1 if a check fails."""
+"""Cross-check the reference model against every engine family's model probes (Pinocchio,
+Exudyn; ``mbxval.engines.PROBES``) and the Lagrangian derivation at random states of three
+parameter sets (identical and unequal rods); exit 1 if a check fails."""
 from __future__ import annotations
 
 import sys
@@ -12,7 +13,7 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--states", type=int, default=200, metavar="N",
-                        help="random states per check and rod set (default 200)")
+                        help="random states per parameter set (default 200)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 

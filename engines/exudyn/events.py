@@ -27,13 +27,20 @@ Per lattice step [t, t_next] (snapshot S taken at t):
   the step is completed to the same lattice node: impacts do not shift the lattice.
 * **rattling** (the rattling rule of the reference engine): an impact with |h_i'-| < v_stick
   while the free gap acceleration points into the wall, a gap that cannot reopen after an
-  impact, ``rattle_impacts`` consecutive impacts of one point less than one step apart
-  while the free motion presses it into the wall (an extra guard: with e = 1 and damping
-  such a sequence would otherwise need ~1/(c v_stick) impacts to reach v_stick), or more than
-  ``max_events_per_step`` impacts in one lattice step stop the run with
-  Status.IMPACT_ACCUMULATION (MAX_EVENTS for the last) and a message naming the time and
-  the constraint.  No engine here holds persistent contact; no gap is left below
-  -max(1e-10, 100 event_tol) (the initial-state check uses the same bound).
+  impact, ``max_rattle_impacts`` consecutive impacts of one point (this loop's rule: each
+  less than one lattice step after the last, with the free motion pressing the point into
+  the wall; default 100, 0: never -- with e = 1 and damping such a sequence would otherwise
+  need ~1/(c v_stick) impacts to reach v_stick), or more than ``max_events_per_step``
+  impacts in one lattice step stop the run with Status.IMPACT_ACCUMULATION (MAX_EVENTS for
+  the last) and a message naming the time and the constraint.  No engine here holds
+  persistent contact.
+* **penetration**: ``gap_tol`` is the one penetration tolerance; a crossing located to
+  event_tol in time leaves the gap up to |h_i'| event_tol inside the wall, so an initial
+  state (a restart, possibly from a located crossing) may have h_i down to
+  -(gap_tol + |h_i'| event_tol), h_i' its own rates (:func:`allowed_penetration`, the one
+  place this bound is made; at the default event_tol 1e-12 it is gap_tol to 1e-11).
+* **wall clock**: the ``wall_clock_limit`` is checked once per lattice step
+  (Status.TIME_LIMIT, the message names the impacts of the last second and h).
 
 Output samples on the grid are taken by a partial solver step from the lattice state before
 them, so the lattice (and the result) does not depend on the output grid.
@@ -49,9 +56,10 @@ from scipy.optimize import brentq, minimize_scalar
 
 from mbxval.reference.results import Impact, SimulationError, Status
 
+from ..plumbing import GAP_TOL, Stop, WallClock, hermite_min
 from ..protocol import RawRun
 
-__all__ = ["Stepper", "EventOptions", "run_event_driven"]
+__all__ = ["Stepper", "EventOptions", "run_event_driven", "allowed_penetration"]
 
 
 class Stepper:
@@ -102,20 +110,24 @@ class Stepper:
 
 @dataclass(frozen=True)
 class EventOptions:
+    """The loop's settings (the engine's parsed options; see the module docstring)."""
+
     engine: str
     restitution: float
     has_wall: bool
     event_tol: float = 1e-12
     v_stick: float = 1e-6
     max_events_per_step: int = 1000
-    rattle_impacts: int = 100  # 0: off
+    max_rattle_impacts: int = 100  # 0: off
+    gap_tol: float = GAP_TOL
+    wall_clock_limit: float = 3600.0
     progress_every: float = 10.0  # seconds of wall time between progress lines on stderr
 
 
-class _Stop(Exception):
-    def __init__(self, status: Status, message: str):
-        super().__init__(message)
-        self.status, self.message = status, message
+def allowed_penetration(gap_tol: float, event_tol: float, rates) -> np.ndarray:
+    """The deepest gaps (3,) a state of this loop may have, units of l1: gap_tol plus what a
+    crossing located to ``event_tol`` in time leaves, |h_i'| event_tol (rates: h_i', (3,))."""
+    return gap_tol + event_tol * np.abs(np.asarray(rates, float))
 
 
 class _Run:
@@ -126,13 +138,13 @@ class _Run:
         self.impacts: list[Impact] = []
         self.samples_t: list[float] = []
         self.samples_x: list[np.ndarray] = []
-        self.gap_zero = max(1e-10, 100.0 * opt.event_tol)
         self.vmax = 1.0  # running bound of |h'| for the grazing test
         self.evaluations = 0
         self.grazing_checks = 0
         self.end_rates = None  # (t, gap rates) at the end of the last step, when known
         self.last_impact = [None, None, None]
         self.rattle = [0, 0, 0]
+        self.clock: WallClock | None = None
 
     # -- helpers ---------------------------------------------------------------
     def gaps_after(self, snap, t: float, s: float) -> np.ndarray:
@@ -191,7 +203,7 @@ class _Run:
             # opening gap may close again
             if start_rates()[i] <= 0.0:
                 s.restore(snap)
-                raise _Stop(Status.IMPACT_ACCUMULATION,
+                raise Stop(Status.IMPACT_ACCUMULATION,
                             self.accumulation_message(t, i, "the point does not leave the wall after the impact"))
             cands.append((i, self.opening(snap, t, i, s_end), s_end))
         if near:
@@ -200,10 +212,10 @@ class _Run:
             for i in near:
                 if not (r0[i] < 0.0 < rates1[i]):
                     continue
-                if _hermite_min(g0[i], g1[i], r0[i] * s_end, rates1[i] * s_end) > 1e-6:
+                if hermite_min(g0[i], r0[i] * s_end, g1[i], rates1[i] * s_end) > 1e-6:
                     continue
                 self.grazing_checks += 1
-                res = minimize_scalar(lambda x: float(self.gaps_after(snap, t, x)[i]), bounds=(0.0, s_end),
+                res = minimize_scalar(lambda x, i=i: float(self.gaps_after(snap, t, x)[i]), bounds=(0.0, s_end),
                                       method="bounded", options={"xatol": 1e-9 * s_end})
                 if res.fun < 0.0:
                     cands.append((i, 0.0, float(res.x)))
@@ -227,7 +239,7 @@ class _Run:
                 return trial
             trial *= 0.5
         self.s.restore(snap)
-        raise _Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(t, i, "the gap does not reopen"))
+        raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(t, i, "the gap does not reopen"))
 
     def accumulation_message(self, t, i, why):
         return (f"{self.opt.engine}: impacts accumulate at t = {t:.12g} on constraint {i + 1} "
@@ -251,7 +263,7 @@ class _Run:
             j = first if first in closing else min(closing, key=lambda k: gd[k])
             first = None
             if -gd[j] < self.opt.v_stick and self.s.free_gap_acceleration(j) < 0.0:
-                raise _Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
+                raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
                     t, j, f"pre-impact gap velocity {gd[j]:.3g} is below v_stick = {self.opt.v_stick:g} "
                           "and the free motion presses the point into the wall"))
             self.s.apply_impact(j, self.opt.restitution)
@@ -259,25 +271,26 @@ class _Run:
             xp = self.s.state()
             self.impacts.append(Impact(t=float(t), constraint=j + 1, psi=x[:3].copy(),
                                        dpsi_minus=x[3:].copy(), dpsi_plus=xp[3:].copy()))
+            self.clock.event()
             count += 1
             self.check_rattling(t, j, gd[j])
             if count > 3 * self.opt.max_events_per_step:
-                raise _Stop(Status.MAX_EVENTS, f"{self.opt.engine}: more than {count} impacts at t = {t:.12g}")
+                raise Stop(Status.MAX_EVENTS, f"{self.opt.engine}: more than {count} impacts at t = {t:.12g}")
 
     def check_rattling(self, t, j, rate):
-        """Stop when ``rattle_impacts`` consecutive impacts of one point came less than one
+        """Stop when ``max_rattle_impacts`` consecutive impacts of one point came less than one
         lattice step apart while the free motion presses it into the wall (with e = 1 and
         damping such a tip bounces ever faster; the v_stick rule alone would wait for
         ~1/(c v_stick) impacts)."""
         last = self.last_impact[j]
         self.rattle[j] = self.rattle[j] + 1 if (last is not None and t - last < self.s.h) else 0
         self.last_impact[j] = t
-        n = self.opt.rattle_impacts
+        n = self.opt.max_rattle_impacts
         if n and self.rattle[j] >= n and self.s.free_gap_acceleration(j) < 0.0:
-            raise _Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
+            raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
                 t, j, f"{self.rattle[j]} consecutive impacts less than one step (h = {self.s.h:.4g}) apart, "
                       f"the last at gap velocity {rate:.3g}, and the free motion presses the point "
-                      "into the wall (rattling)"))
+                      f"into the wall (rattling; max_rattle_impacts = {n})"))
 
     # -- main loop ---------------------------------------------------------------
     def run(self, x0, t0, grid, t_end) -> RawRun:
@@ -288,10 +301,13 @@ class _Run:
         tiny = 1e-13 * max(1.0, abs(t_end), abs(t0))
         if opt.has_wall:
             g = s.gap_values()
-            bad = [i for i in range(3) if g[i] < -self.gap_zero]
+            bound = allowed_penetration(opt.gap_tol, opt.event_tol, s.gap_rates())
+            bad = [i for i in range(3) if g[i] < -bound[i]]
             if bad:
+                i = bad[0]
                 raise SimulationError(f"{opt.engine}: the initial state penetrates the wall: "
-                                      f"h{bad[0] + 1} = {g[bad[0]]:.6g} < 0 (Eq. 36)")
+                                      f"h{i + 1} = {g[i]:.6g} < -{bound[i]:.3g} (Eq. 36; "
+                                      "gap_tol + |dh/dt| event_tol)")
         grid = np.asarray(grid, dtype=float)
         gi = 0
         while gi < len(grid) and grid[gi] <= t0 + tiny:
@@ -302,9 +318,13 @@ class _Run:
         events_in_step = 0
         status, message = Status.SUCCESS, ""
         start = last_print = time.perf_counter()
+        clock = self.clock = WallClock(opt.engine, opt.wall_clock_limit,
+                                       lambda: f"{clock.recent()} impacts in the last second, "
+                                               f"lattice step h = {s.h:.4g}")
         g0 = s.gap_values() if opt.has_wall else None
         try:
             while t < t_end - tiny:
+                clock.check(t, t_end)
                 node = t0 + (k + 1) * s.h
                 if node <= t + tiny:  # an impact exactly at the node
                     k += 1
@@ -320,10 +340,10 @@ class _Run:
                 if opt.has_wall:
                     g1 = s.gap_values()
                     if not np.isfinite(g1.sum()):
-                        raise _Stop(Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t_next:.12g}")
+                        raise Stop(Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t_next:.12g}")
                     hit = self.find_crossing(snap, t, t_next, g0, g1)
                 elif steps % 64 == 0 and not np.isfinite(s.state().sum()):
-                    raise _Stop(Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t_next:.12g}")
+                    raise Stop(Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t_next:.12g}")
                 if hit is None and gi < len(grid) and grid[gi] < t_next - tiny:
                     end = s.snapshot()
                     n_samples = len(self.samples_t)
@@ -355,7 +375,7 @@ class _Run:
                     self.resolve(t_hit, i)
                     events_in_step += len(self.impacts) - n_before
                     if events_in_step > opt.max_events_per_step:
-                        raise _Stop(Status.MAX_EVENTS, f"{opt.engine}: more than {opt.max_events_per_step} "
+                        raise Stop(Status.MAX_EVENTS, f"{opt.engine}: more than {opt.max_events_per_step} "
                                     f"impacts in one step at t = {t_hit:.12g} (constraint {i + 1}); "
                                     "impacts accumulate")
                     t = t_hit
@@ -365,7 +385,7 @@ class _Run:
                     last_print = now
                     print(f"{opt.engine}: t = {t:.6g} / {t_end:.6g} ({100 * (t - t0) / (t_end - t0):.0f}%), "
                           f"{len(self.impacts)} impacts, {now - start:.0f} s", file=sys.stderr, flush=True)
-        except _Stop as stop:
+        except Stop as stop:
             status, message = stop.status, stop.message
             t = s.t  # where the solver was left: the step start or the last impact
         x_final = s.state()
@@ -396,16 +416,6 @@ class _Run:
                 if g.min() < 0.0:
                     return gi, (int(np.argmin(g)), float(grid[gi - 1] - t))
         return gi, None
-
-
-def _hermite_min(p0, p1, m0, m1) -> float:
-    """Minimum over [0, 1] of the cubic Hermite interpolant (values p, end slopes m)."""
-    tau = np.linspace(0.0, 1.0, 65)
-    h00 = 2 * tau**3 - 3 * tau**2 + 1
-    h10 = tau**3 - 2 * tau**2 + tau
-    h01 = -2 * tau**3 + 3 * tau**2
-    h11 = tau**3 - tau**2
-    return float(np.min(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1))
 
 
 def run_event_driven(stepper: Stepper, x0, t0, grid, t_end, opt: EventOptions) -> RawRun:

@@ -16,6 +16,7 @@ this loop only chooses how far each ``SolveSteps`` call may go and records the c
   ``psi`` there, ``dpsi_minus`` at first touch (gap = 0 going in), ``dpsi_plus`` at
   separation (gap = 0 going out).  Onset, maximum and separation are located by Brent's
   method on partial DOPRI5 steps to ``event_tol``.
+* The ``wall_clock_limit`` is checked once per call (Status.TIME_LIMIT).
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ from scipy.optimize import brentq
 
 from mbxval.reference.results import Impact, Status
 
+from ..plumbing import Stop, WallClock
 from ..protocol import RawRun
 
 __all__ = ["run_penalty"]
@@ -44,7 +46,7 @@ class _Contact:
 
 
 def run_penalty(stepper, x0, t0, grid, t_end, *, engine: str, has_wall: bool, stiffness_physical: float,
-                event_tol: float, progress_every: float = 10.0) -> RawRun:
+                event_tol: float, wall_clock_limit: float = 3600.0, progress_every: float = 10.0) -> RawRun:
     """Integrate from (x0, t0) to t_end on the engine's :class:`TreeStepper`, samples on grid."""
     s = stepper
     s.reset_stats()
@@ -81,7 +83,16 @@ def run_penalty(stepper, x0, t0, grid, t_end, *, engine: str, has_wall: bool, st
     if has_wall:
         g, gd = s.gap_values(), s.gap_rates()
     t_load = [None, None, None]  # loading time of each point while it is near the wall
+    last_call = math.nan  # the length of the last SolveSteps call (the clock's message)
+    clock = WallClock(engine, wall_clock_limit, lambda: f"{clock.recent()} contacts in the last second, "
+                                                        f"last call {last_call:.3g} (lattice step h = {h:.4g})")
     while t < t_end - tiny:
+        try:
+            clock.check(t, t_end)
+        except Stop as stop:
+            return RawRun(t=np.array(samples_t), x=np.array(samples_x).reshape(-1, 6), t_final=t,
+                          x_final=s.state(), impacts=impacts, status=stop.status, message=stop.message,
+                          stats={"contacts": len(impacts), "max_penetration": max_depth})
         t_next = min(t_end, grid[gi] if gi < len(grid) else t_end)
         if has_wall:
             dt = h
@@ -139,6 +150,7 @@ def run_penalty(stepper, x0, t0, grid, t_end, *, engine: str, has_wall: bool, st
                         moved = True
                         impacts.append(Impact(t=float(c.t_max), constraint=i + 1, psi=np.array(c.psi_max),
                                               dpsi_minus=np.array(c.dpsi_in), dpsi_plus=s.state()[3:]))
+                        clock.event()
                         open_[i] = None
                 if moved:
                     s.restore(end)
@@ -153,6 +165,7 @@ def run_penalty(stepper, x0, t0, grid, t_end, *, engine: str, has_wall: bool, st
                 samples_t.append(float(grid[gi]))
                 samples_x.append(x1)
                 gi += 1
+        last_call = t_next - t
         t = t_next
         now = time.perf_counter()
         if now - last > progress_every:

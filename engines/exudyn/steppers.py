@@ -92,7 +92,9 @@ class _Common(Stepper):
         # per unit physical time -> per unit non-dimensional time
         return (plus - minus) / (2.0 * eps) / self.a1
 
-    def _mass_and_rhs(self):
+    def mass_and_rhs(self):
+        """Exudyn's mass matrix (n, n) and ODE2 right-hand side (n,) = generalized forces
+        (``ComputeMassMatrix``, ``ComputeODE2RHS``) at the current state, physical units."""
         self.solver.ComputeMassMatrix(self.mbs)
         M = np.array(self.solver.GetSystemMassMatrix())
         self.solver.ComputeODE2RHS(self.mbs)
@@ -160,7 +162,7 @@ class TreeStepper(_Common):
             self.stats["exudyn_steps"] += 1
 
     def _free_accelerations(self):
-        M, f = self._mass_and_rhs()
+        M, f = self.mass_and_rhs()
         return np.linalg.solve(M, f)
 
     def mass_matrix(self) -> np.ndarray:
@@ -340,7 +342,7 @@ class RedundantStepper(_Common):
 
     def accelerations(self):
         """Constrained accelerations q'' (nODE2,) and multipliers λ (nAE,) at the current state."""
-        M, f = self._mass_and_rhs()
+        M, f = self.mass_and_rhs()
         Cq = self.constraint_jacobian()
         gamma = self._point_velocity_products()
         K = np.block([[M, Cq.T], [Cq, np.zeros((self.nae, self.nae))]])
@@ -369,10 +371,21 @@ class RedundantStepper(_Common):
         On the constraint manifold q' = G θ' with C_q G = 0, so projecting the first row on G
         gives Gᵀ M G Δθ' = Gᵀ w Λ: exactly the minimal-coordinate rule with M_θ = Gᵀ M G and
         n = Gᵀ w.
+
+        Conditioning: the part of w along the joint reactions C_qᵀ is taken up by μ and only
+        n = Gᵀ w matters, which is small when the contact point barely moves normal to the wall
+        (|∇h_i| = 1.4e-4 with rod 1 near the vertical).  With w itself the bordered system is
+        then nearly singular (Δq' off by eps/|∇h_i|², 3e-9 relative at that state), so w is
+        first replaced by its unit complement w⊥ = w - C_qᵀ (C_q M⁻¹ C_qᵀ)⁻¹ C_q M⁻¹ w
+        (C_q M⁻¹ w⊥ = 0; w⊥ᵀ u = wᵀ u for every u with C_q u = 0, so the rule is unchanged):
+        the error drops to eps/|∇h_i|.
         """
-        M, _ = self._mass_and_rhs()
+        M, _ = self.mass_and_rhs()
         Cq = self.constraint_jacobian()
         w = self.normal(i)
+        Minv_CqT = np.linalg.solve(M, Cq.T)
+        w = w - Cq.T @ np.linalg.solve(Cq @ Minv_CqT, Minv_CqT.T @ w)
+        w = w / np.linalg.norm(w)
         v = np.array(self.sd.GetODE2Coordinates_t())
         n, m = self.n, self.nae
         K = np.zeros((n + m + 1, n + m + 1))

@@ -1,5 +1,7 @@
-"""Pinocchio engine: the chain as a Pinocchio model (ABA, frame Jacobians, contact impulses)
-with its own event loop on scipy's steppers (see :mod:`.engine`)."""
-from .engine import PinocchioChain, PinocchioEngine
+"""Pinocchio engine: the chain as a Pinocchio model (:mod:`.chain`: ABA, frame Jacobians,
+contact impulses), its own event loop on scipy's steppers (:mod:`.loop`), the adapter
+(:mod:`.engine`) and the model probes of ``mbxval crosscheck`` (:mod:`.probe`)."""
+from .chain import PinocchioChain
+from .engine import PinocchioEngine
 
 __all__ = ["PinocchioEngine", "PinocchioChain"]

@@ -20,7 +20,8 @@ from scipy.optimize import brentq
 
 from mbxval.engines import get_engine, make_engine
 from mbxval.engines.exudyn.engines import (ExudynMinimalEngine, ExudynPenaltyEngine, ExudynRedundantEngine,
-                                           crosscheck_checks, fit_order, penalty_convergence)
+                                           fit_order, penalty_convergence)
+from mbxval.engines.plumbing import EngineOptionError
 from mbxval.reference.model import model
 from mbxval.reference.params import paper_parameters
 from mbxval.reference.results import EngineError, SimulationError, Status
@@ -282,12 +283,12 @@ def test_grazing_touch_inside_a_step_is_found(cls, depth):
         # safety net: with the grazing test switched off, an output sample inside the dip
         # still turns into a located impact instead of a penetrating sample
         import mbxval.engines.exudyn.events as events
-        original = events._hermite_min
-        events._hermite_min = lambda *args: 1.0
+        original = events.hermite_min
+        events.hermite_min = lambda *args: 1.0
         try:
             dense = cls(wall).simulate(x0=r.x[k - 1], t0=r.t[k - 1], t_end=res.x + 1e-3, dt_out=1e-5)
         finally:
-            events._hermite_min = original
+            events.hermite_min = original
         assert [i.constraint for i in dense.impacts] == [3] and dense.stats["grazing_checks"] == 0
         assert dense.impacts[0].t == pytest.approx(hit.impacts[0].t, abs=1e-9)
         assert min(cls(wall).gaps(x)[0].min() for x in dense.x) > -1e-12
@@ -348,7 +349,7 @@ def test_rattling_stops_with_a_clear_message():
 def test_no_silent_penetration_with_tiny_step_budget():
     """A cap of 3 impacts per step turns the rattling into MAX_EVENTS, not a penetration."""
     sc = impacting(60.0, psi=(0.3, 0.5, 0.9), dpsi=(0.0, 0.0, 0.5), q1=0.0)
-    r = ExudynMinimalEngine(sc, max_events_per_step=3, rattle_impacts=0).simulate()
+    r = ExudynMinimalEngine(sc, max_events_per_step=3, max_rattle_impacts=0).simulate()
     assert r.status in (Status.MAX_EVENTS, Status.IMPACT_ACCUMULATION) and "t =" in r.message
 
 
@@ -378,7 +379,7 @@ def test_penalty_force_is_the_contact_law_on_exudyn_markers():
         x = np.r_[rng.uniform(-0.6, 0.6, 3), rng.normal(0.0, 1.0, 3)]
         pen.stepper.set_state(x, 0.3)
         mi.stepper.set_state(x, 0.3)
-        extra = pen.stepper._mass_and_rhs()[1] - mi.stepper._mass_and_rhs()[1]
+        extra = pen.stepper.mass_and_rhs()[1] - mi.stepper.mass_and_rhs()[1]
         g, gd = mi.stepper.gap_values(), mi.stepper.gap_rates()
         want = np.zeros(3)
         for k in range(3):
@@ -434,12 +435,45 @@ def test_output_grid_does_not_change_the_solution(name):
     ("exudyn-minimal", {"integrator": "euler"}, r"option integrator: expected one of"),
     ("exudyn-redundant", {"integrator": "rk4"}, r"option integrator"),
     ("exudyn-minimal", {"stiffnes": 1e5}, r"option stiffnes: unknown"),
-    ("exudyn-penalty", {"stiffness": -1.0}, r"option stiffness: must be a positive"),
+    ("exudyn-penalty", {"stiffness": -1.0}, r"option stiffness: must be positive"),
     ("exudyn-penalty", {"stiffness": 1e5, "stiffness_physical": 1e5}, r"give only one"),
+    ("exudyn-minimal", {"rattle_impacts": 5}, r"option rattle_impacts: unknown"),
+    ("exudyn-minimal", {"max_rattle_impacts": -1}, r"option max_rattle_impacts: expected an integer >= 0"),
+    ("exudyn-minimal", {"persistent_contact": True}, r"option persistent_contact: this engine cannot hold"),
+    ("exudyn-redundant", {"gap_tol": 0.0}, r"exudyn-redundant: option gap_tol: must be positive"),
+    ("exudyn-redundant", {"project": 1}, r"option project: expected true or false"),
+    ("exudyn-minimal", {"wall_clock_limit": "1h"}, r"option wall_clock_limit: expected a number"),
+    ("exudyn-penalty", {"v_stick": 1e-3}, r"option v_stick: not used by this engine"),
+    ("exudyn-minimal", {"steps_per_period": 3}, r"option steps_per_period: expected an integer >= 4"),
 ])
 def test_bad_options_name_the_option(name, options, match):
-    with pytest.raises(EngineError, match=match):
+    with pytest.raises(EngineOptionError, match=match):
         make_engine(name, impacting(), **options)
+
+
+def test_options_are_the_common_set():
+    """One set of names (plumbing.COMMON_OPTIONS): every Exudyn engine reports the values it
+    runs with, the scenario's [run] where not given, and its own defaults."""
+    from mbxval.engines.plumbing import COMMON_OPTIONS, GAP_TOL
+    sc = impacting()
+    for name in ENGINES:
+        opts = make_engine(name, sc, event_tol=1e-11).options
+        assert set(COMMON_OPTIONS) <= set(opts)
+        assert opts["event_tol"] == 1e-11 and opts["steps_per_period"] == sc.run.steps_per_period
+        assert opts["gap_tol"] == GAP_TOL and opts["persistent_contact"] is False
+    assert make_engine("exudyn-minimal", sc).options["max_rattle_impacts"] == 100
+    eng = make_engine("exudyn-minimal", sc, steps_per_period=500, integrator="dopri5")
+    assert eng.scenario.step == pytest.approx(2 * sc.step) and eng.integrator == "dopri5"
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_wall_clock_limit_ends_the_run_with_a_message(name):
+    """A limit no step can meet: the run stops at once with TIME_LIMIT, naming the engine,
+    the time reached and the cause (impacts of the last second, the step)."""
+    r = make_engine(name, impacting(5.0), wall_clock_limit=1e-9).simulate()
+    assert r.status is Status.TIME_LIMIT and r.t_final < 5.0
+    assert r.message.startswith(f"{name}: wall-clock limit of 1e-09 s reached at t = ")
+    assert "in the last second" in r.message and "h = " in r.message
 
 
 def test_penetrating_state_is_rejected():
@@ -456,12 +490,35 @@ def test_unrealizable_scenario_is_a_clear_error():
 
 # ------------------------------------------------------------- crosscheck, bench --
 
-def test_crosscheck_checks():
-    checks = crosscheck_checks(np.random.default_rng(11), 20)
-    assert {c["rods"] for c in checks} == {"identical", "unequal"}
+def test_model_probes_match_the_reference_model():
+    """Exudyn's model probes (KinematicTree: mass matrix, ODE2 RHS, markers, impact map;
+    redundant: KKT accelerations and impact map) against the reference model, identical and
+    unequal rods, at the crosscheck's tolerances."""
+    from mbxval.comparisons.analysis.crosscheck import check_probe, parameter_sets, random_states
+    from mbxval.engines import model_probes
+    rng = np.random.default_rng(11)
+    checks = []
+    for set_name, rods, ph in parameter_sets()[:2]:
+        states = random_states(rng, 20, 2 * math.pi)
+        probes = model_probes("exudyn", ph)
+        assert [p.label for p in probes] == ["exudyn KinematicTree", "exudyn redundant"]
+        for probe in probes:
+            checks += check_probe(probe, ph, set_name, rods, states, engine="exudyn")
+    assert {c.rods for c in checks} == {"identical", "unequal"} and len(checks) == 2 * (8 + 2)
     for c in checks:
-        assert set(c) >= {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states", "rods"}
-        assert c["passed"], c
-        assert c["states"] == 20
+        assert c.passed, c
+        assert c.states == 20 and c.engine == "exudyn"
+        assert set(c.to_dict()) >= {"name", "max_abs_error", "max_rel_error", "tolerance", "passed",
+                                    "states", "rods", "set", "worst_state", "engine", "quantity"}
+
+
+def test_redundant_impact_map_is_accurate_at_a_tiny_contact_normal():
+    """O2 barely moves normal to the wall (ψ1 = 1.4e-4, |∇h1| = 1.4e-4): the redundant KKT map
+    still equals the minimal one (it was off by 3e-9 with the unprojected normal)."""
+    sc = load_scenario("unequal-rods")
+    x = np.array([1.39026357e-04, -1.57536365, -1.09182193, 1.73455398, -0.711789072, 0.101852548])
+    xm = ExudynMinimalEngine(sc).impact_map(x, 1)
+    xr = ExudynRedundantEngine(sc).impact_map(x, 1)
+    assert np.linalg.norm(xr - xm) < 1e-11 * np.linalg.norm(xm[3:])
 
 

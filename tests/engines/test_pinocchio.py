@@ -15,6 +15,7 @@ from scipy.integrate import solve_ivp
 
 from mbxval.engines import make_engine
 from mbxval.engines.pinocchio import PinocchioChain, PinocchioEngine
+from mbxval.engines.plumbing import COMMON_OPTIONS, EngineOptionError
 from mbxval.reference import (SimulationError, Status, load_scenario, model, paper_parameters,
                               realize)
 from mbxval.reference.scenario import ScenarioError
@@ -196,14 +197,19 @@ def test_chain_matches_its_parameters():
 
 def test_bad_input():
     sc = load_scenario("smooth")
-    with pytest.raises(ValueError, match="option 'foo': unknown"):
+    with pytest.raises(EngineOptionError, match="pinocchio: option foo: unknown"):
         PinocchioEngine(sc, foo=1)
-    with pytest.raises(ValueError, match="option 'integrator'"):
+    with pytest.raises(EngineOptionError, match="pinocchio: option integrator: expected one of dop853"):
         PinocchioEngine(sc, integrator="euler")
-    with pytest.raises(ValueError, match="option 'rtol'"):
+    with pytest.raises(EngineOptionError, match="pinocchio: option rtol: must be positive"):
         PinocchioEngine(sc, rtol=-1.0)
-    with pytest.raises(ValueError, match="max_events_per_step"):
+    with pytest.raises(EngineOptionError, match="pinocchio: option max_events_per_step"):
         PinocchioEngine(sc, max_events_per_step=0)
+    with pytest.raises(EngineOptionError, match="pinocchio: option max_rattle_impacts"):
+        PinocchioEngine(sc, max_rattle_impacts=2.5)
+    with pytest.raises(EngineOptionError, match="pinocchio: option persistent_contact: expected true"):
+        PinocchioEngine(sc, persistent_contact="yes")
+    assert issubclass(EngineOptionError, ValueError)
     eng = make_engine("pinocchio", impacting_scenario())
     with pytest.raises(SimulationError, match="penetrates the wall: h3"):
         eng.advance(np.zeros(6), 0.0, 1.0)
@@ -239,3 +245,37 @@ def test_two_points_held_on_a_low_wall():
     assert np.all(lam > 0)
     E = np.array([float(m.energy(x, t, p)[0]) for t, x in zip(res.t, res.x)])
     assert np.all(np.diff(E) <= 1e-9)
+
+
+def test_options_are_the_common_set():
+    sc = load_scenario("smooth")
+    opts = PinocchioEngine(sc, event_tol=1e-11).options
+    assert set(opts) == set(COMMON_OPTIONS)
+    assert opts["integrator"] == "dop853" and opts["event_tol"] == 1e-11
+    assert opts["rtol"] == sc.run.rtol and opts["max_rattle_impacts"] == 20000
+    assert opts["gap_tol"] == 1e-9 and opts["persistent_contact"] is True
+
+
+def test_rattle_guard_stops_a_run_of_shrinking_impacts():
+    """The e = 0.8 accumulation of unequal-rods (>= 20 impacts of O4, each slower and sooner,
+    before persistent contact) with max_rattle_impacts = 5 stops at the 5th of that run."""
+    sc = load_scenario("unequal-rods")
+    free = make_engine("pinocchio", sc).simulate()
+    t_contact = free.contacts[0].t_start
+    res = make_engine("pinocchio", sc, max_rattle_impacts=5).simulate()
+    assert res.status is Status.IMPACT_ACCUMULATION
+    assert "constraint 3 (point O4)" in res.message and "5 consecutive impacts" in res.message
+    assert "max_rattle_impacts" in res.message
+    assert res.t_final < t_contact and res.impacts[-1].t == pytest.approx(res.t_final, abs=1e-12)
+    assert [i.t for i in res.impacts] == [i.t for i in free.impacts[:len(res.impacts)]]
+    # the five are the last five impacts, all of O4, with shrinking intervals and rates
+    last = res.impacts[-5:]
+    assert {i.constraint for i in last} == {3}
+    assert np.all(np.diff(np.diff([i.t for i in last])) < 0)
+
+
+def test_wall_clock_limit_ends_the_run_with_a_message():
+    res = make_engine("pinocchio", impacting_scenario(5.0), wall_clock_limit=1e-9).simulate()
+    assert res.status is Status.TIME_LIMIT and res.t_final < 5.0
+    assert res.message.startswith("pinocchio: wall-clock limit of 1e-09 s reached at t = ")
+    assert "impacts in the last second" in res.message
