@@ -188,6 +188,9 @@ class ModelProbe(Protocol):
 
     label: str
     quantities: tuple[str, ...]
+    #: optional: how the engine computes each quantity, for the check's name
+    #: (e.g. {"mass_matrix": "CRBA"}); read with getattr(probe, "methods", {})
+    methods: dict
 
     def evaluate(self, quantity: str, x: np.ndarray, t: float, constraint: int = 1) -> np.ndarray: ...
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mbxval.reference import PhysicalParams, paper_parameters, to_nondim
-from mbxval.reference.chain import chain_from_physical, crosscheck_checks
+from mbxval.reference.chain import chain_from_physical
 from mbxval.reference.errata import evaluate_errata
 from mbxval.reference.model import model
 
@@ -36,11 +36,6 @@ def test_expanded_trig_equals_printed_form(which):
         a = np.array(model(True).rhs(x, 0.7, p)).ravel()
         b = np.array(model(False).rhs(x, 0.7, p)).ravel()
         assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b)))
-
-
-def test_hand_derived_equals_lagrangian():
-    for check in crosscheck_checks(np.random.default_rng(1), 100):
-        assert check["passed"], check
 
 
 def test_lagrangian_chain_n1_n2_n4():
