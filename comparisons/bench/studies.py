@@ -35,10 +35,10 @@ def _seeds():
     """The three continuation seeds of Fig. 4 (found once, outside every timing)."""
     from mbxval.reference import load_scenario
 
-    from ..studies import studies
+    from .. import studies
     if "fig4" not in _SEEDS:
         sc = load_scenario("paper-q07885-green")
-        _SEEDS["fig4"] = [s["state"] for s in studies.discover_seeds(sc, 3)]
+        _SEEDS["fig4"] = [s.state for s in studies.discover_seeds(sc, 3)]
     return _SEEDS["fig4"]
 
 
@@ -46,12 +46,13 @@ def _fig4a(points: int, *, workers, store=None):
     """Fig. 4a as ``mbxval bifurcation`` runs it: 3 seeds, both directions, default settings."""
     from mbxval.reference import load_scenario
 
-    from ..studies import studies
+    from .. import studies
     sc = load_scenario("paper-q07885-green")
     seeds = _seeds()
     t = time.perf_counter()
     res = studies.bifurcation(sc, param="q1", lo=0.75, hi=0.7885, points=points, seeds=seeds,
-                              workers=workers, progress=False, store_path=store)
+                              run=studies.SweepOptions(workers=workers, progress=False,
+                                                       store=store))
     return time.perf_counter() - t, res
 
 
@@ -59,11 +60,11 @@ def _basin(n: int, *, workers, store=None):
     """Fig. 5a (q1 = 0.75, mostly the hyperchaotic attractor) as ``mbxval basins`` runs it."""
     from mbxval.reference import load_scenario
 
-    from ..studies import studies
+    from .. import studies
     sc = load_scenario("paper-q0750-green")
     t = time.perf_counter()
-    res = studies.basins(sc, resolution=(n, n), workers=workers, progress=False,
-                         store_path=store)
+    res = studies.basins(sc, resolution=(n, n),
+                         run=studies.SweepOptions(workers=workers, progress=False, store=store))
     return time.perf_counter() - t, res
 
 
@@ -77,13 +78,13 @@ def run(quick: bool = True) -> dict:
         bif = {}
         for label, w in (("serial", 1), ("all_cores", cores)):
             wall, res = _fig4a(n_pts, workers=w, store=os.path.join(tmp, f"b-{label}.jsonl"))
-            n = len(res["points"])
+            n = len(res.points)
             bif[label] = {"points": n, "wall_s": wall, "s_per_point": wall / n}
         bif["speedup"] = bif["serial"]["wall_s"] / bif["all_cores"]["wall_s"]
         # per-point cost inside the workers: a chain's first point (long transient from the
         # seed) and a continuation point; Fig. 4a has 3 seeds x 2 directions x 400 values
-        first = [p["wall_time"] for p in res["points"] if p["index"] == 0]
-        cont = [p["wall_time"] for p in res["points"] if p["index"] > 0]
+        first = [p.wall_time for p in res.points if p.index == 0]
+        cont = [p.wall_time for p in res.points if p.index > 0]
         bif["s_first_point"] = sum(first) / len(first)
         bif["s_continuation_point"] = sum(cont) / len(cont)
         serial_est = 6 * bif["s_first_point"] + 6 * 399 * bif["s_continuation_point"]
@@ -96,7 +97,7 @@ def run(quick: bool = True) -> dict:
             wall, res = _basin(n_cells, workers=w, store=os.path.join(tmp, f"c-{label}.jsonl"))
             n = n_cells * n_cells
             bas[label] = {"cells": n, "wall_s": wall, "s_per_cell": wall / n,
-                          "mean_periods_per_cell": res["mean_periods_per_cell"]}
+                          "mean_periods_per_cell": res.mean_periods_per_cell}
         bas["speedup"] = bas["serial"]["wall_s"] / bas["all_cores"]["wall_s"]
         bas["basin_100x100_estimate_s"] = {
             "serial": 100 * 100 * bas["serial"]["s_per_cell"],
@@ -104,17 +105,17 @@ def run(quick: bool = True) -> dict:
         out["basin_cell"] = bas
         if not quick:
             wall, res = _fig4a(400, workers=cores, store=os.path.join(tmp, "fig4a.jsonl"))
-            out["fig4a_400"] = {"wall_s": wall, "points": len(res["points"]),
+            out["fig4a_400"] = {"wall_s": wall, "points": len(res.points),
                                 "target_s": TARGETS["fig4a_400"],
-                                "transitions": len(res["transitions"])}
+                                "transitions": len(res.transitions)}
             wall, res = _basin(100, workers=cores, store=os.path.join(tmp, "basin.jsonl"))
             out["basin_100x100"] = {"wall_s": wall, "target_s": TARGETS["basin_100x100"],
-                                    "attractors": len(res["attractors"]),
-                                    "mean_periods_per_cell": res["mean_periods_per_cell"]}
+                                    "attractors": len(res.attractors),
+                                    "mean_periods_per_cell": res.mean_periods_per_cell}
     return out
 
 
-if __name__ == "__main__":  # python -m mbxval.comparisons.bench_studies [--full]
+if __name__ == "__main__":  # python -m mbxval.comparisons.bench.studies [--full]
     import json
     import sys
     print(json.dumps(run(quick="--full" not in sys.argv), indent=2))

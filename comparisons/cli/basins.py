@@ -7,7 +7,7 @@ on the Poincaré section twice in a row; early stop), non-periodic once no
 return distance trends down after --settle-periods (or at --max-periods),
 told apart by the impact rate and, once per attractor, the largest exponents.
 States that penetrate the wall are labelled infeasible (-1).  See
-mbxval.comparisons.studies for the identification rules.
+mbxval.comparisons.studies._classify for the identification rules.
 
 Example (Fig. 5a at 100x100):
   mbxval basins paper-q0750-green --grid psi2,psi3 --resolution 100 --figure basins-075
@@ -56,42 +56,93 @@ def add_arguments(p):
     add_sweep_arguments(p, "basins")
 
 
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
+
+
+def _grid(args) -> tuple[str, str]:
+    from ..studies import STATE_NAMES
+    grid = tuple(g.strip() for g in args.grid.split(","))
+    _require(len(grid) == 2 and grid[0] != grid[1] and all(g in STATE_NAMES for g in grid),
+             f"--grid: expected two different state components out of "
+             f"{', '.join(STATE_NAMES)}, got {args.grid}")
+    return grid
+
+
+def _resolution(text: str) -> list[int]:
+    try:
+        res = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--resolution {text!r}: expected N or N,M") from None
+    res = res * 2 if len(res) == 1 else res
+    _require(len(res) == 2 and min(res) >= 1, f"--resolution {text!r}: expected N or N,M, "
+             "positive")
+    return res
+
+
+def _ranges(text: str) -> list[tuple[float, float]]:
+    try:
+        rngs = [tuple(_num(v) for v in r.split(":")) for r in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--range {text!r}: expected LO:HI[,LO:HI], e.g. -pi:pi") from None
+    rngs = rngs * 2 if len(rngs) == 1 else rngs
+    _require(len(rngs) == 2 and all(len(r) == 2 for r in rngs),
+             f"--range {text!r}: expected LO:HI[,LO:HI]")
+    _require(all(b > a for a, b in rngs), f"--range {text!r}: need LO < HI")
+    return rngs
+
+
+def _base(text: str | None) -> list[float] | None:
+    if not text:
+        return None
+    try:
+        base = [_num(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--base {text!r}: expected 6 numbers") from None
+    _require(len(base) == 6, f"--base {text!r}: expected 6 numbers")
+    return base
+
+
+def _check(args) -> None:
+    """The flags, checked before anything runs (the library names its parameters instead)."""
+    from mbxval.engines import ENGINES
+    _require(args.engine in ENGINES, f"--engine {args.engine!r}: unknown (known: {', '.join(ENGINES)})")
+    settle = min(args.settle_periods, args.max_periods)  # as BasinSettings cuts it
+    _require(1 <= args.min_periods <= args.max_periods, f"--min-periods/--max-periods: need "
+             f"1 <= min <= max, got {args.min_periods}, {args.max_periods}")
+    _require(settle >= args.min_periods, f"--settle-periods: must be at least --min-periods "
+             f"({args.min_periods}), got {settle}")
+    _require(args.chunk >= 1, f"--chunk: must be at least 1, got {args.chunk}")
+    _require(args.window >= 8, f"--window: must be at least 8 periods, got {args.window}")
+    _require(args.exponent_periods >= 0,
+             f"--exponent-periods: must be at least 0, got {args.exponent_periods}")
+    _require(args.workers is None or args.workers >= 1,
+             f"--workers: must be at least 1, got {args.workers}")
+
+
 def run(args) -> int:
-    from ..studies import studies
+    from .. import studies
 
     sc = scenario_from_args(args)
-    grid = tuple(g.strip() for g in args.grid.split(","))
-    try:
-        res_ = [int(v) for v in args.resolution.split(",")]
-    except ValueError:
-        raise ValueError(f"--resolution {args.resolution!r}: expected N or N,M") from None
-    res_ = res_ * 2 if len(res_) == 1 else res_
-    try:
-        rngs = [tuple(_num(v) for v in r.split(":")) for r in args.range.split(",")]
-    except ValueError:
-        raise ValueError(f"--range {args.range!r}: expected LO:HI[,LO:HI], e.g. -pi:pi") from None
-    rngs = rngs * 2 if len(rngs) == 1 else rngs
-    if any(len(r) != 2 for r in rngs) or len(rngs) != 2:
-        raise ValueError(f"--range {args.range!r}: expected LO:HI[,LO:HI]")
-    base = None
-    if args.base:
-        try:
-            base = [_num(v) for v in args.base.split(",")]
-        except ValueError:
-            raise ValueError(f"--base {args.base!r}: expected 6 numbers") from None
-    res = studies.basins(sc, grid=grid, resolution=res_, ranges=rngs, base=base,
-                         engine=args.engine, min_periods=args.min_periods,
-                         settle_periods=args.settle_periods,
-                         max_periods=args.max_periods, chunk=args.chunk, window=args.window,
-                         classify=studies.ClassifySettings(tol=args.tol),
-                         exponent_periods=args.exponent_periods, store_path=args.store,
-                         resume=args.resume, workers=args.workers, scheduler=args.scheduler,
-                         progress=not args.quiet)
+    _check(args)
+    grid, resolution = _grid(args), _resolution(args.resolution)
+    ranges, base = _ranges(args.range), _base(args.base)
+    settings = studies.BasinSettings(
+        min_periods=args.min_periods, settle_periods=args.settle_periods,
+        max_periods=args.max_periods, chunk=args.chunk, window=args.window,
+        exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol))
+    sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
+                                 store=args.store, resume=args.resume, progress=not args.quiet)
+    res = studies.basins(sc, grid=grid, resolution=resolution, ranges=ranges, base=base,
+                         engine=args.engine, settings=settings, run=sweep)
+    out = res.to_dict()
+    figures = []
     if args.figure:
         from ..report.study_figures import basins_figure
-        res["figures"] = basins_figure(res, args.figure)
+        figures = out["figures"] = basins_figure(out, args.figure)
     if args.json:
-        dump_json(res)
+        dump_json(out)
         return 0
-    print(studies.basins_summary(res))
+    print(studies.basins_summary(res, figures))
     return 0

@@ -17,16 +17,24 @@ Example (Fig. 4a at 400 points, three seeds):
 """
 from __future__ import annotations
 
+import math
 
 from ._common import add_scenario_argument, add_sweep_arguments, dump_json, scenario_from_args
 
 
-def _range(text: str) -> tuple[float, float]:
+def _range(text: str, flag: str) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in text.split(":"))
     except ValueError:
-        raise ValueError(f"--range {text!r}: expected LO:HI, e.g. 0.75:0.7885") from None
+        raise ValueError(f"{flag} {text!r}: expected LO:HI, e.g. 0.75:0.7885") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        raise ValueError(f"{flag} {text!r}: need finite LO < HI")
     return lo, hi
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
 
 
 def add_arguments(p):
@@ -64,33 +72,69 @@ def add_arguments(p):
     add_sweep_arguments(p, "bifurcation")
 
 
+def _check(args, sc) -> None:
+    """The flags, checked before anything runs (the library names its parameters instead)."""
+    from mbxval.engines import ENGINES
+    from mbxval.reference.params import NONDIM_FIELDS
+
+    from ..studies import OBSERVABLES
+    _require(args.engine in ENGINES, f"--engine {args.engine!r}: unknown (known: {', '.join(ENGINES)})")
+    _require(args.param in NONDIM_FIELDS, f"--param {args.param!r}: not a non-dimensional "
+             f"parameter (one of {', '.join(NONDIM_FIELDS)})")
+    _require(sc.units == "nondimensional", f"--param {args.param}: scenario {sc.name!r} is "
+             "physical; sweeps change non-dimensional parameters, use a [nondimensional] scenario")
+    _require(args.points >= 2, f"--points: need at least 2, got {args.points}")
+    _require(args.branches >= 1, f"--branches: need at least 1, got {args.branches}")
+    for flag, value in (("--transient", args.transient), ("--exponents", args.exponents),
+                        ("--first-transient", args.first_transient), ("--refine", args.refine)):
+        _require(value >= 0, f"{flag}: must be at least 0, got {value}")
+    _require(args.periods >= 1, f"--periods: must be at least 1, got {args.periods}")
+    _require(args.observable in OBSERVABLES, f"--observable {args.observable!r}: unknown "
+             f"(known: {', '.join(OBSERVABLES)})")
+    _require(args.workers is None or args.workers >= 1,
+             f"--workers: must be at least 1, got {args.workers}")
+
+
 def run(args) -> int:
     from mbxval.reference import load_scenario
+    from mbxval.reference.geometry import gaps
 
-    from ..studies import studies
+    from .. import studies
 
     sc = scenario_from_args(args)
-    lo, hi = _range(args.range)
-    seeds = [load_scenario(name).x0 for name in args.seed_scenario]
+    _check(args, sc)
+    lo, hi = _range(args.range, "--range")
+    zoom = _range(args.zoom, "--zoom") if args.zoom else None
     dirs = tuple(d.strip() for d in args.directions.split(",") if d.strip())
-    res = studies.bifurcation(
-        sc, param=args.param, lo=lo, hi=hi, points=args.points,
-        branches=max(args.branches, len(seeds)), seeds=seeds, directions=dirs,
-        engine=args.engine, transient=args.transient, first_transient=args.first_transient,
-        periods=args.periods, exponent_periods=args.exponents,
-        classify=studies.ClassifySettings(tol=args.tol), store_path=args.store,
-        resume=args.resume, workers=args.workers, scheduler=args.scheduler,
-        progress=not args.quiet, refine=args.refine)
+    _require(bool(dirs) and set(dirs) <= {"down", "up"},
+             f"--directions: expected up and/or down, got {args.directions!r}")
+    seeds = []
+    for name in args.seed_scenario:
+        x0 = load_scenario(name).x0
+        _require(not (sc.params.has_wall and (gaps(sc.params, x0) < 0).any()),
+                 f"--seed-scenario {name}: its x0 penetrates the wall (Eq. 36)")
+        seeds.append(x0)
+    settings = studies.BifurcationSettings(
+        transient=args.transient, first_transient=args.first_transient, periods=args.periods,
+        exponent_periods=args.exponents, refine=args.refine,
+        classify=studies.ClassifySettings(tol=args.tol))
+    sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
+                                 store=args.store, resume=args.resume, progress=not args.quiet)
+    res = studies.bifurcation(sc, param=args.param, lo=lo, hi=hi, points=args.points,
+                              branches=max(args.branches, len(seeds)), seeds=seeds,
+                              directions=dirs, engine=args.engine, settings=settings, run=sweep)
+    out = res.to_dict()
+    figures = []
     if args.figure:
         from ..report.study_figures import bifurcation_figure
-        res["figures"] = bifurcation_figure(res, args.figure, observable=args.observable,
-                                            exponents_branch=args.exponents_branch)
-        if args.zoom:
-            res["figures"] += bifurcation_figure(res, args.figure + "-zoom",
-                                                 observable=args.observable,
-                                                 xlim=_range(args.zoom))
+        figures = bifurcation_figure(out, args.figure, observable=args.observable,
+                                     exponents_branch=args.exponents_branch)
+        if zoom:
+            figures += bifurcation_figure(out, args.figure + "-zoom", observable=args.observable,
+                                          xlim=zoom)
+        out["figures"] = figures
     if args.json:
-        dump_json(res)
+        dump_json(out)
         return 0
-    print(studies.bifurcation_summary(res))
+    print(studies.bifurcation_summary(res, figures))
     return 0

@@ -32,52 +32,71 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
+
+
+def _fig8(args, sc) -> int:
+    from mbxval.engines import get_engine
+
+    from .. import studies
+    try:
+        steps = [int(s) for s in args.steps.split(",") if s.strip()]
+    except ValueError:
+        raise ValueError(f"--steps {args.steps!r}: expected N[,N...], e.g. 1000,400,200") from None
+    _require(bool(steps) and min(steps) >= 1, f"--steps {args.steps!r}: expected positive integers")
+    _require("variational" in get_engine(args.engine).capabilities.spectra,
+             f"--engine {args.engine}: --fig8 needs a variational spectrum")
+    t_tr = sc.lyapunov.t_transient if args.t_transient is None else args.t_transient
+    t_end = sc.lyapunov.t_end if args.t_end is None else args.t_end
+    _require(sc.t0 <= t_tr < t_end, f"--t-transient/--t-end: need t0 <= start < end, got "
+             f"{sc.t0}, {t_tr}, {t_end}")
+    res = studies.exponent_vs_step(sc, engine=args.engine, steps_per_period=steps,
+                                   t_transient=args.t_transient, t_end=args.t_end)
+    out = res.to_dict()
+    if args.figure:
+        from ..report.study_figures import exponent_vs_step_figure
+        out["figures"] = exponent_vs_step_figure(out, args.figure)
+    if args.json:
+        dump_json(out)
+    else:
+        print(studies.exponent_vs_step_summary(res))
+    return 0
+
+
 def run(args) -> int:
-    from ..studies import studies
+    from mbxval.engines import ENGINES
+
+    from .. import studies
 
     sc = scenario_from_args(args)
+    _require(args.engine in ENGINES, f"--engine {args.engine!r}: unknown (known: {', '.join(ENGINES)})")
     if args.fig8:
-        steps = [int(s) for s in args.steps.split(",") if s.strip()]
-        res = studies.exponent_vs_step(sc, engine=args.engine, steps_per_period=steps,
-                                       t_transient=args.t_transient, t_end=args.t_end)
-        if args.figure:
-            from ..report.study_figures import exponent_vs_step_figure
-            res["figures"] = exponent_vs_step_figure(res, args.figure)
-        if args.json:
-            dump_json(res)
-        else:
-            print(f"Fig. 8, {res['scenario']} (q1 = {res['q1']}), t in "
-                  f"({res['t_transient']:g}, {res['t_end']:g}), {res['unit']}:")
-            for r in res["runs"]:
-                print(f"  {r['label']:<20} lambda1 = {r['lambda1']:+.5f}   "
-                      f"({r['wall_time']:.1f} s)")
-        return 0
+        return _fig8(args, sc)
+    t_tr = 2000.0 if args.t_transient is None else args.t_transient
+    t_end = 10000.0 if args.t_end is None else args.t_end
+    _require(sc.t0 <= t_tr < t_end, f"--t-transient/--t-end: need t0 <= start < end, got "
+             f"{sc.t0}, {t_tr}, {t_end}")
+    _require(args.exponents >= 0, f"--exponents: must be at least 0, got {args.exponents}")
     traj = None
     if args.trajectory:
         try:
             traj = tuple(float(v) for v in args.trajectory.split(":"))
-            assert len(traj) == 2
-        except (ValueError, AssertionError):
-            raise ValueError(f"--trajectory {args.trajectory!r}: expected A:B") from None
-    res = studies.poincare(sc, engine=args.engine,
-                           t_transient=2000.0 if args.t_transient is None else args.t_transient,
-                           t_end=10000.0 if args.t_end is None else args.t_end,
+        except ValueError:
+            traj = ()
+        _require(len(traj) == 2 and sc.t0 <= traj[0] < traj[1],
+                 f"--trajectory {args.trajectory!r}: expected A:B with t0 <= A < B")
+    res = studies.poincare(sc, engine=args.engine, t_transient=t_tr, t_end=t_end,
                            trajectory=traj, exponent_periods=args.exponents)
+    out = res.to_dict()
+    figures = []
     if args.figure:
         from ..report.study_figures import poincare_figure, trajectory_figure
-        res["figures"] = (poincare_figure(res, args.figure + "-section")
-                          + trajectory_figure(res, args.figure + "-trajectory"))
+        figures = out["figures"] = (poincare_figure(out, args.figure + "-section")
+                                    + trajectory_figure(out, args.figure + "-trajectory"))
     if args.json:
-        dump_json(res)
+        dump_json(out)
         return 0
-    c = res["classification"]
-    print(f"{res['scenario']} (q1 = {res['q1']}, engine {res['engine']}): "
-          f"{len(res['section'])} section points for t in ({res['t_window'][0]:.0f}, "
-          f"{res['t_window'][1]:.0f})")
-    print(f"  attractor: {c['kind']}" + (f", period {c['period']}" if c.get("period") else "")
-          + f", {res['impacts_per_period']:.4g} impacts per period")
-    if res.get("exponents"):
-        print("  largest exponents: " + ", ".join(f"{v:+.4f}" for v in res["exponents"]))
-    for f in res.get("figures", []):
-        print(f"  wrote {f}")
+    print(studies.poincare_summary(res, figures))
     return 0

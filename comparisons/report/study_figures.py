@@ -1,8 +1,9 @@
 """Matplotlib figures of the paper's studies (Figs. 4-8), written as PNG and SVG.
 
-Each function takes the JSON-able result of the matching study in
-:mod:`mbxval.comparisons.studies`, draws the paper's axes and writes
-``<stem>.png`` and ``<stem>.svg``; it returns the paths.  Dense point clouds
+Each function takes the JSON form of the matching study's result in
+:mod:`mbxval.comparisons.studies` (its ``to_dict()``, or the same read back
+from a ``--json`` file), draws the paper's axes and writes ``<stem>.png``
+and ``<stem>.svg``; it returns the paths.  Dense point clouds
 are rasterised inside the SVG so the files stay small.
 """
 from __future__ import annotations
@@ -72,14 +73,15 @@ def bifurcation_figure(result: dict, stem, *, observable: str = "yO4", xlim=None
                        branches=None, exponents_branch=None) -> list[str]:
     """Fig. 4a/c (section observable vs the parameter) and, with exponents, Fig. 4b.
 
-    result: :func:`~mbxval.comparisons.studies.studies.bifurcation` output; branches:
+    result: :func:`~mbxval.comparisons.studies.bifurcation` output as a dict
+    (``BifurcationResult.to_dict()``); branches:
     names to draw (default all), one colour per branch; ``xlim`` zooms
     (Fig. 4c: (0.7880, 0.7885)).  Transitions where a periodic branch begins
     or ends (refined ones if present) are dotted lines.  The exponent panel
     shows ``exponents_branch`` (default: the branch with the largest mean λ1,
     the paper's 'blue' route to hyperchaos).
     """
-    from ..studies.studies import observable as obs
+    from ..studies import observable as obs
 
     plt = _plt()
     pts = [p for p in result["points"] if p.get("status") == "ok" and p.get("section")]
@@ -176,7 +178,7 @@ def _kind(result) -> str:
 def poincare_figure(result: dict, stem, *, pairs=(("psi1", "dpsi1"), ("psi2", "dpsi2"),
                                                   ("psi3", "dpsi3"))) -> list[str]:
     """Poincaré map projections (Figs. 5c, 7b, 7c): section points in (ψi, ψ̇i) planes."""
-    from ..studies.studies import observable as obs
+    from ..studies import observable as obs
 
     plt = _plt()
     sec = np.asarray(result["section"], float)

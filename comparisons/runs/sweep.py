@@ -1,4 +1,4 @@
-"""Parallel sweeps over study points: executors, a resumable JSONL results store, progress.
+"""Parallel sweeps over study points: executors, a resumable JSONL results store, a progress bar.
 
 A sweep is a set of *chains*.  A chain is a sequence of tasks in which each
 task may start from the previous task's record (continuation in a
@@ -33,9 +33,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from tqdm.auto import tqdm
+
 from .store import jsonable
 
-__all__ = ["Chain", "ListChain", "Store", "Progress", "open_executor", "run_chains", "run_map",
+__all__ = ["Chain", "ListChain", "Store", "progress_bar", "open_executor", "run_chains", "run_map",
            "config_hash", "SweepStats", "StoreError", "store_path"]
 
 
@@ -192,62 +194,17 @@ class Store:
 
 # ---------------------------------------------------------------- progress --
 
-class Progress:
-    """A progress line on stderr: tasks done of total, how many reused, rate, time left.
+def progress_bar(total: int | None, *, desc: str = "sweep", unit: str = "points",
+                 enabled: bool = True) -> tqdm:
+    """A tqdm bar on stderr for a sweep of ``total`` tasks (None: unknown); off unless ``enabled``.
 
-    On a terminal the line is redrawn in place (at most 10 times a second);
-    otherwise a line is printed at most every ``every`` seconds and at the end.
+    :func:`run_chains` updates it once per finished task and shows how many came
+    from the store; close it (or use it as a context manager) when the sweep ends.
     """
-
-    def __init__(self, total: int | None, label: str = "points", *, stream=None,
-                 enabled: bool = True, every: float = 10.0, title: str = "sweep"):
-        self.total, self.label, self.title = total, label, title
-        self.stream = stream or sys.stderr
-        self.enabled = enabled
-        self.every = every
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.done = self.reused = 0
-        self.start = time.perf_counter()
-        self._last = 0.0
-
-    def update(self, *, reused: bool = False):
-        self.done += 1
-        self.reused += int(reused)
-        self._show()
-
-    def _line(self) -> str:
-        el = time.perf_counter() - self.start
-        ran = self.done - self.reused
-        rate = ran / el if el > 0 else 0.0
-        tot = f"/{self.total}" if self.total else ""
-        bar = ""
-        if self.total:
-            k = int(24 * min(1.0, self.done / self.total))
-            bar = "[" + "#" * k + "." * (24 - k) + "] "
-        s = f"{self.title}: {bar}{self.done}{tot} {self.label}"
-        if self.reused:
-            s += f" ({self.reused} from the store)"
-        s += f", {rate:.2f} {self.label}/s, {el:.0f} s"
-        if self.total and rate > 0 and self.done < self.total:
-            s += f", ~{(self.total - self.done) / rate:.0f} s left"
-        return s
-
-    def _show(self, final: bool = False):
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if self.tty:
-            if final or now - self._last > 0.1:
-                self.stream.write("\r" + self._line() + ("\n" if final else ""))
-                self.stream.flush()
-                self._last = now
-        elif final or now - self._last > self.every:
-            self.stream.write(self._line() + "\n")
-            self.stream.flush()
-            self._last = now
-
-    def close(self):
-        self._show(final=True)
+    fmt = ("{l_bar}{bar}| {n_fmt}/{total_fmt} {unit} [{elapsed}<{remaining}, {rate_fmt}{postfix}]"
+           if total else "{desc}: {n_fmt} {unit} [{elapsed}, {rate_fmt}{postfix}]")
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not enabled,
+                bar_format=fmt, dynamic_ncols=True)
 
 
 # --------------------------------------------------------------- executors --
@@ -319,14 +276,15 @@ def open_executor(*, workers: int | None = None, scheduler=None):
 
 
 def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = None,
-               workers: int | None = None, scheduler=None, progress: Progress | None = None,
+               workers: int | None = None, scheduler=None, progress: tqdm | None = None,
                on_record: Callable | None = None) -> tuple[dict, SweepStats]:
     """Run every chain's tasks with ``fn(payload)`` and return ``({key: record}, stats)``.
 
     Tasks of different chains run concurrently; a chain's next task is
     submitted when its previous one finished.  Each finished record goes to
     ``store`` at once; a key already in ``store.done`` is not run again.
-    ``on_record(key, record)`` is called in this process for every record.
+    ``on_record(key, record)`` is called in this process for every record;
+    ``progress`` (:func:`progress_bar`) advances by one per record.
     """
     chains = list(chains)
     ex, desc, n, close = open_executor(workers=workers, scheduler=scheduler)
@@ -347,7 +305,9 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
         if on_record is not None:
             on_record(key, record)
         if progress is not None:
-            progress.update(reused=reused)
+            if reused:
+                progress.set_postfix_str(f"{stats.reused} from the store", refresh=False)
+            progress.update()
         return chain.next(record)
 
     def feed(chain, item):
@@ -377,8 +337,6 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
     finally:
         close()
         stats.wall_time = time.perf_counter() - t0
-        if progress is not None:
-            progress.close()
     return results, stats
 
 

@@ -1,1 +1,97 @@
-"""The paper's studies (Section 5): Poincaré sections, bifurcation diagrams, basins, Fig. 8."""
+"""The paper's studies (Section 5): Poincaré sections, bifurcation diagrams, basins, Fig. 8.
+
+Import from here (``from mbxval.comparisons import studies``): this module is
+the public API, re-exported from private modules of one concern each (their
+names start with ``_`` so that no module shadows the study it implements):
+
+* :mod:`._sections`: runs on the Poincaré section through the engine protocol
+  (section samples, span-by-span runs with early stop, exponents, observables);
+* :mod:`._classify`: attractor identification (period detection, extrapolated
+  cycles, settled non-periodic tails, kinds from exponents, merging cells);
+* :mod:`._bifurcation`: continuation diagrams (Fig. 4), seeds, bisection of
+  transitions; :mod:`._transitions`: transitions and windows read off them;
+* :mod:`._basins`: basins of attraction (Figs. 5a, 6a);
+* :mod:`._poincare`: one solution's section and trajectory (Figs. 5-7), Fig. 8;
+* :mod:`._records`: the typed records they return (``to_dict()``: the JSON
+  that stores, figures and ``--json`` read); :mod:`._execution`: how sweeps run
+  (:class:`SweepOptions`); :mod:`._summaries`: text accounts; :mod:`._paper`:
+  the paper's values.
+
+Each study takes its numbers as one frozen settings object
+(:class:`BifurcationSettings`, :class:`BasinSettings`, both holding the
+:class:`ClassifySettings`) and where it runs as :class:`SweepOptions`.
+"""
+from ._basins import BasinSettings, CellTask, basin_cell, basins
+from ._bifurcation import (
+    BifurcationSettings,
+    PointTask,
+    bifurcation,
+    bifurcation_point,
+    discover_seeds,
+    refine_transitions,
+)
+from ._classify import (
+    Classification,
+    ClassifySettings,
+    FixedPoint,
+    PeriodFit,
+    classify_section,
+    cycle_distance,
+    detect_period,
+    kind_from_exponents,
+    linear_fixed_point,
+    merge_attractors,
+    set_distance,
+    settled_nonperiodic,
+)
+from ._execution import SweepOptions
+from ._paper import PAPER_TRANSITIONS, PAPER_WINDOWS
+from ._poincare import exponent_vs_step, poincare
+from ._records import (
+    FAILED,
+    INFEASIBLE,
+    Attractor,
+    AttractorGroup,
+    BasinCell,
+    BasinsResult,
+    BifurcationPoint,
+    BifurcationResult,
+    PoincareResult,
+    Seed,
+    StepRun,
+    StepStudy,
+    Transition,
+    Window,
+)
+from ._sections import (
+    OBSERVABLES,
+    STATE_NAMES,
+    SectionRun,
+    exponents,
+    make_study_engine,
+    observable,
+    run_section,
+    sample_section,
+)
+from ._summaries import basins_summary, bifurcation_summary, exponent_vs_step_summary, poincare_summary
+from ._transitions import find_transitions, find_windows
+
+__all__ = [
+    # sections
+    "STATE_NAMES", "OBSERVABLES", "SectionRun", "make_study_engine", "sample_section",
+    "run_section", "exponents", "observable",
+    # classification
+    "INFEASIBLE", "FAILED", "ClassifySettings", "Classification", "FixedPoint", "PeriodFit",
+    "linear_fixed_point", "detect_period", "settled_nonperiodic", "kind_from_exponents",
+    "classify_section", "cycle_distance", "set_distance", "merge_attractors",
+    # studies and their settings
+    "SweepOptions", "BifurcationSettings", "PointTask", "bifurcation", "bifurcation_point",
+    "discover_seeds", "refine_transitions", "find_transitions", "find_windows",
+    "BasinSettings", "CellTask", "basins", "basin_cell", "poincare", "exponent_vs_step",
+    # records
+    "BifurcationPoint", "Seed", "Transition", "Window", "BifurcationResult", "BasinCell",
+    "AttractorGroup", "Attractor", "BasinsResult", "PoincareResult", "StepRun", "StepStudy",
+    # text, the paper
+    "bifurcation_summary", "basins_summary", "poincare_summary", "exponent_vs_step_summary",
+    "PAPER_TRANSITIONS", "PAPER_WINDOWS",
+]

@@ -1,0 +1,250 @@
+"""Basins of attraction on a grid of initial states (paper Figs. 5a, 6a).
+
+Each cell is one initial state, integrated until its attractor is identified
+(:func:`basin_cell`, the rules of :mod:`._classify`); cells run in parallel
+(:mod:`._execution`) and are merged into attractors in grid order
+(:func:`~._classify.merge_attractors`).  An initial state that penetrates the
+wall (some h_i < 0, Eq. 36) is labelled :data:`~._records.INFEASIBLE` and not
+run; a run that fails is :data:`~._records.FAILED`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mbxval.reference.geometry import gaps
+from mbxval.reference.scenario import Scenario
+
+from ._classify import (
+    ClassifySettings,
+    cycle_distance,
+    detect_period,
+    kind_from_exponents,
+    merge_attractors,
+    settled_nonperiodic,
+)
+from ._execution import SweepOptions, execute, open_store
+from ._records import Attractor, BasinCell, BasinsResult, states
+from ._sections import STATE_NAMES, exponents, make_study_engine
+
+__all__ = ["BasinSettings", "CellTask", "basin_cell", "basins"]
+
+
+@dataclass(frozen=True)
+class BasinSettings:
+    """How long a cell runs and how it is classified (forcing periods).
+
+    Every ``chunk`` periods from ``min_periods`` on the section's tail is
+    checked; a cell stops once periodic (two checks in a row agree), from
+    ``settle_periods`` on (at most ``max_periods``: larger values are cut to
+    it) once settled non-periodic, and at ``max_periods`` anyway; ``window``:
+    the periods over which a non-periodic cell's impact rate is measured;
+    ``exponent_periods``: periods for the largest exponents of each
+    non-periodic attractor (0: none); ``classify``: the tolerances.
+    """
+
+    min_periods: int = 40
+    settle_periods: int = 120
+    max_periods: int = 400
+    chunk: int = 20
+    window: int = 100
+    exponent_periods: int = 200
+    classify: ClassifySettings = ClassifySettings()
+
+    def __post_init__(self):
+        object.__setattr__(self, "settle_periods", min(self.settle_periods, self.max_periods))
+        if not 1 <= self.min_periods <= self.max_periods:
+            raise ValueError(f"min_periods, max_periods: need 1 <= min_periods <= max_periods, "
+                             f"got {self.min_periods}, {self.max_periods}")
+        if self.settle_periods < self.min_periods:
+            raise ValueError(f"settle_periods: must be at least min_periods ({self.min_periods}), "
+                             f"got {self.settle_periods}")
+        if self.chunk < 1:
+            raise ValueError(f"chunk: must be at least 1, got {self.chunk}")
+        if self.window < 8:
+            raise ValueError(f"window: must be at least 8 periods, got {self.window}")
+        if self.exponent_periods < 0:
+            raise ValueError(f"exponent_periods: must be at least 0, got {self.exponent_periods}")
+
+    def cell_settings(self) -> dict:
+        """The settings a cell's classification depends on (a store's validity, the result's)."""
+        return {"min_periods": int(self.min_periods), "settle_periods": int(self.settle_periods),
+                "max_periods": int(self.max_periods), "chunk": int(self.chunk),
+                "window": int(self.window), "classify": self.classify.to_dict()}
+
+
+@dataclass(frozen=True)
+class CellTask:
+    """One basin cell to classify (picklable: it travels to the workers)."""
+
+    scenario: Scenario
+    x0: tuple[float, ...]
+    engine: str = "reference"
+    options: dict = dataclasses.field(default_factory=dict)
+    settings: BasinSettings = BasinSettings()
+
+
+def basin_cell(task: CellTask) -> BasinCell:
+    """Classify one initial state (runs in a worker), stopping as soon as it is classified.
+
+    Every ``chunk`` periods from ``min_periods`` on the section's tail is
+    checked: periodic (:func:`~._classify.detect_period`, twice in a row) stops
+    the run; from ``settle_periods`` on, a tail that shows no sign of
+    converging (:func:`~._classify.settled_nonperiodic`) stops it as
+    non-periodic; at ``max_periods`` it is non-periodic anyway.
+    """
+    sc = task.scenario
+    x0 = np.asarray(task.x0, float)
+    if sc.params.has_wall and np.any(gaps(sc.params, x0) < 0):
+        return BasinCell(status="infeasible", kind="infeasible", feasible=False)
+    eng = make_study_engine(task.engine, sc, task.options)
+    st = task.settings
+    s = st.classify
+    T = sc.period
+    chunk, max_p, min_p = st.chunk, st.max_periods, st.min_periods
+    settle, window = st.settle_periods, st.window
+    sec = [x0]
+    impact_t: list[float] = []
+    x, k = x0, 0
+    start = time.perf_counter()
+    tail_len = max(window, s.window, s.fit_points * s.max_period) + s.max_period + 1
+    flow = eng.flow(x0, 0.0)
+    prev = None
+
+    def rate(w):
+        return sum(1 for t in impact_t if t > (k - w) * T) / w
+
+    def failed(message):
+        return BasinCell(status="failed", kind="failed", message=message, periods_run=k)
+
+    while k < max_p:
+        m = min(chunk, max_p - k)
+        try:
+            res = flow.advance((k + m) * T, t_out=T * np.arange(k + 1, k + m + 1))
+        except Exception as exc:  # an engine error ends nothing but this cell
+            return failed(f"{type(exc).__name__}: {exc}")
+        if not res.status.ok:
+            return failed(res.message or res.status.message)
+        sec.extend(res.x)
+        impact_t.extend(i.t for i in res.impacts)
+        impact_t.extend(c.t_start for c in res.contacts)
+        x, k = np.asarray(res.x[-1], float), k + m
+        del sec[:-tail_len]
+        if k < min_p:
+            continue
+        tail = np.array(sec)
+        p, how, resid, cyc = detect_period(tail, s)
+        # a classification counts once two checks in a row agree (a passage near a
+        # saddle can look like convergence for a while)
+        cand = None if p is None else (p, cyc, resid)
+        confirmed = (cand is not None and prev is not None and prev[0] == p
+                     and cycle_distance(prev[1], cyc) < s.match_tol + prev[2] + resid)
+        prev = cand
+        if confirmed:
+            reps = max(s.repeats, 1)
+            return BasinCell(status="ok", kind="periodic", period=p, how=how, residual=resid,
+                             impacts_per_period=rate(reps * p), cycle=states(cyc),
+                             periods_run=k, x_final=tuple(x.tolist()),
+                             wall_time=time.perf_counter() - start)
+        if p is None and k >= settle and k >= window and settled_nonperiodic(tail, s):
+            break
+    return BasinCell(status="ok", kind="non-periodic", impacts_per_period=rate(min(window, k)),
+                     periods_run=k, x_final=tuple(x.tolist()),
+                     wall_time=time.perf_counter() - start)
+
+
+def _cell_record(task: CellTask) -> dict:
+    """The sweep's task function: :func:`basin_cell` as a JSON-able record."""
+    return basin_cell(task).to_dict()
+
+
+def basins(scenario: Scenario, *, grid=("psi2", "psi3"), resolution=(50, 50),
+           ranges=((-math.pi, math.pi), (-math.pi, math.pi)), base=None,
+           engine: str = "reference", options: dict | None = None,
+           settings: BasinSettings | None = None,
+           run: SweepOptions | None = None) -> BasinsResult:
+    """Basins of attraction on a grid of initial states (Figs. 5a, 6a).
+
+    The initial states are ``base`` (default the paper's: ψ1 = 0, ψ̇ = 0, all
+    zero) with the two ``grid`` components set to the cell centres of
+    ``resolution`` cells (an int or a pair) over ``ranges`` (the paper's
+    (-π, π)); t0 = 0.  Each cell is classified by :func:`basin_cell`, cells are
+    merged into attractors by :func:`~._classify.merge_attractors`, and each
+    non-periodic attractor gets its largest exponents over
+    ``settings.exponent_periods`` periods from its example's final state, when
+    the engine can compute them ("largest exponent when needed"); fractions
+    are of the feasible cells.  ``run``: parallelism, store, resume, progress.
+    None stands for the defaults (``BasinSettings()``, ``SweepOptions()``).
+    """
+    settings = settings or BasinSettings()
+    run = run or SweepOptions()
+    grid = tuple(grid)
+    if len(grid) != 2 or grid[0] == grid[1] or any(g not in STATE_NAMES for g in grid):
+        raise ValueError(f"grid: expected two different state components out of "
+                         f"{', '.join(STATE_NAMES)}, got {','.join(grid)}")
+    res = tuple(int(r) for r in (resolution if np.ndim(resolution) else (resolution,) * 2))
+    if len(res) != 2 or min(res) < 1:
+        raise ValueError(f"resolution: expected a positive size, got {resolution}")
+    base = np.zeros(6) if base is None else np.asarray(base, float)
+    if base.shape != (6,):
+        raise ValueError(f"base: expected 6 numbers, got {base.tolist()}")
+    axes = []
+    for (a, b), n in zip(ranges, res):
+        if not b > a:
+            raise ValueError(f"ranges: need lo < hi, got {a}:{b}")
+        axes.append(a + (np.arange(n) + 0.5) * (b - a) / n)
+    gi = [STATE_NAMES.index(g) for g in grid]
+    options = dict(options or {})
+    items, initial = [], []
+    for i, u in enumerate(axes[0]):
+        for j, v in enumerate(axes[1]):
+            x = base.copy()
+            x[gi[0]], x[gi[1]] = u, v
+            initial.append(x)
+            items.append((f"{i},{j}", CellTask(scenario=scenario, x0=tuple(x.tolist()),
+                                               engine=engine, options=options,
+                                               settings=settings)))
+    config = {"study": "basins", "scenario": scenario.data, "params": scenario.params.as_dict(),
+              "run": dataclasses.asdict(scenario.run), "grid": list(grid),
+              "resolution": list(res), "ranges": [list(r) for r in ranges],
+              "base": base.tolist(), "engine": engine, "options": options,
+              **settings.cell_settings()}
+    store = open_store(run, study="basins", config=config, scenario=scenario.name)
+    store_name = str(store.path) if store is not None else None
+    results, stats = execute(_cell_record, items=items, run=run, store=store, title="basins",
+                             unit="cells", total=len(items))
+    cells = [BasinCell.from_dict(results[k]) for k, _ in items]
+    ids, groups = merge_attractors(cells, settings.classify)
+    n_feasible = sum(1 for c in cells if c.feasible)
+    attractors = []
+    for a in groups:
+        exps, error = None, None
+        if a.kind != "periodic" and settings.exponent_periods and a.x_final is not None:
+            done = cells[a.example_cell].periods_run
+            try:
+                eng = make_study_engine(engine, scenario, options)
+                exps = exponents(eng, a.x_final, t0=done * scenario.period,
+                                 t_end=(done + settings.exponent_periods) * scenario.period)
+            except Exception as exc:  # the labels stand without the exponent
+                exps, error = None, f"{type(exc).__name__}: {exc}"
+        kind = a.kind
+        if a.kind != "periodic" and exps:  # named from its exponents
+            kind = kind_from_exponents(exps, settings.classify)
+        attractors.append(Attractor(
+            id=a.id, kind=kind, impacts_per_period=a.impacts_per_period, period=a.period,
+            fraction=a.cells / n_feasible if n_feasible else 0.0, cells=a.cells,
+            example_initial_state=tuple(initial[a.example_cell].tolist()), cycle=a.cycle,
+            exponents=exps, exponents_error=error))
+    periods_run = [c.periods_run for c in cells if c.feasible]
+    return BasinsResult(
+        scenario=scenario.name, engine=engine, q1=scenario.params.q1, grid=grid,
+        axes=(tuple(axes[0].tolist()), tuple(axes[1].tolist())),
+        labels=tuple(tuple(r) for r in np.array(ids, dtype=int).reshape(res).tolist()),
+        attractors=tuple(attractors), infeasible_fraction=1.0 - n_feasible / len(cells),
+        failed=sum(1 for c in cells if c.kind == "failed"),
+        mean_periods_per_cell=float(np.mean(periods_run)) if periods_run else 0.0,
+        base_state=tuple(base.tolist()), settings=settings, sweep=stats, store=store_name)

@@ -1,0 +1,185 @@
+"""What the studies ask of an engine: section samples, span-by-span runs, exponents, observables.
+
+Every study runs on any engine through the engine protocol
+(:func:`mbxval.engines.make_engine`): :meth:`Engine.simulate` for one run,
+:meth:`Engine.flow` for a trajectory advanced span by span (the reference
+engine's persistent integrator keeps the contact mode between spans; other
+engines restart a run from the last state), and
+:func:`~mbxval.comparisons.analysis.lyapunov.lyapunov_spectrum` for exponents.
+Time is non-dimensional (t = α1 τ, Eq. 16), the forcing period is
+T = 2π/ω1 (Eq. 8) and the Poincaré section is the stroboscopic one,
+x(t0 + kT), k = 0, 1, ... (phase ω1 t = 0 mod 2π).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mbxval.engines import make_engine, spectrum_method
+from mbxval.reference.geometry import points, wrap_angle
+from mbxval.reference.scenario import Scenario
+
+from ..analysis.lyapunov import lyapunov_spectrum
+from ._classify import ClassifySettings, cycle_distance, detect_period
+
+__all__ = ["STATE_NAMES", "OBSERVABLES", "make_study_engine", "SectionRun", "sample_section",
+           "run_section", "exponents", "observable"]
+
+STATE_NAMES = ("psi1", "psi2", "psi3", "dpsi1", "dpsi2", "dpsi3")
+OBSERVABLES = STATE_NAMES + ("yO2", "yO3", "yO4", "xO4")
+
+_ENGINES: dict = {}
+
+
+def make_study_engine(engine: str, scenario: Scenario, options: dict | None = None):
+    """The engine for ``scenario``, cached per process (workers reuse it across points)."""
+    options = dict(options or {})
+    # everything an engine is built from (with_run/with_params change the fields, not only data)
+    key = (engine, json.dumps(scenario.data, sort_keys=True, default=str),
+           repr(scenario.params), repr(scenario.run), json.dumps(options, sort_keys=True,
+                                                                  default=str))
+    eng = _ENGINES.get(key)
+    if eng is None:
+        if len(_ENGINES) > 64:
+            _ENGINES.clear()
+        eng = _ENGINES[key] = make_engine(engine, scenario, **options)
+    return eng
+
+
+@dataclass(frozen=True, eq=False)
+class SectionRun:
+    """A stroboscopic run: section points after the transient and the impacts among them.
+
+    section: x(t0 + kT) for the sampled periods, shape (n, 6);
+    impacts: impacts (plus persistent-contact phases) in the sampled window;
+    x_final, t_final: where the run ended; periods: sampled periods (n - 1 intervals
+    when the first sample is the transient's end).
+    """
+
+    section: np.ndarray
+    impacts: int
+    periods: int
+    x_final: np.ndarray
+    t_final: float
+    ok: bool = True
+    message: str = ""
+    wall_time: float = 0.0
+
+    @property
+    def impacts_per_period(self) -> float:
+        return self.impacts / self.periods if self.periods else 0.0
+
+
+def sample_section(engine, x0, *, t0: float = 0.0, transient_periods: int = 100,
+                   periods: int = 100) -> SectionRun:
+    """Run ``transient_periods`` forcing periods, then sample ``periods`` more on the section.
+
+    Uses one ``simulate`` with ``dt_out = T`` (the engine samples at the section
+    times exactly).  ``t0`` should be a multiple of T for the section phase to
+    be ω1 t = 0.  Returns ``periods + 1`` section points (the transient's end
+    and one per sampled period).
+    """
+    T = engine.scenario.period
+    start = time.perf_counter()
+    res = engine.simulate(x0=np.asarray(x0, float), t0=t0,
+                          t_end=t0 + (transient_periods + periods) * T, dt_out=T)
+    ts = t0 + transient_periods * T
+    keep = res.t >= ts - 1e-9 * max(1.0, abs(ts))
+    n_imp = sum(1 for i in res.impacts if i.t > ts) + sum(1 for c in res.contacts if c.t_start > ts)
+    ok = res.status.ok
+    sec = res.x[keep]
+    return SectionRun(section=sec, impacts=n_imp, periods=max(len(sec) - 1, 0),
+                      x_final=np.asarray(res.x_final, float), t_final=float(res.t_final), ok=ok,
+                      message="" if ok else (res.message or res.status.message),
+                      wall_time=time.perf_counter() - start)
+
+
+def run_section(engine, x0, *, transient_periods: int, periods: int,
+                settings: ClassifySettings | None = None, early_stop: bool = True,
+                chunk: int = 20, min_samples: int = 40) -> SectionRun:
+    """Like :func:`sample_section`, but span by span (:meth:`Engine.flow`), stopping early on a
+    periodic attractor.
+
+    After ``transient_periods`` the section is sampled in spans of ``chunk``
+    periods; with ``early_stop``, from ``min_samples`` samples on, sampling
+    ends once two checks in a row find the same cycle (:func:`detect_period`),
+    since more samples of a periodic orbit add nothing.  Starts at t = 0 (the
+    section phase).  Returns up to ``periods + 1`` section points.  ``settings``: of
+    :func:`detect_period` (None: the defaults).
+    """
+    settings = settings or ClassifySettings()
+    T = engine.scenario.period
+    start = time.perf_counter()
+    flow = engine.flow(np.asarray(x0, float), 0.0)
+    x = np.asarray(x0, float)
+    k = 0
+
+    def fail(msg, sec):
+        return SectionRun(section=np.array(sec).reshape(-1, 6), impacts=0, periods=0,
+                          x_final=x, t_final=k * T, ok=False, message=msg,
+                          wall_time=time.perf_counter() - start)
+
+    if transient_periods > 0:
+        span = flow.advance(transient_periods * T, t_out=np.array([transient_periods * T]))
+        if not span.status.ok:
+            return fail(span.message or span.status.message, [])
+        x, k = np.asarray(span.x[-1], float), transient_periods
+    sec = [x]
+    impacts = 0
+    prev = None
+    while len(sec) - 1 < periods:
+        m = min(chunk, periods - (len(sec) - 1))
+        span = flow.advance((k + m) * T, t_out=T * np.arange(k + 1, k + m + 1))
+        if not span.status.ok:
+            return fail(span.message or span.status.message, sec)
+        sec.extend(span.x)
+        impacts += len(span.impacts) + len(span.contacts)
+        x, k = np.asarray(span.x[-1], float), k + m
+        if early_stop and len(sec) >= min_samples and len(sec) - 1 < periods:
+            p, _, resid, cyc = detect_period(np.array(sec), settings)
+            cand = None if p is None else (p, cyc, resid)
+            if (cand is not None and prev is not None and prev[0] == p
+                    and cycle_distance(prev[1], cyc) < settings.match_tol + prev[2] + resid):
+                break
+            prev = cand
+    return SectionRun(section=np.array(sec), impacts=impacts, periods=len(sec) - 1, x_final=x,
+                      t_final=k * T, ok=True, wall_time=time.perf_counter() - start)
+
+
+def exponents(engine, x0, *, t0: float = 0.0, t_transient: float | None = None, t_end: float,
+              k: int = 2) -> tuple[float, ...] | None:
+    """The ``k`` largest non-trivial exponents (nats per unit time) of the trajectory through x0.
+
+    The spectrum by the best method the engine declares
+    (:func:`mbxval.engines.spectrum_method`: variational, else perturbation),
+    averaged over [t_transient (default t0), t_end]; ``None`` if the engine has
+    neither.  The trivial zero exponent of the autonomous 7-D system (Eq. 24) is
+    not among the six of the non-autonomous state, so these are the paper's
+    "two largest except of zero exponent".
+    """
+    if spectrum_method(engine.capabilities) is None:
+        return None
+    spec = lyapunov_spectrum(engine, x0=np.asarray(x0, float), t0=t0,
+                             t_transient=t0 if t_transient is None else t_transient, t_end=t_end)
+    return tuple(float(v) for v in spec.exponents[:k])  # descending
+
+
+def observable(name: str, x: np.ndarray, params) -> np.ndarray:
+    """An observable of states (..., 6): a state component (angles wrapped into (-π, π]), or
+    yO2/yO3/yO4/xO4 in units of l1.
+
+    y_O4 (Fig. 4's axis) = -(cos ψ1 + λ2 cos ψ2 + λ3 cos ψ3), the tip's height
+    relative to O1 (world y up).
+    """
+    x = np.asarray(x, float)
+    if name in STATE_NAMES:
+        v = x[..., STATE_NAMES.index(name)]
+        return wrap_angle(v) if name.startswith("psi") else v
+    if name in ("yO2", "yO3", "yO4"):  # O_{i+1} is the end of rod i
+        return points(params, x)[..., int(name[2]) - 2, 1]
+    if name == "xO4":
+        return points(params, x)[..., 2, 0]
+    raise ValueError(f"observable {name!r}: unknown (known: {', '.join(OBSERVABLES)})")
