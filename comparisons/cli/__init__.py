@@ -52,6 +52,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2) instead of a usage block."""
 
     def error(self, message):
+        if message.startswith("argument "):  # "argument --points: ..." -> "--points: ..."
+            message = message[len("argument "):]
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
