@@ -70,14 +70,16 @@ def _restitution(name: str, value) -> float:
     return v
 
 
-def _triple(name: str, values, check) -> tuple[float, float, float]:
+def _triple(name: str, values, check, *, per_rod: bool = False) -> tuple[float, float, float]:
+    """Three values; ``per_rod``: named as a scenario file spells them, ``rods[i].name``."""
     try:
         seq = list(values)
     except TypeError:
         raise ParameterError(f"{name}: expected a list of 3 numbers, got {values!r}") from None
     if len(seq) != 3:
         raise ParameterError(f"{name}: expected 3 values (one per rod), got {len(seq)}")
-    return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(seq))  # type: ignore[return-value]
+    label = (lambda i: f"rods[{i}].{name}") if per_rod else (lambda i: f"{name}[{i}]")
+    return tuple(check(label(i), v) for i, v in enumerate(seq))  # type: ignore[return-value]
 
 
 def _frequency(name: str, value, unit: str = "") -> float:
@@ -128,10 +130,10 @@ class PhysicalParams:
 
     def __post_init__(self):
         s = object.__setattr__
-        s(self, "mass", _triple("mass", self.mass, _positive))
-        s(self, "length", _triple("length", self.length, _positive))
-        s(self, "com", _triple("com", self.com, _positive))
-        s(self, "inertia", _triple("inertia", self.inertia, _positive))
+        s(self, "mass", _triple("mass", self.mass, _positive, per_rod=True))
+        s(self, "length", _triple("length", self.length, _positive, per_rod=True))
+        s(self, "com", _triple("com", self.com, _positive, per_rod=True))
+        s(self, "inertia", _triple("inertia", self.inertia, _positive, per_rod=True))
         s(self, "gravity", _positive("gravity", self.gravity))
         s(self, "joint_damping", _triple("joint_damping", self.joint_damping, _nonnegative))
         s(self, "forcing_amplitude", _finite("forcing.amplitude", self.forcing_amplitude))

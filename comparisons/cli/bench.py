@@ -2,7 +2,7 @@
 relative to the reference, the studies' throughput (numbers and ratios, measured in one process)."""
 from __future__ import annotations
 
-from ._common import dump_json
+from ._common import dump_json, engine_list, name_list, positive_float
 
 __all__ = ["add_arguments", "run"]
 
@@ -10,13 +10,15 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser):
     parser.add_argument("--quick", action="store_true",
                         help="short spans (t = 1e4 instead of 1e5; numbers are scaled)")
-    parser.add_argument("--t-run", type=float, default=None, help="span of the run section (1e5)")
-    parser.add_argument("--t-lyapunov", type=float, default=None, help="span of the spectrum (1e5)")
+    parser.add_argument("--t-run", type=positive_float, default=None,
+                        help="span of the run section (1e5)")
+    parser.add_argument("--t-lyapunov", type=positive_float, default=None,
+                        help="span of the spectrum (1e5)")
     parser.add_argument("--skip-lyapunov", action="store_true")
     parser.add_argument("--studies", choices=["quick", "full", "skip"], default="quick",
                         help="studies benchmark: quick (per point/cell, extrapolated), full (Fig. 4a "
                              "at 400 points and a 100x100 basin, ~20 min on 2 cores), or skip")
-    parser.add_argument("--engines", type=lambda s: s.split(","), default=None,
+    parser.add_argument("--engines", type=name_list, default=None,
                         help="comma-separated engines for the cost comparison (default: all)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -24,6 +26,8 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from ..bench.reference import run_sections
+    if args.engines:
+        engine_list(args.engines, "--engines")
     results = run_sections(quick=args.quick, t_run=args.t_run, t_lyapunov=args.t_lyapunov,
                            skip_lyapunov=args.skip_lyapunov, studies=args.studies,
                            engines=args.engines, quiet=args.quiet)

@@ -10,14 +10,14 @@ scenario's [lyapunov] times or --t-transient/--t-end.
 """
 from __future__ import annotations
 
-from ._common import add_scenario_argument, dump_json, scenario_from_args
+from ._common import add_scenario_argument, check_output_file, dump_json, finite_float, scenario_from_args
 
 
 def add_arguments(p):
     add_scenario_argument(p)
-    p.add_argument("--t-transient", type=float, default=None,
+    p.add_argument("--t-transient", type=finite_float, default=None,
                    help="start of the sampled window (default 2000; --fig8: the scenario's)")
-    p.add_argument("--t-end", type=float, default=None,
+    p.add_argument("--t-end", type=finite_float, default=None,
                    help="end of the sampled window (default 10000; --fig8: the scenario's)")
     p.add_argument("--trajectory", default=None, metavar="A:B", help="phase-trajectory window")
     p.add_argument("--exponents", type=int, default=0, metavar="PERIODS",
@@ -65,6 +65,21 @@ def _fig8(args, sc) -> int:
     return 0
 
 
+def _check_budget(sc, engine: str, t_tr: float, t_end: float) -> None:
+    """Refuse a section that would not fit in memory or take longer than an hour (estimated)."""
+    from mbxval.engines import make_engine
+
+    from ..runs.limits import check_memory, check_time, measure_cost
+    n = (t_end - sc.t0) / sc.period
+    check_memory(n * 2 * 56, f"a section of {n:.3g} points", "shorten --t-end")
+    if t_end - sc.t0 > 50 * sc.period:
+        eng = make_engine(engine, sc)
+        cost = measure_cost(eng)
+        check_time(cost * (t_end - sc.t0), eng.options.get("wall_clock_limit") or 3600.0,
+                   f"{engine} over t = {t_end - sc.t0:.4g}",
+                   f"{cost:.3g} s per time unit over the first two forcing periods", "shorten --t-end")
+
+
 def run(args) -> int:
     from mbxval.engines import ENGINES
 
@@ -72,6 +87,8 @@ def run(args) -> int:
 
     sc = scenario_from_args(args)
     _require(args.engine in ENGINES, f"--engine {args.engine!r}: unknown (known: {', '.join(ENGINES)})")
+    if args.figure:
+        check_output_file(args.figure + ".png", "--figure")
     if args.fig8:
         return _fig8(args, sc)
     t_tr = 2000.0 if args.t_transient is None else args.t_transient
@@ -87,6 +104,7 @@ def run(args) -> int:
             traj = ()
         _require(len(traj) == 2 and sc.t0 <= traj[0] < traj[1],
                  f"--trajectory {args.trajectory!r}: expected A:B with t0 <= A < B")
+    _check_budget(sc, args.engine, t_tr, t_end)
     res = studies.poincare(sc, engine=args.engine, t_transient=t_tr, t_end=t_end,
                            trajectory=traj, exponent_periods=args.exponents)
     out = res.to_dict()

@@ -73,13 +73,16 @@ def measure_cost(engine, x0=None, t0: float | None = None, span: float | None = 
     """Wall seconds per unit of non-dimensional time of ``engine`` here, from a short run.
 
     The run covers ``span`` (default two forcing periods) from (x0, t0) (default the
-    scenario's start); its cost includes the impacts it meets.
+    scenario's start), after a short warm-up run (library loading, first calls); its cost
+    includes the impacts it meets.
     """
     sc = engine.scenario
     t0 = sc.t0 if t0 is None else float(t0)
     span = 2.0 * sc.period if span is None else float(span)
+    x0 = sc.x0 if x0 is None else x0
+    engine.run(x0, t0, [t0 + 0.01 * span], t0 + 0.01 * span)
     start = time.perf_counter()
-    engine.run(sc.x0 if x0 is None else x0, t0, [t0 + span], t0 + span)
+    engine.run(x0, t0, [t0 + span], t0 + span)
     return max(time.perf_counter() - start, 1e-6) / span
 
 
