@@ -22,9 +22,8 @@ from __future__ import annotations
 import functools
 
 import casadi as ca
-import numpy as np
 
-from .params import NONDIM_FIELDS, NondimParams
+from .params import NONDIM_FIELDS
 
 __all__ = ["Model", "EQ24_ORDER", "model", "NX", "NP"]
 
@@ -170,8 +169,3 @@ class Model:
 def model(expand_trig: bool = True) -> Model:
     """The shared symbolic model (built once per process)."""
     return Model(expand_trig=expand_trig)
-
-
-def pvec(params: NondimParams) -> np.ndarray:
-    """Parameter vector of a :class:`NondimParams` (shape (16,))."""
-    return params.vector()

@@ -6,10 +6,12 @@ one result dict):
 * ns per RK4 step of the state and of state + 6x6 variational matrix, measured
   by a loop inside the compiled library (no events, no Python);
 * integrating t = 1e5 of the hyperchaotic case (q1 = 0.75) with impacts;
-* the same work with ``scipy.integrate.solve_ivp`` (DOP853, terminal events
-  on the three gaps, impact map between restarts) on a shorter span, scaled
-  per unit time; the accuracies of both are measured against a tight
-  reference over a short window, so the ratio is read at stated accuracy;
+* the same work with ``scipy.integrate.solve_ivp`` -- the reference's oracle
+  (:func:`mbxval.reference.driver.oracle.solve`: DOP853, terminal events on the
+  three gaps, impact map between restarts, CasADi-evaluated model) -- on a
+  shorter span, scaled per unit time; the accuracies of both are measured
+  against a tight reference over a short window, so the ratio is read at
+  stated accuracy;
 * the variational Lyapunov spectrum over t = 1e5.
 
 Times are CPU seconds of this process (``time.process_time``), which is
@@ -24,7 +26,6 @@ import sys
 import time
 
 import numpy as np
-
 
 __all__ = ["SECTIONS", "run_sections", "hyperchaotic_scenario", "HYPERCHAOTIC_X0"]
 
@@ -111,59 +112,18 @@ def bench_run(ctx) -> dict:
     return out
 
 
-def _solve_ivp_run(params, x0, t_end, rtol, atol, t_eval=None):
-    """Event-driven integration with scipy's DOP853 and CasADi-evaluated functions.
-
-    Returns (samples at t_eval (k, 6), number of impacts, final state).
-    """
-    from scipy.integrate import solve_ivp
-
-    from mbxval.reference.driver.compiled import functions
-    F = functions()
-    rhs, gaps = F["mbx_rhs"], F["mbx_gaps"]
-    imp = [F[f"mbx_impact{i}"] for i in (1, 2, 3)]
-    p = params.vector()
-    q1, w = params.q1, params.omega1
-
-    def f(t, x):
-        return np.asarray(rhs(x, q1 * math.cos(w * t), p)).ravel()
-
-    def gap(i):
-        def ev(t, x):
-            return float(np.asarray(gaps(x, p)[0])[i, 0])
-        ev.terminal, ev.direction = True, -1
-        return ev
-
-    events = [gap(i) for i in range(3)] if params.has_wall else []
-    t, x = 0.0, np.asarray(x0, float)
-    n_imp = 0
-    samples = []
-    t_eval = np.asarray(t_eval if t_eval is not None else [], float)
-    while t < t_end:
-        te = t_eval[(t_eval > t) & (t_eval <= t_end)]
-        sol = solve_ivp(f, (t, t_end), x, method="DOP853", rtol=rtol, atol=atol,
-                        events=events or None, t_eval=te if te.size else None)
-        if te.size:
-            samples.extend(sol.y.T.tolist())
-        if sol.status == 1:
-            i = next(k for k, e in enumerate(sol.t_events) if len(e))
-            t = float(sol.t_events[i][0])
-            xe = sol.y_events[i][0]
-            x = np.asarray(imp[i](xe, p)[0]).ravel()
-            n_imp += 1  # the restarted gap starts at ~0 moving away: direction -1 ignores it
-        else:
-            t, x = t_end, sol.y[:, -1]
-    return np.array(samples).reshape(-1, 6), n_imp, x
-
-
 def bench_solve_ivp(ctx) -> dict:
-    """solve_ivp (DOP853 + events) per unit time, and the accuracies at equal tolerance."""
+    """solve_ivp (the oracle: DOP853 + events) per unit time, and the accuracies at equal tolerance."""
     from mbxval.reference.driver.flow import Flow, IntegratorOptions
+    from mbxval.reference.driver.oracle import solve
     sc = ctx["scenario"]
     rtol, atol = ctx["rtol"], ctx["atol"]
     t_ivp = ctx["t_ivp"]
     with _Clock() as c:
-        _, n_imp, _ = _solve_ivp_run(sc.params, sc.x0, t_ivp, rtol, atol)
+        run = solve(sc.params, sc.x0, 0.0, t_ivp, rtol=rtol, atol=atol)
+    if not run.status.ok:
+        raise RuntimeError(f"bench: the solve_ivp run stopped: {run.message}")
+    n_imp = len(run.impacts)
     ivp_per_unit = c.cpu / t_ivp
     _say(ctx, f"solve_ivp DOP853 over t = {t_ivp:g}: {c.cpu:.2f} s CPU, {n_imp} impacts")
     # accuracy over a short window (before chaos amplifies differences) against a tight run
@@ -173,8 +133,8 @@ def bench_solve_ivp(ctx) -> dict:
                                                                    atol=1e-15))
     ref = tight.advance(t_acc, t_out=grid).x
     errors = {}
-    ivp_x, _, _ = _solve_ivp_run(sc.params, sc.x0, t_acc, rtol, atol, t_eval=grid[1:])
-    errors["solve_ivp"] = float(np.abs(ivp_x - ref[1:]).max())
+    ivp = solve(sc.params, sc.x0, 0.0, t_acc, grid, rtol=rtol, atol=atol)
+    errors["solve_ivp"] = float(np.abs(ivp.x - ref).max())
     for integ in ("rk4", "dopri5"):
         fl = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(integrator=integ, rtol=rtol, atol=atol))
         errors[integ] = float(np.abs(fl.advance(t_acc, t_out=grid).x - ref).max())

@@ -11,22 +11,33 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.reference.driver.flow import INTEGRATORS, Flow, IntegratorOptions
 from mbxval.reference.results import SimulationError
 
+from ..plumbing import Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun, TangentStep
 
-__all__ = ["ReferenceEngine"]
+__all__ = ["ReferenceEngine", "OWN_OPTIONS"]
+
+#: the reference engine's options beyond the common ones (DOPRI5 steps, non-dimensional time)
+OWN_OPTIONS = {
+    "h0": Option("positive", None, "DOPRI5: first trial step (default: a 200th of the forcing "
+                 "period)"),
+    "hmax": Option("positive", None, "DOPRI5: largest step (default: a 16th of the forcing "
+                   "period)"),
+}
 
 
 class ReferenceEngine(Engine):
     """Hand-derived reference model: CasADi-generated C, event-driven impacts, variational spectra.
 
-    Options (override the scenario's ``[run]`` table): integrator ('rk4' |
-    'dopri5'), steps_per_period, rtol, atol, event_tol, h0, hmax, and the
-    rattling-rule settings v_stick, persistent_contact, max_events_per_step,
-    max_rattle_impacts, gap_tol (see
-    :class:`~mbxval.reference.driver.flow.IntegratorOptions`).
+    Options: the common ones of :data:`mbxval.engines.plumbing.COMMON_OPTIONS`
+    (integrator 'rk4' | 'dopri5', steps_per_period, rtol, atol, event_tol from the
+    scenario's ``[run]`` table unless given; v_stick, persistent_contact,
+    max_events_per_step, max_rattle_impacts, gap_tol, wall_clock_limit) and the
+    reference's own h0, hmax (:data:`OWN_OPTIONS`); see
+    :class:`~mbxval.reference.driver.flow.IntegratorOptions`.  A bad option raises
+    :class:`~mbxval.engines.plumbing.EngineOptionError` naming it.
     """
 
     name = "reference"
@@ -37,7 +48,9 @@ class ReferenceEngine(Engine):
 
     def __init__(self, scenario, **options):
         super().__init__(scenario, **options)
-        self.integrator_options = IntegratorOptions.from_run(scenario.run, **options)
+        parsed = parse_options(self.name, options, scenario.run, OWN_OPTIONS,
+                               integrators=INTEGRATORS)
+        self.integrator_options = IntegratorOptions(**parsed)
 
     @classmethod
     def version(cls) -> str:
@@ -95,7 +108,7 @@ class _VariationalTangent:
         imp0, cp0 = f.impacts_total, f.stats["contact_phases"]
         span = f.advance(t1)
         if not span.status.ok:
-            raise SimulationError(f"reference: {span.message}")
+            raise SimulationError(span.message)
         if basis is None:
             return None
         return TangentStep(phi=f.phi, impacts=f.impacts_total - imp0,
@@ -104,5 +117,4 @@ class _VariationalTangent:
 
     def describe(self) -> dict:
         o = self._options
-        return {"integrator": o.integrator, "steps_per_period": o.steps_per_period,
-                "backend": o.backend}
+        return {"integrator": o.integrator, "steps_per_period": o.steps_per_period}

@@ -2,5 +2,7 @@
 
 :mod:`.compiled` generates and compiles the C (``solver.c`` is the loop),
 :mod:`.flow` drives it from Python (:class:`~.flow.Flow`: a trajectory advanced
-span by span, optionally with its variational matrix).
+span by span, optionally with its variational matrix), :mod:`.oracle` solves
+the same problem independently (scipy's DOP853 with terminal events) as the
+yardstick of tests and of ``mbxval bench``.
 """

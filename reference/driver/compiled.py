@@ -12,18 +12,18 @@ ctypes.  Parameters p (shape (16,), order
 serves every scenario.
 
 Generated functions (all prefixed ``mbx_`` so that none clashes with a libc
-symbol; x shape (6,), Phi shape (6, 6) column-major, t scalar):
+symbol; x shape (6,), t scalar):
 
 * ``mbx_rhs(x, u, p) -> f``                       Eq. 2 as a first-order system
-* ``mbx_jac(x, u, p) -> (f, A[3:, :], tr A)``      Eq. 27 (A = df/dx; its upper half is [0 I])
-* ``mbx_var(x, Phi, u, p) -> (f, A Phi, tr A)``    Eq. 26 (symbolic product; the fallback's route)
+* ``mbx_jac(x, u, p) -> (f, A[3:, :], tr A)``      Eq. 27 (A = df/dx; its upper half is [0 I];
+  the driver forms A Phi of Eq. 26 itself)
 * ``mbx_gaps(x, p) -> (h, hdot, grad_h)``          Eq. 36, 34
 * ``mbx_gapacc(x, u, p) -> hddot``                 free gap accelerations
 * ``mbx_impact{i}(x, p) -> (x+, percussion)``      Eq. 20-23
 * ``mbx_salt{i}(x, u, p) -> S``                    Eq. 32-35 (Müller)
 * ``mbx_stick{i}(x, u, p) -> S``                   saltation of the entry into persistent contact
 * ``mbx_contact{i}(x, u, p) -> (f_c, Lambda)``     gap i held at zero (bilateral)
-* ``mbx_cjac{i}(x, u, p)``, ``mbx_cvar{i}(x, Phi, u, p)``: the same for f_c
+* ``mbx_cjac{i}(x, u, p)``: the same for f_c
 * ``mbx_energy(x, t, p) -> (E, forcing power, damping power)``, ``mbx_divergence(x, u, p)``
 
 where u = q1 cos(omega1 t) is the forcing torque of Eq. 8: time enters the
@@ -33,12 +33,18 @@ sin ψ and cos ψ (shape (3,) each) as two more inputs instead of calling
 sin/cos themselves (:func:`compiled_functions`); the driver computes the six
 values together, in a loop the compiler vectorises.
 
-The same CasADi functions, evaluated by CasADi itself, drive the pure-Python
-fallback (:mod:`mbxval.reference.driver.pysolver`).
+The return codes of ``mbx_integrate`` are generated into the header too
+(:func:`return_codes`): the run statuses of
+:class:`~mbxval.reference.results.Status` (``MBX_<NAME> = code``) and the
+driver's own codes :class:`DriverCode`, so each number is defined once.
+
+The same CasADi functions, evaluated by CasADi itself, drive the independent
+oracle (:mod:`mbxval.reference.driver.oracle`).
 """
 from __future__ import annotations
 
 import ctypes
+import enum
 import functools
 import hashlib
 import os
@@ -55,29 +61,47 @@ import numpy as np
 
 from ..model import NP, NX, model
 from ..params import NONDIM_FIELDS
-from ..results import EngineError
+from ..results import EngineError, Status
 
 __all__ = ["functions", "generate_source", "cache_dir", "find_compiler", "build_library",
            "library", "CompilerNotFound", "MbxOptions", "MbxState", "NZ", "EV_SIZE",
-           "STATUS_NAMES", "CFLAGS"]
+           "DriverCode", "return_codes", "CFLAGS"]
 
 #: length of the driver's state vector z = (x (6), Phi (36, column-major), divergence integral)
 NZ = NX + NX * NX + 1
 #: doubles per event record: t, kind, constraint, psi (3), dpsi- (3), dpsi+ (3)
 EV_SIZE = 12
-#: return codes of mbx_integrate
-STATUS_NAMES = {0: "ok", 1: "accumulation", 2: "nonfinite", 3: "max_events", 4: "buffer_full",
-                5: "bad_input"}
 # -fno-semantic-interposition lets the driver inline the generated functions
 # (they are exported, so with plain -fPIC every call would go through the PLT)
 CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-semantic-interposition", "-shared",
           "-fPIC", "-std=c99")
 _E_INDEX = NONDIM_FIELDS.index("e")
-_ABI = 6  # bump when the structs below change
+_ABI = 7  # bump when the structs below change
+
+
+class DriverCode(enum.IntEnum):
+    """Return codes of ``mbx_integrate`` that are not run statuses (those are :class:`Status`)."""
+
+    #: the event buffer is nearly full: drain it and call again (the span continues)
+    BUFFER_FULL = 4
+    #: the start state penetrates the wall (h_i < -gap_tol)
+    BAD_INPUT = 5
+    #: ``pause_evals`` rhs evaluations done in this call: call again (the span continues)
+    PAUSED = 6
+
+
+if {c.value for c in DriverCode} & {s.code for s in Status}:  # pragma: no cover
+    raise ImportError("reference driver: a DriverCode collides with a Status code")
+
+
+def return_codes() -> dict[str, int]:
+    """The C names of the return codes: MBX_<name> for every Status and DriverCode member."""
+    return {**{f"MBX_{s.name}": s.code for s in Status},
+            **{f"MBX_{c.name}": int(c.value) for c in DriverCode}}
 
 
 class CompilerNotFound(EngineError):
-    """No C compiler: set CC, install gcc, or use backend='casadi'."""
+    """No C compiler: install gcc or set CC."""
 
 
 def _dense(e):
@@ -103,11 +127,10 @@ def functions() -> dict[str, ca.Function]:
     Time enters the equations only through the forcing torque
     u = q1 cos(omega1 t) (Eq. 8), so every function of the flow takes u instead
     of t (the driver evaluates the cosine once per distinct stage time).
-    Inputs: x (6,), Phi (6, 6), u scalar, p (16,); every output is dense.
+    Inputs: x (6,), u scalar, p (16,); every output is dense.
     """
     m = model(expand_trig=True)
     x = ca.SX.sym("x", NX)
-    Phi = ca.SX.sym("Phi", NX, NX)
     t = ca.SX.sym("t")
     u = ca.SX.sym("u")
     p = ca.SX.sym("p", NP)
@@ -122,8 +145,6 @@ def functions() -> dict[str, ca.Function]:
     f = m.rhs(x, zero, pu)
     A = ca.jacobian(f, x)
     add("mbx_rhs", [x, u, p], [f], ["x", "u", "p"], ["f"])
-    add("mbx_var", [x, Phi, u, p], [f, ca.mtimes(A, Phi), ca.trace(A)],
-        ["x", "Phi", "u", "p"], ["f", "APhi", "div"])
     # the same with only the lower half of A (its upper half is [0 I]); the driver multiplies
     add("mbx_jac", [x, u, p], [f, A[3:, :], ca.trace(A)], ["x", "u", "p"], ["f", "A_lower", "div"])
     h, hdot, grad_h = m.gaps(x, p)
@@ -142,8 +163,6 @@ def functions() -> dict[str, ca.Function]:
         fc, Lam = m.contact_rhs[i](x, zero, pu)
         add(f"mbx_contact{k}", [x, u, p], [fc, Lam], ["x", "u", "p"], ["f", "multiplier"])
         Ac = ca.jacobian(fc, x)
-        add(f"mbx_cvar{k}", [x, Phi, u, p], [fc, ca.mtimes(Ac, Phi), ca.trace(Ac)],
-            ["x", "Phi", "u", "p"], ["f", "APhi", "div"])
         add(f"mbx_cjac{k}", [x, u, p], [fc, Ac[3:, :], ca.trace(Ac)], ["x", "u", "p"],
             ["f", "A_lower", "div"])
         # Entry into persistent contact (Eq. 32-33 with the constrained field after the
@@ -228,11 +247,14 @@ def generate_source() -> str:
         gen.add(fn)
     sz_w = max(int(fn.sz_w()) for fn in fns.values())
     sz_iw = max(int(fn.sz_iw()) for fn in fns.values())
+    codes = ", ".join(f"{name} = {code}" for name, code in return_codes().items())
     head = (f"/* mbxval reference engine: generated by mbxval.reference.driver.compiled (CasADi "
             f"{ca.__version__}); do not edit */\n"
             f"#define MBX_ABI {_ABI}\n#define MBX_SZ_W {sz_w + 1}\n#define MBX_SZ_IW {sz_iw + 1}\n"
             f"#define MBX_NP {NP}\n#define MBX_E_INDEX {_E_INDEX}\n#define MBX_Q_INDEX {_Q_INDEX}\n"
-            f"#define MBX_W_INDEX {_W_INDEX}\n")
+            f"#define MBX_W_INDEX {_W_INDEX}\n"
+            "/* return codes of mbx_integrate: mbxval.reference.results.Status, compiled.DriverCode */\n"
+            f"enum {{ {codes} }};\n")
     code = gen.dump()
     # The driver always passes every input, so the generated null checks on
     # inputs ("arg[0]? arg[0][3] : 0") are dropped: straight-line code lets the
@@ -261,8 +283,7 @@ def find_compiler() -> str:
             return c
     raise CompilerNotFound(
         "reference engine: no C compiler found (looked for "
-        + (f"CC={env!r}" if env else "gcc, cc") + "); install gcc, set CC, "
-        "or use the slow fallback with backend='casadi'")
+        + (f"CC={env!r}" if env else "gcc, cc") + "): install gcc or set CC")
 
 
 def _cflags() -> tuple[str, ...]:
@@ -339,7 +360,7 @@ class MbxOptions(ctypes.Structure):
                 ("h", ctypes.c_double), ("hmax", ctypes.c_double), ("rtol", ctypes.c_double),
                 ("atol", ctypes.c_double), ("event_tol", ctypes.c_double),
                 ("v_stick", ctypes.c_double), ("gap_tol", ctypes.c_double),
-                ("max_rattle", ctypes.c_longlong)]
+                ("max_rattle", ctypes.c_longlong), ("pause_evals", ctypes.c_longlong)]
 
 
 class MbxState(ctypes.Structure):
@@ -356,7 +377,9 @@ class MbxState(ctypes.Structure):
                 ("status_constraint", ctypes.c_int), ("chain", ctypes.c_int),
                 ("status_reason", ctypes.c_int), ("run_gap", ctypes.c_int),
                 ("run_count", ctypes.c_longlong), ("run_t", ctypes.c_double),
-                ("run_dt", ctypes.c_double), ("run_v", ctypes.c_double)]
+                ("run_dt", ctypes.c_double), ("run_v", ctypes.c_double),
+                ("resume", ctypes.c_int), ("fsal", ctypes.c_int), ("grid_k", ctypes.c_longlong),
+                ("anchor", ctypes.c_double), ("k_fsal", ctypes.c_double * NZ)]
 
 
 _dp = ctypes.POINTER(ctypes.c_double)

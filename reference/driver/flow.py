@@ -5,13 +5,9 @@ optionally the variational matrix Phi (6, 6) and the integral of the
 divergence tr(df/dx); :meth:`Flow.advance` integrates it over a span
 [t, t1] through every impact, sampling on a requested grid.  Everything
 inside a span (steps, event location, impact map, persistent contact) runs in
-one call of the backend:
-
-* ``"compiled"``: the C driver ``solver.c`` around CasADi-generated code
-  (:mod:`mbxval.reference.driver.compiled`);
-* ``"casadi"``: the same algorithm in Python with CasADi-evaluated functions
-  (:mod:`mbxval.reference.driver.pysolver`), ~1000x slower, for checking and for
-  machines without a C compiler.
+the C driver ``solver.c`` around CasADi-generated code
+(:mod:`mbxval.reference.driver.compiled`); its independent check is
+:mod:`mbxval.reference.driver.oracle` (scipy's DOP853 with terminal events).
 
 The algorithm (documented in detail at the top of ``solver.c``): fixed-step
 RK4 with step 2π/(ω1 N) (grid anchored at the start of each span) or
@@ -29,16 +25,21 @@ otherwise; in particular a point released from contact is never given an
 impact at the release instant.  A run of ``max_rattle_impacts`` consecutive
 impacts on one constraint with shrinking intervals and rates stops the run
 with Status.IMPACT_ACCUMULATION (an e = 1 rattle under damping, which v_stick
-would end only after ~1/(k v_stick) impacts).  Rattling rule: an impact with |hdot-| < v_stick while the
-free gap acceleration pushes into the wall switches to persistent contact
-(gap held at zero as a bilateral constraint, integrated with the constrained
-field and projected back onto h_i = 0, hdot_i = 0) until the contact
-multiplier changes sign (release, located to ``event_tol``); with
+would end only after ~1/(k v_stick) impacts).  Rattling rule: an impact with
+|hdot-| < v_stick while the free gap acceleration pushes into the wall switches
+to persistent contact (gap held at zero as a bilateral constraint, integrated
+with the constrained field and projected back onto h_i = 0, hdot_i = 0) until
+the contact multiplier changes sign (release, located to ``event_tol``); with
 ``persistent_contact=False`` the run stops with Status.IMPACT_ACCUMULATION.
 More than ``max_events_per_step`` events in one step stops it with
 Status.MAX_EVENTS.  Samples are partial steps from the last step start (exact
 to the integrator's order); a sample exactly at an event time gets the
 pre-event state.
+
+Wall-clock limit: the driver pauses every ``pause_evals`` right-hand-side
+evaluations (at a step boundary, resumable exactly: the trajectory does not
+depend on the pauses) and :meth:`Flow.advance` checks the span's wall time
+there; past ``wall_clock_limit`` seconds the span ends with Status.TIME_LIMIT.
 
 Variational part: dΦ/dt = A Φ (Eq. 26-27), Φ ← S Φ at impacts (Müller's
 saltation matrix, Eq. 32-35); entering persistent contact, Φ ← S0 Φ with the
@@ -59,6 +60,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,20 +68,27 @@ import numpy as np
 from ..geometry import POINT_NAMES
 from ..params import NondimParams
 from ..results import ContactPhase, Impact, SimulationError, Span, Status
-from .compiled import EV_SIZE, MbxOptions, MbxState
+from .compiled import EV_SIZE, DriverCode, MbxOptions, MbxState
 
-__all__ = ["IntegratorOptions", "Flow", "Span", "BACKENDS"]
+__all__ = ["IntegratorOptions", "Flow", "Span", "INTEGRATORS", "PAUSE_EVALS"]
 
-BACKENDS = ("compiled", "casadi")
+ENGINE = "reference"
 INTEGRATORS = ("rk4", "dopri5")
+#: right-hand-side evaluations between two wall-clock checks (a few tens of ms of work)
+PAUSE_EVALS = 200_000
 _EV_CAP_MIN = 4096
-#: driver return codes that are run statuses (the others are the driver's own)
+#: driver return codes that are run statuses (the others are :class:`DriverCode`)
 _RUN_CODES = {s.code for s in Status}
+_RESUME = (DriverCode.BUFFER_FULL, DriverCode.PAUSED)
 
 
 @dataclass(frozen=True)
 class IntegratorOptions:
     """Options of the event-driven integrator (non-dimensional time).
+
+    Names, meanings and defaults follow the engines' common options
+    (:data:`mbxval.engines.plumbing.COMMON_OPTIONS`, which the reference engine
+    parses before building this); ``h0`` and ``hmax`` are the reference's own.
 
     integrator: 'rk4' (fixed step 2π/(ω1 steps_per_period)) or 'dopri5'
         (adaptive; rtol/atol on the state, first step ``h0``, largest ``hmax``,
@@ -98,8 +107,10 @@ class IntegratorOptions:
         v_stick can end it, after ~1/(k v_stick) impacts; this guard ends it
         early with a message instead.  e < 1 accumulations (rates shrink by
         ~e per impact) reach v_stick within log(v_stick)/log(e) impacts.
-    gap_tol: a start state with a gap below -gap_tol is an error.
-    backend: 'compiled' or 'casadi'.
+    gap_tol: a start state with a gap below -gap_tol is an error (units of l1).
+    wall_clock_limit: seconds of wall time one span may take; past it the span
+        stops with Status.TIME_LIMIT (checked every :data:`PAUSE_EVALS`
+        right-hand-side evaluations).
     """
 
     integrator: str = "rk4"
@@ -111,46 +122,36 @@ class IntegratorOptions:
     persistent_contact: bool = True
     max_events_per_step: int = 1000
     max_rattle_impacts: int = 20000
-    gap_tol: float = 1e-10
+    gap_tol: float = 1e-9
+    wall_clock_limit: float = 3600.0
     hmax: float | None = None
     h0: float | None = None
-    backend: str = "compiled"
 
     def __post_init__(self):
+        def bad(name, what):
+            return ValueError(f"{ENGINE}: option {name}: {what}, got {getattr(self, name)!r}")
+
         if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {self.integrator!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {BACKENDS}, got {self.backend!r}")
-        if isinstance(self.steps_per_period, bool) or int(self.steps_per_period) != self.steps_per_period \
-                or self.steps_per_period < 4:
-            raise ValueError(f"steps_per_period: expected an integer >= 4, got {self.steps_per_period!r}")
-        for name in ("rtol", "atol", "event_tol", "v_stick", "gap_tol"):
+            raise bad("integrator", f"expected one of {', '.join(INTEGRATORS)}")
+        for name, minimum in (("steps_per_period", 4), ("max_events_per_step", 1),
+                              ("max_rattle_impacts", 0)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a positive number, got {v!r}")
-        if int(self.max_events_per_step) < 1:
-            raise ValueError(f"max_events_per_step: must be >= 1, got {self.max_events_per_step!r}")
-        if isinstance(self.max_rattle_impacts, bool) or int(self.max_rattle_impacts) != \
-                self.max_rattle_impacts or self.max_rattle_impacts < 0:
-            raise ValueError(f"max_rattle_impacts: expected an integer >= 0, got "
-                             f"{self.max_rattle_impacts!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v < minimum:
+                raise bad(name, f"expected an integer >= {minimum}")
+        for name in ("rtol", "atol", "event_tol", "v_stick", "gap_tol", "wall_clock_limit"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise bad(name, "must be a positive number")
+        for name in ("h0", "hmax"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not (isinstance(v, (int, float))
+                                                              and math.isfinite(v) and v > 0)):
+                raise bad(name, "must be a positive number (or None)")
+        if not isinstance(self.persistent_contact, bool):
+            raise bad("persistent_contact", "expected true or false")
 
-    @classmethod
-    def from_run(cls, run, **overrides) -> "IntegratorOptions":
-        """From a scenario's RunOptions, with keyword overrides (None values ignored)."""
-        kw = {k: getattr(run, k) for k in ("integrator", "steps_per_period", "rtol", "atol",
-                                            "event_tol")}
-        names = {f.name for f in dataclasses.fields(cls)}
-        for k, v in overrides.items():
-            if k not in names:
-                raise ValueError(f"{k}: unknown reference-engine option (known: {', '.join(sorted(names))})")
-            if v is not None:
-                kw[k] = v
-        return cls(**kw)
-
-    def replace(self, **changes) -> "IntegratorOptions":
+    def replace(self, **changes) -> IntegratorOptions:
         return dataclasses.replace(self, **changes)
-
 
 
 class Flow:
@@ -163,20 +164,25 @@ class Flow:
         options: :class:`IntegratorOptions`.
         variational: also propagate Phi (6, 6) (Eq. 26 with Müller's rule at
             impacts, Eq. 32-35) and the divergence integral; Phi starts at I.
+        pause_evals: right-hand-side evaluations between two wall-clock checks
+            (the driver pauses and is resumed exactly: results do not depend on it).
 
     A span of a variational flow updates Phi in place; call
     :meth:`reset_tangent` to restart it (e.g. with the Q of a QR step).
     """
 
     def __init__(self, params: NondimParams, x0, t0: float = 0.0, *,
-                 options: IntegratorOptions | None = None, variational: bool = False):
+                 options: IntegratorOptions | None = None, variational: bool = False,
+                 pause_evals: int = PAUSE_EVALS):
         self.params = params
         self.options = options or IntegratorOptions()
         self.variational = bool(variational)
         self._p = np.ascontiguousarray(params.vector(), dtype=float)
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (6,) or not np.all(np.isfinite(x0)):
-            raise SimulationError(f"reference: initial state must be 6 finite numbers, got {x0.tolist()}")
+            raise SimulationError(f"{ENGINE}: initial state must be 6 finite numbers, got {x0.tolist()}")
+        if isinstance(pause_evals, bool) or int(pause_evals) != pause_evals or pause_evals < 1:
+            raise ValueError(f"pause_evals: expected an integer >= 1, got {pause_evals!r}")
         self.period = 2.0 * math.pi / params.omega1
         o = self.options
         self._opts = MbxOptions(
@@ -186,7 +192,8 @@ class Flow:
             h=(self.period / o.steps_per_period if o.integrator == "rk4"
                else (o.h0 or self.period / 200.0)),
             hmax=o.hmax or self.period / 16.0, rtol=o.rtol, atol=o.atol, event_tol=o.event_tol,
-            v_stick=o.v_stick, gap_tol=o.gap_tol, max_rattle=int(o.max_rattle_impacts))
+            v_stick=o.v_stick, gap_tol=o.gap_tol, max_rattle=int(o.max_rattle_impacts),
+            pause_evals=int(pause_evals))
         self._state = MbxState()
         self._state.t = float(t0)
         self._state.min_gap = math.inf
@@ -198,14 +205,8 @@ class Flow:
         self._ev_cap = max(_EV_CAP_MIN, 4 * int(o.max_events_per_step) + 16)
         self._ev = np.zeros((self._ev_cap, EV_SIZE))
         self._contact_start: tuple[float, int] | None = None
-        if self.options.backend == "compiled":
-            from .compiled import library
-            self._lib = library()
-            self._backend = self._call_compiled
-        else:
-            from .pysolver import integrate as py_integrate
-            self._py_integrate = py_integrate
-            self._backend = self._call_casadi
+        from .compiled import library
+        self._lib = library()
         self._check_start()
 
     # -- state -------------------------------------------------------------
@@ -255,13 +256,14 @@ class Flow:
         """Restart the flow from state x (6,) (and time t); contact mode is cleared."""
         x = np.asarray(x, dtype=float)
         if x.shape != (6,) or not np.all(np.isfinite(x)):
-            raise SimulationError(f"reference: state must be 6 finite numbers, got {x.tolist()}")
+            raise SimulationError(f"{ENGINE}: state must be 6 finite numbers, got {x.tolist()}")
         self._zview[:6] = x
         if t is not None:
             self._state.t = float(t)
         self._state.contact = 0
         self._state.run_count = 0
         self._state.just = 0
+        self._state.resume = 0
         self._contact_start = None
         self._check_start()
 
@@ -272,7 +274,6 @@ class Flow:
                 "rhs_evaluations": int(s.rhs_evals), "impacts": int(s.impacts),
                 "contact_phases": int(s.contact_phases), "root_evaluations": int(s.root_evals),
                 "min_gap": float(s.min_gap) if s.min_gap < 1e29 else math.inf,
-                "backend": self.options.backend,
                 "integrator": self.options.integrator}
 
     def _check_start(self):
@@ -284,24 +285,25 @@ class Flow:
         for i, hi in enumerate(h):
             if hi < -self.options.gap_tol and self.contact != i + 1:
                 raise SimulationError(
-                    f"reference: the state at t = {self.t:.12g} penetrates the wall: h{i+1} = {hi:.6g} < 0 "
+                    f"{ENGINE}: the state at t = {self.t:.12g} penetrates the wall: h{i+1} = {hi:.6g} < 0 "
                     f"(Eq. 36, point {POINT_NAMES[i+1]}); give a state with every gap >= 0")
 
-    # -- backends ----------------------------------------------------------
-    def _call_compiled(self, t1, t_out, x_out, n_done, n_ev):
+    # -- integration -------------------------------------------------------
+    def _call(self, t1, t_out, x_out, n_done, n_ev) -> int:
         dp = ctypes.POINTER(ctypes.c_double)
         return self._lib.mbx_integrate(
             self._p.ctypes.data_as(dp), ctypes.byref(self._opts), ctypes.byref(self._state),
             float(t1), t_out.ctypes.data_as(dp), int(len(t_out)), x_out.ctypes.data_as(dp),
             ctypes.byref(n_done), self._ev.ctypes.data_as(dp), int(self._ev_cap), ctypes.byref(n_ev))
 
-    def _call_casadi(self, t1, t_out, x_out, n_done, n_ev):
-        return self._py_integrate(self._p, self._opts, self._state, float(t1), t_out, x_out,
-                                  n_done, self._ev, self._ev_cap, n_ev)
-
-    # -- integration -------------------------------------------------------
     def advance(self, t1: float, t_out=None) -> Span:
-        """Integrate to t1, sampling at ``t_out`` (ascending, within [t, t1]; shape (k,))."""
+        """Integrate to t1, sampling at ``t_out`` (ascending, within [t, t1]; shape (k,)).
+
+        The span ends early with a status other than SUCCESS (and a message naming the
+        time and the cause) if the run stops, or when it has taken more than
+        ``options.wall_clock_limit`` seconds (Status.TIME_LIMIT; the flow is left at a
+        step boundary, and a later span continues from there).
+        """
         t1 = float(t1)
         if not math.isfinite(t1) or t1 < self.t:
             raise ValueError(f"t1: must be finite and >= the current time {self.t}, got {t1}")
@@ -313,49 +315,77 @@ class Flow:
         x_out = np.zeros((len(t_out), 6))
         n_done = ctypes.c_int(0)
         impacts, contacts = [], []
+        s = self._state
+        s.resume = 0  # a new span
+        start, steps0, imp0 = time.perf_counter(), int(s.steps), int(s.impacts)
+        timed_out = False
         while True:
             n_ev = ctypes.c_int(0)
-            rc = self._backend(t1, t_out, x_out, n_done, n_ev)
+            rc = self._call(t1, t_out, x_out, n_done, n_ev)
             self._collect(n_ev.value, impacts, contacts)
-            if rc != 4:  # buffer full: drained, continue
+            if rc not in _RESUME:
+                break
+            if rc == DriverCode.PAUSED and time.perf_counter() - start > self.options.wall_clock_limit:
+                timed_out = True
                 break
         k = n_done.value
         span = Span(t=t_out[:k].copy(), x=x_out[:k], impacts=impacts, contacts=contacts)
-        if rc == 5:
-            gi = int(self._state.status_constraint)
+        if timed_out:
+            span.status = Status.TIME_LIMIT
+            span.message = self._time_limit_message(t1, time.perf_counter() - start,
+                                                    int(s.steps) - steps0, int(s.impacts) - imp0,
+                                                    len(contacts))
+            return span
+        if rc == DriverCode.BAD_INPUT:
+            gi = int(s.status_constraint)
             raise SimulationError(
-                f"reference: the state at t = {self._state.status_t:.12g} penetrates the wall "
+                f"{ENGINE}: the state at t = {s.status_t:.12g} penetrates the wall "
                 f"(h{gi} < -{self.options.gap_tol:g}, Eq. 36, point {POINT_NAMES.get(gi, '?')})")
-        span.status = Status.from_code(rc) if rc in _RUN_CODES else Status.ENGINE_FAILURE
-        if rc != 0:
-            span.message = self._message(rc)
+        if rc in _RUN_CODES:
+            span.status = Status.from_code(rc)
+            if span.status is not Status.SUCCESS:
+                span.message = self._message(span.status)
+        else:
+            span.status = Status.ENGINE_FAILURE
+            span.message = f"{ENGINE}: unknown driver return code {rc} at t = {self.t:.12g}"
         return span
 
-    def _message(self, rc: int) -> str:
+    def _time_limit_message(self, t1, elapsed, steps, impacts, phases) -> str:
+        o = self.options
+        now = (f"holding constraint {self.contact} (point {POINT_NAMES[self.contact]}) on the wall"
+               if self.contact else "in free flight")
+        how = (f"rk4, {o.steps_per_period} steps per period" if o.integrator == "rk4"
+               else f"dopri5, rtol {o.rtol:g}")
+        return (f"{ENGINE}: wall-clock limit of {o.wall_clock_limit:g} s (wall_clock_limit) reached "
+                f"at t = {self.t:.12g} of {t1:.12g} after {elapsed:.3g} s: the span took {steps} "
+                f"steps ({how}) with {impacts} impacts and {phases} finished contact phases, and "
+                f"is now {now}; raise wall_clock_limit or shorten the span")
+
+    def _message(self, status: Status) -> str:
         s = self._state
         gi = int(s.status_constraint)
         where = f"constraint {gi} (point {POINT_NAMES[gi]})" if gi in POINT_NAMES else "no constraint"
         t = f"t = {s.status_t:.12g}"
-        if rc == 1 and s.status_reason == 1:
-            return (f"impacts accumulate on {where} at {t}: {int(s.run_count)} consecutive "
+        if status is Status.IMPACT_ACCUMULATION and s.status_reason == 1:
+            return (f"{ENGINE}: impacts accumulate on {where} at {t}: {int(s.run_count)} consecutive "
                     f"impacts with shrinking intervals and rates (last interval {s.run_dt:.3g}, "
                     f"|hdot-| = {s.run_v:.3g}, still above v_stick = {self.options.v_stick:g}); "
                     "a rattle that v_stick would end only much later: raise v_stick to let the "
                     "rattling rule hold the point, or max_rattle_impacts")
-        if rc == 1:
+        if status is Status.IMPACT_ACCUMULATION:
             why = ("persistent contact is disabled (persistent_contact=False)"
                    if not self.options.persistent_contact else
                    "a second constraint would rest on the wall while one already does, or the "
                    "point can neither rebound nor rest")
-            return f"impacts accumulate on {where} at {t}: {why}"
-        if rc == 2:
-            return f"the state became non-finite at {t} (last finite state {self.x.tolist()})"
-        if rc == 3:
-            return (f"more than {self.options.max_events_per_step} events in one step at {t} on "
-                    f"{where} (max_events_per_step): a point rattling on the wall; raise v_stick "
-                    f"(now {self.options.v_stick:g}) to let the rattling rule hold it, or "
+            return f"{ENGINE}: impacts accumulate on {where} at {t}: {why}"
+        if status is Status.NONFINITE:
+            return f"{ENGINE}: the state became non-finite at {t} (last finite state {self.x.tolist()})"
+        if status is Status.MAX_EVENTS:
+            return (f"{ENGINE}: more than {self.options.max_events_per_step} events in one step at "
+                    f"{t} on {where} (max_events_per_step): a point rattling on the wall; raise "
+                    f"v_stick (now {self.options.v_stick:g}) to let the rattling rule hold it, or "
                     "max_events_per_step")
-        return f"backend status {rc} at {t}"
+        return f"{ENGINE}: {status.message} at {t}"
 
     def _collect(self, n: int, impacts: list, contacts: list):
         block = self._ev[:n].copy()  # the Impact arrays below are views of this copy

@@ -2,15 +2,19 @@
  * mbxval reference engine: the hand-written driver of the compiled route.
  *
  * This file is appended to the CasADi-generated functions (see
- * mbxval/reference/compiled.py, which also defines MBX_SZ_W, MBX_SZ_IW,
- * MBX_NP, MBX_E_INDEX, MBX_ABI) and compiled into one shared library.  It does
+ * reference/driver/compiled.py, which also defines MBX_SZ_W, MBX_SZ_IW,
+ * MBX_NP, MBX_E_INDEX, MBX_ABI and the return codes: the run statuses
+ * MBX_<name> = code of every member of mbxval.reference.results.Status
+ * (MBX_SUCCESS, MBX_IMPACT_ACCUMULATION, MBX_NONFINITE, MBX_MAX_EVENTS, ...)
+ * and the driver's own codes of compiled.DriverCode (MBX_BUFFER_FULL,
+ * MBX_BAD_INPUT, MBX_PAUSED)) and compiled into one shared library.  It does
  * the whole inner loop of the impacting triple pendulum in non-dimensional
  * time: integration (fixed-step RK4 or adaptive Dormand-Prince 5(4)), event
  * detection on the gaps h_i (Eq. 36), the impact map (Eq. 22-23), persistent
  * contact, sampling on a requested grid, and optionally the 6x6 variational
  * matrix Phi with Muller's saltation rule (Eq. 32-35) and the integral of the
- * divergence tr(df/dx).  The pure-Python fallback (pysolver.py) implements
- * the same algorithm line by line; keep them in step.
+ * divergence tr(df/dx).  Its independent check is reference/driver/oracle.py
+ * (scipy's DOP853 with terminal events; nothing of this algorithm is shared).
  *
  * Vocabulary.  A *step* is one RK4 grid step [t_k, t_k + h] (the grid is
  * anchored at the start time of each call) or one accepted Dormand-Prince
@@ -32,7 +36,7 @@
  *     a non-negative rate) is never re-fired at tau = 0: its bracket starts at
  *     a point verified to have h_i > 0 (the apex of its rebound parabola,
  *     else the Hermite maximum, else halving); if there is none the rebound
- *     is unresolvable and the gap is "stuck" (contact, or status 1).
+ *     is unresolvable and the gap is "stuck" (contact, or MBX_IMPACT_ACCUMULATION).
  *   - in persistent contact on gap i: release when the contact multiplier
  *     Lambda_i changes sign (Illinois root finding, to event_tol).
  * At an event time all touching gaps (h_j <= tol_touch or the located one)
@@ -49,10 +53,19 @@
  * release instant; a release is followed by free flight, never by an impact
  * record at the same time.  Rattle guard: a run of max_rattle consecutive
  * impacts on one gap (no other event between), each with a smaller |hdot-|
- * and a shorter interval than the one before, stops the run with status 1
- * (status_reason 1).  More than max_events_per_step events in
- * one RK4 step (DOPRI5: in a window of one step length) stop the run with
- * status 3.  A non-finite state stops it with status 2.
+ * and a shorter interval than the one before, stops the run with
+ * MBX_IMPACT_ACCUMULATION (status_reason 1).  More than max_events_per_step
+ * events in one RK4 step (DOPRI5: in a window of one step length) stop the run
+ * with MBX_MAX_EVENTS.  A non-finite state stops it with MBX_NONFINITE.
+ *
+ * Pausing and resuming.  mbx_integrate returns MBX_BUFFER_FULL (the event
+ * buffer needs draining) or MBX_PAUSED (pause_evals right-hand-side
+ * evaluations done in this call, so that the caller can check its wall clock)
+ * at a step boundary, with s->resume set: the next call with the same t1
+ * continues exactly where this one stopped (same RK4 grid, DOPRI5 step
+ * proposal and FSAL stage, event window), so the result does not depend on
+ * the pauses.  A call with s->resume = 0 starts a new span: touching gaps
+ * are resolved at its start and the RK4 grid is anchored there.
  *
  * The generated functions take sin and cos of the three angles as inputs
  * (compiled.py rewrites them); trig3() computes the six values together.
@@ -63,7 +76,7 @@
  * then the constrained field f_c (mbx_contact{i}) is integrated, each segment
  * end and sample projected back onto h_i = 0, hdot_i = 0, until Lambda_i
  * changes sign (release; the field is continuous there, so S = I).  With
- * persistent_contact = 0 the run stops with status 1 instead.
+ * persistent_contact = 0 the run stops with MBX_IMPACT_ACCUMULATION instead.
  *
  * Variational part (Phi, 6x6 column-major, and q = integral of tr A): RK4 /
  * DOPRI5 on z = (x, Phi, q) with dPhi/dt = A Phi, dq/dt = tr A (the error
@@ -82,14 +95,12 @@
 #define NZ 43 /* x (6), Phi (36, column-major), q (1) */
 #define EV_SIZE 12
 
-enum { MBX_OK = 0, MBX_ACCUMULATION = 1, MBX_NONFINITE = 2, MBX_MAX_EVENTS = 3,
-       MBX_BUFFER_FULL = 4, MBX_BAD_INPUT = 5 };
 enum { EV_IMPACT = 0, EV_CONTACT_START = 1, EV_CONTACT_END = 2 };
 
 typedef struct {
   int integrator;          /* 0: RK4 fixed step h; 1: DOPRI5 adaptive */
   int variational;         /* propagate Phi and q */
-  int persistent_contact;  /* rattling rule allowed (else status 1) */
+  int persistent_contact;  /* rattling rule allowed (else MBX_IMPACT_ACCUMULATION) */
   int max_events_per_step; /* events in a chain of event-ended segments */
   double h;                /* RK4 step; DOPRI5 first trial step */
   double hmax;             /* DOPRI5 largest step */
@@ -97,7 +108,8 @@ typedef struct {
   double event_tol;        /* precision of event times */
   double v_stick;          /* rattling threshold on |hdot-| */
   double gap_tol;          /* h_i < -gap_tol at a call start is an error */
-  long long max_rattle;    /* consecutive shrinking impacts on one gap before status 1 */
+  long long max_rattle;    /* consecutive shrinking impacts on one gap before MBX_IMPACT_ACCUMULATION */
+  long long pause_evals;   /* return MBX_PAUSED after this many rhs evaluations in a call (0: never) */
 } mbx_options;
 
 typedef struct {
@@ -113,10 +125,15 @@ typedef struct {
   int just;          /* bit i: gap i had an event at the current segment start */
   int status_constraint;
   int chain;         /* events in the current step (RK4) / window of one step (DOPRI5) */
-  int status_reason; /* with status 1: 0 generic, 1 a rattle (run of shrinking impacts) */
+  int status_reason; /* with MBX_IMPACT_ACCUMULATION: 0 generic, 1 a rattle (run of shrinking impacts) */
   int run_gap;       /* rattle detector: gap of the current run of impacts (-1: none) */
   long long run_count;        /* impacts in the run, each with a shorter interval and rate */
   double run_t, run_dt, run_v; /* last impact time, interval before it, its |hdot-| */
+  int resume;        /* set on MBX_BUFFER_FULL / MBX_PAUSED: the next call continues the span */
+  int fsal;          /* DOPRI5: k_fsal holds f at the current state (first stage of the next step) */
+  long long grid_k;  /* RK4: steps done on the grid anchored at `anchor` */
+  double anchor;     /* RK4: start of the current span's grid */
+  double k_fsal[NZ];
 } mbx_state;
 
 int mbx_abi(void) { return MBX_ABI; }
@@ -261,8 +278,8 @@ static inline void flow(ctx_t *c, int mode, int n, double t, const double *z, do
     else CALLT(CONTACT_FN[mode - 1], z, &u, c->p);
   } else {
     /* A = [[0, I], [L]] with L (3 x 6, column-major) from the generated Jacobian:
-       A Phi = [rows 3-5 of Phi; L Phi] (the fallback uses the symbolic product
-       mbx_var / mbx_cvar{i} instead, which checks this one) */
+       A Phi = [rows 3-5 of Phi; L Phi] (tests compare it with the symbolic product
+       mbx_var / mbx_cvar{i}) */
     double L[18];
     double *res_[3] = {dz, L, dz + NX + 36};
     if (mode == 0) CALLT(mbx_jac, z, &u, c->p);
@@ -644,7 +661,7 @@ static void close_contact(ctx_t *c, double t, const double *z) {
 static int enter_contact(ctx_t *c, int gi, double t, double *z) {
   mbx_state *s = c->s;
   double h[3], hd[3], gh[9], xm[NX], xp[NX], lam, S[36], u = forcing(c, t);
-  if (!c->o->persistent_contact || s->contact) return stop(c, MBX_ACCUMULATION, t, gi);
+  if (!c->o->persistent_contact || s->contact) return stop(c, MBX_IMPACT_ACCUMULATION, t, gi);
   gaps(c, z, h, hd, gh);
   double eps = rest_tol(z);
   memcpy(xm, z, sizeof(xm));
@@ -665,7 +682,7 @@ static int enter_contact(ctx_t *c, int gi, double t, double *z) {
   s->contact_phases++;
   record(c, EV_CONTACT_START, gi, t, z, z);
   run_reset(s);
-  return MBX_OK;
+  return MBX_SUCCESS;
 }
 
 /* Newton impact on gap gi at (t, z) (Eq. 22-23, restitution e; recorded),
@@ -708,9 +725,9 @@ static int newton_impact(ctx_t *c, int gi, double t, double *z) {
     run_reset(s);
   } else if (run_update(c, gi, t, v)) {
     s->status_reason = 1;
-    return stop(c, MBX_ACCUMULATION, t, gi);
+    return stop(c, MBX_IMPACT_ACCUMULATION, t, gi);
   }
-  return MBX_OK;
+  return MBX_SUCCESS;
 }
 
 static double touch_tol(ctx_t *c, double hd) { return dmax(1e-13, 4.0 * c->o->event_tol * fabs(hd)); }
@@ -755,7 +772,7 @@ static int resolve(ctx_t *c, double t, double *z, int primary, int stuck, int re
         wants_contact = acc[j] < 0.0;
         if (j == stuck && !wants_contact) {
           /* cannot rebound and does not rest: nothing consistent to do */
-          return stop(c, MBX_ACCUMULATION, t, j);
+          return stop(c, MBX_IMPACT_ACCUMULATION, t, j);
         }
         if (resting && !wants_contact) continue; /* leaves the wall or grazes it */
       }
@@ -770,7 +787,7 @@ static int resolve(ctx_t *c, double t, double *z, int primary, int stuck, int re
       s->just = 0;
       for (int j = 0; j < 3; j++)
         if (j != s->contact - 1 && h[j] <= touch_tol(c, hd[j])) s->just |= 1 << j;
-      return MBX_OK;
+      return MBX_SUCCESS;
     }
   }
   return stop(c, MBX_MAX_EVENTS, t, primary);
@@ -799,10 +816,12 @@ static void write_samples(ctx_t *c, seg_t *g, double t_lim, const double *z_end,
 /*
  * Integrate from s->t to t1.  Samples at t_out[*n_done..n_out) (ascending)
  * that fall in [s->t, t1] are written to x_out (shape (n_out, 6)); events are
- * appended to ev (records of EV_SIZE doubles).  Returns MBX_OK at t1, or
+ * appended to ev (records of EV_SIZE doubles).  Returns MBX_SUCCESS at t1;
  * MBX_BUFFER_FULL at a step boundary when fewer than 3 * max_events_per_step + 8
- * event slots remain (call again after draining), or an error status with
- * s->status_t / s->status_constraint set.  s keeps everything needed to resume.
+ * event slots remain (call again after draining), or MBX_PAUSED at a step
+ * boundary after o->pause_evals rhs evaluations in this call (call again),
+ * both with s->resume set (the next call with the same t1 continues exactly);
+ * or an error status with s->status_t / s->status_constraint set.
  */
 int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1,
                   const double *t_out, int n_out, double *x_out, int *n_done, double *ev,
@@ -822,24 +841,29 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
     if (i != s->contact - 1 && h[i] < -o->gap_tol) return stop(&c, MBX_BAD_INPUT, s->t, i);
     if (h[i] < s->min_gap) s->min_gap = h[i];
   }
-  if (ev_cap - *n_ev < need) return MBX_BUFFER_FULL;
-  s->chain = 0;
+  if (ev_cap - *n_ev < need) return MBX_BUFFER_FULL; /* nothing done: s->resume unchanged */
   s->status_reason = 0;
-  st = resolve(&c, s->t, s->z, -1, -1, -1);
-  if (st) return st;
-  while (*n_done < n_out && t_out[*n_done] <= s->t) {
-    memcpy(x_out + NX * (*n_done), s->z, sizeof(double) * NX);
-    (*n_done)++;
+  if (!s->resume) { /* a new span */
+    s->chain = 0;
+    st = resolve(&c, s->t, s->z, -1, -1, -1);
+    if (st) return st;
+    while (*n_done < n_out && t_out[*n_done] <= s->t) {
+      memcpy(x_out + NX * (*n_done), s->z, sizeof(double) * NX);
+      (*n_done)++;
+    }
+    s->anchor = s->t;
+    s->grid_k = 0;
+    s->fsal = 0;
   }
+  s->resume = 0;
 
-  const double anchor = s->t;
-  long long k = 0;
-  int fsal = 0;
+  const long long evals0 = s->rhs_evals;
   while (s->t < t1) {
-    if (ev_cap - *n_ev < need) return MBX_BUFFER_FULL;
+    if (ev_cap - *n_ev < need) { s->resume = 1; return MBX_BUFFER_FULL; }
+    if (o->pause_evals > 0 && s->rhs_evals - evals0 >= o->pause_evals) { s->resume = 1; return MBX_PAUSED; }
     double te;
     if (o->integrator == 0) {
-      te = anchor + (double)(k + 1) * o->h;
+      te = s->anchor + (double)(s->grid_k + 1) * o->h;
       if (te > t1 - 1e-6 * o->h) te = t1;
       s->chain = 0;
     } else {
@@ -848,8 +872,8 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
       if (te > t1 - 1e-9 * hh) te = t1;
       if (s->t >= s->window_end) { s->chain = 0; s->window_end = s->t + hh; }
     }
-    seg_start(&c, &g, s->t, s->z, fsal ? g.k[6] : 0);
-    fsal = 0;
+    seg_start(&c, &g, s->t, s->z, s->fsal ? s->k_fsal : 0);
+    s->fsal = 0;
     int seg_events = 0; /* guard: event-ended segments of this step, acted upon or not */
     for (;;) { /* segments of this step */
       double tau = te - g.t0, err = 0.0;
@@ -898,7 +922,10 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
         memcpy(s->z, z1, sizeof(double) * c.nz);
         s->just = 0;
         if (g.mode == 0) for (i = 0; i < 3; i++) if (h1[i] <= 0.0) s->just |= 1 << i;
-        fsal = (o->integrator == 1 && g.mode == 0);
+        if (o->integrator == 1 && g.mode == 0) { /* first stage of the next step */
+          memcpy(s->k_fsal, g.k[6], sizeof(double) * c.nz);
+          s->fsal = 1;
+        }
         break;
       }
 
@@ -935,9 +962,9 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
       seg_start(&c, &g, s->t, s->z, 0);
     }
     s->steps++;
-    k++;
+    s->grid_k++;
   }
-  return MBX_OK;
+  return MBX_SUCCESS;
 }
 
 /* trig3 for the tests: sc = (sin x0, sin x1, sin x2, cos x0, cos x1, cos x2) */

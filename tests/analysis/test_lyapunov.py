@@ -7,14 +7,19 @@ import math
 import numpy as np
 import pytest
 
+from mbxval.comparisons.analysis.lyapunov import (
+    SpectrumAccumulator,
+    batch_stderr,
+    kaplan_yorke,
+    lyapunov_spectrum,
+    qr_positive,
+)
+from mbxval.engines import make_engine
 from mbxval.reference import paper_parameters
-from mbxval.reference.scenario import scenario_from_params
 from mbxval.reference.driver.compiled import functions
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
-from mbxval.comparisons.analysis.lyapunov import (SpectrumAccumulator, batch_stderr, kaplan_yorke,
-                                                  lyapunov_spectrum, qr_positive)
-from mbxval.engines import make_engine
 from mbxval.reference.geometry import LN2
+from mbxval.reference.scenario import scenario_from_params
 
 X_CHAOS = [0.0, 0.5, 1.7, 0.0, 0.0, 0.0]
 
@@ -96,17 +101,49 @@ def test_variational_matrix_matches_perturbed_trajectories():
     assert np.abs(fd).max() > 1.0
 
 
-def test_variational_compiled_and_casadi_agree():
+def test_variational_matrix_matches_finite_differences_of_the_oracle():
+    """Φ of the compiled variational flow (Müller's rule at impacts) = central differences of the
+    independent oracle's flow map (scipy DOP853 with terminal events) over a span with impacts.
+
+    Tolerance, derived term by term for the Richardson value R(ε) = (4 D(ε) - D(2ε)) / 3 of the
+    central differences D (error O(ε⁴)):
+    * truncation: |R(ε) - R(2ε)| / 15 (the ε⁴ law);
+    * noise: the oracle's error δ at rtol 1e-13 enters D(ε) as δ/ε, so R as 1.5 δ/ε; δ <=
+      E/24 with E = |oracle(1e-11) - oracle(1e-13)| (global error ~ rtol^q, q >= 0.7, checked
+      by test_oracle_tolerance_proportionality: error(1e-11) <= 25/24 E, error(1e-13) <=
+      error(1e-11)/25);
+    * the compiled Φ's own error: 25/24 |Φ(rtol 1e-12) - Φ(rtol 1e-14)| (the same law).
+    """
+    from mbxval.reference.driver.oracle import solve
     p = paper_parameters(0.75)
-    out = []
-    for backend in ("compiled", "casadi"):
-        f = Flow(p, X_CHAOS, 0.0, options=IntegratorOptions(backend=backend, steps_per_period=100),
-                 variational=True)
-        f.advance(3.2)
-        out.append((f.phi, f.divergence_integral, f.impacts_total))
-    assert out[0][2] == out[1][2] >= 2
-    np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-9, atol=1e-9)
-    assert out[0][1] == pytest.approx(out[1][1], rel=1e-10)
+    t1, eps, rtol = 4.5, 1e-4, 1e-13
+
+    def phi(r):
+        f = Flow(p, X_CHAOS, 0.0, variational=True,
+                 options=IntegratorOptions(integrator="dopri5", rtol=r, atol=r / 100, event_tol=1e-14))
+        span = f.advance(t1)
+        return f.phi, span.impacts
+
+    phi1, impacts = phi(1e-12)
+    phi2, _ = phi(1e-14)
+    assert len(impacts) >= 8
+
+    def flow_map(x, r=rtol):
+        res = solve(p, x, 0.0, t1, rtol=r, atol=r / 100)
+        assert [i.constraint for i in res.impacts] == [i.constraint for i in impacts]
+        return res.x_final
+
+    delta = np.abs(flow_map(X_CHAOS, 1e-11) - flow_map(X_CHAOS)).max() / 24
+    D = {}
+    for h in (eps, 2 * eps, 4 * eps):
+        D[h] = np.column_stack([(flow_map(np.add(X_CHAOS, h * e)) - flow_map(np.subtract(X_CHAOS, h * e)))
+                                / (2 * h) for e in np.eye(6)])
+    R1, R2 = (4 * D[eps] - D[2 * eps]) / 3, (4 * D[2 * eps] - D[4 * eps]) / 3
+    tol = np.abs(R1 - R2).max() / 15 + 1.5 * delta / eps + 25 / 24 * np.abs(phi1 - phi2).max()
+    err = np.abs(R1 - phi1).max()
+    print(f"|Φ - FD(oracle)| = {err:.3g}, derived tolerance {tol:.3g}, max |Φ| = {np.abs(phi1).max():.3g}")
+    assert err <= tol
+    assert tol < 1e-5 * np.abs(phi1).max()         # a sharp check: Φ is O(10) here
 
 
 # --------------------------------------------------------------- spectra --

@@ -1,4 +1,7 @@
-"""The reference engine: integrators, events, impacts, persistent contact, both backends."""
+"""The reference engine: integrators, events, impacts, persistent contact, statuses, options.
+
+Its agreement with the independent oracle (scipy DOP853) is tested in test_oracle.py.
+"""
 from __future__ import annotations
 
 import math
@@ -8,9 +11,10 @@ import pytest
 from scipy.integrate import RK45, simpson
 
 from mbxval.engines import make_engine
-from mbxval.reference import (SimulationError, Status, model, paper_parameters)
-from mbxval.reference.scenario import scenario_from_params
+from mbxval.engines.plumbing import EngineOptionError
+from mbxval.reference import SimulationError, Status, model, paper_parameters
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.reference.scenario import scenario_from_params
 
 NOWALL = paper_parameters(0.75, eta=math.inf)
 PAPER = paper_parameters(0.75)
@@ -73,20 +77,20 @@ def test_dopri5_tolerance_proportionality():
         f.advance(T)
         err[rtol] = np.abs(f.x - ref.x).max()
         assert err[rtol] < 1e3 * rtol
-    assert err[1e-8] < err[1e-6] / 10 and err[1e-10] < err[1e-8] / 10, err
+    # global error ~ rtol^q with q >= 0.7 (what test_oracle.py's tolerances assume)
+    assert err[1e-6] / err[1e-8] > 100**0.7 and err[1e-8] / err[1e-10] > 100**0.7, err
 
 
 def test_dopri5_tableau_matches_scipy():
-    from mbxval.reference.driver import compiled, pysolver
+    from mbxval.reference.driver import compiled
     tab = compiled.dopri_tableau()
-    for A, B, C, E in ((tab["A"], tab["B"], tab["C"], tab["E"]),
-                       (pysolver.DP_A, pysolver.DP_B, pysolver.DP_C, pysolver.DP_E)):
-        np.testing.assert_allclose(A[:6, :5], RK45.A, rtol=0, atol=1e-15)
-        assert not np.any(np.triu(A))                  # explicit
-        np.testing.assert_allclose(B[:6], RK45.B, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(C[:6], RK45.C, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(E, RK45.E, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(A[6], B, atol=0)  # FSAL
+    A, B, C, E = tab["A"], tab["B"], tab["C"], tab["E"]
+    np.testing.assert_allclose(A[:6, :5], RK45.A, rtol=0, atol=1e-15)
+    assert not np.any(np.triu(A))                  # explicit
+    np.testing.assert_allclose(B[:6], RK45.B, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(C[:6], RK45.C, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(E, RK45.E, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(A[6], B, atol=0)  # FSAL
 
 
 # ----------------------------------------------------------------- events --
@@ -162,16 +166,6 @@ def test_initial_penetration_is_a_clear_error():
         eng.simulate(x0=[0.0, 0.1, 0.1, 0, 0, 0])
 
 
-@pytest.mark.parametrize("backend", ["compiled", "casadi"])
-def test_nonfinite_state_stops_with_status(backend):
-    eng = make_engine("reference", nd_scenario(NOWALL, X_CHAOS), backend=backend)
-    res = eng.simulate(x0=[0.1, 0.2, 0.3, 1e160, 0.0, 0.0], t_end=1.0)
-    assert res.status is Status.NONFINITE
-    assert "non-finite" in res.message and "t = 0" in res.message
-    with pytest.raises(SimulationError, match="non-finite"):
-        eng.advance(np.array([0.1, 0.2, 0.3, 1e160, 0.0, 0.0]), 0.0, 1.0)
-
-
 # ----------------------------------------------------------------- energy --
 
 def test_energy_conserved_across_thousands_of_elastic_impacts():
@@ -222,40 +216,6 @@ def test_energy_balance_with_damping_and_forcing():
     assert abs(E[-1] - E[0]) > 1e-2  # the balance is not trivially zero
 
 
-# -------------------------------------------------------- compiled/casadi --
-
-@pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
-def test_compiled_and_casadi_backends_agree(integrator):
-    sc = nd_scenario(PAPER, X_CHAOS, steps_per_period=200, dt_out=0.25)
-    res = {}
-    for backend in ("compiled", "casadi"):
-        eng = make_engine("reference", sc, backend=backend, integrator=integrator, rtol=1e-8, atol=1e-10)
-        res[backend] = eng.simulate(t_end=6.0)
-    a, b = res["compiled"], res["casadi"]
-    assert len(a.impacts) == len(b.impacts) >= 3
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(a.impact_times, b.impact_times, rtol=0, atol=1e-10)
-    assert a.stats["rhs_evaluations"] == b.stats["rhs_evaluations"]
-
-
-def test_backends_agree_through_contact_phases():
-    """q1 = 0.4 with a large v_stick: the tip rattles, rests (contact) and is released."""
-    p = paper_parameters(0.4)
-    opts = dict(steps_per_period=200, v_stick=1e-2)
-    out = {}
-    for backend in ("compiled", "casadi"):
-        f = Flow(p, X_RATTLE, 0.0, options=IntegratorOptions(backend=backend, **opts))
-        span = f.advance(6.0, t_out=np.linspace(0, 6.0, 61))
-        out[backend] = (span, f)
-    (sa, fa), (sb, fb) = out["compiled"], out["casadi"]
-    assert len(sa.contacts) == len(sb.contacts) == 1
-    assert sa.contacts[0].constraint == 3
-    assert sa.contacts[0].t_start == pytest.approx(sb.contacts[0].t_start, abs=1e-10)
-    assert sa.contacts[0].t_end == pytest.approx(sb.contacts[0].t_end, abs=1e-10)
-    np.testing.assert_allclose(sa.x, sb.x, rtol=0, atol=1e-9)
-    assert fa.stats["min_gap"] > -1e-10
-
-
 # --------------------------------------------------------------- rattling --
 
 def test_rattling_case_terminates_without_penetration():
@@ -295,8 +255,16 @@ def test_engine_capabilities_and_options():
     assert eng.capabilities.time == "nondimensional"
     with pytest.raises(ValueError, match="integrator"):
         make_engine("reference", nd_scenario(PAPER, X_CHAOS), integrator="euler")
-    with pytest.raises(ValueError, match="unknown reference-engine option"):
+    with pytest.raises(EngineOptionError, match="reference: option stepz: unknown"):
         make_engine("reference", nd_scenario(PAPER, X_CHAOS), stepz=3)
+    for name, bad in (("gap_tol", -1.0), ("v_stick", 0.0), ("wall_clock_limit", "1h"),
+                      ("persistent_contact", 1), ("max_events_per_step", 0), ("hmax", -0.1)):
+        with pytest.raises(EngineOptionError, match=f"reference: option {name}"):
+            make_engine("reference", nd_scenario(PAPER, X_CHAOS), **{name: bad})
+    # the common options' names and defaults (engines.plumbing), the scenario's [run] table
+    o = make_engine("reference", nd_scenario(PAPER, X_CHAOS, steps_per_period=300)).integrator_options
+    assert (o.gap_tol, o.wall_clock_limit, o.v_stick, o.max_rattle_impacts) == (1e-9, 3600.0, 1e-6, 20000)
+    assert o.steps_per_period == 300 and o.h0 is None and o.hmax is None
     x1 = eng.advance(np.array(X_CHAOS), 0.0, 5.0)
     res = eng.simulate(t_end=5.0)
     np.testing.assert_allclose(x1, res.x_final, atol=1e-12)
@@ -319,7 +287,7 @@ def test_simulate_cli_json(capsys):
 def test_missing_compiler_is_a_clear_error(monkeypatch, tmp_path):
     from mbxval.reference.driver import compiled
     monkeypatch.setenv("CC", "no-such-compiler-mbxval")
-    with pytest.raises(compiled.CompilerNotFound, match="no C compiler found.*backend='casadi'"):
+    with pytest.raises(compiled.CompilerNotFound, match="no C compiler found.*install gcc or set CC"):
         compiled.find_compiler()
     monkeypatch.setenv("MBXVAL_CACHE", str(tmp_path / "cache"))
     assert compiled.cache_dir() == tmp_path / "cache"
@@ -421,22 +389,6 @@ def test_plastic_contact_phases_match_pinocchio(plastic_runs):
     assert np.abs(ref.x - pin.x).max() < 1e-6
 
 
-def test_backends_agree_through_plastic_impacts_and_releases():
-    opts = dict(steps_per_period=200)
-    out = {}
-    for backend in ("compiled", "casadi"):
-        f = Flow(PLASTIC, X_PLASTIC, 0.0, options=IntegratorOptions(backend=backend, **opts))
-        out[backend] = (f.advance(8.5, t_out=np.linspace(0, 8.5, 35)), f)
-    (sa, fa), (sb, fb) = out["compiled"], out["casadi"]
-    assert sa.status.ok and sb.status.ok
-    assert len(sa.contacts) == len(sb.contacts) == len(sa.impacts) == len(sb.impacts) == 2
-    for a, b in zip(sa.contacts, sb.contacts):
-        assert a.t_start == pytest.approx(b.t_start, abs=1e-10)
-        assert a.t_end == pytest.approx(b.t_end, abs=1e-10)
-    np.testing.assert_allclose(sa.x, sb.x, rtol=0, atol=1e-9)
-    assert fa.stats["rhs_evaluations"] == fb.stats["rhs_evaluations"]
-
-
 def test_elastic_rattle_stops_quickly_with_a_clear_message():
     """e = 1, q1 = 0: the tip's rates decay like 1/n (no finite accumulation point), so the
     default v_stick = 1e-6 would take ~1e6 impacts; the run of shrinking impacts stops it."""
@@ -464,3 +416,66 @@ def test_rattle_with_larger_v_stick_matches_pinocchio():
     assert len(ref.impacts) == len(pin.impacts) == 1229
     assert [c.constraint for c in ref.contacts] == [c.constraint for c in pin.contacts] == [3]
     assert ref.contacts[0].t_start == pytest.approx(pin.contacts[0].t_start, abs=1e-4)
+
+
+# ------------------------------------------------------- return codes, pauses, wall clock --
+
+def test_return_codes_are_generated_from_the_status_enum():
+    """One definition of every number: the C enum is generated from Status and DriverCode."""
+    import re
+    from pathlib import Path
+
+    from mbxval.reference.driver import compiled
+    src = compiled.generate_source()
+    enum = re.search(r"enum \{ (MBX_SUCCESS = 0[^}]*) \};", src).group(1)
+    generated = {name: int(code) for name, code in (e.split(" = ") for e in enum.split(", "))}
+    assert generated == {**{f"MBX_{s.name}": s.code for s in Status},
+                         **{f"MBX_{c.name}": int(c) for c in compiled.DriverCode}}
+    assert len(set(generated.values())) == len(generated)                # no code used twice
+    driver = (Path(compiled.__file__).with_name("solver.c")).read_text()
+    assert "enum { MBX_" not in driver                                    # not defined by hand
+    assert {"MBX_SUCCESS", "MBX_IMPACT_ACCUMULATION", "MBX_NONFINITE", "MBX_MAX_EVENTS",
+            "MBX_BUFFER_FULL", "MBX_BAD_INPUT", "MBX_PAUSED"} <= set(re.findall(r"MBX_[A-Z_]+", driver))
+
+
+def _run(pause_evals, integrator, params, x0, t_end, grid, variational=False):
+    f = Flow(params, x0, 0.0, options=IntegratorOptions(integrator=integrator, rtol=1e-9, atol=1e-11),
+             variational=variational, pause_evals=pause_evals)
+    span = f.advance(t_end, t_out=grid)
+    return f, span
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
+def test_pauses_do_not_change_the_trajectory(integrator):
+    """The driver pauses every pause_evals rhs evaluations (for the wall-clock check) and resumes
+    exactly: the same steps, events and tangent map, bit for bit, with or without pauses."""
+    PLASTIC = paper_parameters(0.75, e=0.0)
+    X_PLASTIC = [0.7677, 3.0722, -1.7888, -0.2351, -1.2674, 0.2713]
+    grid = np.linspace(0.0, 12.0, 97)
+    fa, a = _run(10**9, integrator, PLASTIC, X_PLASTIC, 12.0, grid, variational=True)
+    fb, b = _run(31, integrator, PLASTIC, X_PLASTIC, 12.0, grid, variational=True)
+    assert fb.stats["rhs_evaluations"] > 100 * 31                     # paused a hundred times
+    assert a.status.ok and b.status.ok and len(a.impacts) == 3 and len(a.contacts) == 3
+    assert np.array_equal(a.x, b.x) and np.array_equal(fa.x, fb.x) and np.array_equal(fa.phi, fb.phi)
+    assert [(i.t, i.constraint, *i.dpsi_plus) for i in a.impacts] == \
+        [(i.t, i.constraint, *i.dpsi_plus) for i in b.impacts]
+    assert a.contacts == b.contacts
+    assert {k: v for k, v in fa.stats.items()} == {k: v for k, v in fb.stats.items()}
+
+
+def test_wall_clock_limit_stops_the_span_with_time_limit():
+    grid = np.linspace(0.0, 200.0, 201)
+    full = Flow(PAPER, X_CHAOS, 0.0).advance(200.0, t_out=grid)
+    # any machine needs more than a nanosecond for 5000 rhs evaluations
+    f = Flow(PAPER, X_CHAOS, 0.0, options=IntegratorOptions(wall_clock_limit=1e-9), pause_evals=5000)
+    span = f.advance(200.0, t_out=grid)
+    assert span.status is Status.TIME_LIMIT
+    assert span.message.startswith("reference: wall-clock limit of 1e-09 s (wall_clock_limit) "
+                                   f"reached at t = {f.t:.12g} of 200")
+    assert "steps (rk4, 1000 steps per period)" in span.message and "impacts" in span.message
+    assert 0.0 < f.t < 200.0 and 0 < len(span.t) < len(grid)
+    assert np.array_equal(span.x, full.x[: len(span.t)])              # the same trajectory so far
+    # through the engine: a Result with the status (the option of engines.plumbing)
+    eng = make_engine("reference", nd_scenario(PAPER, X_CHAOS, t_end=2000.0), wall_clock_limit=1e-9)
+    res = eng.simulate()
+    assert res.status is Status.TIME_LIMIT and res.t_final < 2000.0 and "wall-clock" in res.message
