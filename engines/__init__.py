@@ -27,6 +27,7 @@ ENGINES = {
     "exudyn-redundant": "mbxval.engines.exudyn:ExudynRedundantEngine",
     "exudyn-penalty": "mbxval.engines.exudyn:ExudynPenaltyEngine",
     "pinocchio": "mbxval.engines.pinocchio:PinocchioEngine",
+    "mujoco": "mbxval.engines.mujoco:MuJoCoEngine",
 }
 
 #: engine family -> "module:function" returning its model probes for a PhysicalParams
@@ -34,6 +35,7 @@ ENGINES = {
 PROBES = {
     "pinocchio": "mbxval.engines.pinocchio.probe:probes",
     "exudyn": "mbxval.engines.exudyn.probe:probes",
+    "mujoco": "mbxval.engines.mujoco.probe:probes",
 }
 
 
