@@ -15,7 +15,8 @@ operational frames at O2, O3, O4.  Everything it computes comes from Pinocchio:
 * impacts (Eq. 20-23) as a frictionless contact impulse M Δv = J_nᵀ Λ with
   Newton's rule J_n v⁺ = -e J_n v⁻ (``pinocchio.impulseDynamics``);
 * persistent contact: gaps held at zero, M v' = u - b + J_nᵀ λ,
-  J_n v' = -J̇_n v (``pinocchio.forwardDynamics``).
+  J_n v' = -J̇_n v (``pinocchio.forwardDynamics``), and the gap accelerations
+  J_n v' + J̇_n v of the others (what the complementarity rules of :mod:`.contact` test).
 
 :meth:`PinocchioChain.to_internal` / :meth:`~PinocchioChain.to_external` are the
 one place where the reference's state x = (ψ, dψ/dt) (non-dimensional time
@@ -178,23 +179,41 @@ class PinocchioChain:
     def constrained_acceleration(self, tau: float, q, v, rows):
         """θ'' and multipliers λ (N, >0 = wall pushes) with the gaps ``rows`` held at zero.
 
-        M θ'' = u - b + J_nᵀ λ, J_n θ'' = -J̇_n v (``pinocchio.forwardDynamics``).
+        M θ'' = u - b + J_nᵀ λ, J_n θ'' = -J̇_n v (``pinocchio.forwardDynamics``); no rows:
+        the free θ'' (ABA) and an empty λ.
         """
         q, v = np.asarray(q, float), np.asarray(v, float)
         rows = list(rows)
+        if not rows:
+            return self.acceleration(tau, q, v), np.zeros(0)
         gamma = self.drift(q, v, rows)
         _, jac = self.kinematics(q)
         Jn = np.ascontiguousarray(jac[rows, 1, :])
         a = np.array(pin.forwardDynamics(self.model, self.data, q, v, self.torque(tau, v), Jn, gamma))
         return a, np.array(self.data.lambda_c).copy()
 
-    def impulse(self, q, v, rows, restitution: float):
+    def gap_accelerations(self, q, v, a) -> np.ndarray:
+        """ḧ of the three gaps (m/s², physical) for the joint accelerations θ'' = ``a``:
+        J_n a + J̇_n v (frame Jacobians and classical accelerations); shape (3,)."""
+        _, jac = self.kinematics(q)
+        return jac[:, 1, :] @ np.asarray(a, float) + self.drift(q, v, range(3))
+
+    def impulse(self, q, v, rows, restitution):
         """Post-impact θ' (3,) and impulses Λ (k,) [N s] for a simultaneous impulse on ``rows``.
 
-        M (v⁺ - v⁻) = J_nᵀ Λ, J_n v⁺ = -e J_n v⁻ (``pinocchio.impulseDynamics``; Eq. 20-23).
+        M (v⁺ - v⁻) = J_nᵀ Λ, J_n v⁺ = -e J_n v⁻ (Eq. 20-23): one restitution for every row
+        (``pinocchio.impulseDynamics``), or one per row (a sequence, as the rattling rule
+        needs: e = 0 on a point that comes to rest), solved with Pinocchio's inverse of the
+        KKT matrix [[M, J_nᵀ], [J_n, 0]] (``computeKKTContactDynamicMatrixInverse``).
         """
         q, v = np.asarray(q, float), np.asarray(v, float)
+        rows = list(rows)
         _, jac = self.kinematics(q)
-        Jn = np.ascontiguousarray(jac[list(rows), 1, :])
-        vp = np.array(pin.impulseDynamics(self.model, self.data, q, v, Jn, float(restitution)))
-        return vp, np.array(self.data.impulse_c).copy()
+        Jn = np.ascontiguousarray(jac[rows, 1, :])
+        e = np.broadcast_to(np.asarray(restitution, float), (len(rows),))
+        if np.all(e == e[0]):
+            vp = np.array(pin.impulseDynamics(self.model, self.data, q, v, Jn, float(e[0])))
+            return vp, np.array(self.data.impulse_c).copy()
+        kkt = np.array(pin.computeKKTContactDynamicMatrixInverse(self.model, self.data, q, Jn))
+        sol = kkt @ np.concatenate((np.zeros(3), -(1.0 + e) * (Jn @ v)))
+        return v + sol[:3], -sol[3:]

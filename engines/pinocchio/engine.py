@@ -4,6 +4,8 @@ The chain is built from the scenario's PHYSICAL parameters (:class:`~.chain.Pino
 three revolute joints, spatial inertias, frames at O2, O3, O4; ABA, frame Jacobians,
 contact impulses), integrated in physical time τ by its own event loop (:mod:`.loop`), and
 the result converted to non-dimensional time t = α1 τ and absolute angles on output.
+Contact (several points at once: held sets, simultaneous impacts) follows the rule of
+:mod:`.contact`.
 """
 from __future__ import annotations
 
@@ -25,9 +27,12 @@ class PinocchioEngine(Engine):
         event_tol: impact-time precision, non-dimensional (default: the scenario's).
         steps_per_period: N of the step 2π/(ω1 N) that ``max_events_per_step`` counts in
             (default: the scenario's).
-        v_stick: the rattling rule's threshold on |dh/dt| at an impact (default 1e-6).
-        persistent_contact: hold resting points as bilateral constraints (default True);
-            False stops with IMPACT_ACCUMULATION instead.
+        v_stick: the rattling rule's threshold on |dh/dt| at an impact (default 1e-6): a slower
+            impact while the free motion presses the point into the wall is plastic (one
+            impact record, post normal rate 0) and the point comes to rest.
+        persistent_contact: hold resting points as bilateral constraints, the held set by
+            the complementarity rule of :mod:`.contact` (default True); False stops with
+            IMPACT_ACCUMULATION instead.
         max_events_per_step: impacts allowed within one step 2π/(ω1 N) (default 1000).
         max_rattle_impacts: a run of this many consecutive impacts of one point, each slower
             and sooner than the last, stops the run with IMPACT_ACCUMULATION (default 20000,
@@ -39,7 +44,7 @@ class PinocchioEngine(Engine):
     name = "pinocchio"
     capabilities = Capabilities(contact=("rigid",), integrators=tuple(INTEGRATORS),
                                 spectra=("perturbation",), restart=True, persistent_contact=True,
-                                coordinates="minimal", time="physical")
+                                multi_contact=True, coordinates="minimal", time="physical")
 
     def __init__(self, scenario, **options):
         opts = parse_options(self.name, options, scenario.run, integrators=tuple(INTEGRATORS))

@@ -16,8 +16,7 @@ from scipy.integrate import solve_ivp
 from mbxval.engines import make_engine
 from mbxval.engines.pinocchio import PinocchioChain, PinocchioEngine
 from mbxval.engines.plumbing import COMMON_OPTIONS, EngineOptionError
-from mbxval.reference import (SimulationError, Status, load_scenario, model, paper_parameters,
-                              realize)
+from mbxval.reference import SimulationError, Status, load_scenario, model, paper_parameters, realize
 from mbxval.reference.scenario import ScenarioError
 
 SMOOTH_TOL = 1e-8
@@ -39,7 +38,7 @@ def scipy_reference(sc, t_eval, *, rtol=1e-12, atol=1e-13):
     events = []
     if sc.params.has_wall:
         for i in range(3):
-            ev = (lambda i: lambda t, x: float(m.gaps(x, p)[0][i]))(i)
+            ev = (lambda i: lambda t, x: float(m.gaps(x, p)[0][i]))(i)  # noqa: B023
             ev.terminal, ev.direction = True, -1
             events.append(ev)
     t, x, t_end = sc.t0, sc.x0.copy(), sc.run.t_end
