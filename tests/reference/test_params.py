@@ -67,10 +67,12 @@ def test_round_trip_physical_nondim_physical_invariants():
 
 
 @pytest.mark.parametrize("field,value,match", [
-    ("mass", (1.0, 0.0, 1.0), r"mass\[1\]: must be positive"),
-    ("mass", (1.0, -2.0, 1.0), r"mass\[1\]: must be positive"),
-    ("length", (1.0, 1.0, float("nan")), r"length\[2\]: must be finite"),
-    ("inertia", (0.0, 1.0, 1.0), r"inertia\[0\]: must be positive"),
+    # per-rod fields are named as a scenario file spells them
+    ("mass", (1.0, 0.0, 1.0), r"rods\[1\]\.mass: must be positive"),
+    ("mass", (1.0, -2.0, 1.0), r"rods\[1\]\.mass: must be positive"),
+    ("length", (1.0, 1.0, float("nan")), r"rods\[2\]\.length: must be finite"),
+    ("inertia", (0.0, 1.0, 1.0), r"rods\[0\]\.inertia: must be positive"),
+    ("com", (0.5, 1.5, 0.5), r"rods\[1\]\.com: the centre of mass must lie on the rod"),
     ("restitution", 1.5, r"restitution coefficient must lie in \[0, 1\]"),
     ("restitution", -0.1, r"restitution coefficient must lie in \[0, 1\]"),
     ("gravity", float("inf"), "gravity: must be finite"),

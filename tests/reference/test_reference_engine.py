@@ -383,9 +383,9 @@ def test_plastic_contact_phases_match_pinocchio(plastic_runs):
         assert a.constraint == b.constraint
         assert a.t_start == pytest.approx(b.t_start, abs=1e-7)
         assert a.t_end == pytest.approx(b.t_end, abs=1e-7)
-    # Pinocchio records the entry into contact as a second (zero-rate) impact at the same time
-    distinct = [t for k, t in enumerate(pin.impact_times) if k == 0 or t - pin.impact_times[k - 1] > 1e-9]
-    np.testing.assert_allclose(ref.impact_times, distinct, rtol=0, atol=1e-7)
+    # one record per impact in both engines: the plastic impact itself starts the contact
+    assert len(pin.impacts) == len(ref.impacts)
+    np.testing.assert_allclose(ref.impact_times, pin.impact_times, rtol=0, atol=1e-7)
     assert np.abs(ref.x - pin.x).max() < 1e-6
 
 

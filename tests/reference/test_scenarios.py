@@ -50,7 +50,7 @@ def test_physical_rods_validation():
     d = {"rods": [{"mass": 1.0, "length": 1.0, "com": 0.5, "inertia": 0.08}] * 2 +
          [{"mass": -1.0, "length": 1.0, "com": 0.5, "inertia": 0.08}],
          "initial": {"psi": [0.1, 0.2, 0.3]}}
-    with pytest.raises(ScenarioError, match=r"mass\[2\]: must be positive"):
+    with pytest.raises(ScenarioError, match=r"rods\[2\]\.mass: must be positive"):
         parse_scenario(d)
 
 
