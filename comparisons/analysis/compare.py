@@ -59,6 +59,10 @@ class PairComparison:
     error: TrajectoryError = field(repr=False)
     first_state_exceedance: float | None = None
     status: tuple = ("SUCCESS", "SUCCESS")
+    #: PASS, FAIL, KNOWN LIMITATION or EXPECTED DIVERGENCE (see :mod:`.expectations`)
+    verdict: str = ""
+    #: the profile's stated finding for this engine and what was measured of it
+    finding: dict | None = None
 
     @property
     def chaotic(self) -> bool:
@@ -91,6 +95,8 @@ class PairComparison:
             "status": {"reference": self.status[0], "engine": self.status[1]},
             "tolerances": self.tolerances.to_dict(),
             "passed": self.passed, "reasons": list(self.reasons),
+            "verdict": self.verdict or ("PASS" if self.passed else "FAIL"),
+            "finding": self.finding,
         }
         if series:
             d["impact_time_errors"] = m.dt.tolist()

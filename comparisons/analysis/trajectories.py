@@ -25,7 +25,8 @@ import numpy as np
 from mbxval.reference.geometry import wrap_angle
 from mbxval.reference.results import Result
 
-__all__ = ["TrajectoryError", "state_error", "initial_discrepancy", "predictability_horizon"]
+__all__ = ["TrajectoryError", "state_error", "initial_discrepancy", "predictability_horizon",
+           "error_growth"]
 
 @dataclass(frozen=True)
 class TrajectoryError:
@@ -129,3 +130,37 @@ def predictability_horizon(lambda1: float | None, delta0: float, tol: float, t_s
         frac = (need - r_prev) / (rise[k] - r_prev) if rise[k] > r_prev else 1.0
         return float(min(t_end, t_prev + frac * (tg[k] - t_prev)))
     return float(min(t_end, t_start + need / lambda1))
+
+
+def error_growth(err: TrajectoryError, lo: float, hi: float) -> dict | None:
+    """The exponential growth rate of the state error while it rises from ``lo`` to ``hi``.
+
+    The window is [t_lo, t_hi]: the first included samples where the running maximum
+    of the error reaches ``lo`` and ``hi`` (or the last sample); the rate is the
+    least-squares slope of ln e(t) over the window's samples, with its standard
+    error.  Returns {"rate", "rate_stderr", "t_from", "t_to", "samples"} (rates per unit
+    non-dimensional time) or None when the error never reaches ``lo`` or the window holds
+    fewer than 4 samples.
+    """
+    sel = ~err.excluded & (err.err > 0)
+    t, e = err.t[sel], err.err[sel]
+    if t.size == 0:
+        return None
+    peak = np.maximum.accumulate(e)
+    above = np.nonzero(peak >= lo)[0]
+    if above.size == 0:
+        return None
+    i0 = int(above[0])
+    top = np.nonzero(peak >= hi)[0]
+    i1 = int(top[0]) if top.size else t.size - 1
+    if i1 - i0 + 1 < 4:
+        return None
+    tt, y = t[i0:i1 + 1], np.log(e[i0:i1 + 1])
+    A = np.vstack([tt, np.ones_like(tt)]).T
+    coef, res, *_ = np.linalg.lstsq(A, y, rcond=None)
+    n = tt.size
+    resid = y - A @ coef
+    s2 = float(resid @ resid) / max(n - 2, 1)
+    var = s2 / float(((tt - tt.mean()) ** 2).sum())
+    return {"rate": float(coef[0]), "rate_stderr": float(math.sqrt(var)), "t_from": float(tt[0]),
+            "t_to": float(tt[-1]), "samples": int(n)}

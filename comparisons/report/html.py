@@ -76,6 +76,7 @@ h3{margin-top:1.4em}
 table{border-collapse:collapse;margin:.6em 0;font-size:.85em} th,td{border:1px solid #ccc;padding:.25em .5em;
 text-align:left;vertical-align:top} th{background:#f3f3f3} td.num{text-align:right;font-family:monospace}
 .pass{color:#0a7d24;font-weight:bold} .fail{color:#b00020;font-weight:bold}
+.finding{color:#8a5a00;font-weight:bold}
 .verdict{font-size:1.3em;padding:.6em 1em;border-radius:6px;margin:1em 0}
 .verdict.pass{background:#e5f6e9;border:1px solid #0a7d24} .verdict.fail{background:#fde8ec;border:1px solid #b00020}
 img{max-width:100%;display:block;margin:.4em 0} pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em}
@@ -116,6 +117,14 @@ def _verdict(ok: bool) -> str:
     return f'<span class="{"pass" if ok else "fail"}">{"PASS" if ok else "FAIL"}</span>'
 
 
+def _pair_verdict(p: dict) -> str:
+    """PASS / FAIL, or a stated finding (known limitation, expected divergence), never as PASS."""
+    v = p.get("verdict") or ("PASS" if p["passed"] else "FAIL")
+    if v in ("PASS", "FAIL"):
+        return _verdict(v == "PASS")
+    return f'<span class="finding" title="{_e((p.get("finding") or {}).get("reason", ""))}">{_e(v)}</span>'
+
+
 def _table(headers, rows, num=()) -> str:
     out = ["<table><tr>" + "".join(f"<th>{_e(h)}</th>" for h in headers) + "</tr>"]
     for row in rows:
@@ -148,16 +157,26 @@ def _scenario_section(rec, figures: dict) -> str:
         stats = p.get("statistics") or {}
         stat = "–" if not stats else ("not evaluated" if not stats.get("evaluated") else
                                       _verdict(stats.get("passed", False)))
-        rows.append([_e(p["engine"]), _verdict(p["passed"]), _fmt(p.get("max_state_error")),
+        cp = p.get("contact_phases") or {}
+        contacts = "–" if not cp else (f"{cp['matched']} ({cp['missed']} missed, {cp['spurious']} spurious); "
+                                       f"|Δt| {_fmt(cp['max_time_error'])}, force {_fmt(cp['max_force_error'])}")
+        notes = [_e(r) for r in p.get("reasons", [])]
+        finding = p.get("finding")
+        if finding:
+            m = finding.get("measured")
+            notes.insert(0, "<b>stated</b>: " + _e(finding["reason"]) + (
+                f" (measured growth {m['rate']:.3g} ± {m['rate_stderr']:.2g} per unit time)" if m else ""))
+        rows.append([_e(p["engine"]), _pair_verdict(p), _fmt(p.get("max_state_error")),
                      _fmt(p.get("tolerances", {}).get("state_tol")),
                      _fmt(p.get("horizon"), ".4g") + (" (chaotic)" if p.get("chaotic") else ""),
                      f"{p['impacts_matched']}/{p.get('impacts_reference_in_horizon', '–')}",
                      _fmt(p["impacts_missed"]), _fmt(p["impacts_spurious"]),
-                     _fmt(p.get("max_impact_time_error")), stat, _fmt(p.get("spectrum_max_sigma")),
-                     "<br>".join(_e(r) for r in p.get("reasons", []))])
+                     _fmt(p.get("max_impact_time_error")), contacts, stat, _fmt(p.get("spectrum_max_sigma")),
+                     "<br>".join(notes)])
     parts.append(_table(["engine", "verdict", "max |Δx|", "state_tol", "horizon", "impacts matched (to the horizon)",
-                         "missed", "spurious", "max |Δt| impact", "statistics", "spectrum σ", "reasons"],
-                        rows, num=(2, 3, 4, 5, 6, 7, 8, 10)))
+                         "missed", "spurious", "max |Δt| impact", "contact phases", "statistics", "spectrum σ",
+                         "reasons"],
+                        rows, num=(2, 3, 4, 5, 6, 7, 8, 11)))
     runs = o.to_dict()["runs"]
     parts.append(_table(["engine", "version", "status", "impacts", "contact phases", "samples", "wall [s]",
                          "perturbed"],
@@ -269,7 +288,7 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
                   f"{_verdict(r['outcome'].passed)}</li>" for r in records)
     overview = _table(["scenario"] + [e for e in summary["engines"]],
                       [[f"<a href='#{_e(r['check'].name)}'>{_e(r['check'].name)}</a>"] +
-                       [(_verdict(p["passed"]) if p else ("reference" if e == r["outcome"].reference else "–"))
+                       [(_pair_verdict(p) if p else ("reference" if e == r["outcome"].reference else "–"))
                         for e in summary["engines"]
                         for p in [next((q for q in r["outcome"].pair_dicts() if q["engine"] == e), None)]]
                        for r in records])

@@ -39,7 +39,8 @@ def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, wor
                                    overrides=c.override, perturb=perturb, strict_perturb=False,
                                    spectra=c.spectra, spectrum_options=c.spectrum,
                                    spectrum_perturbation=c.spectrum_perturbation, lambda1=c.lambda1,
-                                   engine_options=c.options, timeout=c.timeout, label=c.name))
+                                   engine_options=c.options, timeout=c.timeout, label=c.name,
+                                   expect=c.expect))
     for engine, assignments in perturb.items():
         for a in assignments:
             if not any(engine in p.engines and perturbation_applies(a, p.scenario) for p in plans):

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from ..analysis.compare import PairComparison, compare_pair
+from ..analysis.expectations import apply_expectation
 from ..analysis.lyapunov import Spectrum
 from ..analysis.tolerances import Tolerances
 from .jobs import Job, run_jobs
@@ -134,9 +135,11 @@ class Plan:
     perturbed: dict
     scenarios_run: dict
     label: str
+    expect: dict = field(default_factory=dict)
 
     def assemble(self, outcomes: dict, wall: float = float("nan")) -> ScenarioOutcome:
-        return assemble(self.scenario, self.engines, self.jobs, outcomes, reference=self.reference,
+        return assemble(self.scenario, self.engines, self.jobs, outcomes, expect=self.expect,
+                        reference=self.reference,
                         tolerances=self.tolerances, overrides=self.overrides, lambda1=self.lambda1,
                         perturbed=self.perturbed, scenarios_run=self.scenarios_run, wall=wall)
 
@@ -147,7 +150,7 @@ def plan_scenario(scenario, engines, *, reference: str = "reference",
                   spectrum_options: dict | None = None, spectrum_perturbation: dict | None = None,
                   lambda1: float | str | None = "auto",
                   engine_options: dict | None = None, timeout: float | None = None,
-                  label: str | None = None) -> Plan:
+                  label: str | None = None, expect: dict | None = None) -> Plan:
     """The jobs comparing ``engines`` with ``reference`` on ``scenario`` (see :func:`run_scenario`)."""
     tolerances = tolerances or Tolerances()
     engines = [reference] + [e for e in dict.fromkeys(engines) if e != reference]
@@ -190,7 +193,8 @@ def plan_scenario(scenario, engines, *, reference: str = "reference",
     elif lambda1 is not None and not isinstance(lambda1, (int, float)):
         raise ValueError(f"lambda1: expected a number, 'auto' or none, got {lambda1!r}")
     return Plan(scenario=scenario, engines=engines, jobs=jobs, reference=reference, tolerances=tolerances,
-                overrides=overrides, lambda1=lambda1, perturbed=perturbed, scenarios_run=sc_for, label=label)
+                overrides=overrides, lambda1=lambda1, perturbed=perturbed, scenarios_run=sc_for, label=label,
+                expect=dict(expect or {}))
 
 
 def run_scenario(scenario, engines, *, workers: int | None = None, progress=True,
@@ -217,7 +221,7 @@ def run_scenario(scenario, engines, *, workers: int | None = None, progress=True
     return plan.assemble(outcomes, wall=time.perf_counter() - start)
 
 
-def assemble(scenario, engines, jobs, outcomes, *, reference, tolerances, overrides,
+def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, tolerances, overrides,
              lambda1, perturbed, scenarios_run, wall) -> ScenarioOutcome:
     """Turn finished jobs into a :class:`ScenarioOutcome` (the comparisons run here)."""
     results, run_errors, spectra, spectrum_errors, timings = {}, {}, {}, {}, {"total": wall}
@@ -268,6 +272,7 @@ def assemble(scenario, engines, jobs, outcomes, *, reference, tolerances, overri
             if any("declares no spectrum method" not in v for v in missing.values()):
                 pair.reasons.append("spectrum failed: " + "; ".join(f"{k}: {v}" for k, v in missing.items()))
                 pair.passed = False
+        apply_expectation(pair, (expect or {}).get(name))
         pairs.append(pair)
     if not pairs:
         if ref is None:
@@ -294,8 +299,9 @@ def format_pair(p: dict, name: str | None = None, width: int = 17) -> str:
     """One human-readable line for a pair entry of the JSON (``name``: label, default the engine)."""
     def num(v, fmt=".2e"):
         return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
-    head = "PASS" if p["passed"] else "FAIL"
-    parts = [f"{head}  {name or p['engine']:<{width}}", f"max|Δx| {num(p['max_state_error'])}"]
+    head = p.get("verdict") or ("PASS" if p["passed"] else "FAIL")
+    head = {"KNOWN LIMITATION": "KNOWN", "EXPECTED DIVERGENCE": "DIVERGES"}.get(head, head)
+    parts = [f"{head:<4}  {name or p['engine']:<{width}}", f"max|Δx| {num(p['max_state_error'])}"]
     if p.get("horizon") is not None and p.get("chaotic"):
         parts.append(f"horizon t={p['horizon']:.4g}")
     parts.append(f"impacts {p['impacts_matched']} matched, {p['impacts_missed']} missed, "
@@ -303,6 +309,11 @@ def format_pair(p: dict, name: str | None = None, width: int = 17) -> str:
     if p.get("spectrum_max_sigma") is not None:
         parts.append(f"spectrum {p['spectrum_max_sigma']:.2f}σ")
     line = "  ".join(parts)
+    finding = p.get("finding")
+    if finding:
+        measured = finding.get("measured")
+        rate = f" (measured {measured['rate']:.3g} ± {measured['rate_stderr']:.2g} per unit time)" if measured else ""
+        line += f"\n      as stated: {finding['reason']}{rate}"
     if not p["passed"]:
         line += "\n      " + "\n      ".join(p.get("reasons", []))
     return line

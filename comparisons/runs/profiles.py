@@ -58,7 +58,7 @@ __all__ = ["PROFILE_DIR", "Profile", "CheckSpec", "load_profile", "select_engine
 PROFILE_DIR = Path(__file__).with_name("profiles")
 
 _PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "override", "check"}
-_CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "override",
+_CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "override", "expect",
                "lambda1", "spectra", "spectrum", "spectrum_perturbation", "options", "timeout", "table1"}
 
 
@@ -80,6 +80,8 @@ class CheckSpec:
     timeout: float | None
     table1: str | None = None
     spectrum_perturbation: dict = field(default_factory=dict)
+    #: engine -> Expectation (a known limitation or an expected divergence)
+    expect: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -214,6 +216,7 @@ def load_profile(profile: str) -> Profile:
             if table1 not in PAPER_TABLE1:
                 raise ValueError(f"{where}.table1: {table1!r} is not a column of Table 1 "
                                  f"({', '.join(PAPER_TABLE1)})")
+        expect = _expectations(f"{where}.expect", c.get("expect", {}), engines)
         options = c.get("options", {})
         _unknown(f"{where}.options", options, set(ENGINES))
         spectrum = c.get("spectrum", {})
@@ -233,7 +236,24 @@ def load_profile(profile: str) -> Profile:
             tolerances=base.updated(c.get("tolerances", {}), where=f"{where}.tolerances"),
             override=overrides + _overrides(f"{where}.override", c.get("override", [])),
             lambda1=lam, spectra=spectra, spectrum=spectrum, spectrum_perturbation=sp_pert, options=options,
-            timeout=_timeout(f"{where}.timeout", c.get("timeout", timeout)), table1=table1))
+            timeout=_timeout(f"{where}.timeout", c.get("timeout", timeout)), table1=table1,
+            expect=expect))
+    return out
+
+
+def _expectations(where: str, table, engines) -> dict:
+    from ..analysis.expectations import Expectation
+    _unknown(where, table, set(engines))
+    out = {}
+    for engine, spec in table.items():
+        _unknown(f"{where}.{engine}", spec, {"kind", "reason", "growth_rate"})
+        g = spec.get("growth_rate")
+        try:
+            out[engine] = Expectation(engine=engine, kind=str(spec.get("kind", "")),
+                                      reason=str(spec.get("reason", "")),
+                                      growth_rate=tuple(float(v) for v in g) if g is not None else None)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: {exc}") from None
     return out
 
 
