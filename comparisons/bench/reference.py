@@ -171,30 +171,9 @@ def bench_lyapunov(ctx) -> dict:
 
 
 def bench_engines(ctx) -> dict:
-    """Every registered engine's CPU cost per simulated time unit, as a ratio to the reference.
-
-    All engines run the same impacting scenario (the red periodic orbit of
-    q1 = 0.7885, two impacts per period) over the same span in this process;
-    each engine is built once before timing.
-    """
-    from mbxval.engines import ENGINES, make_engine
-    from mbxval.reference import load_scenario
-
-    span = ctx.get("t_engines", 50.0)
-    sc = load_scenario("impacting-periodic", [f"run.t_end={span}"])
-    names = ctx.get("engines") or list(ENGINES)
-    costs, impacts = {}, {}
-    for name in names:
-        eng = make_engine(name, sc)
-        eng.simulate(t_end=sc.t0 + min(1.0, span), dt_out=0.0)  # warm-up (compilation, imports)
-        c0 = time.process_time()
-        res = eng.simulate(dt_out=0.0)
-        costs[name] = (time.process_time() - c0) / (sc.run.t_end - sc.t0)
-        impacts[name] = len(res.impacts)
-        _say(ctx, f"engine {name}: {costs[name] * 1e3:.4g} ms CPU per time unit")
-    ref = costs.get("reference")
-    return {"engine_cost_per_time_unit": costs, "engine_impacts": impacts,
-            "engine_cost_ratio_to_reference": ({k: v / ref for k, v in costs.items()} if ref else {})}
+    """Every engine's cost relative to the reference and its library share (:mod:`.engines`)."""
+    from .engines import bench_engines as run
+    return run({**ctx, "say": lambda text: _say(ctx, text)})
 
 
 def bench_studies(ctx) -> dict:

@@ -39,9 +39,13 @@ def run(args) -> int:
                     "speedup_vs_solve_ivp", "speedup_rk4_vs_solve_ivp", "lyapunov_1e5_seconds"):
             if key in results:
                 print(f"  {key:32s} {results[key]:.4g}")
+        notes = {"pinocchio": "  (scipy's Python Runge-Kutta stepper calls aba: the price of solve_ivp's "
+                              "stepper)"}
         for name, ratio in results.get("engine_cost_ratio_to_reference", {}).items():
             cost = results["engine_cost_per_time_unit"][name]
-            print(f"  engine {name:18s} {cost * 1e3:10.4g} ms per time unit  x{ratio:8.1f} reference")
+            share = results.get("engine_library_share", {}).get(name, float("nan"))
+            print(f"  engine {name:18s} {cost * 1e3:10.4g} ms per time unit  x{ratio:8.1f} reference"
+                  f"  {100 * share:5.1f} % in its library{notes.get(name, '')}")
         st = results.get("studies")
         if st:
             b, c = st["bifurcation_point"], st["basin_cell"]
