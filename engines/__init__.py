@@ -27,6 +27,8 @@ ENGINES = {
     "exudyn-redundant": "mbxval.engines.exudyn:ExudynRedundantEngine",
     "exudyn-penalty": "mbxval.engines.exudyn:ExudynPenaltyEngine",
     "pinocchio": "mbxval.engines.pinocchio:PinocchioEngine",
+    "drake": "mbxval.engines.drake:DrakeEngine",
+    "drake-discrete": "mbxval.engines.drake:DrakeDiscreteEngine",
 }
 
 #: engine family -> "module:function" returning its model probes for a PhysicalParams
@@ -34,6 +36,7 @@ ENGINES = {
 PROBES = {
     "pinocchio": "mbxval.engines.pinocchio.probe:probes",
     "exudyn": "mbxval.engines.exudyn.probe:probes",
+    "drake": "mbxval.engines.drake.probe:probes",
 }
 
 

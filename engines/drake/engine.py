@@ -1,0 +1,233 @@
+"""Drake engines: the chain as a ``MultibodyPlant`` with compliant point contact, continuous or discrete.
+
+Both adapters build the diagram of :mod:`.build` once, from the scenario's PHYSICAL
+parameters, integrate in physical time τ with Drake's relative joint angles and hand back
+non-dimensional absolute angles (t = α1 τ, Eq. 16-17): a comparison with the reference
+also checks the non-dimensionalisation.  Restarts set the context's state and time (and
+the forcing's start τ0), so :meth:`~mbxval.engines.protocol.Engine.advance` and the
+perturbation spectrum work.
+
+* :class:`DrakeEngine` ``drake`` -- continuous plant (time_step = 0), Hunt–Crossley point
+  contact, Drake's error-controlled integrators (``Simulator`` + ``IntegratorBase``:
+  runge_kutta3 (default), runge_kutta5, bogacki_shampine3, radau3, implicit_euler) at
+  ``accuracy``, contact onsets and separations located by witness functions.
+* :class:`DrakeDiscreteEngine` ``drake-discrete`` -- discrete plant (time_step > 0) with
+  Drake's default discrete contact solver and approximation (SAP, ``lagged``), stepped by
+  its periodic update (``EvalUniquePeriodicDiscreteUpdate``) at τ0 + n Δτ.
+
+The wall's stiffness and dissipation are in non-dimensional units (k_phys = k M1 / l1² [N/m],
+d_phys = d / (α1 l1) [s/m]); by default the dissipation is matched to e at every impact
+(see :mod:`.contact`).  The model (mass matrix, bias and gravity terms, kinematics) is
+checked against the reference by :mod:`.probe` (``mbxval crosscheck``).
+
+Measured against the rigid reference (``python -m mbxval.engines.drake.measure``; k
+non-dimensional, errors in non-dimensional states and times):
+
+* ``drake``, first impact (after free flight): time error 0.036 x accuracy (3.6e-8 at 1e-6),
+  independent of k; effective restitution e - e_eff ≈ 1.45 k^(-1/2) (unequal-rods, e = 0.8)
+  and 1 - e_eff ≈ 5.9 k^(-1/2) (impacting-periodic, e = 1); state error after the first
+  contact ≈ 1.8-1.9 k^(-1/2); over a check's span (40 units, 13 impacts) state ≈ 10-12
+  k^(-1/2), impact times ≈ 0.2-3.9 k^(-1/2).  The cost per time unit hardly depends on k
+  (steps per contact are set by the accuracy), except in resting contact (explicit
+  schemes: steps ∝ the contact's period).
+* ``drake-discrete``: first order (smooth error ≈ 3 Δt over 10 units, impact times -0.4 Δt);
+  its contacts lose energy numerically, 1 - e_eff / e_eff(continuous) ≈ 3 Δt sqrt(k) while
+  small, and near-rigid (Δt sqrt(k) > ~0.3) impacts come out nearly plastic and chatter.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mbxval.reference.geometry import ABSOLUTE, RELATIVE
+from mbxval.reference.results import EngineError
+from mbxval.reference.scenario import Scenario, ScenarioError
+
+from ..plumbing import Option, parse_options
+from ..protocol import Capabilities, Engine, RawRun
+from .build import DRAKE_IMPORT_ERROR, build_chain, quiet_drake
+from .loops import ContinuousRun, DiscreteRun, Watch
+
+try:
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+except ImportError:  # pragma: no cover - exercised only without drake
+    pass
+
+__all__ = ["DrakeEngine", "DrakeDiscreteEngine", "INTEGRATORS", "DEFAULT_STIFFNESS",
+           "DISCRETE_APPROXIMATIONS"]
+
+#: Drake's error-controlled integration schemes offered (``ResetIntegratorFromFlags`` names)
+INTEGRATORS = ("runge_kutta3", "runge_kutta5", "bogacki_shampine3", "radau3", "implicit_euler")
+#: Drake's convex discrete contact approximations ('lagged' is Drake's default)
+DISCRETE_APPROXIMATIONS = ("lagged", "similar", "sap")
+#: non-dimensional wall stiffness (force in M1/l1 per penetration in l1)
+DEFAULT_STIFFNESS = 1e6
+
+_CONTACT_OPTIONS = {
+    "stiffness": Option("positive", DEFAULT_STIFFNESS, "point-contact stiffness k, non-dimensional: "
+                        "k_phys = k M1 / l1² [N/m]"),
+    "dissipation": Option("nonnegative", None, "Hunt–Crossley dissipation d of every contact, "
+                          "non-dimensional (d_phys = d / (α1 l1) [s/m]); unset: matched to e at "
+                          "each impact's onset speed, d = α(e) / v0 (see engines/drake/contact.py)"),
+    "v_floor": Option("positive", None, "the smallest onset speed the matched dissipation uses "
+                      "(non-dimensional; default k^(-1/2), the speed scale of the contact's own "
+                      "oscillation under a unit load)"),
+}
+
+
+def _require_drake(name):
+    if DRAKE_IMPORT_ERROR:
+        raise EngineError(f"engine {name}: the `drake` package (pydrake) is not available "
+                          f"({DRAKE_IMPORT_ERROR})")
+
+
+class _DrakeEngine(Engine):
+    """Options, scaling, coordinate maps and the diagram shared by the Drake engines."""
+
+    _own: dict = {}
+    _integrators: tuple = ()
+
+    def __init__(self, scenario: Scenario, **options):
+        _require_drake(self.name)
+        opts = parse_options(self.name, options, scenario.run, {**_CONTACT_OPTIONS, **self._own},
+                             integrators=self._integrators)
+        super().__init__(scenario, **opts)
+        try:
+            self.physical = scenario.physical
+            self.scaling = scenario.scaling
+        except ScenarioError as exc:
+            raise EngineError(f"{self.name}: {exc}") from None
+        sc = self.scaling
+        self.alpha = sc.alpha1
+        k = opts["stiffness"]
+        self.stiffness_physical = k * sc.M1 / sc.l1**2
+        d = opts["dissipation"]
+        self.dissipation_physical = None if d is None else d / (self.alpha * sc.l1)
+        v_floor = opts["v_floor"] if opts["v_floor"] is not None else k ** -0.5
+        self.v_floor_physical = v_floor * self.alpha * sc.l1
+        self.integrator = opts["integrator"]
+
+    @classmethod
+    def version(cls) -> str:
+        _require_drake(cls.name)
+        from importlib.metadata import version
+        return version("drake")
+
+    # -- coordinate maps (non-dimensional absolute <-> physical relative) -----
+    def to_internal(self, x) -> np.ndarray:
+        """x = (ψ, dψ/dt) (6,) -> y = (θ, dθ/dτ) (6,)."""
+        x = np.asarray(x, float)
+        return np.concatenate((RELATIVE @ x[:3], self.alpha * (RELATIVE @ x[3:])))
+
+    def to_external(self, y) -> np.ndarray:
+        """y = (θ, dθ/dτ) (6,) -> x = (ψ, dψ/dt) (6,)."""
+        y = np.asarray(y, float)
+        return np.concatenate((ABSOLUTE @ y[:3], (ABSOLUTE @ y[3:]) / self.alpha))
+
+    def _stats(self, raw: RawRun) -> RawRun:
+        raw.stats.update({"integrator": self.integrator, "stiffness": self.options["stiffness"],
+                          "stiffness_physical": self.stiffness_physical,
+                          "dissipation": ("matched" if self.dissipation_physical is None
+                                          else self.options["dissipation"])})
+        return raw
+
+
+class DrakeEngine(_DrakeEngine):
+    """Drake MultibodyPlant, continuous time, Hunt–Crossley point contact, error-controlled integrators.
+
+    Options (non-dimensional unless stated; besides the common ones of
+    :mod:`mbxval.engines.plumbing` -- ``event_tol``, ``wall_clock_limit``,
+    ``max_events_per_step``, ``max_rattle_impacts`` are used; ``rtol``/``atol``,
+    ``v_stick``, ``persistent_contact`` do not apply):
+        integrator: runge_kutta3 (default), runge_kutta5, bogacki_shampine3, radau3,
+            implicit_euler (Drake's ``IntegratorBase`` schemes, all error-controlled).
+        accuracy: the integrator's target accuracy (Drake: the infinity norm of its
+            local error estimate per step, in rad and rad/s), default 1e-6.  Measured on the
+            smooth scenario (10 time units): runge_kutta3's global error is 0.13-0.18 x
+            accuracy (slope 0.97 from 1e-4 to 1e-10); bogacki_shampine3 4-5 x; runge_kutta5
+            12-93 x; radau3 0.4-13 x; implicit_euler ~2e-1 accuracy^(1/2) (first order).
+        max_step: the largest step (default 0.1).
+        event_tol: witness isolation: the context's accuracy is set to 100 event_tol / α1,
+            so Drake isolates onsets and separations to event_tol.
+        stiffness, dissipation, v_floor: the contact (see :mod:`.contact`).
+    """
+
+    name = "drake"
+    capabilities = Capabilities(contact=("soft",), integrators=INTEGRATORS, spectra=("perturbation",),
+                                restart=True, persistent_contact=False, multi_contact=True,
+                                coordinates="minimal", time="physical")
+    _integrators = INTEGRATORS
+    _own = {
+        "accuracy": Option("positive", 1e-6, "target accuracy of Drake's error control"),
+        "max_step": Option("positive", 0.1, "largest integration step (non-dimensional)"),
+    }
+
+    def __init__(self, scenario: Scenario, **options):
+        super().__init__(scenario, **options)
+        o = self.options
+        ph = self.physical
+        self.chain = build_chain(
+            ph, time_step=0.0, stiffness=self.stiffness_physical,
+            dissipation=self.dissipation_physical or 0.0,
+            watcher_factory=lambda plant: _watch_factory(plant, ph))
+        with quiet_drake():
+            self.simulator = Simulator(self.chain.diagram)
+        integ = ResetIntegratorFromFlags(self.simulator, o["integrator"], o["max_step"] / self.alpha)
+        integ.set_target_accuracy(o["accuracy"])
+        self.simulator.get_mutable_context().SetAccuracy(100.0 * o["event_tol"] / self.alpha)
+
+    def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
+        raw = ContinuousRun(self, x0, t0, grid, t_end).execute()
+        raw.stats["accuracy"] = self.options["accuracy"]
+        return self._stats(raw)
+
+
+def _watch_factory(plant, physical):
+    # the rods are the plant's bodies rod1..3 (added in that order by build.add_chain)
+    bodies = [plant.GetBodyByName(f"rod{i + 1}") for i in range(3)]
+    offsets = [np.array([0.0, -physical.length[i], 0.0]) for i in range(3)]
+    return Watch(plant, bodies, offsets, physical.wall_depth)
+
+
+class DrakeDiscreteEngine(_DrakeEngine):
+    """Drake MultibodyPlant, discrete time (time_step > 0), Drake's default discrete contact solver.
+
+    Options (non-dimensional unless stated; common ones as for ``drake``):
+        time_step: the plant's step Δt (default 2π/(ω1 N), N = ``steps_per_period``);
+            Drake's step is Δt / α1 [s].
+        discrete_approximation: lagged (Drake's default), similar or sap.
+        stiffness, dissipation, v_floor: the contact (see :mod:`.contact`; 'sap' models
+            dissipation by a relaxation time instead and ignores d).
+    """
+
+    name = "drake-discrete"
+    capabilities = Capabilities(contact=("soft",), integrators=("discrete",), spectra=("perturbation",),
+                                restart=True, persistent_contact=False, multi_contact=True,
+                                coordinates="minimal", time="physical")
+    _integrators = ("discrete",)
+    _own = {
+        "time_step": Option("positive", None, "the plant's time step (non-dimensional; default "
+                            "2π/(ω1 steps_per_period))"),
+        "discrete_approximation": Option("choice", "lagged", "Drake's discrete contact approximation",
+                                         choices=DISCRETE_APPROXIMATIONS),
+    }
+
+    def __init__(self, scenario: Scenario, **options):
+        super().__init__(scenario, **options)
+        o = self.options
+        dt = o["time_step"]
+        if dt is None:
+            dt = 2.0 * math.pi / (scenario.params.omega1 * o["steps_per_period"])
+        self.time_step = float(dt)
+        self.chain = build_chain(self.physical, time_step=self.time_step / self.alpha,
+                                 stiffness=self.stiffness_physical,
+                                 dissipation=self.dissipation_physical or 0.0,
+                                 discrete_approximation=o["discrete_approximation"])
+        with quiet_drake():
+            self.context = self.chain.diagram.CreateDefaultContext()
+
+    def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
+        raw = DiscreteRun(self, x0, t0, grid, t_end).execute()
+        raw.stats["discrete_approximation"] = self.options["discrete_approximation"]
+        return self._stats(raw)

@@ -1,0 +1,365 @@
+"""The Drake engines: the model (probe) against the reference at 1e-12, the error control's
+accuracy and the discrete plant's order on the smooth scenario, impact times and the
+effective restitution of the compliant wall, resting contact, restarts and spectra.
+
+Tolerances are derived (see each test); the numbers they rest on are measured by
+``python -m mbxval.engines.drake.measure``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.drake
+
+
+def _variant(scenario, **physical):
+    """The scenario with physical fields changed (the non-dimensional set follows)."""
+    from mbxval.reference import to_nondim
+    ph = scenario.physical.replace(**physical)
+    return dataclasses.replace(scenario, physical=ph, params=to_nondim(ph))
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    from mbxval.reference import load_scenario
+    return {name: load_scenario(name) for name in ("smooth", "impacting-periodic", "unequal-rods")}
+
+
+@pytest.fixture(scope="module")
+def truth(scenarios):
+    """Reference runs with tight Dormand-Prince tolerances (errors ~1e-12), cached."""
+    from mbxval.engines import make_engine
+    cache = {}
+
+    def get(name, t_end):
+        if (name, t_end) not in cache:
+            cache[name, t_end] = make_engine("reference", scenarios[name], integrator="dopri5",
+                                             rtol=1e-13, atol=1e-14).simulate(t_end=t_end)
+        return cache[name, t_end]
+    return get
+
+
+# -- registry ----------------------------------------------------------------------------
+
+def test_registered_with_capabilities():
+    from mbxval.engines import ENGINES, PROBES, get_engine
+    assert ENGINES["drake"] == "mbxval.engines.drake:DrakeEngine"
+    assert ENGINES["drake-discrete"] == "mbxval.engines.drake:DrakeDiscreteEngine"
+    assert PROBES["drake"] == "mbxval.engines.drake.probe:probes"
+    for name in ("drake", "drake-discrete"):
+        d = get_engine(name).describe()
+        assert not d["version"].startswith("unavailable"), d["version"]
+        caps = d["capabilities"]
+        assert caps["contact"] == ["soft"] and caps["restart"] and caps["spectra"] == ["perturbation"]
+    assert set(get_engine("drake").capabilities.integrators) >= {"runge_kutta3", "radau3",
+                                                                   "implicit_euler"}
+
+
+def test_bad_options_name_the_option(scenarios):
+    from mbxval.engines import make_engine
+    from mbxval.engines.plumbing import EngineOptionError
+    with pytest.raises(EngineOptionError, match="drake: option stifness: unknown"):
+        make_engine("drake", scenarios["smooth"], stifness=1.0)
+    with pytest.raises(EngineOptionError, match="option integrator"):
+        make_engine("drake", scenarios["smooth"], integrator="rk4")
+    with pytest.raises(EngineOptionError, match="option time_step: must be positive"):
+        make_engine("drake-discrete", scenarios["smooth"], time_step=0.0)
+
+
+# -- the model -----------------------------------------------------------------------------
+
+def _reference_quantities(x, t, p):
+    from mbxval.reference import model
+    md = model()
+    M, B, C, D, F = (np.array(z) for z in md.terms(x, t, p))
+    w = x[3:]
+    pts, pjac = (np.array(z) for z in md.points(x, p))
+    h, hdot, grad = (np.array(z) for z in md.gaps(x, p))
+    return {
+        "mass_matrix": M, "velocity_terms": B @ w**2, "gravity": D.ravel(),
+        "bias_forces": B @ w**2 + D.ravel(),
+        "generalized_forces": (F - B @ w[:, None] ** 2 - C @ w[:, None] - D).ravel(),
+        "accelerations": np.array(md.rhs(x, t, p)).ravel()[3:],
+        "acceleration_jacobian": np.array(md.jacobian(x, t, p))[3:, :],
+        "points": pts.reshape(3, 2), "point_jacobians": pjac.reshape(3, 2, 3),
+        "gaps": h.ravel(), "gap_gradients": grad, "gap_rates": hdot.ravel(),
+    }
+
+
+@pytest.mark.parametrize("rods", ["paper", "unequal-rods"])
+def test_probe_agrees_with_reference_model(rods, scenarios):
+    """Drake's CalcMassMatrix, CalcBiasTerm, CalcGravityGeneralizedForces, inverse and forward
+    dynamics (and their AutoDiff Jacobian), point kinematics and signed distances, mapped to
+    the reference's terms, equal Eq. 2-8, 34, 36 to round-off (1e-12 relative, norm-wise)."""
+    from mbxval.engines import PROBE_QUANTITIES, model_probes
+    from mbxval.reference import paper_parameters, realize, to_nondim
+    ph = realize(paper_parameters()) if rods == "paper" else scenarios["unequal-rods"].physical
+    p = to_nondim(ph).vector()
+    (probe,) = model_probes("drake", ph)
+    assert set(probe.quantities) <= set(PROBE_QUANTITIES)
+    assert {"mass_matrix", "velocity_terms", "gravity", "gaps"} <= set(probe.quantities)
+    rng = np.random.default_rng(11)
+    worst = dict.fromkeys(probe.quantities, 0.0)
+    for _ in range(40):
+        x = np.r_[rng.uniform(-math.pi, math.pi, 3), rng.normal(0.0, 2.0, 3)]
+        t = float(rng.uniform(0.0, 10.0))
+        ref = _reference_quantities(x, t, p)
+        for q in probe.quantities:
+            got = np.asarray(probe.evaluate(q, x, t), float)
+            assert got.shape == ref[q].shape, q
+            worst[q] = max(worst[q], float(np.linalg.norm(got - ref[q]) / np.linalg.norm(ref[q])))
+    assert max(worst.values()) < 1e-12, worst
+
+
+def test_probe_is_not_the_reference_of_other_rods(scenarios):
+    """The probe is built from its own parameters: other rods give other mass matrices."""
+    from mbxval.engines.drake.probe import DrakeProbe
+    from mbxval.reference import paper_parameters, realize
+    x = np.array([0.3, -0.2, 0.9, 0.1, 0.4, -0.3])
+    a = DrakeProbe(realize(paper_parameters())).evaluate("mass_matrix", x, 0.0)
+    b = DrakeProbe(scenarios["unequal-rods"].physical).evaluate("mass_matrix", x, 0.0)
+    assert np.abs(a - b).max() > 1e-2
+
+
+# -- the Hunt–Crossley rule -----------------------------------------------------------------
+
+def test_hunt_crossley_relation_against_ode():
+    """(HC) of engines/drake/contact.py against a direct integration of m ẍ = -k x (1 + d ẋ)."""
+    from scipy.integrate import solve_ivp
+
+    from mbxval.engines.drake.contact import hc_alpha, hc_restitution
+    m, k, v0 = 0.7, 3e4, 1.9
+    for e in (0.3, 0.8, 0.95):
+        d = hc_alpha(e) / v0
+        hit = lambda t, y: y[0] if t > 0 else 1.0  # noqa: E731
+        hit.terminal, hit.direction = True, -1
+        sol = solve_ivp(lambda t, y, d=d: [y[1], -k * y[0] * (1 + d * y[1]) / m], (0.0, 1.0), [0.0, v0],
+                        events=hit, rtol=1e-12, atol=1e-15, method="DOP853", max_step=1e-4)
+        assert abs(-sol.y_events[0][0][1] / v0 - e) < 1e-8
+        assert abs(hc_restitution(hc_alpha(e)) - e) < 1e-12
+    assert hc_alpha(1.0) == 0.0 and hc_restitution(0.0) == 1.0
+    assert abs(1 - hc_restitution(1e-4) - (2 / 3) * 1e-4) < 1e-8  # e ≈ 1 - (2/3) d v0
+
+
+def test_drake_point_contact_restitutes_at_matched_e():
+    """Drake's own compliant point contact (a ball on a prismatic joint, no gravity, falling on
+    the engines' half space with d = α(e)/v0) bounces back at e, to the integrator's accuracy."""
+    from pydrake.geometry import HalfSpace, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, ContactModel
+    from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from mbxval.engines.drake.build import contact_properties, quiet_drake
+    from mbxval.engines.drake.contact import hc_alpha
+
+    k, v0, e = 1e5, 2.0, 0.8
+    d = hc_alpha(e) / v0
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, 0.0)
+    ball = plant.AddRigidBody("ball", SpatialInertia.SolidSphereWithMass(0.5, 0.05))
+    plant.AddJoint(PrismaticJoint("y", plant.world_frame(), ball.body_frame(), [0.0, 1.0, 0.0]))
+    plant.RegisterCollisionGeometry(plant.world_body(), HalfSpace.MakePose([0, 1.0, 0], [0, 0, 0]),
+                                    HalfSpace(), "wall", contact_properties(2 * k, 0.0))
+    plant.RegisterCollisionGeometry(ball, RigidTransform(), Sphere(0.05), "ball",
+                                    contact_properties(2 * k, 2 * d))
+    plant.set_contact_model(ContactModel.kPoint)
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    plant.Finalize()
+    diagram = builder.Build()
+    with quiet_drake():
+        sim = Simulator(diagram)
+    sim.get_mutable_integrator().set_target_accuracy(1e-10)
+    ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    plant.SetPositions(ctx, [0.05])
+    plant.SetVelocities(ctx, [-v0])
+    sim.AdvanceTo(0.05)  # the contact lasts π sqrt(m/k) ≈ 7 ms
+    assert plant.GetPositions(ctx)[0] > 0.05
+    assert abs(plant.GetVelocities(ctx)[0] / v0 - e) < 1e-6
+
+
+# -- smooth flight ------------------------------------------------------------------------------
+
+def test_error_control_meets_its_accuracy_on_smooth_scenario(scenarios, truth):
+    """runge_kutta3: Drake's accuracy bounds the local error estimate per step (infinity norm,
+    rad and rad/s); measured, the global error over 10 time units is 0.1-0.2 x accuracy and
+    proportional to it.  Asserted: error <= accuracy, and the error's slope in the accuracy
+    (between 1e-5 and 1e-7) is 1 +- 0.2."""
+    from mbxval.engines import make_engine
+    sc = scenarios["smooth"]
+    ref = truth("smooth", 10.0)
+    errs = {}
+    for acc in (1e-5, 1e-7):
+        res = make_engine("drake", sc, accuracy=acc).simulate(t_end=10.0)
+        assert res.status.ok and len(res.t) == len(ref.t)
+        errs[acc] = float(np.abs(res.x - ref.x).max())
+        assert errs[acc] <= acc, errs
+    slope = math.log10(errs[1e-5] / errs[1e-7]) / 2.0
+    assert 0.8 < slope < 1.2, errs
+
+
+def test_discrete_plant_is_first_order(scenarios, truth):
+    """drake-discrete (Drake's semi-implicit discrete step): the final-state error on the smooth
+    scenario halves with the time step (observed order 1 +- 0.1)."""
+    from mbxval.engines import make_engine
+    sc = scenarios["smooth"]
+    ref = truth("smooth", 5.0)
+    errs = [float(np.abs(make_engine("drake-discrete", sc, time_step=dt).simulate(t_end=5.0).x_final
+                         - ref.x_final).max()) for dt in (0.02, 0.01, 0.005)]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
+    assert all(0.9 < o < 1.1 for o in orders), (errs, orders)
+
+
+# -- impacts --------------------------------------------------------------------------------------
+
+def _e_eff(probe, imp):
+    """-ḣ⁺/ḣ⁻ of an impact record on its constraint, both with the normal at onset."""
+    k = imp.constraint - 1
+    hm = probe.evaluate("gap_rates", np.r_[imp.psi, imp.dpsi_minus], imp.t)[k]
+    hp = probe.evaluate("gap_rates", np.r_[imp.psi, imp.dpsi_plus], imp.t)[k]
+    return -hp / hm
+
+
+@pytest.mark.parametrize("name", ["impacting-periodic", "unequal-rods"])
+def test_first_impact_time_matches_reference(name, scenarios, truth):
+    """The first onset comes after free flight only: at accuracy 1e-8 (global error ~1e-9) and
+    witness isolation to event_tol, it agrees with the rigid reference within 1e-6."""
+    from mbxval.engines import make_engine
+    sc = scenarios[name]
+    ref = truth(name, 2.0)
+    res = make_engine("drake", sc, accuracy=1e-8, stiffness=1e6).simulate(t_end=2.0, dt_out=0.0)
+    assert res.status.ok
+    assert res.impacts[0].constraint == ref.impacts[0].constraint
+    assert abs(res.impacts[0].t - ref.impacts[0].t) < 1e-6
+
+
+def test_effective_restitution_approaches_e(scenarios):
+    """unequal-rods (e = 0.8): with d matched to each onset speed the measured restitution
+    -ḣ⁺/ḣ⁻ tends to e as the stiffness grows, e - e_eff ∝ k^(-1/2) (the contact time):
+    100 x the stiffness, 10 x closer (observed order 0.5 +- 0.1)."""
+    from mbxval.engines import make_engine
+    from mbxval.engines.drake.probe import DrakeProbe
+    sc = scenarios["unequal-rods"]
+    probe = DrakeProbe(sc.physical)
+    gap = {}
+    for k in (1e4, 1e6):
+        res = make_engine("drake", sc, stiffness=k, accuracy=1e-7).simulate(t_end=1.0, dt_out=0.0)
+        gap[k] = sc.physical.restitution - _e_eff(probe, res.impacts[0])
+    assert gap[1e6] > 0.0 and gap[1e6] < 1e-2
+    order = math.log10(gap[1e4] / gap[1e6]) / 2.0
+    assert 0.4 < order < 0.6, gap
+
+
+def test_resting_contact_is_a_phase_with_the_reference_force(scenarios):
+    """unequal-rods with e = 0.5 collapses onto the wall at t ≈ 1.97 and rests on the tip (the
+    reference holds it as a constraint until t ≈ 4.66).  Drake's soft contact records one long
+    contact phase of constraint 3 covering the reference's, whose normal force converges to
+    the reference's constraint multiplier Λ like k^(-1/2) (observed order 0.5 +- 0.15)."""
+    from mbxval.engines import make_engine
+    from mbxval.reference import model
+    sc = _variant(scenarios["unequal-rods"], restitution=0.5)
+    dense = make_engine("reference", sc, integrator="dopri5", rtol=1e-12, atol=1e-13).simulate(
+        t_end=3.0, dt_out=0.002)
+    (phase,) = dense.contacts
+    p = sc.params.vector()
+    md = model()
+    errs = {}
+    for k in (1e3, 1e5):
+        res = make_engine("drake", sc, stiffness=k, accuracy=1e-6).simulate(t_end=3.0)
+        assert res.status.ok
+        mine = [c for c in res.contacts if c.constraint == 3 and c.t_end >= 3.0]
+        assert len(mine) == 1 and mine[0].t_start < phase.t_start + 0.01
+        ft, f = np.array(mine[0].force_t), np.array(mine[0].force)
+        assert np.all(f[ft > phase.t_start + 0.1] > 0.0)
+        ts = np.linspace(phase.t_start + 0.2, 2.8, 25)
+        rel = []
+        for t in ts:
+            x = np.array([np.interp(t, dense.t, dense.x[:, j]) for j in range(6)])
+            lam = float(np.array(md.contact_rhs[2](x, t, p)[1]).ravel()[0])
+            rel.append(abs(np.interp(t, ft, f) - lam) / lam)
+        errs[k] = float(np.median(rel))
+    order = math.log10(errs[1e3] / errs[1e5]) / 2.0
+    assert 0.35 < order < 0.65, errs
+
+
+# -- restarts ---------------------------------------------------------------------------------
+
+def test_advance_restarts_reproduce_one_run(scenarios):
+    """A run split at t = 0.6 and t = 1.1 (through the first impact) equals the unsplit run:
+    continuous to the integrator's error (restarts reset its step sizes: both runs are within
+    0.2 x accuracy of the truth, so within the accuracy of each other); discrete, split on
+    its steps, to round-off.  The forcing's phase follows the restart time."""
+    from mbxval.engines import make_engine
+    sc = scenarios["unequal-rods"]
+    acc = 1e-9
+    eng = make_engine("drake", sc, accuracy=acc)
+    full = eng.simulate(t_end=1.5, dt_out=0.0)
+    x = eng.advance(sc.x0, 0.0, 0.6)
+    x = eng.advance(x, 0.6, 1.1)
+    x = eng.advance(x, 1.1, 1.5)
+    assert np.abs(x - full.x_final).max() < acc
+    disc = make_engine("drake-discrete", sc, time_step=0.01)
+    full = disc.simulate(t_end=1.5, dt_out=0.0)
+    x = disc.advance(sc.x0, 0.0, 0.6)
+    x = disc.advance(x, 0.6, 1.5)
+    assert np.abs(x - full.x_final).max() < 1e-12
+
+
+def test_restart_inside_a_contact(scenarios):
+    """A restart inside a contact (a flow's span boundary, a perturbed restart) goes on with it:
+    no second impact record, and the matched dissipation recovered from the first integral
+    of (HC), exact for one degree of freedom; on the chain the split run then differs from the
+    unsplit one by O(contact time) = O(k^(-1/2)) (observed order 0.5 +- 0.15)."""
+    from mbxval.engines import make_engine
+    sc = scenarios["unequal-rods"]
+    errs = {}
+    for k in (1e4, 1e6):
+        eng = make_engine("drake", sc, stiffness=k, accuracy=1e-7)
+        full = eng.simulate(t_end=1.2, dt_out=0.0)
+        t_mid = full.impacts[0].t + 0.9 / math.sqrt(k)  # ~30 % into the contact
+        first = eng.simulate(t_end=t_mid, dt_out=0.0)
+        assert first.stats["open_contacts"] == 1 and len(first.impacts) == 1
+        second = eng.simulate(x0=first.x_final, t0=t_mid, t_end=1.2, dt_out=0.0)
+        assert all(i.t > t_mid for i in second.impacts)  # the contact in progress is no new impact
+        errs[k] = float(np.abs(second.x_final - full.x_final).max())
+    order = math.log10(errs[1e4] / errs[1e6]) / 2.0
+    assert 0.35 < order < 0.65, errs
+
+
+def test_deep_initial_state_is_refused(scenarios):
+    from mbxval.engines import make_engine
+    from mbxval.reference import SimulationError
+    sc = scenarios["impacting-periodic"]
+    with pytest.raises(SimulationError, match="deep in the wall: h3"):
+        make_engine("drake", sc).simulate(x0=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], t_end=0.1)
+
+
+def test_perturbation_tangent_matches_reference_variational(scenarios):
+    """The perturbation spectrum's tangent map (central differences of restarts, eps = 1e-4)
+    against the reference's variational map over half a unit of the smooth scenario:
+    truncation ~eps² and integrator noise ~0.2 accuracy / eps = 2e-7 (accuracy 1e-10)."""
+    from mbxval.engines import make_engine
+    sc = scenarios["smooth"]
+    x0 = np.array(sc.x0, float)
+    ref = make_engine("reference", sc, integrator="dopri5", rtol=1e-13, atol=1e-14).tangent(
+        x0, 0.0, method="variational")
+    phi_ref = ref.advance(0.5, np.eye(6)).phi
+    tan = make_engine("drake", sc, accuracy=1e-10).tangent(x0, 0.0, method="perturbation",
+                                                           eps=1e-4, scheme="central")
+    phi = tan.advance(0.5, np.eye(6)).phi
+    assert np.abs(phi - phi_ref).max() < 1e-6 * np.abs(phi_ref).max()
+
+
+def test_wall_clock_limit_stops_with_a_message(scenarios):
+    from mbxval.engines import make_engine
+    from mbxval.reference import Status
+    res = make_engine("drake", scenarios["unequal-rods"], wall_clock_limit=0.05,
+                      accuracy=1e-10).simulate(t_end=15.0)
+    assert res.status is Status.TIME_LIMIT
+    assert res.message.startswith("drake: wall-clock limit of 0.05 s reached at t = ")
+    assert res.t_final < 15.0
