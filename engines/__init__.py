@@ -28,6 +28,8 @@ ENGINES = {
     "exudyn-penalty": "mbxval.engines.exudyn:ExudynPenaltyEngine",
     "pinocchio": "mbxval.engines.pinocchio:PinocchioEngine",
     "mujoco": "mbxval.engines.mujoco:MuJoCoEngine",
+    "drake": "mbxval.engines.drake:DrakeEngine",
+    "drake-discrete": "mbxval.engines.drake:DrakeDiscreteEngine",
 }
 
 #: engine family -> "module:function" returning its model probes for a PhysicalParams
@@ -36,6 +38,7 @@ PROBES = {
     "pinocchio": "mbxval.engines.pinocchio.probe:probes",
     "exudyn": "mbxval.engines.exudyn.probe:probes",
     "mujoco": "mbxval.engines.mujoco.probe:probes",
+    "drake": "mbxval.engines.drake.probe:probes",
 }
 
 
