@@ -16,6 +16,22 @@ Equations (numbers of the paper):
   S_i = G_i + (f(x⁺) - G_i f(x⁻)) H_i / (H_i f(x⁻)).
 * energy E = ½ ψ̇ᵀ M ψ̇ - (cos ψ1 + μ2 cos ψ2 + μ3 cos ψ3), whose rate is
   Fᵀψ̇ - ψ̇ᵀ C ψ̇ (the B terms are gyroscopic and do no work).
+
+Several points at once (the project's contact rule), for every subset of the
+constraints given as a bitmask m (bit i: constraint i + 1, Eq. 36; :func:`rows_of`),
+with J_m the rows ∇h_i of m and the Delassus matrix D_m = J_m M⁻¹ J_mᵀ (positive
+definite: the rows are independent wherever the points can touch):
+
+* held set (:attr:`Model.held`, m = 0..7): M ψ̈ = r + J_mᵀ Λ_m, J_m ψ̈ = -J̇_m ψ̇
+  (r = M ψ̈_free of Eq. 2, J̇ ψ̇ the curvature terms ψ̇ᵀ ∇²h_i ψ̇), so
+  Λ_m = -D_m⁻¹ (J_m ψ̈_free + J̇_m ψ̇); outputs the constrained field, Λ (3,) (zero
+  outside m; the wall's normal force in units of M1/l1) and the gap accelerations
+  ḧ = J ψ̈ + J̇ ψ̇ (3,) with m held;
+* impact on the active set (:attr:`Model.impact_set`, m = 1..7, Eq. 20-23 on several
+  rows): M Δψ̇ = J_mᵀ Λ_m, J_m ψ̇⁺ = -E J_m ψ̇⁻ with E = diag(e_i) a restitution per
+  constraint (an input, so that the rattling rule can give a slow point e = 0), i.e.
+  Λ_m = -D_m⁻¹ (1 + E) J_m ψ̇⁻; for one row and e_i = e this is Eq. 22-23 exactly;
+  its Jacobian G_m (Eq. 35 on several rows) in :attr:`Model.impact_set_jacobian`.
 """
 from __future__ import annotations
 
@@ -25,12 +41,19 @@ import casadi as ca
 
 from .params import NONDIM_FIELDS
 
-__all__ = ["Model", "EQ24_ORDER", "model", "NX", "NP"]
+__all__ = ["Model", "EQ24_ORDER", "model", "NX", "NP", "rows_of", "MASKS"]
 
 NX = 6
 NP = len(NONDIM_FIELDS)
 #: index into our state x for each entry of the paper's Eq. 24 state (without ω1 t)
 EQ24_ORDER = (0, 3, 1, 4, 2, 5)
+#: the subsets of the three constraints as bitmasks (bit i: constraint i + 1), 0 = none
+MASKS = tuple(range(8))
+
+
+def rows_of(mask: int) -> tuple[int, ...]:
+    """The constraints (0-based) of a subset bitmask: rows_of(5) == (0, 2)."""
+    return tuple(i for i in range(3) if (mask >> i) & 1)
 
 
 def _adj_solve(M, r):
@@ -47,6 +70,25 @@ def _adj_solve(M, r):
     inv = ca.vertcat(ca.horzcat(A11, A12, A13), ca.horzcat(A12, A22, A23),
                      ca.horzcat(A13, A23, A33)) / det
     return ca.mtimes(inv, r), inv
+
+
+def _spd_solve(D, b):
+    """D⁻¹ b for a symmetric positive definite D of size 1, 2 or 3 (adjugate, branch-free)."""
+    n = D.shape[0]
+    if n == 1:
+        return b / D[0, 0]
+    if n == 2:
+        det = D[0, 0] * D[1, 1] - D[0, 1] * D[0, 1]
+        return ca.vertcat(D[1, 1] * b[0] - D[0, 1] * b[1], D[0, 0] * b[1] - D[0, 1] * b[0]) / det
+    return _adj_solve(D, b)[0]
+
+
+def _pad(rows, values):
+    """A (3,) vector with ``values`` at ``rows`` and zeros elsewhere."""
+    out = [ca.SX(0)] * 3
+    for k, i in enumerate(rows):
+        out[i] = values[k]
+    return ca.vertcat(*out)
 
 
 class Model:
@@ -155,6 +197,35 @@ class Model:
             fc = ca.vertcat(dpsi, free + Lam * Mn)
             self.contact_rhs.append(ca.Function(f"contact_rhs{i+1}", [x, t, p], [fc, Lam],
                                                 ["x", "t", "p"], ["xdot", "multiplier"]))
+
+        # several constraints at once (module docstring): held sets and impacts by subset
+        e3 = ca.SX.sym("e", 3)
+        curv = ca.mtimes(ca.jacobian(hdot, psi), dpsi)                 # J̇ ψ̇ (3,)
+        self.held, self.impact_set, self.impact_set_jacobian = {}, {}, {}
+        for mask in MASKS:
+            rows = list(rows_of(mask))
+            if rows:
+                J = grad_h[rows, :]
+                W = ca.mtimes(Minv, J.T)
+                D = ca.mtimes(J, W)                                      # Delassus matrix
+                Lam = _spd_solve(D, -(ca.mtimes(J, ddpsi) + curv[rows]))
+                acc = ddpsi + ca.mtimes(W, Lam)
+                Lam3 = _pad(rows, Lam)
+            else:
+                acc, Lam3 = ddpsi, ca.SX.zeros(3)
+            fc = ca.vertcat(dpsi, acc)
+            hdd = ca.mtimes(grad_h, acc) + curv
+            self.held[mask] = ca.Function(f"held{mask}", [x, t, p], [fc, Lam3, hdd],
+                                          ["x", "t", "p"], ["xdot", "multiplier", "hddot"])
+            if not rows:
+                continue
+            Perc = _spd_solve(D, -(1 + e3[rows]) * ca.mtimes(J, dpsi))   # Eq. 20 on the rows
+            xp = ca.vertcat(psi, dpsi + ca.mtimes(W, Perc))               # Eq. 22-23 on the rows
+            self.impact_set[mask] = ca.Function(
+                f"impact_set{mask}", [x, p, e3], [xp, _pad(rows, Perc)], ["x", "p", "e"],
+                ["x_plus", "percussion"])
+            self.impact_set_jacobian[mask] = ca.Function(
+                f"impact_set_jacobian{mask}", [x, p, e3], [ca.jacobian(xp, x)], ["x", "p", "e"], ["G"])
         self.fn = fn
 
     # -- numeric convenience (slow path: one CasADi call each) -----------------

@@ -54,13 +54,16 @@ contraction rate is (∫ tr A dt + 2 N ln e) / T, which
 Persistent contact.  The entry into a persistent-contact phase maps every
 perturbation onto the tangent space of {h_i = 0, ḣ_i = 0}: its saltation
 matrix is singular and two directions collapse for good (the product of the
-window's tangent maps has rank 4).  So a window with a contact phase has
-exactly two exponents of -inf, a sum of -inf and a contraction rate of -inf;
-the two QR columns of the collapsed directions only carry round-off, and are
-reported as -inf (:attr:`Spectrum.collapsed` = 2) rather than as the large
-finite numbers their logarithms happen to give, so that the sum and the
-contraction rate are counted on the same footing (the sum rule then holds
-trivially, -inf = -inf, and says nothing: :attr:`Spectrum.sum_rule_applies`).
+window's tangent maps has rank 4); with k points held at once, 2k directions
+collapse (rank 6 - 2k).  So a window with contact phases has exactly 2k
+exponents of -inf, k the most collapsed constraints held at once in it (reported
+by the engine's tangent steps as ``max_held``; 1 if an engine does not say), a sum of
+-inf and a contraction rate of -inf; the QR columns of the collapsed directions
+only carry round-off, and are reported as -inf (:attr:`Spectrum.collapsed` =
+2k) rather than as the large finite numbers their logarithms happen to give, so
+that the sum and the contraction rate are counted on the same footing (the sum
+rule then holds trivially, -inf = -inf, and says nothing:
+:attr:`Spectrum.sum_rule_applies`).
 """
 from __future__ import annotations
 
@@ -268,6 +271,7 @@ class SpectrumAccumulator:
         self.elapsed = 0.0
         self.impacts = 0
         self.contact_phases = 0
+        self.max_held = 0
         self.divergence = 0.0
         self.log_det_jumps = 0.0
         self._hist_t: list[float] = []
@@ -280,10 +284,12 @@ class SpectrumAccumulator:
         return len(self._dts)
 
     def add(self, log_r, dt: float, *, impacts: int = 0, divergence: float = math.nan,
-            log_det_jumps: float = 0.0, contact_phases: int = 0):
+            log_det_jumps: float = 0.0, contact_phases: int = 0, max_held: int | None = None):
         """One interval: log_r (dim,) = ln diag R, its length dt, impacts and ∫ tr A in it.
 
-        ``log_det_jumps`` is Σ ln|det S| of its impacts (2 ln e each).
+        ``log_det_jumps`` is Σ ln|det S| of its impacts (2 ln e each); ``max_held``: in an
+        interval with contact phases, the most constraints held at once whose entry
+        collapsed two directions each (None, an engine that does not say: 1).
         """
         log_r = np.asarray(log_r, dtype=float).reshape(self.dim)
         self._logs.append(log_r)
@@ -292,6 +298,8 @@ class SpectrumAccumulator:
         self.elapsed += float(dt)
         self.impacts += int(impacts)
         self.contact_phases += int(contact_phases)
+        if contact_phases:
+            self.max_held = max(self.max_held, 1 if max_held is None else int(max_held))
         self.divergence += float(divergence)
         self.log_det_jumps += float(log_det_jumps)
         if (self.periods - 1) % self._hist_every == 0:
@@ -343,9 +351,9 @@ class SpectrumAccumulator:
         with np.errstate(invalid="ignore"):
             rate = (self.divergence + jumps) / self.elapsed if self.elapsed > 0 else math.nan
         collapsed = 0
-        if self.contact_phases:  # two directions collapse at the entry into contact
+        if self.contact_phases:  # two directions per held point collapse at the entry
             rate = -math.inf
-            collapsed = min(2, lam.size)
+            collapsed = min(2 * self.max_held, lam.size)
             lam = lam.copy()
             lam[lam.size - collapsed:] = -math.inf
             se = se.copy()
@@ -415,7 +423,8 @@ def lyapunov_spectrum(engine, *, method: str | None = None, t_transient: float |
                 mismatched += int(step.mismatched)
                 q, r = qr_positive(step.phi)
                 acc.add(np.log(r), period, impacts=step.impacts, divergence=step.divergence,
-                        contact_phases=step.contact_phases)
+                        contact_phases=step.contact_phases,
+                        max_held=getattr(step, "max_held", None))
                 bar.update()
                 if k % 50 == 49:
                     bar.set_postfix_str(f"λ1 = {acc.estimate().max():.5f} nats")

@@ -4,9 +4,13 @@ It integrates the paper's non-dimensional equations (Eq. 2-8) directly with
 the gaps of Eq. 36 and the impact map of Eq. 22-23, through
 :class:`mbxval.reference.driver.flow.Flow` (a C driver around CasADi-generated
 code), and offers the variational tangent map with Müller's transition rule
-(Eq. 26-27, 29-35) for the Lyapunov spectrum.
+(Eq. 26-27, 29-35) for the Lyapunov spectrum.  Contact follows the project's
+contact rule with several points at once (held sets, simultaneous impacts on an
+active set, normal forces on every contact phase; see the driver's docs).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -17,7 +21,7 @@ from mbxval.reference.results import SimulationError
 from ..plumbing import Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun, TangentStep
 
-__all__ = ["ReferenceEngine", "OWN_OPTIONS"]
+__all__ = ["ReferenceEngine", "OWN_OPTIONS", "ReferenceTangentStep"]
 
 #: the reference engine's options beyond the common ones (DOPRI5 steps, non-dimensional time)
 OWN_OPTIONS = {
@@ -43,8 +47,8 @@ class ReferenceEngine(Engine):
     name = "reference"
     capabilities = Capabilities(contact=("rigid",), integrators=("rk4", "dopri5"),
                                 spectra=("variational", "perturbation"), restart=True,
-                                persistent_contact=True, coordinates="minimal",
-                                time="nondimensional")
+                                persistent_contact=True, multi_contact=True,
+                                coordinates="minimal", time="nondimensional")
 
     def __init__(self, scenario, **options):
         super().__init__(scenario, **options)
@@ -66,16 +70,26 @@ class ReferenceEngine(Engine):
     def _simulate_impl(self, x0: np.ndarray, t0: float, grid: np.ndarray, t_end: float) -> RawRun:
         flow = self.flow(x0, t0)
         span = flow.advance(t_end, t_out=grid)
-        contacts = list(span.contacts)
-        open_phase = flow.open_contact()
-        if open_phase is not None:
-            contacts.append(open_phase)
+        contacts = list(span.contacts) + flow.open_contacts()
         return RawRun(t=span.t, x=span.x, t_final=flow.t, x_final=flow.x, impacts=span.impacts,
                       contacts=contacts, stats=flow.stats, status=span.status,
                       message=span.message)
 
     def _variational_tangent(self, x0, t0):
         return _VariationalTangent(self.flow(x0, t0), self.integrator_options)
+
+
+@dataclass
+class ReferenceTangentStep(TangentStep):
+    """A :class:`TangentStep` that also says how many constraints were held at once.
+
+    max_held: the most constraints held at once in the interval whose entry collapsed
+    two directions of Φ each (an impact that brought them to rest, ``contact.c``;
+    :attr:`~mbxval.reference.driver.flow.Flow.span_collapsed_points`), so a spectrum
+    with contact phases has 2 max_held exponents of -inf.
+    """
+
+    max_held: int = 0
 
 
 class _VariationalTangent:
@@ -111,9 +125,10 @@ class _VariationalTangent:
             raise SimulationError(span.message)
         if basis is None:
             return None
-        return TangentStep(phi=f.phi, impacts=f.impacts_total - imp0,
-                           contact_phases=f.stats["contact_phases"] - cp0,
-                           divergence=f.divergence_integral)
+        return ReferenceTangentStep(phi=f.phi, impacts=f.impacts_total - imp0,
+                                    contact_phases=f.stats["contact_phases"] - cp0,
+                                    divergence=f.divergence_integral,
+                                    max_held=f.span_collapsed_points)
 
     def describe(self) -> dict:
         o = self._options

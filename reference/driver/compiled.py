@@ -3,7 +3,8 @@
 The symbolic model (:func:`mbxval.reference.model.model`) is turned into C by
 CasADi's ``CodeGenerator`` (functions built with common-subexpression
 elimination, ``cos(a-b)`` expanded into products of sin/cos), the driver
-``solver.c`` (integrators, events, impacts, persistent contact) is appended,
+``solver.c`` (integrators, events, sampling) and ``contact.c`` (the contact rule at
+an event instant: impacts on an active set, held sets, the saltation) are appended,
 and the whole file is compiled once with ``gcc -O3 -shared -fPIC`` into a
 per-user cache (``$MBXVAL_CACHE``, else ``$XDG_CACHE_HOME/mbxval``, else
 ``~/.cache/mbxval``), keyed by a hash of the generated source, then loaded with
@@ -19,12 +20,22 @@ symbol; x shape (6,), t scalar):
   the driver forms A Phi of Eq. 26 itself)
 * ``mbx_gaps(x, p) -> (h, hdot, grad_h)``          Eq. 36, 34
 * ``mbx_gapacc(x, u, p) -> hddot``                 free gap accelerations
-* ``mbx_impact{i}(x, p) -> (x+, percussion)``      Eq. 20-23
-* ``mbx_salt{i}(x, u, p) -> S``                    Eq. 32-35 (Müller)
-* ``mbx_stick{i}(x, u, p) -> S``                   saltation of the entry into persistent contact
-* ``mbx_contact{i}(x, u, p) -> (f_c, Lambda)``     gap i held at zero (bilateral)
-* ``mbx_cjac{i}(x, u, p)``: the same for f_c
+* ``mbx_hold{m}(x, u, p) -> (f_c, Lambda (3,))``  the constraints of bitmask m = 1..7
+  (bit i: constraint i + 1) held at zero (bilateral), Lambda zero outside m
+* ``mbx_hjac{m}(x, u, p) -> (f_c, A_c[3:, :], tr A_c)``: the same for f_c
+* ``mbx_lcp{m}(x, u, p) -> (Lambda (3,), hddot (3,))`` m = 0..7: multipliers and gap
+  accelerations with m held (m = 0: the free gap accelerations), for the held-set rule
+* ``mbx_newton{m}(x, p, e (3,)) -> (x+, percussion (3,))``  Eq. 20-23 on the active set m,
+  restitution e_i per constraint (the rattling rule gives a slow point e_i = 0)
+* ``mbx_newjac{m}(x, p, e) -> G``                    its Jacobian (Eq. 35 on several rows); the
+  driver forms the saltation matrix (Eq. 32-33) from it and the fields on both sides
 * ``mbx_energy(x, t, p) -> (E, forcing power, damping power)``, ``mbx_divergence(x, u, p)``
+
+(see :mod:`mbxval.reference.model` for the subset equations).  For the tests,
+:func:`functions` also holds the single-constraint maps of the paper,
+``mbx_impact{i}(x, p) -> (x+, percussion)`` (Eq. 20-23), ``mbx_salt{i}(x, u, p) -> S``
+(Eq. 32-35, Müller) and ``mbx_stick{i}(x, u, p) -> S`` (the entry into persistent
+contact), i = 1..3, which are not compiled (the driver uses the subset functions);
 
 where u = q1 cos(omega1 t) is the forcing torque of Eq. 8: time enters the
 equations only through it, and the driver evaluates the cosine once per
@@ -59,24 +70,24 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..model import NP, NX, model
+from ..model import MASKS, NP, NX, model, rows_of
 from ..params import NONDIM_FIELDS
 from ..results import EngineError, Status
 
 __all__ = ["functions", "generate_source", "cache_dir", "find_compiler", "build_library",
            "library", "CompilerNotFound", "MbxOptions", "MbxState", "NZ", "EV_SIZE",
-           "DriverCode", "return_codes", "CFLAGS"]
+           "DriverCode", "Why", "return_codes", "CFLAGS", "forces"]
 
 #: length of the driver's state vector z = (x (6), Phi (36, column-major), divergence integral)
 NZ = NX + NX * NX + 1
-#: doubles per event record: t, kind, constraint, psi (3), dpsi- (3), dpsi+ (3)
-EV_SIZE = 12
+#: doubles per event record: t, kind, constraint, psi (3), dpsi- (3), dpsi+ (3), force
+EV_SIZE = 13
 # -fno-semantic-interposition lets the driver inline the generated functions
 # (they are exported, so with plain -fPIC every call would go through the PLT)
 CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-semantic-interposition", "-shared",
           "-fPIC", "-std=c99")
 _E_INDEX = NONDIM_FIELDS.index("e")
-_ABI = 7  # bump when the structs below change
+_ABI = 8  # bump when the structs below change
 
 
 class DriverCode(enum.IntEnum):
@@ -153,27 +164,38 @@ def functions() -> dict[str, ca.Function]:
     E, fp, dp = m.energy(x, t, p)
     add("mbx_energy", [x, t, p], [E, fp, dp], ["x", "t", "p"], ["E", "forcing_power", "damping_power"])
     add("mbx_divergence", [x, u, p], [ca.trace(A)], ["x", "u", "p"], ["div"])
-    # p with e = 0: the completely inelastic map used on entry into persistent contact
+    # p with e = 0: the completely inelastic map of the entry into persistent contact
+    # (the single-constraint maps of the paper, for the tests; not compiled)
     pu0 = ca.vertcat(pu[:_E_INDEX], 0, pu[_E_INDEX + 1:])
     for i in range(3):
         k = i + 1
         xp, lam = m.impact[i](x, p)
         add(f"mbx_impact{k}", [x, p], [xp, lam], ["x", "p"], ["x_plus", "percussion"])
         add(f"mbx_salt{k}", [x, u, p], [m.saltation[i](x, zero, pu)], ["x", "u", "p"], ["S"])
-        fc, Lam = m.contact_rhs[i](x, zero, pu)
-        add(f"mbx_contact{k}", [x, u, p], [fc, Lam], ["x", "u", "p"], ["f", "multiplier"])
-        Ac = ca.jacobian(fc, x)
-        add(f"mbx_cjac{k}", [x, u, p], [fc, Ac[3:, :], ca.trace(Ac)], ["x", "u", "p"],
-            ["f", "A_lower", "div"])
         # Entry into persistent contact (Eq. 32-33 with the constrained field after the
         # event): S = G0 + (f_c(x+) - G0 f(x-)) H / (H f(x-)), G0 the e = 0 impact Jacobian.
         # It maps every perturbation onto the tangent space of {h_i = 0, hdot_i = 0}.
         xp0, _ = m.impact[i](x, pu0)
         G0 = ca.jacobian(xp0, x)
-        fc_plus, _ = m.contact_rhs[i](xp0, zero, pu)
+        fc_plus = m.held[1 << i](xp0, zero, pu)[0]
         H = ca.jacobian(h[i], x)
         S0 = G0 + ca.mtimes(fc_plus - ca.mtimes(G0, f), H) / ca.mtimes(H, f)
         add(f"mbx_stick{k}", [x, u, p], [S0], ["x", "u", "p"], ["S"])
+    # several constraints at once: every subset m of the three (bit i: constraint i + 1)
+    e3 = ca.SX.sym("e", 3)
+    for mask in MASKS:
+        fc, lam3, hdd = m.held[mask](x, zero, pu)
+        add(f"mbx_lcp{mask}", [x, u, p], [lam3, hdd], ["x", "u", "p"], ["multiplier", "hddot"])
+        if not rows_of(mask):
+            continue
+        add(f"mbx_hold{mask}", [x, u, p], [fc, lam3], ["x", "u", "p"], ["f", "multiplier"])
+        Ac = ca.jacobian(fc, x)
+        add(f"mbx_hjac{mask}", [x, u, p], [fc, Ac[3:, :], ca.trace(Ac)], ["x", "u", "p"],
+            ["f", "A_lower", "div"])
+        xp, perc = m.impact_set[mask](x, p, e3)
+        add(f"mbx_newton{mask}", [x, p, e3], [xp, perc], ["x", "p", "e"], ["x_plus", "percussion"])
+        add(f"mbx_newjac{mask}", [x, p, e3], [m.impact_set_jacobian[mask](x, p, e3)],
+            ["x", "p", "e"], ["G"])
     return fns
 
 
@@ -219,8 +241,10 @@ def _substitute_trig(fn: ca.Function, n_angles: int = 3) -> ca.Function:
 
 
 #: functions the driver calls with (..., sin ψ, cos ψ) appended (see :func:`_substitute_trig`)
-_TRIG_INPUTS = ("mbx_rhs", "mbx_jac", "mbx_gaps", "mbx_gapacc", "mbx_impact", "mbx_salt",
-                "mbx_stick", "mbx_contact", "mbx_cjac")
+_TRIG_INPUTS = ("mbx_rhs", "mbx_jac", "mbx_gaps", "mbx_gapacc", "mbx_hold", "mbx_hjac",
+                "mbx_lcp", "mbx_newton", "mbx_newjac")
+#: functions of :func:`functions` kept for the tests only (the driver does not call them)
+_NOT_COMPILED = ("mbx_impact", "mbx_salt", "mbx_stick")
 
 
 @functools.lru_cache(maxsize=1)
@@ -228,13 +252,21 @@ def compiled_functions() -> dict[str, ca.Function]:
     """What is code-generated: :func:`functions`, the driver's ones with trig inputs."""
     out = {}
     for name, fn in functions().items():
-        base = name.rstrip("123")
+        base = name.rstrip("0123456789")
+        if base in _NOT_COMPILED:
+            continue
         out[name] = _substitute_trig(fn) if base in _TRIG_INPUTS else fn
     return out
 
 
+#: the hand-written driver, in the order it is appended to the generated code
+DRIVER_FILES = ("solver.c", "contact.c")
+
+
 def _driver_source() -> str:
-    return (Path(__file__).with_name("solver.c")).read_text()
+    here = Path(__file__).parent
+    return "".join(f"\n/* ---- driver: reference/driver/{name} ---- */\n" + (here / name).read_text()
+                   for name in DRIVER_FILES)
 
 
 @functools.lru_cache(maxsize=1)
@@ -260,7 +292,7 @@ def generate_source() -> str:
     # inputs ("arg[0]? arg[0][3] : 0") are dropped: straight-line code lets the
     # compiler pair sin/cos of one angle into a single sincos call.
     code = re.sub(r"arg\[(\d+)\]\? (arg\[\1\]\[\d+\]) : 0", r"\2", code)
-    return head + code + "\n/* ---- driver: reference/solver.c ---- */\n" + _driver_source()
+    return head + code + _driver_source()
 
 
 def cache_dir() -> Path:
@@ -367,19 +399,34 @@ class MbxState(ctypes.Structure):
     """Mirror of ``mbx_state`` in solver.c (the driver's resumable state)."""
 
     _fields_ = [("t", ctypes.c_double), ("z", ctypes.c_double * NZ), ("h_next", ctypes.c_double),
-                ("contact_t0", ctypes.c_double), ("min_gap", ctypes.c_double),
-                ("status_t", ctypes.c_double), ("window_end", ctypes.c_double),
+                ("min_gap", ctypes.c_double), ("status_t", ctypes.c_double),
+                ("window_end", ctypes.c_double),
                 ("steps", ctypes.c_longlong), ("segments", ctypes.c_longlong),
                 ("rejected", ctypes.c_longlong), ("rhs_evals", ctypes.c_longlong),
                 ("impacts", ctypes.c_longlong), ("contact_phases", ctypes.c_longlong),
-                ("root_evals", ctypes.c_longlong),
-                ("contact", ctypes.c_int), ("just", ctypes.c_int),
+                ("root_evals", ctypes.c_longlong), ("simultaneous", ctypes.c_longlong),
+                ("contact", ctypes.c_int), ("held_max", ctypes.c_int), ("entered", ctypes.c_int),
+                ("collapsed_max", ctypes.c_int), ("just", ctypes.c_int),
                 ("status_constraint", ctypes.c_int), ("chain", ctypes.c_int),
                 ("status_reason", ctypes.c_int), ("run_gap", ctypes.c_int),
                 ("run_count", ctypes.c_longlong), ("run_t", ctypes.c_double),
                 ("run_dt", ctypes.c_double), ("run_v", ctypes.c_double),
                 ("resume", ctypes.c_int), ("fsal", ctypes.c_int), ("grid_k", ctypes.c_longlong),
                 ("anchor", ctypes.c_double), ("k_fsal", ctypes.c_double * NZ)]
+
+
+class Why(enum.IntEnum):
+    """``status_reason`` of the driver with MBX_IMPACT_ACCUMULATION / MBX_ENGINE_FAILURE."""
+
+    NONE = 0
+    #: a run of max_rattle shrinking impacts on one constraint
+    RATTLE = 1
+    #: a point must rest on the wall and persistent_contact is off
+    NO_CONTACT = 2
+    #: a point can neither rebound (unresolvable flight) nor rest (not pressed into the wall)
+    STUCK = 3
+    #: no active set meets the impact rule (round-off beyond rest_tol)
+    NO_ACTIVE_SET = 4
 
 
 _dp = ctypes.POINTER(ctypes.c_double)
@@ -395,8 +442,10 @@ def library() -> ctypes.CDLL:
                           f"delete {cache_dir()}")
     lib.mbx_integrate.restype = ctypes.c_int
     lib.mbx_integrate.argtypes = [_dp, ctypes.POINTER(MbxOptions), ctypes.POINTER(MbxState),
-                                  ctypes.c_double, _dp, ctypes.c_int, _dp, _ip, _dp,
+                                  ctypes.c_double, _dp, ctypes.c_int, _dp, _dp, _ip, _dp,
                                   ctypes.c_int, _ip]
+    lib.mbx_forces.restype = None
+    lib.mbx_forces.argtypes = [_dp, ctypes.c_int, ctypes.c_double, _dp, _dp]
     lib.mbx_bench_rk4.restype = None
     lib.mbx_bench_rk4.argtypes = [_dp, _dp, ctypes.c_double, ctypes.c_double, ctypes.c_longlong,
                                   ctypes.c_int]
@@ -420,3 +469,13 @@ def dopri_tableau() -> dict[str, np.ndarray]:
     A, B, C, E = np.zeros(49), np.zeros(7), np.zeros(7), np.zeros(7)
     library().mbx_dopri_tableau(*(a.ctypes.data_as(_dp) for a in (A, B, C, E)))
     return {"A": A.reshape(7, 7), "B": B, "C": C, "E": E}
+
+
+def forces(p, mask: int, t: float, x) -> np.ndarray:
+    """The driver's normal forces Λ (3,) with the held set ``mask`` at (t, x) (mbx_lcp{mask})."""
+    p = np.ascontiguousarray(p, dtype=float)
+    x = np.ascontiguousarray(x, dtype=float)
+    out = np.zeros(3)
+    library().mbx_forces(p.ctypes.data_as(_dp), int(mask), float(t), x.ctypes.data_as(_dp),
+                         out.ctypes.data_as(_dp))
+    return out

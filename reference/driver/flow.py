@@ -9,29 +9,40 @@ the C driver ``solver.c`` around CasADi-generated code
 (:mod:`mbxval.reference.driver.compiled`); its independent check is
 :mod:`mbxval.reference.driver.oracle` (scipy's DOP853 with terminal events).
 
-The algorithm (documented in detail at the top of ``solver.c``): fixed-step
+The algorithm (documented in detail at the top of ``solver.c`` and ``contact.c``): fixed-step
 RK4 with step 2π/(ω1 N) (grid anchored at the start of each span) or
 adaptive Dormand-Prince 5(4); every crossing of a gap h_i = 0 (Eq. 36),
 including a penetrating dip inside a step (grazing, found with a cubic
 Hermite of h_i and refined), located on the integrator's own partial step to
-``event_tol``; impact map Eq. 22-23; at one instant, touching gaps that
-approach are resolved sequentially in index order (re-reading the other gaps'
-rates after each impact); a gap that just had an event is never re-fired at
-the same instant.  A normal rate below round-off (|hdot| <= 1e-12 (1 + |ψ̇|_1))
-is zero: such a point is at rest, not hitting -- it enters persistent contact
-if the free gap acceleration pushes into the wall (so a plastic impact that
-leaves it pressing on the wall starts the contact at once) and is left alone
-otherwise; in particular a point released from contact is never given an
-impact at the release instant.  A run of ``max_rattle_impacts`` consecutive
-impacts on one constraint with shrinking intervals and rates stops the run
-with Status.IMPACT_ACCUMULATION (an e = 1 rattle under damping, which v_stick
-would end only after ~1/(k v_stick) impacts).  Rattling rule: an impact with
-|hdot-| < v_stick while the free gap acceleration pushes into the wall switches
-to persistent contact (gap held at zero as a bilateral constraint, integrated
-with the constrained field and projected back onto h_i = 0, hdot_i = 0) until
-the contact multiplier changes sign (release, located to ``event_tol``); with
-``persistent_contact=False`` the run stops with Status.IMPACT_ACCUMULATION.
-More than ``max_events_per_step`` events in one step stops it with
+``event_tol``; a gap that just had an event is never re-fired at the same
+instant.  At an event instant the contact rule of the project settles the
+state (several points at once; bitmask subsets of the three constraints):
+
+1. impact, while a touching point approaches: the generalised Newton rule on the
+   active set (Eq. 20-23 on the rows of A): the largest A of the touching points
+   with percussions Λ_A >= 0 and every other touching point separating or at rest
+   after it; one :class:`Impact` per approaching point of A (so an exactly
+   simultaneous impact of two points is one impact with |A| = 2).  The rattling
+   rule: a point approaching slower than ``v_stick`` while its acceleration points
+   into the wall gets e = 0 in that impact (one record, post normal rate 0) and
+   comes to rest; with ``persistent_contact=False`` the run stops with
+   Status.IMPACT_ACCUMULATION instead;
+2. resting contact: over the touching points at rest (|hdot| <= 1e-12 (1 + |ψ̇|_1):
+   after a projection, a plastic impact, the rattling rule) the held set H of the
+   complementarity problem Λ_H >= 0, ḧ_k >= 0 outside H (enumerated); H is
+   integrated with the constrained field (every held gap at zero, each segment end
+   and sample projected back onto all held manifolds);
+3. release: when a multiplier Λ_k of H reaches 0 (located to ``event_tol``), H is
+   solved again without k (another point may leave too); nothing is recorded as
+   an impact there.
+
+Each held phase of a point is a :class:`ContactPhase` with its normal force Λ
+(non-dimensional, units of M1/l1) sampled at the phase start and end, at every
+output time inside it, and before and after each impact or change of H during it.
+A run of ``max_rattle_impacts`` consecutive single-point impacts on one constraint
+with shrinking intervals and rates stops the run with Status.IMPACT_ACCUMULATION
+(an e = 1 rattle under damping, which v_stick would end only after ~1/(k v_stick)
+impacts).  More than ``max_events_per_step`` events in one step stops it with
 Status.MAX_EVENTS.  Samples are partial steps from the last step start (exact
 to the integrator's order); a sample exactly at an event time gets the
 pre-event state.
@@ -41,11 +52,18 @@ evaluations (at a step boundary, resumable exactly: the trajectory does not
 depend on the pauses) and :meth:`Flow.advance` checks the span's wall time
 there; past ``wall_clock_limit`` seconds the span ends with Status.TIME_LIMIT.
 
-Variational part: dΦ/dt = A Φ (Eq. 26-27), Φ ← S Φ at impacts (Müller's
-saltation matrix, Eq. 32-35); entering persistent contact, Φ ← S0 Φ with the
-saltation matrix of the e = 0 map into the constrained field (singular: two
-directions collapse, so a window with contact has exponents of -inf); during
-contact the full-space Jacobian of the constrained field; at release nothing.
+Variational part: dΦ/dt = A Φ (Eq. 26-27), Φ ← S Φ at the impacts of an instant
+(the saltation matrix of Eq. 32-33 with the Jacobian of the instant's impact maps and
+the fields of the held sets before and after; for one point and no held set Müller's
+S of Eq. 32-35); entering persistent contact through the rattling rule (e = 0 on the
+point's row, the constrained field after) S is singular: two directions per held
+point collapse, so a window with contact has exponents of -inf
+(:attr:`Flow.span_collapsed_points` says how many: twice the most such points held at
+once; ``stats["max_held"]`` is the most constraints held at once); during contact the
+full-space Jacobian of the constrained field; at a release nothing.  At an exactly
+simultaneous impact of two points (not generic) the flow map is discontinuous, and Φ
+is its derivative along the perturbations that keep the impacts simultaneous
+(``contact.c``).
 
 Example::
 
@@ -68,7 +86,7 @@ import numpy as np
 from ..geometry import POINT_NAMES
 from ..params import NondimParams
 from ..results import ContactPhase, Impact, SimulationError, Span, Status
-from .compiled import EV_SIZE, DriverCode, MbxOptions, MbxState
+from .compiled import EV_SIZE, DriverCode, MbxOptions, MbxState, Why
 
 __all__ = ["IntegratorOptions", "Flow", "Span", "INTEGRATORS", "PAUSE_EVALS"]
 
@@ -80,6 +98,15 @@ _EV_CAP_MIN = 4096
 #: driver return codes that are run statuses (the others are :class:`DriverCode`)
 _RUN_CODES = {s.code for s in Status}
 _RESUME = (DriverCode.BUFFER_FULL, DriverCode.PAUSED)
+#: event record kinds of the driver (solver.c)
+_EV_IMPACT, _EV_START, _EV_END, _EV_FORCE = 0, 1, 2, 3
+#: order of force samples at one instant: phase start, grid sample, force record, phase end
+_RANK_START, _RANK_SAMPLE, _RANK_FORCE, _RANK_END = 0, 1, 2, 3
+
+
+def _held_tuple(mask: int) -> tuple[int, ...]:
+    """The held constraints (1-3) of the driver's bitmask."""
+    return tuple(i + 1 for i in range(3) if (mask >> i) & 1)
 
 
 @dataclass(frozen=True)
@@ -204,7 +231,11 @@ class Flow:
         # 3 * max_events_per_step + 8 records are free at a step start
         self._ev_cap = max(_EV_CAP_MIN, 4 * int(o.max_events_per_step) + 16)
         self._ev = np.zeros((self._ev_cap, EV_SIZE))
-        self._contact_start: tuple[float, int] | None = None
+        # open contact phases: constraint (1-3) -> (t_start, [(t, rank, seq, force)])
+        self._open: dict[int, tuple[float, list]] = {}
+        self._seq = 0
+        self._span_collapsed = 0
+        self._max_held = 0
         from .compiled import library
         self._lib = library()
         self._check_start()
@@ -231,8 +262,23 @@ class Flow:
 
     @property
     def contact(self) -> int:
-        """0 when free, else the constraint (1-3) held at zero."""
-        return int(self._state.contact)
+        """0 when free, else the constraint (1-3) held at zero; with several held the lowest
+        one (:attr:`held` has them all)."""
+        held = self.held
+        return held[0] if held else 0
+
+    @property
+    def held(self) -> tuple[int, ...]:
+        """The constraints (1-3) held at zero now, ascending (empty when free)."""
+        return _held_tuple(int(self._state.contact))
+
+    @property
+    def span_collapsed_points(self) -> int:
+        """The most held points at once, during the last :meth:`advance`, whose entry collapsed
+        two directions of Φ (an impact that brought them to rest while Φ was propagated; a
+        point that joins at rest, or while the tangent part was off, collapses nothing): the
+        product of the tangent maps has lost 2 x that many directions for good."""
+        return self._span_collapsed
 
     @property
     def impacts_total(self) -> int:
@@ -261,10 +307,11 @@ class Flow:
         if t is not None:
             self._state.t = float(t)
         self._state.contact = 0
+        self._state.entered = 0
         self._state.run_count = 0
         self._state.just = 0
         self._state.resume = 0
-        self._contact_start = None
+        self._open = {}
         self._check_start()
 
     @property
@@ -273,6 +320,8 @@ class Flow:
         return {"steps": int(s.steps), "segments": int(s.segments), "rejected_steps": int(s.rejected),
                 "rhs_evaluations": int(s.rhs_evals), "impacts": int(s.impacts),
                 "contact_phases": int(s.contact_phases), "root_evaluations": int(s.root_evals),
+                "simultaneous_impacts": int(s.simultaneous),
+                "max_held": max(self._max_held, len(self.held)),
                 "min_gap": float(s.min_gap) if s.min_gap < 1e29 else math.inf,
                 "integrator": self.options.integrator}
 
@@ -283,18 +332,19 @@ class Flow:
         c = np.cos(self._zview[:3])
         h = p.eta - np.cumsum(np.array([1.0, p.lambda2, p.lambda3]) * c)
         for i, hi in enumerate(h):
-            if hi < -self.options.gap_tol and self.contact != i + 1:
+            if hi < -self.options.gap_tol and (i + 1) not in self.held:
                 raise SimulationError(
                     f"{ENGINE}: the state at t = {self.t:.12g} penetrates the wall: h{i+1} = {hi:.6g} < 0 "
                     f"(Eq. 36, point {POINT_NAMES[i+1]}); give a state with every gap >= 0")
 
     # -- integration -------------------------------------------------------
-    def _call(self, t1, t_out, x_out, n_done, n_ev) -> int:
+    def _call(self, t1, t_out, x_out, f_out, n_done, n_ev) -> int:
         dp = ctypes.POINTER(ctypes.c_double)
         return self._lib.mbx_integrate(
             self._p.ctypes.data_as(dp), ctypes.byref(self._opts), ctypes.byref(self._state),
             float(t1), t_out.ctypes.data_as(dp), int(len(t_out)), x_out.ctypes.data_as(dp),
-            ctypes.byref(n_done), self._ev.ctypes.data_as(dp), int(self._ev_cap), ctypes.byref(n_ev))
+            f_out.ctypes.data_as(dp), ctypes.byref(n_done), self._ev.ctypes.data_as(dp),
+            int(self._ev_cap), ctypes.byref(n_ev))
 
     def advance(self, t1: float, t_out=None) -> Span:
         """Integrate to t1, sampling at ``t_out`` (ascending, within [t, t1]; shape (k,)).
@@ -302,7 +352,9 @@ class Flow:
         The span ends early with a status other than SUCCESS (and a message naming the
         time and the cause) if the run stops, or when it has taken more than
         ``options.wall_clock_limit`` seconds (Status.TIME_LIMIT; the flow is left at a
-        step boundary, and a later span continues from there).
+        step boundary, and a later span continues from there).  The contact phases that
+        end in the span carry their force samples; :meth:`open_contacts` gives the ones
+        still open.
         """
         t1 = float(t1)
         if not math.isfinite(t1) or t1 < self.t:
@@ -313,21 +365,28 @@ class Flow:
                            or t_out[-1] > t1 + 1e-12):
             raise ValueError("t_out: sample times must be ascending and within [t, t1]")
         x_out = np.zeros((len(t_out), 6))
+        f_out = np.full((len(t_out), 3), np.nan)
         n_done = ctypes.c_int(0)
         impacts, contacts = [], []
         s = self._state
         s.resume = 0  # a new span
+        s.held_max = len(self.held)
+        s.collapsed_max = bin(int(s.entered) & int(s.contact)).count("1")
         start, steps0, imp0 = time.perf_counter(), int(s.steps), int(s.impacts)
         timed_out = False
         while True:
             n_ev = ctypes.c_int(0)
-            rc = self._call(t1, t_out, x_out, n_done, n_ev)
-            self._collect(n_ev.value, impacts, contacts)
+            k0 = n_done.value
+            rc = self._call(t1, t_out, x_out, f_out, n_done, n_ev)
+            self._collect(n_ev.value, impacts, contacts, t_out[k0:n_done.value],
+                          f_out[k0:n_done.value])
             if rc not in _RESUME:
                 break
             if rc == DriverCode.PAUSED and time.perf_counter() - start > self.options.wall_clock_limit:
                 timed_out = True
                 break
+        self._span_collapsed = int(s.collapsed_max)
+        self._max_held = max(self._max_held, int(s.held_max))
         k = n_done.value
         span = Span(t=t_out[:k].copy(), x=x_out[:k], impacts=impacts, contacts=contacts)
         if timed_out:
@@ -352,8 +411,9 @@ class Flow:
 
     def _time_limit_message(self, t1, elapsed, steps, impacts, phases) -> str:
         o = self.options
-        now = (f"holding constraint {self.contact} (point {POINT_NAMES[self.contact]}) on the wall"
-               if self.contact else "in free flight")
+        held = self.held
+        now = ("holding " + ", ".join(f"constraint {k} (point {POINT_NAMES[k]})" for k in held)
+               + " on the wall" if held else "in free flight")
         how = (f"rk4, {o.steps_per_period} steps per period" if o.integrator == "rk4"
                else f"dopri5, rtol {o.rtol:g}")
         return (f"{ENGINE}: wall-clock limit of {o.wall_clock_limit:g} s (wall_clock_limit) reached "
@@ -366,18 +426,21 @@ class Flow:
         gi = int(s.status_constraint)
         where = f"constraint {gi} (point {POINT_NAMES[gi]})" if gi in POINT_NAMES else "no constraint"
         t = f"t = {s.status_t:.12g}"
-        if status is Status.IMPACT_ACCUMULATION and s.status_reason == 1:
+        if status is Status.IMPACT_ACCUMULATION and s.status_reason == Why.RATTLE:
             return (f"{ENGINE}: impacts accumulate on {where} at {t}: {int(s.run_count)} consecutive "
                     f"impacts with shrinking intervals and rates (last interval {s.run_dt:.3g}, "
                     f"|hdot-| = {s.run_v:.3g}, still above v_stick = {self.options.v_stick:g}); "
                     "a rattle that v_stick would end only much later: raise v_stick to let the "
                     "rattling rule hold the point, or max_rattle_impacts")
         if status is Status.IMPACT_ACCUMULATION:
-            why = ("persistent contact is disabled (persistent_contact=False)"
-                   if not self.options.persistent_contact else
-                   "a second constraint would rest on the wall while one already does, or the "
-                   "point can neither rebound nor rest")
+            why = ("the point comes to rest on the wall and persistent contact is disabled "
+                   "(persistent_contact=False)" if s.status_reason == Why.NO_CONTACT else
+                   "the point can neither rebound (its flight is too short to resolve) nor rest "
+                   "(it is not pressed into the wall)")
             return f"{ENGINE}: impacts accumulate on {where} at {t}: {why}"
+        if status is Status.ENGINE_FAILURE and s.status_reason == Why.NO_ACTIVE_SET:
+            return (f"{ENGINE}: no active set meets the impact rule at {t} (located {where}): "
+                    "round-off beyond the rest tolerance")
         if status is Status.NONFINITE:
             return f"{ENGINE}: the state became non-finite at {t} (last finite state {self.x.tolist()})"
         if status is Status.MAX_EVENTS:
@@ -387,25 +450,72 @@ class Flow:
                     "max_events_per_step")
         return f"{ENGINE}: {status.message} at {t}"
 
-    def _collect(self, n: int, impacts: list, contacts: list):
+    def _collect(self, n: int, impacts: list, contacts: list, ts, fs):
+        """Turn one driver call's event records (and the forces at its samples ts (k,),
+        fs (k, 3)) into impacts and finished contact phases with their force samples."""
         block = self._ev[:n].copy()  # the Impact arrays below are views of this copy
         meta = block[:, :3].tolist()
+        held = np.isfinite(fs)
+        pending = {j: list(zip(ts[held[:, j - 1]].tolist(), fs[held[:, j - 1], j - 1].tolist()))
+                   for j in (1, 2, 3)}
+
+        def take_samples(j, upto=math.inf):
+            """The pending samples of j inside its open phase up to ``upto`` (exclusive)."""
+            t0, items = self._open[j]
+            keep = []
+            for t, f in pending[j]:
+                if t0 < t < upto:
+                    self._seq += 1
+                    items.append((t, _RANK_SAMPLE, self._seq, f))
+                elif t >= upto:
+                    keep.append((t, f))
+            pending[j] = keep
+
         for i, (t, kind, gi) in enumerate(meta):
             kind, gi = int(kind), int(gi)
-            if kind == 0:
-                row = block[i]
+            row = block[i]
+            if kind == _EV_IMPACT:
                 impacts.append(Impact(t=t, constraint=gi, psi=row[3:6], dpsi_minus=row[6:9],
                                       dpsi_plus=row[9:12]))
-            elif kind == 1:
-                self._contact_start = (t, gi)
-            else:
-                t0, g0 = self._contact_start if self._contact_start else (t, gi)
-                contacts.append(ContactPhase(t_start=t0, t_end=t, constraint=g0))
-                self._contact_start = None
+                continue
+            force = float(row[12])
+            self._seq += 1
+            if kind == _EV_START:
+                pending[gi] = [(ts_, f) for ts_, f in pending[gi] if ts_ > t]
+                self._open[gi] = (t, [(t, _RANK_START, self._seq, force)])
+            elif gi in self._open:
+                if kind == _EV_FORCE:
+                    self._open[gi][1].append((t, _RANK_FORCE, self._seq, force))
+                else:
+                    take_samples(gi, t)
+                    t0, items = self._open.pop(gi)
+                    items.append((t, _RANK_END, self._seq, force))
+                    contacts.append(_phase(t0, t, gi, items))
+        for j in list(self._open):
+            take_samples(j)
+
+    def open_contacts(self) -> list[ContactPhase]:
+        """The contact phases in progress, ending now (with the force at the current state),
+        by constraint."""
+        out = []
+        held = self.held
+        if not held:
+            return out
+        from .compiled import forces
+        lam = forces(self._p, int(self._state.contact), self.t, self.x)
+        for j in sorted(self._open):
+            t0, items = self._open[j]
+            items = items + [(self.t, _RANK_END, math.inf, float(lam[j - 1]))]
+            out.append(_phase(t0, self.t, j, items))
+        return out
 
     def open_contact(self) -> ContactPhase | None:
-        """The contact phase in progress (ending now), if any."""
-        if self._contact_start is None:
-            return None
-        return ContactPhase(t_start=self._contact_start[0], t_end=self.t,
-                            constraint=self._contact_start[1])
+        """The first contact phase in progress (ending now), if any (see :meth:`open_contacts`)."""
+        phases = self.open_contacts()
+        return phases[0] if phases else None
+
+
+def _phase(t0: float, t1: float, constraint: int, items: list) -> ContactPhase:
+    items = sorted(items, key=lambda it: (it[0], it[1], it[2]))
+    return ContactPhase(t_start=t0, t_end=t1, constraint=constraint,
+                        force_t=tuple(it[0] for it in items), force=tuple(it[3] for it in items))

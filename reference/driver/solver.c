@@ -10,8 +10,9 @@
  * MBX_BAD_INPUT, MBX_PAUSED)) and compiled into one shared library.  It does
  * the whole inner loop of the impacting triple pendulum in non-dimensional
  * time: integration (fixed-step RK4 or adaptive Dormand-Prince 5(4)), event
- * detection on the gaps h_i (Eq. 36), the impact map (Eq. 22-23), persistent
- * contact, sampling on a requested grid, and optionally the 6x6 variational
+ * detection on the gaps h_i (Eq. 36), the impact map (Eq. 20-23) on an active
+ * set of points, persistent contact of any set of points, sampling on a
+ * requested grid (with the contact forces), and optionally the 6x6 variational
  * matrix Phi with Muller's saltation rule (Eq. 32-35) and the integral of the
  * divergence tr(df/dx).  Its independent check is reference/driver/oracle.py
  * (scipy's DOP853 with terminal events; nothing of this algorithm is shared).
@@ -23,11 +24,13 @@
  * driver reports (samples, events) is a *partial step* of the integrator from
  * the segment start (x_s, t_s): RK4 (or DOPRI5) with step tau = t - t_s, so
  * events and samples lie on the integrator's own trajectory and are exact to
- * its order.
+ * its order.  Subsets of the three constraints are bitmasks (bit i:
+ * constraint i + 1); the *held set* H (s->contact) is the mode of a segment:
+ * the constraints of H are held at zero (mbx_hold{H}, 0 = free flight).
  *
  * Events (per segment [0, tau] relative to its start):
- *   - crossing of gap i from h_i > 0 to h_i < 0 at the segment end; or a
- *     penetrating dip inside the segment, found from the cubic Hermite of h_i
+ *   - crossing of a free gap i from h_i > 0 to h_i < 0 at the segment end; or
+ *     a penetrating dip inside the segment, found from the cubic Hermite of h_i
  *     built on (h, hdot) at both ends and refined by partial steps
  *     (grazing).  The crossing time is located by a bracketed, safeguarded
  *     Newton iteration on tau -> h_i(partial step(tau)) (derivative hdot_i)
@@ -37,26 +40,19 @@
  *     a point verified to have h_i > 0 (the apex of its rebound parabola,
  *     else the Hermite maximum, else halving); if there is none the rebound
  *     is unresolvable and the gap is "stuck" (contact, or MBX_IMPACT_ACCUMULATION).
- *   - in persistent contact on gap i: release when the contact multiplier
- *     Lambda_i changes sign (Illinois root finding, to event_tol).
- * At an event time all touching gaps (h_j <= tol_touch or the located one)
- * are resolved sequentially in index order, re-reading every gap's velocity
- * after each action, until none acts (this is what happens at exact
- * simultaneity).  A rate with |hdot_j| <= rest_tol (1e-12 (1 + |dpsi|_1), far
- * above the round-off of a projection or of a plastic impact) counts as zero:
- * the point is at rest on the wall, and then it enters persistent contact if
- * the free gap acceleration pushes into the wall and is left alone otherwise
- * -- no impact is recorded for it, nothing hits.  So a plastic impact (e = 0,
- * or e |hdot-| below rest_tol) that leaves the point pressing on the wall
- * starts the contact at once, and a released gap (its multiplier just changed
- * sign, so its free acceleration points away) is never re-impacted at the
- * release instant; a release is followed by free flight, never by an impact
- * record at the same time.  Rattle guard: a run of max_rattle consecutive
- * impacts on one gap (no other event between), each with a smaller |hdot-|
- * and a shorter interval than the one before, stops the run with
- * MBX_IMPACT_ACCUMULATION (status_reason 1).  More than max_events_per_step
- * events in one RK4 step (DOPRI5: in a window of one step length) stop the run
- * with MBX_MAX_EVENTS.  A non-finite state stops it with MBX_NONFINITE.
+ *   - release: a multiplier Lambda_k of H changes sign (Illinois root
+ *     finding, to event_tol; the earliest of the held constraints).
+ *
+ * The contact rule at an event instant (impacts on an active set of points,
+ * the held set, releases, contact records, the saltation of the instant) is
+ * in contact.c, which compiled.py appends after this file.
+ *
+ * Rattle guard: a run of max_rattle consecutive single-point impacts on one
+ * gap (no other event between), each with a smaller |hdot-| and a shorter
+ * interval than the one before, stops the run with MBX_IMPACT_ACCUMULATION
+ * (status_reason 1).  More than max_events_per_step events in one RK4 step
+ * (DOPRI5: in a window of one step length) stop the run with MBX_MAX_EVENTS.
+ * A non-finite state stops it with MBX_NONFINITE.
  *
  * Pausing and resuming.  mbx_integrate returns MBX_BUFFER_FULL (the event
  * buffer needs draining) or MBX_PAUSED (pause_evals right-hand-side
@@ -70,22 +66,12 @@
  * The generated functions take sin and cos of the three angles as inputs
  * (compiled.py rewrites them); trig3() computes the six values together.
  *
- * Rattling rule: an impact whose pre-impact rate |hdot_i-| < v_stick while the
- * free gap acceleration pushes into the wall (hddot_i < 0, Lambda_i > 0)
- * enters persistent contact: the e = 0 impact map removes the normal rate,
- * then the constrained field f_c (mbx_contact{i}) is integrated, each segment
- * end and sample projected back onto h_i = 0, hdot_i = 0, until Lambda_i
- * changes sign (release; the field is continuous there, so S = I).  With
- * persistent_contact = 0 the run stops with MBX_IMPACT_ACCUMULATION instead.
- *
  * Variational part (Phi, 6x6 column-major, and q = integral of tr A): RK4 /
  * DOPRI5 on z = (x, Phi, q) with dPhi/dt = A Phi, dq/dt = tr A (the error
- * control of DOPRI5 uses x only; A from mbx_jac, the product in C).  At an
- * impact Phi <- S_i Phi (mbx_salt{i}, Eq. 32-35); at entry into contact
- * Phi <- S0_i Phi (mbx_stick{i}, which is singular: it maps onto the tangent
- * space of the contact manifold); during contact A_c = d f_c / dx
- * (mbx_cjac{i}, the full-space Jacobian of the constrained field; Phi is not
- * projected); at release nothing (the field is continuous there).
+ * control of DOPRI5 uses x only; A from mbx_jac, in a held phase the
+ * full-space Jacobian of the constrained field mbx_hjac{H}; the product in C;
+ * Phi is not projected).  At an event instant with impacts Phi <- S Phi, the
+ * saltation matrix of the instant (contact.c).
  */
 #include <math.h>
 #include <string.h>
@@ -93,9 +79,13 @@
 
 #define NX 6
 #define NZ 43 /* x (6), Phi (36, column-major), q (1) */
-#define EV_SIZE 12
+#define EV_SIZE 13
 
-enum { EV_IMPACT = 0, EV_CONTACT_START = 1, EV_CONTACT_END = 2 };
+/* event records: t, kind, constraint, psi (3), dpsi- (3), dpsi+ (3), force (Lambda of the
+   constraint, for EV_CONTACT_START / EV_CONTACT_END / EV_FORCE) */
+enum { EV_IMPACT = 0, EV_CONTACT_START = 1, EV_CONTACT_END = 2, EV_FORCE = 3 };
+/* status_reason with MBX_IMPACT_ACCUMULATION / MBX_ENGINE_FAILURE */
+enum { WHY_NONE = 0, WHY_RATTLE = 1, WHY_NO_CONTACT = 2, WHY_STUCK = 3, WHY_NO_ACTIVE_SET = 4 };
 
 typedef struct {
   int integrator;          /* 0: RK4 fixed step h; 1: DOPRI5 adaptive */
@@ -116,16 +106,20 @@ typedef struct {
   double t;
   double z[NZ];
   double h_next;     /* DOPRI5 proposed step */
-  double contact_t0; /* start of the current contact phase */
   double min_gap;    /* smallest gap seen at segment ends and samples */
   double status_t;   /* time of the condition that stopped the run */
   double window_end; /* DOPRI5: end of the current window for the event cap */
   long long steps, segments, rejected, rhs_evals, impacts, contact_phases, root_evals;
-  int contact;       /* 0: free; i = 1..3: gap i held at zero */
+  long long simultaneous; /* impacts with more than one approaching point in the active set */
+  int contact;       /* the held set H: bit i set = constraint i + 1 held at zero */
+  int held_max;      /* largest number of constraints held at once since the caller reset it */
+  int entered;       /* held constraints whose entry (an impact on their row with e = 0, Phi on)
+                        collapsed two directions of Phi */
+  int collapsed_max; /* largest number of those held at once since the caller reset it */
   int just;          /* bit i: gap i had an event at the current segment start */
   int status_constraint;
   int chain;         /* events in the current step (RK4) / window of one step (DOPRI5) */
-  int status_reason; /* with MBX_IMPACT_ACCUMULATION: 0 generic, 1 a rattle (run of shrinking impacts) */
+  int status_reason; /* WHY_* with MBX_IMPACT_ACCUMULATION / MBX_ENGINE_FAILURE */
   int run_gap;       /* rattle detector: gap of the current run of impacts (-1: none) */
   long long run_count;        /* impacts in the run, each with a shorter interval and rate */
   double run_t, run_dt, run_v; /* last impact time, interval before it, its |hdot-| */
@@ -167,11 +161,20 @@ void mbx_dopri_tableau(double *A, double *B, double *C, double *E) {
 
 /* ------------------------------------------------- generated functions -- */
 typedef int (*mbx_fn)(const double **, double **, long long *, double *, int);
-static const mbx_fn CONTACT_FN[3] = {mbx_contact1, mbx_contact2, mbx_contact3};
-static const mbx_fn CJAC_FN[3] = {mbx_cjac1, mbx_cjac2, mbx_cjac3};
-static const mbx_fn IMPACT_FN[3] = {mbx_impact1, mbx_impact2, mbx_impact3};
-static const mbx_fn SALT_FN[3] = {mbx_salt1, mbx_salt2, mbx_salt3};
-static const mbx_fn STICK_FN[3] = {mbx_stick1, mbx_stick2, mbx_stick3};
+/* by held set / active set (bitmask); index 0 of HOLD, HJAC, NEWTON, NEWJAC is never used */
+static const mbx_fn HOLD_FN[8] = {0, mbx_hold1, mbx_hold2, mbx_hold3, mbx_hold4, mbx_hold5,
+                                  mbx_hold6, mbx_hold7};
+static const mbx_fn HJAC_FN[8] = {0, mbx_hjac1, mbx_hjac2, mbx_hjac3, mbx_hjac4, mbx_hjac5,
+                                  mbx_hjac6, mbx_hjac7};
+static const mbx_fn LCP_FN[8] = {mbx_lcp0, mbx_lcp1, mbx_lcp2, mbx_lcp3, mbx_lcp4, mbx_lcp5,
+                                 mbx_lcp6, mbx_lcp7};
+static const mbx_fn NEWTON_FN[8] = {0, mbx_newton1, mbx_newton2, mbx_newton3, mbx_newton4,
+                                    mbx_newton5, mbx_newton6, mbx_newton7};
+static const mbx_fn NEWJAC_FN[8] = {0, mbx_newjac1, mbx_newjac2, mbx_newjac3, mbx_newjac4,
+                                    mbx_newjac5, mbx_newjac6, mbx_newjac7};
+
+static inline int popcount3(int m) { return (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1); }
+static inline int has(int m, int i) { return (m >> i) & 1; }
 
 /* sin and cos of the three angles x[0..2] (the generated functions take them
  * as inputs): Cody-Waite reduction by pi/2 (three 30-bit parts, exact for
@@ -240,7 +243,6 @@ static inline void trig3(const double *x, double *sc) {
 
 typedef struct {
   const double *p;
-  double p_inel[MBX_NP]; /* p with e = 0 */
   double q1, omega1;     /* forcing u(t) = q1 cos(omega1 t), Eq. 8 */
   double ft[3], fu[3];   /* small cache of u at recent stage times */
   int fi;
@@ -248,14 +250,14 @@ typedef struct {
   mbx_state *s;
   int nz; /* 6 or NZ */
   double *ev; int ev_cap; int *n_ev;
+  double *f_out;         /* forces at the samples (n_out x 3; NAN where not held), or NULL */
 } ctx_t;
 
 static void ctx_init(ctx_t *c, const double *p) {
   c->p = p;
-  memcpy(c->p_inel, p, sizeof(c->p_inel));
-  c->p_inel[MBX_E_INDEX] = 0.0;
   c->q1 = p[MBX_Q_INDEX]; c->omega1 = p[MBX_W_INDEX];
   c->ft[0] = c->ft[1] = c->ft[2] = NAN; c->fi = 0;
+  c->f_out = 0;
 }
 
 /* the forcing torque u(t) = q1 cos(omega1 t) (Eq. 8) */
@@ -268,22 +270,22 @@ static inline double forcing(ctx_t *c, double t) {
   return u;
 }
 
-/* dz/dt of the current mode (0 free, i contact on gap i) for the first n components */
+
+/* dz/dt of the held set `mode` (0: free flight) for the first n components */
 static inline void flow(ctx_t *c, int mode, int n, double t, const double *z, double *dz) {
   double u = forcing(c, t);
   c->s->rhs_evals++;
   if (n == NX) {
     double *res_[2] = {dz, 0};
     if (mode == 0) CALLT(mbx_rhs, z, &u, c->p);
-    else CALLT(CONTACT_FN[mode - 1], z, &u, c->p);
+    else CALLT(HOLD_FN[mode], z, &u, c->p);
   } else {
     /* A = [[0, I], [L]] with L (3 x 6, column-major) from the generated Jacobian:
-       A Phi = [rows 3-5 of Phi; L Phi] (tests compare it with the symbolic product
-       mbx_var / mbx_cvar{i}) */
+       A Phi = [rows 3-5 of Phi; L Phi] */
     double L[18];
     double *res_[3] = {dz, L, dz + NX + 36};
     if (mode == 0) CALLT(mbx_jac, z, &u, c->p);
-    else CALLT(CJAC_FN[mode - 1], z, &u, c->p);
+    else CALLT(HJAC_FN[mode], z, &u, c->p);
     const double *Phi = z + NX;
     double *out = dz + NX;
     for (int col = 0; col < 6; col++) {
@@ -304,12 +306,18 @@ static inline void gaps(ctx_t *c, const double *x, double *h, double *hd, double
   CALLT(mbx_gaps, x, c->p);
 }
 
-static double multiplier(ctx_t *c, int gi, double t, const double *x) {
-  double lam, f[NX], u = forcing(c, t);
-  double *res_[2] = {f, &lam};
+/* multipliers Lambda (3,; zero outside `mode`) and gap accelerations hddot (3,) with `mode` held */
+static void multipliers(ctx_t *c, int mode, double t, const double *x, double *lam, double *hdd) {
+  double u = forcing(c, t);
+  double *res_[2] = {lam, hdd};
   c->s->rhs_evals++;
-  CALLT(CONTACT_FN[gi], x, &u, c->p);
-  return lam;
+  CALLT(LCP_FN[mode], x, &u, c->p);
+}
+
+static double multiplier(ctx_t *c, int mode, int gi, double t, const double *x) {
+  double lam[3], hdd[3];
+  multipliers(c, mode, t, x, lam, hdd);
+  return lam[gi];
 }
 
 static int finite_n(const double *z, int n) {
@@ -388,28 +396,75 @@ static void seg_step(ctx_t *c, seg_t *g, double tau, int n, double *z1, double *
   }
 }
 
-/* Projection onto the contact manifold h_i = 0, hdot_i = 0 (Euclidean, along grad h_i). */
-static void project(ctx_t *c, int gi, double *x) {
-  double h[3], hd[3], gh[9], n[3], nn;
-  int it, j;
-  for (it = 0; it < 3; it++) {
-    gaps(c, x, h, hd, gh);
-    for (j = 0; j < 3; j++) n[j] = gh[3 * j + gi]; /* row gi of the column-major 3x3 */
-    nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
-    for (j = 0; j < 3; j++) x[j] -= h[gi] * n[j] / nn;
-    if (fabs(h[gi]) < 1e-15) break;
+/* Solve A y = b in place (b <- y) for a symmetric positive definite A (n x n, n <= 3,
+   row-major with leading dimension 3) by Cholesky. */
+static void spd_solve(int n, const double *A, double *b) {
+  double L[9] = {0};
+  for (int i = 0; i < n; i++)
+    for (int j = 0; j <= i; j++) {
+      double s = A[3 * i + j];
+      for (int k = 0; k < j; k++) s -= L[3 * i + k] * L[3 * j + k];
+      if (i == j) L[3 * i + i] = sqrt(s > 0.0 ? s : 1e-300);
+      else L[3 * i + j] = s / L[3 * j + j];
+    }
+  for (int i = 0; i < n; i++) {
+    double s = b[i];
+    for (int k = 0; k < i; k++) s -= L[3 * i + k] * b[k];
+    b[i] = s / L[3 * i + i];
   }
-  gaps(c, x, h, hd, gh);
-  for (j = 0; j < 3; j++) n[j] = gh[3 * j + gi];
-  nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
-  for (j = 0; j < 3; j++) x[3 + j] -= hd[gi] * n[j] / nn;
+  for (int i = n - 1; i >= 0; i--) {
+    double s = b[i];
+    for (int k = i + 1; k < n; k++) s -= L[3 * k + i] * b[k];
+    b[i] = s / L[3 * i + i];
+  }
 }
 
-/* state (first n comps) at tau in the segment, projected in contact mode */
+/* d = J^T (J J^T)^-1 r: the smallest correction (3,) with J d = r, J the rows `rows` (k of them)
+   of the column-major 3x3 gradient gh */
+static void min_norm(const double *gh, const int *rows, int k, const double *r, double *d) {
+  double A[9], y[3];
+  for (int a = 0; a < k; a++) {
+    for (int b = 0; b < k; b++) {
+      double s = 0.0;
+      for (int j = 0; j < 3; j++) s += gh[3 * j + rows[a]] * gh[3 * j + rows[b]];
+      A[3 * a + b] = s;
+    }
+    y[a] = r[a];
+  }
+  spd_solve(k, A, y);
+  for (int j = 0; j < 3; j++) {
+    double s = 0.0;
+    for (int a = 0; a < k; a++) s += gh[3 * j + rows[a]] * y[a];
+    d[j] = s;
+  }
+}
+
+/* Projection onto the held manifolds h_i = 0, hdot_i = 0 (i in mask): Gauss-Newton with the
+   smallest (Euclidean) corrections along the rows grad h_i, then the rates. */
+static void project(ctx_t *c, int mask, double *x) {
+  double h[3], hd[3], gh[9], r[3], d[3];
+  int rows[3], k = 0, it, a, j;
+  for (j = 0; j < 3; j++) if (has(mask, j)) rows[k++] = j;
+  if (!k) return;
+  for (it = 0; it < 3; it++) {
+    gaps(c, x, h, hd, gh);
+    double worst = 0.0;
+    for (a = 0; a < k; a++) { r[a] = h[rows[a]]; worst = dmax(worst, fabs(r[a])); }
+    min_norm(gh, rows, k, r, d);
+    for (j = 0; j < 3; j++) x[j] -= d[j];
+    if (worst < 1e-15) break;
+  }
+  gaps(c, x, h, hd, gh);
+  for (a = 0; a < k; a++) r[a] = hd[rows[a]];
+  min_norm(gh, rows, k, r, d);
+  for (j = 0; j < 3; j++) x[3 + j] -= d[j];
+}
+
+/* state (first n comps) at tau in the segment, projected onto the held manifolds */
 static void seg_state(ctx_t *c, seg_t *g, double tau, int n, double *z) {
   if (tau == 0.0) memcpy(z, g->z0, sizeof(double) * n);
   else seg_step(c, g, tau, n, z, 0);
-  if (g->mode) project(c, g->mode - 1, z);
+  if (g->mode) project(c, g->mode, z);
 }
 
 /* gap gi and its rate at tau */
@@ -495,7 +550,7 @@ static double root_release(ctx_t *c, seg_t *g, int gi, double a, double fa, doub
     if (!(tau > a && tau < b)) tau = 0.5 * (a + b);
     c->s->root_evals++;
     seg_state(c, g, tau, NX, x);
-    double f = multiplier(c, gi, g->t0 + tau, x);
+    double f = multiplier(c, g->mode, gi, g->t0 + tau, x);
     if (f > 0.0) { a = tau; fa = f; if (side == 1) fb *= 0.5; side = 1; }
     else { b = tau; fb = f; if (side == -1) fa *= 0.5; side = -1; }
   }
@@ -511,14 +566,13 @@ enum { EVK_NONE = 0, EVK_CROSS = 1, EVK_RELEASE = 2, EVK_STUCK = 3 };
  * (flag `just`): the Hermite maximum, else halving towards 0.  Returns 0 if none. */
 static int left_point(ctx_t *c, seg_t *g, int gi, const herm_t *H, double te, double *ta,
                       double *fa, double *da, double *guess) {
-  double s[2], x[NX], f, d, acc[3];
+  double s[2], x[NX], f, d, acc[3], lam[3];
   int kind[2], k = herm_crit(H, s, kind);
-  /* a rebound: the apex of the parabola h0 + hd0 tau + a0 tau^2 / 2 (a0: free gap
-     acceleration at the start), and its landing point as the root's first guess */
+  /* a rebound: the apex of the parabola h0 + hd0 tau + a0 tau^2 / 2 (a0: gap acceleration
+     at the start, with the segment's held set held), and its landing point as the root's
+     first guess */
   {
-    double u = forcing(c, g->t0);
-    double *res_[1] = {acc};
-    CALLT(mbx_gapacc, g->z0, &u, c->p);
+    multipliers(c, g->mode, g->t0, g->z0, lam, acc);
     double a0 = acc[gi], hd0 = g->hd0[gi];
     if (a0 < 0.0 && hd0 > 0.0 && hd0 / -a0 < te) {
       double tp = hd0 / -a0;
@@ -597,225 +651,62 @@ static int gap_event(ctx_t *c, seg_t *g, int gi, double te, double h1, double hd
   return EVK_NONE;
 }
 
-/* ---------------------------------------------------------- recording -- */
-static void record(ctx_t *c, int kind, int gi, double t, const double *xm, const double *xp) {
-  if (*c->n_ev >= c->ev_cap) return; /* cannot happen: capacity is checked per step */
-  double *r = c->ev + EV_SIZE * (*c->n_ev);
-  r[0] = t; r[1] = kind; r[2] = gi + 1;
-  for (int j = 0; j < 3; j++) { r[3 + j] = xm[j]; r[6 + j] = xm[3 + j]; r[9 + j] = xp[3 + j]; }
-  (*c->n_ev)++;
-}
-
-static void matmul6(const double *S, double *Phi) { /* Phi <- S Phi, column-major */
-  double out[36];
-  for (int col = 0; col < 6; col++)
-    for (int r = 0; r < 6; r++) {
-      double acc = 0.0;
-      for (int k = 0; k < 6; k++) acc += S[6 * k + r] * Phi[6 * col + k];
-      out[6 * col + r] = acc;
-    }
-  memcpy(Phi, out, sizeof(out));
-}
-
-/* Round-off bound on a normal rate that vanishes in exact arithmetic (after a
- * projection onto the contact manifold, a plastic impact, at a release):
- * |hdot_i| <= rest_tol means "at rest on the wall", neither approaching nor
- * separating. */
-static double rest_tol(const double *z) {
-  return 1e-12 * (1.0 + fabs(z[3]) + fabs(z[4]) + fabs(z[5]));
-}
-
-static void run_reset(mbx_state *s) { s->run_count = 0; }
-
-/* Rattle detector: a run is a sequence of impacts on one gap, with no other
- * event between, each with a smaller |hdot-| and a shorter interval than the
- * one before.  Returns 1 when the run reaches max_rattle impacts. */
-static int run_update(ctx_t *c, int gi, double t, double v) {
-  mbx_state *s = c->s;
-  double dt = t - s->run_t;
-  if (s->run_count > 0 && s->run_gap == gi && v < s->run_v && dt < s->run_dt) s->run_count++;
-  else { s->run_gap = gi; s->run_count = 1; dt = INFINITY; }
-  s->run_t = t; s->run_dt = dt; s->run_v = v;
-  return c->o->max_rattle > 0 && s->run_count >= c->o->max_rattle;
-}
-
-static int stop(ctx_t *c, int status, double t, int gi) {
-  c->s->status_t = t; c->s->status_constraint = gi + 1;
-  return status;
-}
-
-static void close_contact(ctx_t *c, double t, const double *z) {
-  int gi = c->s->contact - 1;
-  record(c, EV_CONTACT_END, gi, t, z, z);
-  c->s->contact = 0;
-  c->s->just |= 1 << gi;
-  run_reset(c->s);
-}
-
-/* Enter persistent contact on gap gi at (t, z): the e = 0 map (Eq. 22-23 with
- * e = 0) removes the normal rate -- recorded as an impact only if the point was
- * approaching (hdot_i < -rest_tol) --, Phi <- S0 Phi (mbx_stick; a point
- * already at rest keeps Phi: S0 is singular there), then the projection onto
- * h_i = 0, hdot_i = 0.  Status 1 if persistent contact is off or another gap
- * is already held. */
-static int enter_contact(ctx_t *c, int gi, double t, double *z) {
-  mbx_state *s = c->s;
-  double h[3], hd[3], gh[9], xm[NX], xp[NX], lam, S[36], u = forcing(c, t);
-  if (!c->o->persistent_contact || s->contact) return stop(c, MBX_IMPACT_ACCUMULATION, t, gi);
-  gaps(c, z, h, hd, gh);
-  double eps = rest_tol(z);
-  memcpy(xm, z, sizeof(xm));
-  if (c->nz > NX && fabs(hd[gi]) > eps) {
-    double *res_[1] = {S};
-    CALLT(STICK_FN[gi], xm, &u, c->p);
-    matmul6(S, z + NX);
-  }
-  {
-    double *res_[2] = {xp, &lam};
-    CALLT(IMPACT_FN[gi], xm, c->p_inel);
-  }
-  memcpy(z, xp, sizeof(xp));
-  if (hd[gi] < -eps) { record(c, EV_IMPACT, gi, t, xm, z); s->impacts++; }
-  project(c, gi, z);
-  s->contact = gi + 1;
-  s->contact_t0 = t;
-  s->contact_phases++;
-  record(c, EV_CONTACT_START, gi, t, z, z);
-  run_reset(s);
-  return MBX_SUCCESS;
-}
-
-/* Newton impact on gap gi at (t, z) (Eq. 22-23, restitution e; recorded),
- * Phi <- S Phi (Muller, Eq. 32-35).  A plastic impact (e = 0, or e |hdot-|
- * below round-off) that leaves the point at rest (|hdot+| <= rest_tol) while
- * the free gap acceleration pushes into the wall ends in persistent contact at
- * once: Phi <- S0 Phi instead, projection, contact start (no second record). */
-static int newton_impact(ctx_t *c, int gi, double t, double *z) {
-  mbx_state *s = c->s;
-  double h[3], hd[3], gh[9], xm[NX], xp[NX], lam, S[36], acc[3], u = forcing(c, t);
-  memcpy(xm, z, sizeof(xm));
-  gaps(c, xm, h, hd, gh);
-  double v = -hd[gi];
-  {
-    double *res_[2] = {xp, &lam};
-    CALLT(IMPACT_FN[gi], xm, c->p);
-  }
-  gaps(c, xp, h, hd, gh);
-  int enter = 0;
-  if (fabs(hd[gi]) <= rest_tol(xp)) {
-    double *res_[1] = {acc};
-    CALLT(mbx_gapacc, xp, &u, c->p);
-    enter = acc[gi] < 0.0 && c->o->persistent_contact && !s->contact;
-  }
-  if (c->nz > NX) {
-    double *res_[1] = {S};
-    if (enter) CALLT(STICK_FN[gi], xm, &u, c->p);
-    else CALLT(SALT_FN[gi], xm, &u, c->p);
-    matmul6(S, z + NX);
-  }
-  memcpy(z, xp, sizeof(xp));
-  record(c, EV_IMPACT, gi, t, xm, z);
-  s->impacts++;
-  if (enter) {
-    project(c, gi, z);
-    s->contact = gi + 1;
-    s->contact_t0 = t;
-    s->contact_phases++;
-    record(c, EV_CONTACT_START, gi, t, z, z);
-    run_reset(s);
-  } else if (run_update(c, gi, t, v)) {
-    s->status_reason = 1;
-    return stop(c, MBX_IMPACT_ACCUMULATION, t, gi);
-  }
-  return MBX_SUCCESS;
-}
-
-static double touch_tol(ctx_t *c, double hd) { return dmax(1e-13, 4.0 * c->o->event_tol * fabs(hd)); }
-
-/* Resolve every touching gap at (t, z), re-reading all rates after each action:
- *   approaching (hdot < -rest_tol): the rattling rule if |hdot| < v_stick and the
- *     free gap acceleration pushes into the wall (enter_contact), else a Newton
- *     impact (newton_impact; a plastic one may end in contact);
- *   at rest (|hdot| <= rest_tol): persistent contact if the free gap
- *     acceleration pushes into the wall (no impact is recorded: nothing hits),
- *     else nothing (it leaves or grazes);
- *   separating (hdot > rest_tol): nothing.
- * primary: the gap located by the root finder (-1: none); stuck: a gap that
- * must enter contact (its rebound cannot be resolved); released: the gap whose
- * contact just ended (its multiplier changed sign, so its free acceleration
- * points away from the wall): it is left alone unless an impact elsewhere
- * drives it into the wall. */
-static int resolve(ctx_t *c, double t, double *z, int primary, int stuck, int released) {
-  mbx_state *s = c->s;
-  double h[3], hd[3], gh[9], acc[3];
-  for (int round = 0; round < 3 * c->o->max_events_per_step + 3; round++) {
-    gaps(c, z, h, hd, gh);
-    int acted = 0;
-    if (s->contact) {
-      /* an impact elsewhere may have kicked the resting gap: leave contact if it
-         moves off, or treat it as touching if it is pushed into the wall */
-      int gi = s->contact - 1;
-      if (fabs(hd[gi]) > c->o->v_stick) { close_contact(c, t, z); continue; }
-    }
-    double eps = rest_tol(z);
-    for (int j = 0; j < 3 && !acted; j++) {
-      if (j == s->contact - 1) continue;
-      if (j == released && hd[j] >= -eps) continue;
-      int touching = (j == primary) || (j == stuck) || h[j] <= touch_tol(c, hd[j]);
-      if (!touching) continue;
-      if (hd[j] > eps && j != stuck) continue; /* separating */
-      int resting = hd[j] >= -eps, wants_contact = 0;
-      if (j == stuck || resting || -hd[j] < c->o->v_stick) {
-        double *res_[1] = {acc};
-        double u = forcing(c, t);
-        CALLT(mbx_gapacc, z, &u, c->p);
-        wants_contact = acc[j] < 0.0;
-        if (j == stuck && !wants_contact) {
-          /* cannot rebound and does not rest: nothing consistent to do */
-          return stop(c, MBX_IMPACT_ACCUMULATION, t, j);
-        }
-        if (resting && !wants_contact) continue; /* leaves the wall or grazes it */
-      }
-      if (++s->chain > c->o->max_events_per_step) return stop(c, MBX_MAX_EVENTS, t, j);
-      int st = wants_contact ? enter_contact(c, j, t, z) : newton_impact(c, j, t, z);
-      if (st) return st;
-      primary = -1; stuck = -1;
-      acted = 1;
-    }
-    if (!acted) {
-      /* flags: gaps left at the wall with a non-negative rate */
-      s->just = 0;
-      for (int j = 0; j < 3; j++)
-        if (j != s->contact - 1 && h[j] <= touch_tol(c, hd[j])) s->just |= 1 << j;
-      return MBX_SUCCESS;
-    }
-  }
-  return stop(c, MBX_MAX_EVENTS, t, primary);
-}
+/* ------------------------------------------------ the contact rule -- */
+/* resolve() settles an event instant by the contact rule; it and its helpers (records,
+   touching sets, the impact on an active set, the held set, the saltation) are in
+   contact.c, appended after this file. */
+static int resolve(ctx_t *c, double t, double *z, int primary, int stuck, int released);
+static int stop(ctx_t *c, int status, double t, int gi);
 
 /* --------------------------------------------------------------- driver -- */
-static void sample(ctx_t *c, seg_t *g, double tau, double *out) {
+/* the forces of sample k (f_out row k): Lambda_j of the held set `mode`, NAN where not held */
+static void sample_forces(ctx_t *c, int mode, double t, const double *x, int k) {
+  if (!c->f_out) return;
+  double lam[3], hdd[3], *out = c->f_out + 3 * k;
+  if (mode) multipliers(c, mode, t, x, lam, hdd);
+  for (int j = 0; j < 3; j++) out[j] = has(mode, j) ? lam[j] : NAN;
+}
+
+static void sample(ctx_t *c, seg_t *g, double tau, double *out, int k) {
   double x[NX], h[3], hd[3], gh[9];
   seg_state(c, g, tau, NX, x);
   memcpy(out, x, sizeof(x));
   gaps(c, x, h, hd, gh);
   for (int j = 0; j < 3; j++) if (h[j] < c->s->min_gap) c->s->min_gap = h[j];
+  sample_forces(c, g->mode, g->t0 + tau, x, k);
 }
 
-/* Samples with t_out in (g->t0, t_lim] (and == t_lim if inclusive). */
+/* Samples with t_out in (g->t0, t_lim]; the one at t_lim gets z_end (the state there). */
 static void write_samples(ctx_t *c, seg_t *g, double t_lim, const double *z_end, const double *t_out,
                           int n_out, double *x_out, int *n_done) {
   while (*n_done < n_out && t_out[*n_done] <= t_lim) {
     double ts = t_out[*n_done];
-    if (ts >= t_lim) memcpy(x_out + NX * (*n_done), z_end, sizeof(double) * NX);
-    else sample(c, g, ts - g->t0, x_out + NX * (*n_done));
+    if (ts >= t_lim) {
+      memcpy(x_out + NX * (*n_done), z_end, sizeof(double) * NX);
+      sample_forces(c, g->mode, ts, z_end, *n_done);
+    } else {
+      sample(c, g, ts - g->t0, x_out + NX * (*n_done), *n_done);
+    }
     (*n_done)++;
   }
 }
 
+/* The normal forces Lambda (3,) with the held set `mode` at (t, x) (for the caller's records). */
+void mbx_forces(const double *p, int mode, double t, const double *x, double *lam) {
+  mbx_state s;
+  ctx_t c;
+  double hdd[3];
+  memset(&s, 0, sizeof(s));
+  ctx_init(&c, p);
+  c.s = &s;
+  multipliers(&c, mode & 7, t, x, lam, hdd);
+}
+
 /*
  * Integrate from s->t to t1.  Samples at t_out[*n_done..n_out) (ascending)
- * that fall in [s->t, t1] are written to x_out (shape (n_out, 6)); events are
+ * that fall in [s->t, t1] are written to x_out (shape (n_out, 6)) and, if f_out
+ * is not NULL, the normal forces of the held constraints to f_out (shape
+ * (n_out, 3), NAN for a constraint not held at the sample); events are
  * appended to ev (records of EV_SIZE doubles).  Returns MBX_SUCCESS at t1;
  * MBX_BUFFER_FULL at a step boundary when fewer than 3 * max_events_per_step + 8
  * event slots remain (call again after draining), or MBX_PAUSED at a step
@@ -824,21 +715,21 @@ static void write_samples(ctx_t *c, seg_t *g, double t_lim, const double *z_end,
  * or an error status with s->status_t / s->status_constraint set.
  */
 int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1,
-                  const double *t_out, int n_out, double *x_out, int *n_done, double *ev,
-                  int ev_cap, int *n_ev) {
+                  const double *t_out, int n_out, double *x_out, double *f_out, int *n_done,
+                  double *ev, int ev_cap, int *n_ev) {
   ctx_t c;
   seg_t g;
   double h[3], hd[3], gh[9], z1[NZ];
   int st, i;
   ctx_init(&c, p);
   c.o = o; c.s = s; c.nz = o->variational ? NZ : NX;
-  c.ev = ev; c.ev_cap = ev_cap; c.n_ev = n_ev;
+  c.ev = ev; c.ev_cap = ev_cap; c.n_ev = n_ev; c.f_out = f_out;
   const int need = 3 * o->max_events_per_step + 8;
 
   if (!finite_n(s->z, c.nz)) return stop(&c, MBX_NONFINITE, s->t, -1);
   gaps(&c, s->z, h, hd, gh);
   for (i = 0; i < 3; i++) {
-    if (i != s->contact - 1 && h[i] < -o->gap_tol) return stop(&c, MBX_BAD_INPUT, s->t, i);
+    if (!has(s->contact, i) && h[i] < -o->gap_tol) return stop(&c, MBX_BAD_INPUT, s->t, i);
     if (h[i] < s->min_gap) s->min_gap = h[i];
   }
   if (ev_cap - *n_ev < need) return MBX_BUFFER_FULL; /* nothing done: s->resume unchanged */
@@ -849,6 +740,7 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
     if (st) return st;
     while (*n_done < n_out && t_out[*n_done] <= s->t) {
       memcpy(x_out + NX * (*n_done), s->z, sizeof(double) * NX);
+      sample_forces(&c, s->contact, t_out[*n_done], s->z, *n_done);
       (*n_done)++;
     }
     s->anchor = s->t;
@@ -890,7 +782,7 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
           te = g.t0 + tau;
         }
       }
-      if (g.mode) project(&c, g.mode - 1, z1);
+      if (g.mode) project(&c, g.mode, z1);
       if (!finite_n(z1, c.nz)) return stop(&c, MBX_NONFINITE, g.t0, -1);
       s->segments++;
 
@@ -899,19 +791,22 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
       int kind = EVK_NONE, gi_ev = -1;
       gaps(&c, z1, h1, hd1, gh);
       for (i = 0; i < 3; i++) {
-        if (i == g.mode - 1) continue;
+        if (has(g.mode, i)) continue;
         double tv;
         int kd = gap_event(&c, &g, i, tau, h1[i], hd1[i], &tv, xb);
         if (kd == EVK_STUCK) { kind = EVK_STUCK; gi_ev = i; tau_ev = 0.0; break; }
         if (kd == EVK_CROSS && tv < tau_ev) { kind = kd; gi_ev = i; tau_ev = tv; memcpy(x_ev, xb, sizeof(xb)); }
       }
-      if (g.mode && kind != EVK_STUCK) {
-        int gi = g.mode - 1;
-        double l0 = multiplier(&c, gi, g.t0, g.z0), l1 = multiplier(&c, gi, g.t0 + tau, z1);
-        if (l1 < 0.0) {
-          double tv = (l0 > 0.0) ? root_release(&c, &g, gi, 0.0, l0, tau, l1, o->event_tol, xb) : 0.0;
-          if (l0 <= 0.0) memcpy(xb, g.z0, sizeof(xb));
-          if (tv < tau_ev) { kind = EVK_RELEASE; gi_ev = gi; tau_ev = tv; memcpy(x_ev, xb, sizeof(xb)); }
+      if (g.mode && kind != EVK_STUCK) { /* releases: a multiplier of H reaching 0 */
+        double l0[3], l1[3], a0[3], a1[3];
+        multipliers(&c, g.mode, g.t0, g.z0, l0, a0);
+        multipliers(&c, g.mode, g.t0 + tau, z1, l1, a1);
+        for (i = 0; i < 3; i++) {
+          if (!has(g.mode, i) || !(l1[i] < 0.0)) continue;
+          double tv = (l0[i] > 0.0) ? root_release(&c, &g, i, 0.0, l0[i], tau, l1[i], o->event_tol, xb)
+                                    : 0.0;
+          if (l0[i] <= 0.0) memcpy(xb, g.z0, sizeof(xb));
+          if (tv < tau_ev) { kind = EVK_RELEASE; gi_ev = i; tau_ev = tv; memcpy(x_ev, xb, sizeof(xb)); }
         }
       }
 
@@ -921,7 +816,7 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
         s->t = te;
         memcpy(s->z, z1, sizeof(double) * c.nz);
         s->just = 0;
-        if (g.mode == 0) for (i = 0; i < 3; i++) if (h1[i] <= 0.0) s->just |= 1 << i;
+        for (i = 0; i < 3; i++) if (!has(g.mode, i) && h1[i] <= 0.0) s->just |= 1 << i;
         if (o->integrator == 1 && g.mode == 0) { /* first stage of the next step */
           memcpy(s->k_fsal, g.k[6], sizeof(double) * c.nz);
           s->fsal = 1;
@@ -942,7 +837,6 @@ int mbx_integrate(const double *p, const mbx_options *o, mbx_state *s, double t1
       if (kind == EVK_RELEASE) {
         s->chain++;
         if (s->chain > o->max_events_per_step) return stop(&c, MBX_MAX_EVENTS, t_ev, gi_ev);
-        close_contact(&c, t_ev, z_ev);
         st = resolve(&c, t_ev, z_ev, -1, -1, gi_ev);
         s->just |= 1 << gi_ev;
       } else {

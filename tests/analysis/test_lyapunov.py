@@ -146,6 +146,74 @@ def test_variational_matrix_matches_finite_differences_of_the_oracle():
     assert tol < 1e-5 * np.abs(phi1).max()         # a sharp check: Φ is O(10) here
 
 
+#: two-point geometry (two-point-contact's rods) with e = 0, rod 3 a little above the wall:
+#: O3 lands first (plastic: held), the tip lands while O3 is held (both held), O3 lifts off
+DROP_X0 = np.array([0.0, math.acos(0.8) + 0.02, math.pi / 2 + 0.01, 0.0, 0.0, 0.0])
+
+
+def drop_params():
+    from mbxval.reference import load_scenario
+    return load_scenario("two-point-contact").params.replace(e=0.0)
+
+
+def test_variational_matrix_through_two_held_points_matches_the_oracle():
+    """Φ through two entries into persistent contact -- O3's plastic impact, then the tip's
+    while O3 is held (the saltation of an impact on A = {O3, tip} into the field with both
+    held) -- and O3's release = central differences of the oracle's flow map; Φ has rank 2
+    (two directions collapse per held point).  Tolerance: the derivation of
+    test_variational_matrix_matches_finite_differences_of_the_oracle."""
+    from mbxval.reference.driver.oracle import solve
+    p = drop_params()
+    t1, eps, rtol = 1.5, 1e-4, 1e-13
+
+    def phi(r):
+        f = Flow(p, DROP_X0, 0.0, variational=True,
+                 options=IntegratorOptions(integrator="dopri5", rtol=r, atol=r / 100, event_tol=1e-14))
+        span = f.advance(t1)
+        return f, span
+
+    f1, span = phi(1e-12)
+    f2, _ = phi(1e-14)
+    phi1, phi2 = f1.phi, f2.phi
+    assert [i.constraint for i in span.impacts] == [2, 3] and [c.constraint for c in span.contacts] == [2]
+    assert f1.held == (3,) and f1.span_collapsed_points == 2 and f1.stats["max_held"] == 2
+
+    def flow_map(x, r=rtol):
+        res = solve(p, x, 0.0, t1, rtol=r, atol=r / 100)
+        assert [i.constraint for i in res.impacts] == [2, 3]
+        assert [c.constraint for c in res.contacts] == [2, 3]
+        return res.x_final
+
+    delta = np.abs(flow_map(DROP_X0, 1e-11) - flow_map(DROP_X0)).max() / 24
+    D = {}
+    for h in (eps, 2 * eps, 4 * eps):
+        D[h] = np.column_stack([(flow_map(DROP_X0 + h * e) - flow_map(DROP_X0 - h * e)) / (2 * h)
+                                for e in np.eye(6)])
+    R1, R2 = (4 * D[eps] - D[2 * eps]) / 3, (4 * D[2 * eps] - D[4 * eps]) / 3
+    tol = np.abs(R1 - R2).max() / 15 + 1.5 * delta / eps + 25 / 24 * np.abs(phi1 - phi2).max()
+    err = np.abs(R1 - phi1).max()
+    print(f"|Φ - FD(oracle)| = {err:.3g}, derived tolerance {tol:.3g}, max |Φ| = {np.abs(phi1).max():.3g}")
+    assert err <= tol
+    assert tol < 1e-8 * np.abs(phi1).max()
+    sv = np.linalg.svd(phi1, compute_uv=False)
+    assert sv[1] > 0.1 and sv[2] < 1e-14 * sv[0]                 # rank 2: four directions gone
+
+
+def test_spectrum_counts_two_collapsed_directions_per_held_point():
+    """A window in which two points end up held at once (each through a plastic impact) has
+    four exponents of -inf; a run whose only such entry is of one point has two."""
+    from mbxval.reference import load_scenario
+    period = 2 * math.pi
+    spec = variational_spectrum(scenario(drop_params(), DROP_X0), t_transient=0.0, t_end=4 * period)
+    assert spec.collapsed == 4 and np.all(np.isinf(spec.exponents[2:]))
+    assert np.all(np.isfinite(spec.exponents[:2])) and spec.contact_phases >= 2
+    # two-point-contact: O3 and the tip rest from t = 0 (they join at rest: nothing collapses),
+    # later only the tip comes to rest through an impact (the rattling rule)
+    sc = load_scenario("two-point-contact")
+    spec = variational_spectrum(scenario(sc.params, sc.x0), t_transient=0.0, t_end=2 * period)
+    assert spec.collapsed == 2 and np.all(np.isfinite(spec.exponents[:4]))
+
+
 # --------------------------------------------------------------- spectra --
 
 def test_exponent_sum_equals_mean_contraction_rate():
@@ -217,7 +285,14 @@ def test_qr_positive_and_accumulator():
     spec = acc.result(method="perturbation", e=1.0)
     np.testing.assert_allclose(spec.exponents, np.sort(np.log([2.0, 1.0, 0.5, 0.25, 0.1, 3.0]))[::-1])
     assert spec.contraction_rate == pytest.approx(-1.0) and spec.impacts == 100
-    assert spec.method == "perturbation" and spec.t_end == 100.0
+    assert spec.method == "perturbation" and spec.t_end == 100.0 and spec.collapsed == 0
+    # contact phases: 2 collapsed directions per point held at once (1 if the engine does not say)
+    for held, collapsed in ((None, 2), (1, 2), (2, 4), (3, 6)):
+        acc = SpectrumAccumulator(0.0)
+        acc.add(np.log([2.0, 1.0, 0.5, 0.25, 0.1, 3.0]), 1.0, contact_phases=1, max_held=held)
+        acc.add(np.log([2.0, 1.0, 0.5, 0.25, 0.1, 3.0]), 1.0, contact_phases=0, max_held=3)
+        spec = acc.result(method="variational", e=1.0)
+        assert spec.collapsed == collapsed and np.sum(np.isinf(spec.exponents)) == collapsed
 
 
 # ------------------------------------------------------------------- CLI --

@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 
 from mbxval.engines import make_engine
-from mbxval.reference import Status, paper_parameters
+from mbxval.reference import Status, load_scenario, paper_parameters
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.driver.oracle import solve
 from mbxval.reference.scenario import scenario_from_params
@@ -65,16 +65,21 @@ def oracle(params, x0, t_end, grid, rtol, **options):
 
 
 def differences(a, b) -> dict:
-    """Largest differences of two runs: states, impact times, contact start/end times."""
+    """Largest differences of two runs: states, impact times, contact start/end times, and the
+    normal forces of the contact phases (sample by sample: both solvers sample a phase at its
+    start and end, at the grid times inside and before/after each impact during it)."""
     xa, ia, ca, sa = a
     xb, ib, cb, sb = b
     assert sa is Status.SUCCESS and sb is Status.SUCCESS, (sa, sb)
     assert [i.constraint for i in ia] == [i.constraint for i in ib]   # the same impact sequence
     assert [c.constraint for c in ca] == [c.constraint for c in cb]   # and contact phases
+    assert [len(c.force) for c in ca] == [len(c.force) for c in cb]   # sampled alike
     ends = lambda cs: np.array([[c.t_start, c.t_end] for c in cs]).reshape(-1, 2)  # noqa: E731
+    forces = [np.abs(np.subtract(p.force, q.force)).max() for p, q in zip(ca, cb)]
     return {"x": float(np.abs(xa - xb).max()),
             "impacts": float(np.abs(np.array([i.t for i in ia]) - [i.t for i in ib]).max(initial=0.0)),
-            "contacts": float(np.abs(ends(ca) - ends(cb)).max(initial=0.0))}
+            "contacts": float(np.abs(ends(ca) - ends(cb)).max(initial=0.0)),
+            "forces": float(max(forces, default=0.0))}
 
 
 def derived_tolerance(own_compiled: dict, compiled_factor: float, own_oracle: dict) -> dict:
@@ -132,6 +137,29 @@ def test_compiled_agrees_with_oracle_through_plastic_impacts_and_releases():
     assert len(c[1]) == len(c[2]) == 6
     assert all(p.t_start == i.t for p, i in zip(c[2], c[1]))
     assert all(p.t_start == i.t for p, i in zip(o[2], o[1]))       # the oracle's rule too
+
+
+def test_compiled_agrees_with_oracle_through_two_point_contact():
+    """two-point-contact: O3 and the tip held together, O3 lifts off (its force reaches 0),
+    the tip lifts off, rattles (impacts accumulating, e = 0.5) and rests again; O3 hits while
+    the tip is held.  Held sets, releases, forces and the impact on the active set agree."""
+    sc = load_scenario("two-point-contact")
+    grid = np.linspace(0.0, 12.0, 121)
+    c, o, diff, tol = assert_agree(sc.params, sc.x0, 12.0, grid)
+    assert [ph.constraint for ph in c[2]] == [2, 3, 3] and len(c[1]) == 23
+    assert c[2][0].t_start == c[2][1].t_start == 0.0 < c[2][0].t_end < c[2][1].t_end
+    assert tol["contacts"] < 1e-9 and tol["forces"] < 1e-8          # a sharp check
+
+
+def test_compiled_agrees_with_oracle_through_a_plastic_two_point_landing():
+    """e = 0: O3 lands and is held, the tip lands while O3 is held (one impact on A = {O3, tip}
+    with e = 0 on the tip's row), both are held, O3 lifts off, the tip stays."""
+    p = load_scenario("two-point-contact").params.replace(e=0.0)
+    x0 = [0.0, math.acos(0.8) + 0.02, math.pi / 2 + 0.01, 0.0, 0.0, 0.0]
+    grid = np.linspace(0.0, 3.0, 31)
+    c, o, diff, tol = assert_agree(p, x0, 3.0, grid)
+    assert [i.constraint for i in c[1]] == [2, 3] and [ph.constraint for ph in c[2]] == [2, 3]
+    assert c[2][0].t_end < 3.0 == c[2][1].t_end
 
 
 def test_oracle_tolerance_proportionality():

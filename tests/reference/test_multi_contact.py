@@ -1,0 +1,483 @@
+"""The reference engine with several points on the wall at once (the project's CONTACT_RULE):
+held sets, releases, simultaneous impacts on an active set, contact forces, energy.
+
+Independent checks rebuild, at the engine's own states, the KKT system of a held set
+(M ψ̈ = r + Gᵀ λ, G ψ̈ = -Ġ ψ̇) and the impact (M Δψ̇ = G_Aᵀ Λ, G_A ψ̇⁺ = -e G_A ψ̇⁻) with
+NumPy from the model's basic functions (M of Eq. 4, the free field of Eq. 2, the gaps of
+Eq. 36 and their gradients); the driver uses the generated subset functions instead
+(``mbx_lcp{m}``, ``mbx_hold{m}``, ``mbx_newton{m}``), so these are checks of those too.
+
+Stated tolerances (reference at the scenarios' settings, RK4 with 1000 steps per period,
+event_tol = 1e-12, unless said):
+* held gaps |h| <= 1e-13 and rates |ḣ| <= 1e-12 (1 + |ψ̇|_1) at every sample (every sample
+  and segment end is projected onto the held manifolds to 1e-15; the rate bound is the
+  driver's rest tolerance); measured 4.4e-16 and 4.4e-16;
+* normal forces vs the KKT solve at the same state: 1e-12 (one linear solve each on one state,
+  O(1) values; measured 8.9e-16); a force may fall below 0 by that much only;
+* the force at a release: |λ| <= |dλ/dt| event_tol + 1e-12 (located to event_tol), and the
+  force of a point that stays held changes there by no more than the coupling of the residual
+  through the Delassus matrix, |D_jk / D_jj| |λ_k| + 1e-12;
+* impact velocities vs the NumPy Newton rule on the active set: 1e-12 (same state, one linear
+  solve; measured 8.3e-16), the kinetic-energy loss ½(1 - e²) wᵀ D⁻¹ w to 1e-12 relative
+  (measured 7.8e-16); the oracle's impact at the same state agrees to 1e-12 too;
+* contact and impact times vs Pinocchio (which implements the same rule with its own
+  algorithms): 1e-6, the issue's bound; measured on two-point-contact with both at their
+  defaults: 4.2e-11 (O3's lift-off), 5.4e-11 (the tip's), 2.6e-9 (the end of the tip's
+  impact accumulation, the most sensitive: each impact of the collapse amplifies the error),
+  impact times 3.1e-8 (O3's impact at 11.54, after the tip has rested for 3.9 time units:
+  the reference's RK4 error; with the reference at DOPRI5 rtol 1e-12 the largest is 4.2e-10);
+* energy balance over a held phase (the wall does no work on held points): |E(b) - E(a) -
+  ∫ (P_forcing - P_damping)| <= the quadrature's Richardson estimate |S_h - S_2h| plus the
+  states' error, estimated a posteriori from the same run at 1/100 of its tolerance (DOPRI5,
+  the error ratio >= 25 of test_oracle.py's law): 25/24 (|ΔE(a)| + |ΔE(b)| + (b - a) max |ΔP|).
+"""
+from __future__ import annotations
+
+import math
+from itertools import combinations
+
+import numpy as np
+import pytest
+
+from mbxval.engines import make_engine
+from mbxval.reference import Status, load_scenario, model
+from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.reference.driver.oracle import solve
+
+GAP_TOL = 1e-13
+FORCE_TOL = 1e-12
+EVENT_TOL = 1e-12
+VELOCITY_TOL = 1e-12
+PHASE_TIME_TOL = 1e-6
+ADAPTIVE_FACTOR = 25 / 24
+
+
+def rest_tol(x) -> float:
+    return 1e-12 * (1.0 + np.abs(x[3:]).sum())
+
+
+# ------------------------------------------------------------ reference formulas --
+def terms(sc, x, t):
+    """M, r = M ψ̈_free, G (rows ∇h_i), Ġψ̇ (curvature), h, ḣ from the reference model."""
+    m, p = model(), sc.params.vector()
+    x = np.asarray(x, float)
+    M = np.array(m.mass_matrix(x, p))
+    acc = np.array(m.rhs(x, t, p)).ravel()[3:]
+    h, hd, G = (np.array(a) for a in m.gaps(x, p))
+    curv = np.array(m.gap_acceleration(x, t, p)).ravel() - G @ acc
+    return M, M @ acc, G, curv, h.ravel(), hd.ravel()
+
+
+def held_kkt(sc, x, t, rows):
+    """ψ̈, λ (rows) and ḧ (all three) with ``rows`` held, by a KKT solve."""
+    M, r, G, curv, _, _ = terms(sc, x, t)
+    rows = list(rows)
+    n = len(rows)
+    K = np.zeros((3 + n, 3 + n))
+    K[:3, :3], K[:3, 3:], K[3:, :3] = M, -G[rows].T, G[rows]
+    sol = np.linalg.solve(K, np.r_[r, -curv[rows]])
+    acc, lam = sol[:3], sol[3:]
+    return acc, lam, G @ acc + curv
+
+
+def newton(sc, x, rows, e):
+    """ψ̇⁺, Λ of the generalised Newton impact on ``rows``."""
+    M, _, G, _, _, _ = terms(sc, x, 0.0)
+    Ga = G[list(rows)]
+    D = Ga @ np.linalg.solve(M, Ga.T)
+    lam = np.linalg.solve(D, -(1.0 + e) * (Ga @ x[3:]))
+    return x[3:] + np.linalg.solve(M, Ga.T @ lam), lam
+
+
+def energy(sc, x, t):
+    E, pf, pd = model().energy(np.asarray(x, float), t, sc.params.vector())
+    return float(E), float(pf) - float(pd)
+
+
+def phases(res, constraint):
+    return [c for c in res.contacts if c.constraint == constraint]
+
+
+def check_phase(sc, res, phase, rows_at):
+    """Along a phase: the gap held at 0, λ >= 0 and equal to the KKT solve at the engine's
+    states; samples at the start, the end and every grid time inside; the points not held are
+    off the wall or not pressed into it."""
+    k = phase.constraint - 1
+    ft, f = np.asarray(phase.force_t), np.asarray(phase.force)
+    assert ft[0] == phase.t_start and ft[-1] == phase.t_end
+    assert np.all(np.diff(ft) >= 0) and np.all(f >= -FORCE_TOL)
+    inside = (res.t > phase.t_start) & (res.t < phase.t_end)
+    assert inside.sum() > 10 and set(res.t[inside]) <= set(ft)
+    worst = 0.0
+    for t, x in zip(res.t[inside], res.x[inside]):
+        rows = rows_at(t)
+        _, _, _, _, h, hd = terms(sc, x, t)
+        assert abs(h[k]) <= GAP_TOL and abs(hd[k]) <= rest_tol(x)
+        _, lam, hdd = held_kkt(sc, x, t, rows)
+        assert np.all(lam >= 0.0)
+        for j in set(range(3)) - set(rows):
+            assert h[j] > 0.0 or hdd[j] >= 0.0
+        i = int(np.flatnonzero(ft == t)[0])
+        worst = max(worst, abs(f[i] - lam[rows.index(k)]))
+    assert worst <= FORCE_TOL, worst
+    return worst
+
+
+def release_bound(phase):
+    """|λ| allowed at a release located to event_tol: |dλ/dt| event_tol + FORCE_TOL."""
+    (t1, t2), (y1, y2) = phase.force_t[-3:-1], phase.force[-3:-1]
+    return abs((y2 - y1) / (t2 - t1)) * EVENT_TOL + FORCE_TOL
+
+
+# ------------------------------------------------------------------- fixtures --
+@pytest.fixture(scope="module")
+def two_point():
+    sc = load_scenario("two-point-contact")
+    return sc, make_engine("reference", sc).simulate()
+
+
+# ------------------------------------------------------------- two points held --
+def test_two_points_rest_together_and_o3_leaves_first(two_point):
+    """O3 and the tip rest on the wall from t = 0 (the LCP solution: holding either alone
+    would push the other into the wall); O3's force reaches 0 near 0.828 and it lifts off;
+    the tip stays until ~5.445, rattles, and rests again from ~7.676 to the end."""
+    sc, res = two_point
+    assert res.status is Status.SUCCESS, res.message
+    assert res.stats["max_held"] == 2 and len(res.impacts) == 23
+    (o3,) = phases(res, 2)
+    tip = phases(res, 3)
+    assert [c.constraint for c in res.contacts] == [2, 3, 3]     # in the order they end
+    assert o3.t_start == tip[0].t_start == 0.0
+    assert o3.t_end == pytest.approx(0.8284, abs=1e-3)
+    assert tip[0].t_end == pytest.approx(5.4446, abs=1e-3)
+    assert tip[1].t_start == pytest.approx(7.6764, abs=1e-3) and tip[1].t_end == res.t_final == 12.0
+    x0 = sc.x0
+    _, lam, _ = held_kkt(sc, x0, 0.0, [1, 2])
+    assert np.all(lam > 0.1)
+    for alone, other in (([1], 2), ([2], 1)):
+        _, lam1, hdd = held_kkt(sc, x0, 0.0, alone)
+        assert lam1[0] < 0.0 or hdd[other] < 0.0
+    worst = max(check_phase(sc, res, o3, lambda t: [1, 2]),
+                check_phase(sc, res, tip[0], lambda t: [1, 2] if t < o3.t_end else [2]),
+                check_phase(sc, res, tip[1], lambda t: [2]))
+    print(f"largest |force - KKT| on the phases: {worst:.2g}")
+
+
+def test_lift_off_where_the_force_reaches_zero(two_point):
+    """At O3's lift-off its force has fallen continuously to 0, the tip's force is continuous
+    through the change of the held set (two samples there), and O3 rises with no impact
+    nearby; the same at the tip's own lift-off."""
+    sc, res = two_point
+    (o3,) = phases(res, 2)
+    tip = phases(res, 3)[0]
+    assert abs(o3.force[-1]) <= release_bound(o3)
+    assert min(o3.force[:-1]) > 0.01
+    at = np.flatnonzero(np.asarray(tip.force_t) == o3.t_end)
+    assert len(at) == 2
+    before, after = np.asarray(tip.force)[at]
+    # the residual λ_O3 moves the tip's force through the Delassus coupling only
+    x_rel = res.x[np.searchsorted(res.t, o3.t_end) - 1]
+    M, _, G, _, _, _ = terms(sc, x_rel, o3.t_end)
+    D = G @ np.linalg.solve(M, G.T)
+    assert abs(after - before) <= abs(D[2, 1] / D[2, 2]) * abs(o3.force[-1]) + FORCE_TOL
+    assert before > 0.1
+    for phase, k in ((o3, 1), (tip, 2)):
+        after = (res.t > phase.t_end) & (res.t < phase.t_end + 0.2)
+        hk = np.array([terms(sc, x, t)[4][k] for t, x in zip(res.t[after], res.x[after])])
+        assert np.all(hk > 0.0) and np.all(np.diff(hk) > 0.0)
+        assert not [i for i in res.impacts if abs(i.t - phase.t_end) < 0.5]
+    assert abs(tip.force[-1]) <= release_bound(tip)
+
+
+@pytest.mark.pinocchio
+def test_two_point_contact_matches_pinocchio(two_point):
+    """Contact phases and impacts agree with Pinocchio's (the same rule, its own algorithms)
+    within 1e-6, both engines at their defaults (module docstring: measured <= 2.6e-9)."""
+    sc, ref = two_point
+    pin = make_engine("pinocchio", sc).simulate()
+    assert pin.status is Status.SUCCESS
+    assert [c.constraint for c in pin.contacts] == [c.constraint for c in ref.contacts]
+    dt = max(max(abs(a.t_start - b.t_start), abs(a.t_end - b.t_end))
+             for a, b in zip(ref.contacts, pin.contacts))
+    assert list(ref.impact_constraints) == list(pin.impact_constraints)
+    di = np.abs(ref.impact_times - pin.impact_times).max()
+    print(f"reference vs pinocchio: contact times {dt:.2g}, impact times {di:.2g}")
+    assert dt <= PHASE_TIME_TOL and di <= PHASE_TIME_TOL
+
+
+def test_two_resting_points_without_persistent_contact_stop_clearly():
+    """With persistent_contact off, the two points resting at t = 0 stop the run at once, with
+    a message naming the rule (both solvers)."""
+    sc = load_scenario("two-point-contact")
+    span = Flow(sc.params, sc.x0, 0.0,
+                options=IntegratorOptions(persistent_contact=False)).advance(1.0)
+    assert span.status is Status.IMPACT_ACCUMULATION
+    assert "t = 0:" in span.message and "persistent contact is disabled" in span.message
+    orc = solve(sc.params, sc.x0, 0.0, 1.0, persistent_contact=False)
+    assert orc.status is Status.IMPACT_ACCUMULATION and orc.t_final == 0.0
+    assert "persistent contact is disabled" in orc.message
+
+
+def test_held_set_is_the_unique_lcp_solution(two_point):
+    """At states of the run exactly one subset of the touching points meets λ >= 0 and ḧ >= 0
+    outside it (the Delassus matrix is positive definite), and it is the engine's held set."""
+    sc, res = two_point
+    (o3,) = phases(res, 2)
+    for t in (0.2, 0.6, 2.0, 4.0, 9.0):
+        x = res.x[np.searchsorted(res.t, t)]
+        rows = [1, 2] if t < o3.t_end else [2]
+        touching = [k for k in range(3) if abs(terms(sc, x, t)[4][k]) <= GAP_TOL]
+        assert touching == rows
+        ok = []
+        for n in range(len(touching) + 1):
+            for sub in combinations(touching, n):
+                _, lam, hdd = held_kkt(sc, x, t, sub)
+                if np.all(lam >= 0) and all(hdd[j] >= 0 for j in touching if j not in sub):
+                    ok.append(list(sub))
+        assert ok == [rows]
+
+
+def test_impact_on_a_point_while_another_is_held(two_point):
+    """t = 11.54: O3 hits while the tip is held; the tip takes part in the impact (Λ_tip >= 0,
+    its normal rate stays 0), stays held, and its force has a sample before and after."""
+    sc, res = two_point
+    late = [i for i in res.impacts if i.t > 10.0]
+    assert [i.constraint for i in late] == [2]
+    imp = late[0]
+    x = np.r_[imp.psi, imp.dpsi_minus]
+    vp, lam = newton(sc, x, [1, 2], sc.params.e)
+    assert np.all(lam > 0)
+    np.testing.assert_allclose(imp.dpsi_plus, vp, rtol=0, atol=VELOCITY_TOL)
+    tip = phases(res, 3)[1]
+    assert tip.t_start < imp.t < tip.t_end
+    at = np.flatnonzero(np.asarray(tip.force_t) == imp.t)
+    assert len(at) == 2
+    # the force after the impact is the KKT force at the post-impact state
+    _, lam_after, _ = held_kkt(sc, np.r_[imp.psi, imp.dpsi_plus], imp.t, [2])
+    assert np.asarray(tip.force)[at[1]] == pytest.approx(lam_after[0], abs=1e-9)
+
+
+def test_energy_balance_through_held_phases():
+    """The wall does no work on held points: E(b) - E(a) = ∫ (P_forcing - P_damping) dt on the
+    phase with O3 and the tip held and on the one with the tip alone (module docstring)."""
+    sc = load_scenario("two-point-contact")
+    grid = np.arange(0.0, 6.0 + 1e-9, 0.002)
+
+    def run(rtol):
+        eng = make_engine("reference", sc, integrator="dopri5", rtol=rtol, atol=rtol / 100)
+        return eng.simulate(t_end=6.0, dt_out=0.002)
+    res, fine = run(1e-11), run(1e-13)
+    assert np.array_equal(res.t, grid[: len(res.t)]) and np.array_equal(res.t, fine.t)
+    (o3,) = phases(res, 2)
+    tip = phases(res, 3)[0]
+    for lo, hi in ((0.0, o3.t_end), (o3.t_end, tip.t_end)):
+        idx = np.flatnonzero((res.t > lo) & (res.t < hi))
+        idx = idx[: 1 + 4 * ((len(idx) - 1) // 4)]
+        vals = np.array([energy(sc, res.x[i], res.t[i]) for i in idx])
+        ref = np.array([energy(sc, fine.x[i], fine.t[i]) for i in idx])
+        E, P = vals[:, 0], vals[:, 1]
+        h = res.t[idx[1]] - res.t[idx[0]]
+
+        def simpson(y, h):
+            return h / 3.0 * (y[0] + y[-1] + 4.0 * y[1:-1:2].sum() + 2.0 * y[2:-1:2].sum())
+        work, coarse = simpson(P, h), simpson(P[::2], 2 * h)
+        d = np.abs(vals - ref)
+        bound = abs(work - coarse) + ADAPTIVE_FACTOR * (d[0, 0] + d[-1, 0]
+                                                        + (res.t[idx[-1]] - res.t[idx[0]]) * d[:, 1].max())
+        err = abs(E[-1] - E[0] - work)
+        print(f"energy balance on ({lo:.4g}, {hi:.4g}): {err:.2g} (bound {bound:.2g}, "
+              f"change of E {E[-1] - E[0]:.3g})")
+        assert err <= bound
+        assert abs(E[-1] - E[0]) > 1e3 * bound     # a real balance: E changes
+
+
+# -------------------------------------------------------------- stick (pressed) --
+def test_stick_pressed_point_stays_and_entry_is_one_impact():
+    """unequal-rods (e = 0.8): the tip's impacts accumulate near t = 50; the impact slower
+    than v_stick is the one record of the entry (post normal rate 0), and the tip, pressed by
+    the forcing, stays on the wall to the end with λ > 0 (its KKT force)."""
+    sc = load_scenario("unequal-rods")
+    res = make_engine("reference", sc).simulate()
+    assert res.status is Status.SUCCESS
+    (ph,) = res.contacts
+    assert ph.constraint == 3 and ph.t_end == res.t_final
+    entry = [i for i in res.impacts if i.t == ph.t_start]
+    assert len(entry) == 1 and entry[0] is res.impacts[-1]
+    _, _, G, _, _, _ = terms(sc, np.r_[entry[0].psi, entry[0].dpsi_minus], ph.t_start)
+    assert -1e-6 < G[2] @ entry[0].dpsi_minus < 0.0
+    assert abs(G[2] @ entry[0].dpsi_plus) <= VELOCITY_TOL
+    check_phase(sc, res, ph, lambda t: [2])
+    assert min(ph.force) > 0.1 * max(ph.force)
+
+
+# ---------------------------------------------------------- simultaneous impacts --
+def impact_at(sc, psi, rates, moving):
+    """A state at ``psi`` (two gaps at 0) with normal rates ``rates`` on constraints ``moving``
+    (0-based; ψ̇ on the first two joints those normals involve, 0 on the other), and the
+    reference's and the oracle's impacts there."""
+    x = np.r_[psi, 0.0, 0.0, 0.0]
+    _, _, G, _, h, _ = terms(sc, x, 0.0)
+    assert np.all(np.abs(h[moving]) <= 1e-14)
+    free = [j for j in range(3) if np.any(np.abs(G[moving, j]) > 1e-9)][:2]
+    dpsi = np.zeros(3)
+    dpsi[free] = np.linalg.solve(G[np.ix_(moving, free)], rates)
+    x = np.r_[psi, dpsi]
+    flow = Flow(sc.params, x, 0.0)
+    span = flow.advance(1e-3)
+    assert span.status is Status.SUCCESS
+    orc = solve(sc.params, x, 0.0, 1e-3)
+    assert [(i.t, i.constraint) for i in orc.impacts] == [(i.t, i.constraint) for i in span.impacts]
+    np.testing.assert_allclose(orc.impacts[0].dpsi_plus, span.impacts[0].dpsi_plus, rtol=0,
+                               atol=VELOCITY_TOL)
+    return x, [i for i in span.impacts if i.t == 0.0], flow
+
+
+def check_newton(sc, x, imps, active):
+    """One impact record per point of A at t = 0, Λ_A >= 0 (from M Δψ̇ = G_Aᵀ Λ),
+    G_A ψ̇⁺ = -e G_A ψ̇⁻ and the kinetic energy loss ½(1 - e²) wᵀ D⁻¹ w, w = G_A ψ̇⁻."""
+    e = sc.params.e
+    assert sorted(i.constraint - 1 for i in imps) == sorted(active)
+    for i in imps:
+        np.testing.assert_array_equal(i.dpsi_plus, imps[0].dpsi_plus)
+        np.testing.assert_array_equal(i.dpsi_minus, x[3:])
+    M, _, G, _, _, _ = terms(sc, x, 0.0)
+    vm, vp = x[3:], imps[0].dpsi_plus
+    Ga = G[list(active)]
+    lam, *_ = np.linalg.lstsq(Ga.T, M @ (vp - vm), rcond=None)
+    np.testing.assert_allclose(Ga.T @ lam, M @ (vp - vm), rtol=0, atol=VELOCITY_TOL)
+    assert np.all(lam > 0)
+    np.testing.assert_allclose(Ga @ vp, -e * (Ga @ vm), rtol=0, atol=VELOCITY_TOL)
+    w = Ga @ vm
+    loss = 0.5 * vm @ M @ vm - 0.5 * vp @ M @ vp
+    assert loss == pytest.approx(0.5 * (1 - e * e) * w @ np.linalg.solve(
+        Ga @ np.linalg.solve(M, Ga.T), w), rel=1e-12)
+    ref_vp, ref_lam = newton(sc, x, active, e)
+    np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=VELOCITY_TOL)
+    np.testing.assert_allclose(lam, ref_lam, rtol=1e-9)
+    return G @ vp
+
+
+@pytest.mark.parametrize("rates", [(-0.6, -0.4), (-0.12, -0.62), (-0.6, -0.01)])
+def test_simultaneous_impact_of_o3_and_tip_is_one_impact(rates):
+    """Rod 3 flat on the wall (two-point geometry), O3 and the tip approaching at once: one
+    impact with A = {O3, tip}, not two sequential ones (e = 0.5)."""
+    sc = load_scenario("two-point-contact")
+    x, imps, flow = impact_at(sc, sc.x0[:3], rates, [1, 2])
+    hd_plus = check_newton(sc, x, imps, [1, 2])
+    assert np.all(hd_plus[1:] > 0) and flow.stats["simultaneous_impacts"] == 1
+    assert flow.impacts_total == 2
+    # sequential impacts (O3 first, then the tip it drives down) would end elsewhere
+    v1, _ = newton(sc, x, [1], sc.params.e)
+    v2, _ = newton(sc, np.r_[x[:3], v1], [2], sc.params.e)
+    assert np.abs(v2 - imps[0].dpsi_plus).max() > 1e-3
+
+
+#: O2 and the tip on the wall (eta = 0.9), rods 2 and 3 an inverted V with O3 above the wall:
+#: an upward percussion at O2 lifts the tip (the Delassus off-diagonal is positive)
+V_PSI = np.array([-math.acos(0.9), math.pi - 1.25, 1.25])
+
+
+def v_scenario():
+    base = load_scenario("two-point-contact")
+    nd = base.params.replace(eta=0.9)
+    return load_scenario({"name": "inverted-v", "nondimensional": nd.as_dict(),
+                          "initial": {"psi": [math.pi] * 3, "dpsi": [0.0, 0.0, 0.0]},
+                          "run": {"t_end": 1e-3, "dt_out": 1e-3}})
+
+
+@pytest.mark.parametrize("rates", [(-1.0, -0.05), (-0.5, -0.5)])
+def test_rule_drops_a_point_whose_percussion_would_be_negative(rates):
+    """O2 approaching as fast as (or faster than) the tip: Λ_tip < 0 for A = {O2, tip}, so the
+    rule keeps A = {O2} alone, after which the tip separates; one impact record, on O2."""
+    sc = v_scenario()
+    x, imps, flow = impact_at(sc, V_PSI, rates, [0, 2])
+    _, lam_pair = newton(sc, x, [0, 2], sc.params.e)
+    assert lam_pair[0] > 0 > lam_pair[1]
+    hd_plus = check_newton(sc, x, imps, [0])
+    assert hd_plus[2] > 0 and flow.stats["simultaneous_impacts"] == 0
+
+
+def test_same_geometry_both_points_active_when_both_percussions_are_positive():
+    sc = v_scenario()
+    x, imps, _ = impact_at(sc, V_PSI, (-0.3, -1.0), [0, 2])
+    hd_plus = check_newton(sc, x, imps, [0, 2])
+    assert hd_plus[0] > 0 and hd_plus[2] > 0
+
+
+# ------------------------------------------------------------ plastic two-point drop --
+#: two-point geometry with e = 0, rod 3 a little above the wall: O3 lands first (plastic: held),
+#: the tip then lands while O3 is held (both held), O3 lifts off, the tip stays
+DROP_X0 = [0.0, math.acos(0.8) + 0.02, math.pi / 2 + 0.01, 0.0, 0.0, 0.0]
+
+
+def drop_params():
+    return load_scenario("two-point-contact").params.replace(e=0.0)
+
+
+def test_plastic_landing_of_a_second_point_while_one_is_held():
+    """The tip's plastic impact while O3 is held is one impact on A = {O3, tip} (O3's rate
+    stays 0, Λ >= 0), after which both are held (compared with the oracle in test_oracle.py)."""
+    p = drop_params()
+    sc = load_scenario("two-point-contact")
+    f = Flow(p, DROP_X0, 0.0, options=IntegratorOptions(integrator="dopri5", rtol=1e-12, atol=1e-14))
+    span = f.advance(3.0, t_out=np.linspace(0.0, 3.0, 301))
+    assert span.status is Status.SUCCESS and f.stats["max_held"] == 2
+    assert [i.constraint for i in span.impacts] == [2, 3]
+    contacts = span.contacts + f.open_contacts()
+    assert [(c.constraint, c.t_start) for c in contacts] == [(2, span.impacts[0].t),
+                                                            (3, span.impacts[1].t)]
+    assert contacts[0].t_end < 3.0 and contacts[1].t_end == 3.0      # O3 leaves first
+    tip = span.impacts[1]
+    x = np.r_[tip.psi, tip.dpsi_minus]
+    vp, lam = newton(sc, x, [1, 2], 0.0)
+    assert np.all(lam > 0)
+    np.testing.assert_allclose(tip.dpsi_plus, vp, rtol=0, atol=VELOCITY_TOL)
+    h = np.array([terms(sc, x, t)[4] for t, x in zip(span.t, span.x)])
+    both = (span.t > tip.t) & (span.t < contacts[0].t_end)
+    assert both.sum() > 10 and np.abs(h[both][:, 1:]).max() <= GAP_TOL
+
+
+# ------------------------------------------------------------- pauses and spans --
+@pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
+def test_pauses_do_not_change_a_multi_point_run(integrator):
+    """The driver pauses every pause_evals evaluations and resumes exactly, also with two points
+    held: the same states, tangent map, impacts, contact phases and force samples."""
+    sc = load_scenario("two-point-contact")
+    grid = np.linspace(0.0, 12.0, 241)
+
+    def run(pause):
+        f = Flow(sc.params, sc.x0, 0.0, variational=True, pause_evals=pause,
+                 options=IntegratorOptions(integrator=integrator, rtol=1e-10, atol=1e-12))
+        span = f.advance(12.0, t_out=grid)
+        return f, span, span.contacts + f.open_contacts()
+    fa, a, ca = run(10**9)
+    fb, b, cb = run(37)
+    assert fb.stats["rhs_evaluations"] > 100 * 37 and a.status.ok and len(ca) == 3
+    assert np.array_equal(a.x, b.x) and np.array_equal(fa.phi, fb.phi)
+    assert [(i.t, i.constraint, *i.dpsi_plus) for i in a.impacts] == \
+        [(i.t, i.constraint, *i.dpsi_plus) for i in b.impacts]
+    assert [(c.t_start, c.t_end, c.constraint, c.force_t, c.force) for c in ca] == \
+        [(c.t_start, c.t_end, c.constraint, c.force_t, c.force) for c in cb]
+
+
+def test_a_phase_across_spans_keeps_its_force_samples():
+    """A flow advanced in two spans: the tip's first phase (t = 0 to 5.44) ends in the second
+    span and carries the samples of both, each the KKT force at its state."""
+    sc = load_scenario("two-point-contact")
+    grid = np.linspace(0.0, 8.0, 161)
+    f = Flow(sc.params, sc.x0, 0.0)
+    first = f.advance(3.0, t_out=grid[grid <= 3.0])
+    assert [c.constraint for c in first.contacts] == [2] and f.held == (3,)
+    assert f.open_contact().t_start == 0.0 and f.open_contact().t_end == 3.0
+    second = f.advance(8.0, t_out=grid[grid > 3.0])
+    tip = second.contacts[0]
+    assert tip.constraint == 3 and tip.t_start == 0.0 and tip.t_end == pytest.approx(5.4446, abs=1e-3)
+    ts = np.r_[first.t, second.t]
+    xs = np.r_[first.x, second.x]
+    inside = (ts > 0.0) & (ts < tip.t_end)
+    assert set(ts[inside]) <= set(tip.force_t) and np.any(ts[inside] < 3.0)
+    (o3,) = first.contacts
+    for t, x in zip(ts[inside], xs[inside]):
+        _, lam, _ = held_kkt(sc, x, t, [1, 2] if t < o3.t_end else [2])
+        i = int(np.flatnonzero(np.asarray(tip.force_t) == t)[0])
+        assert tip.force[i] == pytest.approx(lam[-1], abs=FORCE_TOL)
