@@ -33,6 +33,7 @@ COMMANDS = {
     "lyapunov": "mbxval.comparisons.cli.lyapunov",
     "bench": "mbxval.comparisons.cli.bench",
     "bifurcation": "mbxval.comparisons.cli.bifurcation",
+    "continuation": "mbxval.comparisons.cli.continuation",
     "poincare": "mbxval.comparisons.cli.poincare",
     "basins": "mbxval.comparisons.cli.basins",
     "compare": "mbxval.comparisons.cli.compare",

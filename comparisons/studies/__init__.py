@@ -12,6 +12,11 @@ names start with ``_`` so that no module shadows the study it implements):
   transitions; :mod:`._transitions`: transitions and windows read off them;
 * :mod:`._basins`: basins of attraction (Figs. 5a, 6a);
 * :mod:`._poincare`: one solution's section and trajectory (Figs. 5-7), Fig. 8;
+* :mod:`._continuation`: numerical continuation of periodic orbits (shooting in
+  :mod:`._orbits`, pseudo-arclength steps in :mod:`._arclength`, folds, period
+  doublings, Neimark-Sacker points and grazings in :mod:`._bifurcations_located`,
+  records in :mod:`._continuation_records`), and Section 5's transitions compared
+  in :mod:`._transition_table`;
 * :mod:`._records`: the typed records they return (``to_dict()``: the JSON
   that stores, figures and ``--json`` read); :mod:`._execution`: how sweeps run
   (:class:`SweepOptions`); :mod:`._summaries`: text accounts; :mod:`._paper`:
@@ -44,7 +49,31 @@ from ._classify import (
     set_distance,
     settled_nonperiodic,
 )
+from ._continuation import (
+    ContinuationSettings,
+    continuation,
+    continuation_summary,
+    scenario_seed,
+    sweep_seeds,
+)
+from ._continuation_records import (
+    KINDS,
+    Branch,
+    BranchSeed,
+    ContinuationResult,
+    LocatedBifurcation,
+    OrbitPoint,
+)
 from ._execution import SweepOptions
+from ._orbits import (
+    OrbitMeasures,
+    OrbitSettings,
+    Shooting,
+    multipliers,
+    newton_orbit,
+    orbit_measures,
+    period_map,
+)
 from ._paper import PAPER_TRANSITIONS, PAPER_WINDOWS
 from ._poincare import exponent_vs_step, poincare
 from ._records import (
@@ -74,6 +103,13 @@ from ._sections import (
     sample_section,
 )
 from ._summaries import basins_summary, bifurcation_summary, exponent_vs_step_summary, poincare_summary
+from ._transition_table import (
+    COMMITTED_SWEEP,
+    TRANSITION_ROLES,
+    measure_transitions,
+    transition_table,
+    transition_table_text,
+)
 from ._transitions import find_transitions, find_windows
 
 __all__ = [
@@ -91,6 +127,12 @@ __all__ = [
     # records
     "BifurcationPoint", "Seed", "Transition", "Window", "BifurcationResult", "BasinCell",
     "AttractorGroup", "Attractor", "BasinsResult", "PoincareResult", "StepRun", "StepStudy",
+    # continuation of periodic orbits
+    "OrbitSettings", "Shooting", "OrbitMeasures", "period_map", "newton_orbit", "orbit_measures",
+    "multipliers", "ContinuationSettings", "continuation", "scenario_seed", "sweep_seeds",
+    "KINDS", "OrbitPoint", "LocatedBifurcation", "BranchSeed", "Branch", "ContinuationResult",
+    "continuation_summary", "transition_table", "measure_transitions", "transition_table_text",
+    "COMMITTED_SWEEP", "TRANSITION_ROLES",
     # text, the paper
     "bifurcation_summary", "basins_summary", "poincare_summary", "exponent_vs_step_summary",
     "PAPER_TRANSITIONS", "PAPER_WINDOWS",

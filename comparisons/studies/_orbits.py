@@ -1,0 +1,320 @@
+"""Periodic orbits of the impacting pendulum as fixed points of the period map (shooting).
+
+The forced system is non-autonomous with period T = 2π/ω1 (Eq. 8); the
+stroboscopic period map P(x) = x(t0 + T) from x(t0) = x, t0 = 0 (the
+section phase of Fig. 4), and a period-k orbit is a fixed point of P^k.
+Everything here integrates with the reference engine's compiled
+:class:`~mbxval.reference.driver.flow.Flow` (DOPRI5 at a tight ``rtol``,
+every impact located and mapped by Eq. 22-23), and its variational matrix Φ
+(Eq. 26-27, Müller's saltation matrices Eq. 32-35 at each impact) is the
+monodromy matrix DP^k: Newton shooting solves P^k(x) - x = 0 with it, and its
+eigenvalues are the Floquet multipliers.  The 7th exponent of the autonomous
+7-D system (Eq. 24, the phase ω1 t) is not among the six of the section map.
+
+Besides the multipliers, an orbit is measured from a sampled run
+(:func:`orbit_measures`): impacts per period, the smallest pre-impact gap rate
+|dh_i/dt| of its impacts (zero at grazing), and its *gap margin*: the smallest
+local minimum, over the orbit, of a gap h_i (Eq. 36) that is not an impact of
+that constraint, i.e. how close a point that does not hit comes to the wall
+(zero at grazing from the other side).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.reference.params import NONDIM_FIELDS, NondimParams, ParameterError
+
+__all__ = ["OrbitSettings", "MapEval", "Shooting", "OrbitMeasures", "period_map", "newton_orbit",
+           "param_derivative", "orbit_measures", "multipliers", "angle_residual", "with_value"]
+
+
+@dataclass(frozen=True)
+class OrbitSettings:
+    """Numbers of the shooting (non-dimensional units).
+
+    rtol (atol = rtol / 10): DOPRI5 tolerances of every period map; newton_tol:
+    max-norm residual |P^k(x) - x| (angles modulo 2π) of a converged orbit;
+    newton_max: iterations at most; fd_step: the central-difference step of
+    the parameter derivative ∂P^k/∂p (absolute, in the parameter's units);
+    samples_per_period: samples of the run that measures the gap margin (the
+    gaps between samples are cubic Hermite interpolants of h_i and dh_i/dt, so
+    a minimum is accurate to O(step^4)).
+    """
+
+    rtol: float = 1e-12
+    newton_tol: float = 1e-10
+    newton_max: int = 15
+    fd_step: float = 1e-6
+    samples_per_period: int = 200
+
+    def __post_init__(self):
+        for name in ("rtol", "newton_tol", "fd_step"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be a positive number, got {v!r}")
+        for name in ("newton_max", "samples_per_period"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name}: must be at least 1, got {getattr(self, name)!r}")
+
+    def integrator(self) -> IntegratorOptions:
+        return IntegratorOptions(integrator="dopri5", rtol=self.rtol, atol=0.1 * self.rtol)
+
+
+def with_value(params: NondimParams, param: str, value: float) -> NondimParams:
+    """``params`` with the non-dimensional parameter ``param`` set to ``value``."""
+    if param not in NONDIM_FIELDS:
+        raise ValueError(f"param {param!r}: not a non-dimensional parameter "
+                         f"(one of {', '.join(NONDIM_FIELDS)})")
+    return params.replace(**{param: float(value)})
+
+
+def angle_residual(x_end, x) -> np.ndarray:
+    """P(x) - x with the angle components taken modulo 2π into (-π, π]."""
+    r = np.asarray(x_end, float) - np.asarray(x, float)
+    r[:3] = np.remainder(r[:3] + math.pi, 2.0 * math.pi) - math.pi
+    return r
+
+
+def multipliers(monodromy) -> np.ndarray:
+    """Eigenvalues of the monodromy matrix (Floquet multipliers), by decreasing modulus."""
+    mu = np.linalg.eigvals(np.asarray(monodromy, float))
+    return mu[np.lexsort((-mu.imag, -np.abs(mu)))]
+
+
+@dataclass(frozen=True, eq=False)
+class MapEval:
+    """One evaluation of P^k at x: the end state, residual, monodromy (None without the
+    variational part), impacts (and persistent-contact phases) of the k periods."""
+
+    x: np.ndarray
+    x_end: np.ndarray
+    residual: np.ndarray
+    monodromy: np.ndarray | None
+    impacts: list
+    contacts: list
+    ok: bool
+    message: str = ""
+
+
+def period_map(params: NondimParams, x, k: int = 1, settings: OrbitSettings | None = None, *,
+               variational: bool = True) -> MapEval:
+    """P^k(x) over k forcing periods from t0 = 0, with its monodromy matrix when ``variational``."""
+    settings = settings or OrbitSettings()
+    x = np.asarray(x, float)
+    flow = Flow(params, x, 0.0, options=settings.integrator(), variational=variational)
+    span = flow.advance(k * flow.period)
+    x_end = flow.x
+    return MapEval(x=x, x_end=x_end, residual=angle_residual(x_end, x),
+                   monodromy=flow.phi if variational else None, impacts=list(span.impacts),
+                   contacts=list(span.contacts), ok=span.status.ok,
+                   message=span.message or "")
+
+
+@dataclass(frozen=True, eq=False)
+class Shooting:
+    """Newton shooting on P^k(x) = x (:func:`newton_orbit`).
+
+    residuals: max-norm |P^k(x_j) - x_j| at every iterate x_j, the last one at
+    ``x``; monodromy: DP^k at ``x``; impacts: of the k periods from ``x``.
+    """
+
+    x: np.ndarray
+    monodromy: np.ndarray
+    residuals: tuple[float, ...]
+    converged: bool
+    impacts: int
+    message: str = ""
+
+    @property
+    def iterations(self) -> int:
+        return len(self.residuals) - 1
+
+
+def newton_orbit(params: NondimParams, x0, k: int = 1,
+                 settings: OrbitSettings | None = None) -> Shooting:
+    """Newton shooting for a period-k orbit from x0: x <- x - (DP^k - I)^-1 (P^k(x) - x).
+
+    Stops at |P^k(x) - x| < ``settings.newton_tol`` (converged), after
+    ``newton_max`` steps, or when a step fails (a singular DP^k - I, a run
+    that stops, a state in the wall).
+    """
+    settings = settings or OrbitSettings()
+    x = np.asarray(x0, float).copy()
+    residuals = []
+    ev = None
+    for _ in range(settings.newton_max + 1):
+        try:
+            ev = period_map(params, x, k, settings)
+        except Exception as exc:  # a Newton step into the wall: no orbit from here
+            return Shooting(x=x, monodromy=np.full((6, 6), np.nan), residuals=tuple(residuals),
+                            converged=False, impacts=0, message=f"{type(exc).__name__}: {exc}")
+        r = float(np.abs(ev.residual).max())
+        residuals.append(r)
+        if not ev.ok or not math.isfinite(r):
+            return Shooting(x=x, monodromy=ev.monodromy, residuals=tuple(residuals),
+                            converged=False, impacts=len(ev.impacts), message=ev.message)
+        if r < settings.newton_tol:
+            return Shooting(x=x, monodromy=ev.monodromy, residuals=tuple(residuals),
+                            converged=True, impacts=len(ev.impacts))
+        if len(residuals) > settings.newton_max:
+            break
+        try:
+            x = x - np.linalg.solve(ev.monodromy - np.eye(6), ev.residual)
+        except np.linalg.LinAlgError:
+            break
+    return Shooting(x=x, monodromy=ev.monodromy, residuals=tuple(residuals), converged=False,
+                    impacts=len(ev.impacts), message="Newton did not converge")
+
+
+def param_derivative(params: NondimParams, param: str, x, k: int = 1,
+                     settings: OrbitSettings | None = None, *,
+                     base: MapEval | None = None) -> np.ndarray:
+    """∂P^k/∂p at fixed x by central differences with step ``settings.fd_step``.
+
+    The map is smooth only while the impacts of the k periods stay the same:
+    near a grazing a step can add or remove one.  Then (and where the
+    parameter's domain ends within a step, e.g. the restitution e <= 1) the
+    difference is one-sided (first order) on the side that keeps the impacts
+    of ``base`` (P^k at x itself, evaluated when not given).
+    """
+    settings = settings or OrbitSettings()
+    h = settings.fd_step
+    v = getattr(params, param)
+    ends = {}
+    for sgn in (1.0, -1.0):
+        try:
+            ends[sgn] = period_map(with_value(params, param, v + sgn * h), x, k, settings,
+                                   variational=False)
+        except ParameterError:
+            continue
+    if not ends:
+        raise ValueError(f"param {param!r}: no valid value within {h:g} of {v:g}")
+    if base is None and (len(ends) < 2 or len({len(e.impacts) for e in ends.values()}) > 1):
+        base = period_map(params, x, k, settings, variational=False)
+    same = {sgn: e for sgn, e in ends.items()
+            if base is None or len(e.impacts) == len(base.impacts)}
+    if len(same) == 2 or (not same and len(ends) == 2):
+        return angle_residual(ends[1.0].x_end, ends[-1.0].x_end) / (2.0 * h)
+    sgn, ev = next(iter(same.items())) if same else next(iter(ends.items()))
+    return sgn * angle_residual(ev.x_end, base.x_end) / h
+
+
+# -------------------------------------------------------- orbit measures ----
+
+@dataclass(frozen=True)
+class OrbitMeasures:
+    """What a sampled run of one period-k orbit shows (:func:`orbit_measures`).
+
+    section: x(jT), j = 0..k-1 (the orbit's section points); impacts: over the
+    k periods; gap_margin: the smallest non-impact local minimum of the gaps
+    (inf if none); gap_margin_constraint: its constraint (1-3) or 0;
+    min_impact_speed: the smallest |dh_i/dt| before an impact (None without
+    impacts); impact_times, impact_constraints: of the k periods.
+    """
+
+    section: tuple
+    impacts: int
+    gap_margin: float
+    gap_margin_constraint: int
+    min_impact_speed: float | None
+    impact_times: tuple[float, ...] = field(default=())
+    impact_constraints: tuple[int, ...] = field(default=())
+
+
+def _gap_and_rate(params, psi, dpsi) -> tuple[np.ndarray, np.ndarray]:
+    """h_i (Eq. 36) and dh_i/dt for one configuration, each (3,)."""
+    lam = np.array([1.0, params.lambda2, params.lambda3])
+    return (params.eta - np.cumsum(lam * np.cos(psi)),
+            np.cumsum(lam * np.sin(psi) * dpsi))
+
+
+def _hermite_minima(dt, h0, h1, d0, d1) -> np.ndarray:
+    """Minima of the cubic Hermite interpolants of h on intervals of lengths dt (arrays (n,)).
+
+    Only intervals whose end slopes go from negative to non-negative hold a
+    minimum (the samples are fine enough for at most one extremum inside);
+    elsewhere the result is +inf.
+    """
+    out = np.full(dt.shape, np.inf)
+    sel = (d0 < 0.0) & (d1 >= 0.0) & (dt > 0.0)
+    if not sel.any():
+        return out
+    dt, h0, h1, d0, d1 = dt[sel], h0[sel], h1[sel], d0[sel], d1[sel]
+    # h(s) = a s^3 + b s^2 + c s + h0 on s in [0, 1]; h'(s) = 3a s^2 + 2b s + c
+    c, e = d0 * dt, d1 * dt
+    a = 2.0 * (h0 - h1) + c + e
+    b = 3.0 * (h1 - h0) - 2.0 * c - e
+    disc = np.maximum(b * b - 3.0 * a * c, 0.0)
+    # the root (-b + sqrt(b^2 - 3ac)) / 3a of h' where h'' = 6 a s + 2 b > 0, written as
+    # c / (-b - sqrt(...)) to avoid cancellation (and valid for a = 0)
+    q = -(b + np.sqrt(disc))
+    s = np.clip(np.divide(c, q, out=np.zeros_like(q), where=q != 0.0), 0.0, 1.0)
+    out[sel] = np.minimum(((a * s + b) * s + c) * s + h0, np.minimum(h0, h1))
+    return out
+
+
+def orbit_measures(params: NondimParams, x, k: int = 1,
+                   settings: OrbitSettings | None = None) -> OrbitMeasures:
+    """Section points, impacts, gap margin and smallest impact rate of the orbit through x.
+
+    The run is sampled at ``samples_per_period`` points per period; nodes are
+    the samples and the impacts (pre- and post-impact states at one time).  A
+    gap's local minima are the interior minima of its cubic Hermite
+    interpolants between nodes and the kinks at impacts of other constraints
+    (dh_j/dt from negative to positive); the zeros of the impacting gap at its
+    own impacts are not margins.
+    """
+    settings = settings or OrbitSettings()
+    flow = Flow(params, np.asarray(x, float), 0.0, options=settings.integrator())
+    T = flow.period
+    n = settings.samples_per_period * k
+    grid = np.linspace(0.0, k * T, n + 1)
+    span = flow.advance(k * T, t_out=grid)
+    lam = np.array([1.0, params.lambda2, params.lambda3])
+    t = np.asarray(span.t, float)
+    xs = np.asarray(span.x, float)
+    h = params.eta - np.cumsum(lam * np.cos(xs[:, :3]), axis=1)
+    hd = np.cumsum(lam * np.sin(xs[:, :3]) * xs[:, 3:], axis=1)
+    kind = np.zeros(len(t), int)   # 0 a sample, -i before an impact on i, +i after it
+    speeds = []
+    extra_t, extra_h, extra_d, extra_k = [], [], [], []
+    for imp in span.impacts:
+        hi_, dm = _gap_and_rate(params, imp.psi, imp.dpsi_minus)
+        _, dp = _gap_and_rate(params, imp.psi, imp.dpsi_plus)
+        speeds.append(abs(float(dm[imp.constraint - 1])))
+        extra_t += [imp.t, imp.t]
+        extra_h += [hi_, hi_]
+        extra_d += [dm, dp]
+        extra_k += [-imp.constraint, imp.constraint]
+    if extra_t:
+        t = np.r_[t, extra_t]
+        h = np.vstack([h, extra_h])
+        hd = np.vstack([hd, extra_d])
+        kind = np.r_[kind, extra_k]
+    # by time; at one time a sample (the driver gives it the pre-impact state) first, then
+    # the pre-impact node, then the post-impact node
+    order = np.lexsort((np.where(kind == 0, 0, np.where(kind < 0, 1, 2)), t))
+    t, h, hd, kind = t[order], h[order], hd[order], kind[order]
+    dt = np.diff(t)
+    jump = dt <= 1e-12 * np.maximum(1.0, np.abs(t[:-1]))
+    margin, where = math.inf, 0
+    for j in range(3):
+        m = _hermite_minima(np.where(jump, 0.0, dt), h[:-1, j], h[1:, j], hd[:-1, j], hd[1:, j])
+        # kinks: across an impact on another constraint, dh_j/dt from negative to positive
+        kink = jump & (kind[:-1] < 0) & (kind[1:] == -kind[:-1]) & (kind[1:] != j + 1) \
+            & (hd[:-1, j] < 0.0) & (hd[1:, j] > 0.0)
+        m = np.where(kink, h[:-1, j], m)
+        i = int(np.argmin(m))
+        if m[i] < margin:
+            margin, where = float(m[i]), j + 1
+    section = tuple(tuple(float(v) for v in xs[j * settings.samples_per_period])
+                    for j in range(k))
+    return OrbitMeasures(section=section, impacts=len(span.impacts) + len(span.contacts),
+                         gap_margin=margin, gap_margin_constraint=where,
+                         min_impact_speed=min(speeds) if speeds else None,
+                         impact_times=tuple(float(i.t) for i in span.impacts),
+                         impact_constraints=tuple(int(i.constraint) for i in span.impacts))
