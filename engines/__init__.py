@@ -13,8 +13,20 @@ from __future__ import annotations
 
 import importlib
 
-from .protocol import (PROBE_QUANTITIES, Capabilities, Engine, Flow, ModelProbe, PerturbationTangent,
-                       RawRun, RestartFlow, TangentFlow, TangentStep, output_grid, spectrum_method)
+from .protocol import (
+    PROBE_QUANTITIES,
+    Capabilities,
+    Engine,
+    Flow,
+    ModelProbe,
+    PerturbationTangent,
+    RawRun,
+    RestartFlow,
+    TangentFlow,
+    TangentStep,
+    output_grid,
+    spectrum_method,
+)
 
 __all__ = ["Capabilities", "Engine", "Flow", "RawRun", "RestartFlow", "TangentFlow", "TangentStep",
            "PerturbationTangent", "output_grid", "spectrum_method", "ENGINES", "get_engine",

@@ -25,8 +25,9 @@ import contextvars
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from mbxval.reference.results import Status
 

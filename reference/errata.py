@@ -10,8 +10,8 @@ rendered into ``reports/errata.md`` and the HTML report.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

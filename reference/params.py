@@ -148,7 +148,7 @@ class PhysicalParams:
         s(self, "wall_depth", wd)
         s(self, "restitution", _restitution("wall.restitution", self.restitution))
 
-    def replace(self, **changes) -> "PhysicalParams":
+    def replace(self, **changes) -> PhysicalParams:
         return dataclasses.replace(self, **changes)
 
 
@@ -215,7 +215,7 @@ class NondimParams:
         v[NONDIM_FIELDS.index("eta")] = min(v[NONDIM_FIELDS.index("eta")], 1e30)
         return v
 
-    def replace(self, **changes) -> "NondimParams":
+    def replace(self, **changes) -> NondimParams:
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict:

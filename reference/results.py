@@ -25,7 +25,7 @@ class SimulationError(RuntimeError):
 class RunStopped(SimulationError):
     """A run that had to go on stopped early with a named :class:`Status` (e.g. inside a spectrum)."""
 
-    def __init__(self, message: str, status: "Status | None" = None):
+    def __init__(self, message: str, status: Status | None = None):
         super().__init__(message)
         self.status = status if status is not None else Status.ENGINE_FAILURE
 
@@ -57,7 +57,7 @@ class Status(enum.Enum):
         return self is Status.SUCCESS
 
     @classmethod
-    def from_code(cls, code: int) -> "Status":
+    def from_code(cls, code: int) -> Status:
         for member in cls:
             if member.code == code:
                 return member

@@ -35,8 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import (NONDIM_FIELDS, NondimParams, ParameterError, PhysicalParams, Scaling,
-                     realize, scaling, to_nondim)
+from .params import NONDIM_FIELDS, NondimParams, ParameterError, PhysicalParams, Scaling, realize, scaling, to_nondim
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "scenario_toml",
            "scenario_from_params",
@@ -119,7 +118,7 @@ class Scenario:
         """RK4 step 2π/(ω1 N)."""
         return self.period / self.run.steps_per_period
 
-    def with_params(self, **changes) -> "Scenario":
+    def with_params(self, **changes) -> Scenario:
         """A copy with some non-dimensional parameters changed (for sweeps)."""
         if self.units == "physical":
             raise ScenarioError("with_params: change a physical scenario through its physical fields")
@@ -132,7 +131,7 @@ class Scenario:
         data.setdefault("nondimensional", {}).update(changes)
         return dataclasses.replace(self, params=nd, physical=ph, data=data)
 
-    def with_initial(self, x0, t0: float | None = None) -> "Scenario":
+    def with_initial(self, x0, t0: float | None = None) -> Scenario:
         x0 = np.asarray(x0, dtype=float).copy()
         _check_feasible(self.params, x0, "initial")
         t0 = self.t0 if t0 is None else float(t0)
@@ -141,7 +140,7 @@ class Scenario:
             data["initial"] = {"psi": x0[:3].tolist(), "dpsi": x0[3:].tolist(), "t0": t0}
         return dataclasses.replace(self, x0=x0, t0=t0, data=data)
 
-    def with_run(self, **changes) -> "Scenario":
+    def with_run(self, **changes) -> Scenario:
         return dataclasses.replace(self, run=dataclasses.replace(self.run, **changes))
 
     def to_toml(self) -> str:

@@ -6,10 +6,16 @@ QR loop over an engine's tangent map, :mod:`.lyapunov`), the model crosscheck
 (:mod:`.crosscheck`) and Table 1 with its Floquet analysis (:mod:`.table1`).
 """
 from .compare import PairComparison, compare_pair
-from .impacts import (ContactMatch, ImpactMatch, contact_mismatch, impact_speeds, match_contacts,
-                      match_impacts)
-from .lyapunov import (Spectrum, SpectrumAccumulator, batch_stderr, compare_spectra, kaplan_yorke,
-                       lyapunov_spectrum, qr_positive)
+from .impacts import ContactMatch, ImpactMatch, contact_mismatch, impact_speeds, match_contacts, match_impacts
+from .lyapunov import (
+                      Spectrum,
+                      SpectrumAccumulator,
+                      batch_stderr,
+                      compare_spectra,
+                      kaplan_yorke,
+                      lyapunov_spectrum,
+                      qr_positive,
+)
 from .statistics import STAT_TESTS, compare_statistics, poincare_section
 from .tolerances import Tolerances
 from .trajectories import TrajectoryError, initial_discrepancy, predictability_horizon, state_error

@@ -11,8 +11,15 @@ import pytest
 
 from mbxval.comparisons import cli
 from mbxval.comparisons.analysis import crosscheck as cc
-from mbxval.comparisons.analysis.crosscheck import (REFERENCES, TOLERANCES, CheckRecord, check_probe,
-                                                    parameter_sets, random_states, run_crosscheck)
+from mbxval.comparisons.analysis.crosscheck import (
+    REFERENCES,
+    TOLERANCES,
+    CheckRecord,
+    check_probe,
+    parameter_sets,
+    random_states,
+    run_crosscheck,
+)
 from mbxval.engines import PROBE_QUANTITIES, PROBES, model_probes
 
 KEYS = {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states", "rods", "set",

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from mbxval.comparisons.analysis.table1 import PAPER_TABLE1, floquet_exponents
-from mbxval.reference.geometry import LN2
 from mbxval.reference import load_scenario
+from mbxval.reference.geometry import LN2
 
 
 @pytest.mark.parametrize("column,scenario", [("5d", "paper-q0750-green"), ("6c", "paper-q07885-green")])

@@ -5,8 +5,6 @@ from __future__ import annotations
 import contextlib
 import io
 
-import pytest
-
 from mbxval.comparisons.cli import main
 from mbxval.engines.reference import ReferenceEngine
 

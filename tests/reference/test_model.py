@@ -129,6 +129,7 @@ def test_errata_checks_separate_readings():
 
 def test_committed_errata_file_is_current():
     from pathlib import Path
+
     from mbxval.reference.errata import errata_markdown
     committed = (Path(__file__).parents[2] / "reports" / "errata.md").read_text()
     assert committed == errata_markdown(), "regenerate: python -m mbxval.reference.errata > reports/errata.md"

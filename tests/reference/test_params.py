@@ -3,8 +3,17 @@ import math
 
 import pytest
 
-from mbxval.reference import (NONDIM_FIELDS, NondimParams, ParameterError, PhysicalParams,
-                              identical_rods, paper_parameters, realize, scaling, to_nondim)
+from mbxval.reference import (
+    NONDIM_FIELDS,
+    NondimParams,
+    ParameterError,
+    PhysicalParams,
+    identical_rods,
+    paper_parameters,
+    realize,
+    scaling,
+    to_nondim,
+)
 
 
 def test_identical_rods_give_eq39():

@@ -4,8 +4,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from mbxval.comparisons.runs.profiles import PROFILE_DIR, load_profile, select_engines
 from mbxval.comparisons.cli import main
+from mbxval.comparisons.runs.profiles import PROFILE_DIR, load_profile, select_engines
 from mbxval.engines import ENGINES
 
 # two quick checks on real engines: a physical inelastic-wall case and a smooth non-dimensional one
