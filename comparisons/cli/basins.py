@@ -6,6 +6,9 @@ cell is integrated until its attractor is identified: periodic (a cycle found
 on the Poincaré section twice in a row; early stop), non-periodic once no
 return distance trends down after --settle-periods (or at --max-periods),
 told apart by the impact rate and, once per attractor, the largest exponents.
+Cells run in waves (a coarse sub-grid first) and a cell whose section points
+stay near an attractor found earlier for a few periods in a row takes its
+label at once (--no-recurrence: every cell runs to its own classification).
 States that penetrate the wall are labelled infeasible (-1).  See
 mbxval.comparisons.studies._classify for the identification rules.
 
@@ -50,6 +53,9 @@ def add_arguments(p):
     p.add_argument("--tol", type=float, default=1e-6, help="period-detection tolerance")
     p.add_argument("--exponent-periods", type=int, default=200,
                    help="periods for the exponents of each non-periodic attractor (0: off)")
+    p.add_argument("--no-recurrence", dest="recurrence", action="store_false",
+                   help="the current rules only: no cell is labelled by recognising an "
+                        "attractor found earlier (slower; for comparison)")
     p.add_argument("--engine", default="reference", help="engine (default: reference)")
     p.add_argument("--figure", default=None, metavar="STEM", help="write STEM.png and STEM.svg")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -131,7 +137,8 @@ def run(args) -> int:
     settings = studies.BasinSettings(
         min_periods=args.min_periods, settle_periods=args.settle_periods,
         max_periods=args.max_periods, chunk=args.chunk, window=args.window,
-        exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol))
+        exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol),
+        recurrence=args.recurrence)
     sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
                                  store=args.store, resume=args.resume,
                                  overwrite=args.overwrite, progress=not args.quiet)

@@ -8,7 +8,9 @@ initial states psi1 = 0, psi2, psi3 in (-pi, pi), at rest (or the x0 of
 --seed-scenario NAMEs, first).
 Each point runs --transient forcing periods and samples --periods section
 points x(kT); --exponents P adds the two largest exponents over P periods
-(Fig. 4b).  Transitions (period changes, onset of non-periodic motion, jumps
+(Fig. 4b); a point that settles on the previous point's cycle (same period and
+impacts, nearby) stops as soon as it has (--no-recurrence: the whole transient
+and two agreeing checks).  Transitions (period changes, onset of non-periodic motion, jumps
 where a branch vanishes, grazing) are located between neighbouring points and,
 with --refine TOL, bisected to width TOL.
 
@@ -60,6 +62,9 @@ def add_arguments(p):
     p.add_argument("--refine", type=float, default=0.0, metavar="TOL",
                    help="bisect every transition to width TOL (default: off)")
     p.add_argument("--tol", type=float, default=1e-6, help="period-detection tolerance")
+    p.add_argument("--no-recurrence", dest="recurrence", action="store_false",
+                   help="the current rules only: no point stops early on the previous "
+                        "point's cycle (slower; for comparison)")
     p.add_argument("--engine", default="reference", help="engine (default: reference)")
     p.add_argument("--observable", default="yO4", help="figure ordinate (default yO4, Fig. 4)")
     p.add_argument("--exponents-branch", default=None, metavar="NAME",
@@ -117,7 +122,7 @@ def run(args) -> int:
     settings = studies.BifurcationSettings(
         transient=args.transient, first_transient=args.first_transient, periods=args.periods,
         exponent_periods=args.exponents, refine=args.refine,
-        classify=studies.ClassifySettings(tol=args.tol))
+        classify=studies.ClassifySettings(tol=args.tol), recurrence=args.recurrence)
     sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
                                  store=args.store, resume=args.resume,
                                  overwrite=args.overwrite, progress=not args.quiet)

@@ -19,10 +19,12 @@ Executors (:func:`open_executor`):
 
 Task functions must be picklable (module-level) and return JSON-serialisable
 dicts; a task's record may carry ``"carry"``, which the chain hands to the
-next task.
+next task.  :func:`run_stages` runs chains in stages whose payloads may depend on
+the records of the stages before (state the main process hands to later tasks).
 """
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import hashlib
 import json
@@ -30,16 +32,17 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from tqdm.auto import tqdm
 
 from .store import acquire_lock, jsonable, release_lock
 
 __all__ = ["Chain", "ListChain", "Store", "progress_bar", "open_executor", "run_chains", "run_map",
-           "config_hash", "SweepStats", "StoreError", "SweepError", "StoreWarning", "store_path"]
+           "run_stages", "independent", "config_hash", "SweepStats", "StoreError", "SweepError", "StoreWarning", "store_path"]
 
 
 class StoreError(ValueError):
@@ -340,12 +343,34 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
     advances by one per record.  A worker process that dies raises
     :class:`SweepError` naming how many points are safe in the store.
     """
-    chains = list(chains)
+    stages = iter([list(chains)])
+    return run_stages(fn, lambda results: next(stages, None), store=store, workers=workers,
+                      scheduler=scheduler, progress=progress, on_record=on_record)
+
+
+def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None], *,
+               store: Store | None = None, workers: int | None = None, scheduler=None,
+               progress: tqdm | None = None,
+               on_record: Callable | None = None) -> tuple[dict, SweepStats]:
+    """Chains in stages on one executor: ``next_stage(results)`` gives the chains of the next
+    stage from the records of all stages so far (``{key: record}``), None when the sweep is
+    done; a stage starts when the one before it has finished.
+
+    This is how the main process hands state to later tasks (the attractors
+    that earlier basin cells found): the payloads of a stage may depend on the
+    records of the stages before it, never on the order in which tasks finish,
+    so a sweep is deterministic whatever the executor.  Otherwise as
+    :func:`run_chains` (one store, one set of stats, one progress bar).
+    """
     ex, desc, n, close = open_executor(workers=workers, scheduler=scheduler)
     stats = SweepStats(executor=desc, workers=n)
     done_before = store.done if store is not None else {}
     results: dict[str, dict] = {}
     pending: dict[cf.Future, tuple[Chain, str]] = {}
+    # tasks in flight at most (the others wait here): enough to keep every worker busy while
+    # this process stores a record, few enough that waiting on them stays cheap
+    limit = 4 * n + 4
+    queued: collections.deque = collections.deque()
     t0 = time.perf_counter()
 
     def finish(chain, key, record, reused):
@@ -372,6 +397,9 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
             if key in done_before:
                 item = finish(chain, key, done_before[key], True)
                 continue
+            if len(pending) >= limit:
+                queued.append((chain, item))
+                return
             fut = ex.submit(fn, payload)
             if isinstance(ex, _InProcess):  # already done: store it before the next task
                 item = finish(chain, key, fut.result(), False)
@@ -380,20 +408,24 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
             return
 
     try:
-        for chain in chains:
-            feed(chain, chain.first())
-        while pending:
-            finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
-            for fut in finished:
-                chain, key = pending.pop(fut)
-                try:
-                    record = fut.result()
-                except cf.process.BrokenProcessPool:
-                    where = f" in {store.path}" if store is not None else ""
-                    raise SweepError(f"sweep: a worker process died (killed, or out of memory) "
-                                     f"while running {key!r}; {stats.ran + stats.reused} finished "
-                                     f"points are safe{where}; rerun with --resume") from None
-                feed(chain, finish(chain, key, record, False))
+        while (chains := next_stage(results)) is not None:
+            for chain in chains:
+                feed(chain, chain.first())
+            while pending or queued:
+                while queued and len(pending) < limit:
+                    feed(*queued.popleft())
+                finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+                for fut in finished:
+                    chain, key = pending.pop(fut)
+                    try:
+                        record = fut.result()
+                    except cf.process.BrokenProcessPool:
+                        where = f" in {store.path}" if store is not None else ""
+                        raise SweepError(f"sweep: a worker process died (killed, or out of "
+                                         f"memory) while running {key!r}; "
+                                         f"{stats.ran + stats.reused} finished points are "
+                                         f"safe{where}; rerun with --resume") from None
+                    feed(chain, finish(chain, key, record, False))
     except BaseException:
         for fut in pending:
             fut.cancel()
@@ -404,10 +436,14 @@ def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = N
     return results, stats
 
 
+def independent(items: Iterable) -> list[Chain]:
+    """Chains of one task each, for ``items`` ``(key, payload)`` (``fn(payload)`` each)."""
+    return [_Single(key, payload) for key, payload in items]
+
+
 def run_map(fn: Callable, items: list, **kwargs) -> tuple[dict, SweepStats]:
     """Independent tasks: ``items`` are ``(key, payload)``; ``fn(payload)`` each."""
-    chains = [_Single(key, payload) for key, payload in items]
-    return run_chains(fn, chains, **kwargs)
+    return run_chains(fn, independent(items), **kwargs)
 
 
 @dataclass

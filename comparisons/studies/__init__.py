@@ -10,7 +10,8 @@ names start with ``_`` so that no module shadows the study it implements):
   cycles, settled non-periodic tails, kinds from exponents, merging cells);
 * :mod:`._bifurcation`: continuation diagrams (Fig. 4), seeds, bisection of
   transitions; :mod:`._transitions`: transitions and windows read off them;
-* :mod:`._basins`: basins of attraction (Figs. 5a, 6a);
+* :mod:`._basins`: basins of attraction (Figs. 5a, 6a); :mod:`._recurrence`:
+  recognising attractors found earlier (early labels, continuation);
 * :mod:`._poincare`: one solution's section and trajectory (Figs. 5-7), Fig. 8;
 * :mod:`._records`: the typed records they return (``to_dict()``: the JSON
   that stores, figures and ``--json`` read); :mod:`._execution`: how sweeps run
@@ -63,6 +64,7 @@ from ._records import (
     Transition,
     Window,
 )
+from ._recurrence import KnownAttractor, Recogniser, RecurrenceSettings, known_attractors, seed_waves
 from ._sections import (
     OBSERVABLES,
     STATE_NAMES,
@@ -84,6 +86,8 @@ __all__ = [
     "INFEASIBLE", "FAILED", "ClassifySettings", "Classification", "FixedPoint", "PeriodFit",
     "linear_fixed_point", "detect_period", "settled_nonperiodic", "kind_from_exponents",
     "classify_section", "cycle_distance", "set_distance", "merge_attractors",
+    # recognising known attractors
+    "RecurrenceSettings", "KnownAttractor", "Recogniser", "known_attractors", "seed_waves",
     # studies and their settings
     "SweepOptions", "BifurcationSettings", "PointTask", "bifurcation", "bifurcation_point",
     "discover_seeds", "refine_transitions", "find_transitions", "find_windows",

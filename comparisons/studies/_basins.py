@@ -1,11 +1,20 @@
 """Basins of attraction on a grid of initial states (paper Figs. 5a, 6a).
 
 Each cell is one initial state, integrated until its attractor is identified
-(:func:`basin_cell`, the rules of :mod:`._classify`); cells run in parallel
-(:mod:`._execution`) and are merged into attractors in grid order
-(:func:`~._classify.merge_attractors`).  An initial state that penetrates the
-wall (some h_i < 0, Eq. 36) is labelled :data:`~._records.INFEASIBLE` and not
-run; a run that fails is :data:`~._records.FAILED`.
+(:func:`basin_cell`, the rules of :mod:`._classify`) or, with
+``recurrence``, until it is recognised as one the sweep already knows
+(:mod:`._recurrence`); cells run in parallel (:mod:`._execution`) and are
+merged into attractors in grid order (:func:`~._classify.merge_attractors`).
+An initial state that penetrates the wall (some h_i < 0, Eq. 36) is labelled
+:data:`~._records.INFEASIBLE` and not run; a run that fails is
+:data:`~._records.FAILED`.
+
+With recurrence the cells run in waves (:func:`~._recurrence.seed_waves`):
+a coarse sub-grid first, under the current rules alone, then finer ones, each
+wave's tasks carrying the attractors of all the waves before it
+(:func:`~._recurrence.known_attractors`).  What a cell knows thus depends on
+the grid only, never on the order in which workers finish: the labels are
+the same on any executor, and so is a resumed sweep.
 """
 from __future__ import annotations
 
@@ -19,6 +28,7 @@ import numpy as np
 from mbxval.reference.geometry import gaps
 from mbxval.reference.scenario import Scenario
 
+from ..runs import sweep
 from ._classify import (
     ClassifySettings,
     cycle_distance,
@@ -29,6 +39,14 @@ from ._classify import (
 )
 from ._execution import SweepOptions, execute, open_store
 from ._records import Attractor, BasinCell, BasinsResult, states
+from ._recurrence import (
+    KnownAttractor,
+    Recogniser,
+    RecurrenceSettings,
+    known_attractors,
+    point_net,
+    seed_waves,
+)
 from ._sections import STATE_NAMES, exponents, make_study_engine
 
 __all__ = ["BasinSettings", "CellTask", "basin_cell", "basins"]
@@ -44,7 +62,10 @@ class BasinSettings:
     it) once settled non-periodic, and at ``max_periods`` anyway; ``window``:
     the periods over which a non-periodic cell's impact rate is measured;
     ``exponent_periods``: periods for the largest exponents of each
-    non-periodic attractor (0: none); ``classify``: the tolerances.
+    non-periodic attractor (0: none); ``classify``: the tolerances;
+    ``recurrence``: recognise attractors known from earlier cells (as
+    ``recognition`` says, :mod:`._recurrence`; False: the current rules alone,
+    every cell run until its own classification).
     """
 
     min_periods: int = 40
@@ -54,6 +75,8 @@ class BasinSettings:
     window: int = 100
     exponent_periods: int = 200
     classify: ClassifySettings = ClassifySettings()
+    recurrence: bool = True
+    recognition: RecurrenceSettings = RecurrenceSettings()
 
     def __post_init__(self):
         object.__setattr__(self, "settle_periods", min(self.settle_periods, self.max_periods))
@@ -71,21 +94,27 @@ class BasinSettings:
             raise ValueError(f"exponent_periods: must be at least 0, got {self.exponent_periods}")
 
     def cell_settings(self) -> dict:
-        """The settings a cell's classification depends on (a store's validity, the result's)."""
-        return {"min_periods": int(self.min_periods), "settle_periods": int(self.settle_periods),
-                "max_periods": int(self.max_periods), "chunk": int(self.chunk),
-                "window": int(self.window), "classify": self.classify.to_dict()}
+        """The settings a cell's classification depends on (a store's validity, the result's);
+        ``recurrence`` only when on (a store of the current rules stays valid)."""
+        d = {"min_periods": int(self.min_periods), "settle_periods": int(self.settle_periods),
+             "max_periods": int(self.max_periods), "chunk": int(self.chunk),
+             "window": int(self.window), "classify": self.classify.to_dict()}
+        if self.recurrence:
+            d["recurrence"] = self.recognition.to_dict()
+        return d
 
 
 @dataclass(frozen=True)
 class CellTask:
-    """One basin cell to classify (picklable: it travels to the workers)."""
+    """One basin cell to classify (picklable: it travels to the workers); ``known``: the
+    attractors it may recognise (used when ``settings.recurrence``)."""
 
     scenario: Scenario
     x0: tuple[float, ...]
     engine: str = "reference"
     options: dict = dataclasses.field(default_factory=dict)
     settings: BasinSettings = BasinSettings()
+    known: tuple[KnownAttractor, ...] = ()
 
 
 def basin_cell(task: CellTask) -> BasinCell:
@@ -95,7 +124,11 @@ def basin_cell(task: CellTask) -> BasinCell:
     checked: periodic (:func:`~._classify.detect_period`, twice in a row) stops
     the run; from ``settle_periods`` on, a tail that shows no sign of
     converging (:func:`~._classify.settled_nonperiodic`) stops it as
-    non-periodic; at ``max_periods`` it is non-periodic anyway.
+    non-periodic; at ``max_periods`` it is non-periodic anyway.  With
+    ``settings.recurrence`` and ``task.known``, every section point is also
+    watched (:class:`~._recurrence.Recogniser`): a run recognised as a known
+    attractor stops at once, as that attractor (``how = "recurrence"``); the
+    checks of the current rules happen at the same periods as without.
     """
     sc = task.scenario
     x0 = np.asarray(task.x0, float)
@@ -114,6 +147,7 @@ def basin_cell(task: CellTask) -> BasinCell:
     tail_len = max(window, s.window, s.fit_points * s.max_period) + s.max_period + 1
     flow = eng.flow(x0, 0.0)
     prev = None
+    rec = Recogniser(task.known, st.recognition) if st.recurrence and task.known else None
 
     def rate(w):
         return sum(1 for t in impact_t if t > (k - w) * T) / w
@@ -122,19 +156,36 @@ def basin_cell(task: CellTask) -> BasinCell:
         return BasinCell(status="failed", kind="failed", message=message, periods_run=k)
 
     while k < max_p:
-        m = min(chunk, max_p - k)
+        nxt = min(chunk * (k // chunk + 1), max_p)  # the current rules' next check
+        if rec:
+            nxt = min(nxt, k + rec.wanted())
+        k0, m = k, nxt - k
         try:
-            res = flow.advance((k + m) * T, t_out=T * np.arange(k + 1, k + m + 1))
+            res = flow.advance(nxt * T, t_out=T * np.arange(k + 1, nxt + 1))
         except Exception as exc:  # an engine error ends nothing but this cell
             return failed(f"{type(exc).__name__}: {exc}")
         if not res.status.ok:
             return failed(res.message or res.status.message)
         sec.extend(res.x)
-        impact_t.extend(i.t for i in res.impacts)
-        impact_t.extend(c.t_start for c in res.contacts)
-        x, k = np.asarray(res.x[-1], float), k + m
+        new_t = [i.t for i in res.impacts] + [c.t_start for c in res.contacts]
+        impact_t.extend(new_t)
+        x, k = np.asarray(res.x[-1], float), nxt
         del sec[:-tail_len]
-        if k < min_p:
+        if rec:
+            per = [0] * m  # impacts of the period that ends at each new point
+            for t in new_t:
+                per[min(max(math.ceil(t / T) - k0 - 1, 0), m - 1)] += 1
+            for i, xi in enumerate(res.x):
+                a = rec.feed(xi, int(per[i]))
+                if a is not None:
+                    att = rec.known[a]
+                    return BasinCell(
+                        status="ok", kind=att.kind, period=att.period, how="recurrence",
+                        residual=att.residual if att.periodic else None,
+                        impacts_per_period=att.impacts_per_period,
+                        cycle=rec.cycle_at(m - 1 - i), periods_run=k,
+                        x_final=tuple(x.tolist()), wall_time=time.perf_counter() - start)
+        if k < min_p or (k % chunk and k < max_p):
             continue
         tail = np.array(sec)
         p, how, resid, cyc = detect_period(tail, s)
@@ -152,14 +203,38 @@ def basin_cell(task: CellTask) -> BasinCell:
                              wall_time=time.perf_counter() - start)
         if p is None and k >= settle and k >= window and settled_nonperiodic(tail, s):
             break
+    net = None
+    if st.recurrence:  # what later cells recognise this attractor by
+        r = st.recognition
+        net = states(point_net(np.array(sec[-min(window, k):]), r.radius / 2, r.net_points))
     return BasinCell(status="ok", kind="non-periodic", impacts_per_period=rate(min(window, k)),
                      periods_run=k, x_final=tuple(x.tolist()),
-                     wall_time=time.perf_counter() - start)
+                     wall_time=time.perf_counter() - start, points=net)
 
 
 def _cell_record(task: CellTask) -> dict:
     """The sweep's task function: :func:`basin_cell` as a JSON-able record."""
     return basin_cell(task).to_dict()
+
+
+def _waves(items: list, shape: tuple[int, int], settings: BasinSettings):
+    """The stages of a basins sweep: one (every cell) without recurrence, else the waves of
+    :func:`~._recurrence.seed_waves`, each cell knowing what the waves before found."""
+    waves = (seed_waves(shape, settings.recognition.seed_stride) if settings.recurrence
+             else [list(range(len(items)))])
+    pending = iter(waves)
+
+    def next_stage(results: dict):
+        wave = next(pending, None)
+        if wave is None:
+            return None
+        known = ()
+        if settings.recurrence and results:
+            done = [BasinCell.from_dict(results[k]) if k in results else None for k, _ in items]
+            known = known_attractors(done, settings.classify, settings.recognition)
+        return sweep.independent((items[i][0], dataclasses.replace(items[i][1], known=known))
+                                 for i in wave)
+    return next_stage
 
 
 def basins(scenario: Scenario, *, grid=("psi2", "psi3"), resolution=(50, 50),
@@ -215,19 +290,24 @@ def basins(scenario: Scenario, *, grid=("psi2", "psi3"), resolution=(50, 50),
               **settings.cell_settings()}
     store = open_store(run, study="basins", config=config, scenario=scenario.name)
     store_name = str(store.path) if store is not None else None
-    results, stats = execute(_cell_record, items=items, run=run, store=store, title="basins",
-                             unit="cells", total=len(items))
+    results, stats = execute(_cell_record, stages=_waves(items, res, settings), run=run,
+                             store=store, title="basins", unit="cells", total=len(items))
     cells = [BasinCell.from_dict(results[k]) for k, _ in items]
     ids, groups = merge_attractors(cells, settings.classify)
     n_feasible = sum(1 for c in cells if c.feasible)
     attractors = []
     for a in groups:
         exps, error = None, None
-        if a.kind != "periodic" and settings.exponent_periods and a.x_final is not None:
-            done = cells[a.example_cell].periods_run
+        # exponents from the first cell of the attractor that ran its own classification
+        # (a recognised one stopped as soon as it was near the attractor)
+        own = next((i for i, c in enumerate(cells) if ids[i] == a.id and c.how != "recurrence"),
+                   a.example_cell)
+        x_own = cells[own].x_final
+        if a.kind != "periodic" and settings.exponent_periods and x_own is not None:
+            done = cells[own].periods_run
             try:
                 eng = make_study_engine(engine, scenario, options)
-                exps = exponents(eng, a.x_final, t0=done * scenario.period,
+                exps = exponents(eng, x_own, t0=done * scenario.period,
                                  t_end=(done + settings.exponent_periods) * scenario.period)
             except Exception as exc:  # the labels stand without the exponent
                 exps, error = None, f"{type(exc).__name__}: {exc}"

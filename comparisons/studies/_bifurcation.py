@@ -4,7 +4,9 @@ For each seed (a state on an attractor) and each direction, a chain of
 parameter values from one end of [lo, hi] to the other; each point starts from
 the previous point's final state, runs a transient, samples the section until
 its cycle is confirmed (:func:`~._sections.run_section`) and is classified by
-the rules of :mod:`._classify`.  Chains run in parallel (:mod:`._execution`);
+the rules of :mod:`._classify`; with ``recurrence``, a point that settles on
+the previous point's cycle (same period and impacts, within the
+neighbourhood of :mod:`._recurrence`) stops as soon as it has.  Chains run in parallel (:mod:`._execution`);
 transitions and windows are read off the points (:mod:`._transitions`) and,
 on request, bisected by continuation (:func:`refine_transitions`).
 """
@@ -25,6 +27,7 @@ from ._basins import BasinSettings, CellTask, basin_cell
 from ._classify import ClassifySettings, classify_section, merge_attractors
 from ._execution import SweepOptions, execute, open_store
 from ._records import BifurcationPoint, BifurcationResult, Seed, Transition, states
+from ._recurrence import KnownAttractor, RecurrenceSettings, known_attractors
 from ._sections import exponents, make_study_engine, run_section
 from ._transitions import find_transitions, find_windows, section_jump, signature
 
@@ -42,7 +45,10 @@ class BifurcationSettings:
     most (fewer once a cycle is confirmed); exponent_periods: periods for the
     two largest exponents of every point (0: none; Fig. 4b); refine: bisect
     every transition to this parameter width (0: no); classify: the
-    tolerances of :mod:`._classify`.
+    tolerances of :mod:`._classify`; recurrence: a point stops once settled
+    on the previous point's cycle (``recognition.radius``, checked every
+    ``recognition.span`` periods from the start; False: the current rules
+    alone, the whole transient and two agreeing checks).
     """
 
     transient: int = 50
@@ -51,6 +57,8 @@ class BifurcationSettings:
     exponent_periods: int = 0
     refine: float = 0.0
     classify: ClassifySettings = ClassifySettings()
+    recurrence: bool = True
+    recognition: RecurrenceSettings = RecurrenceSettings()
 
     def __post_init__(self):
         for name in ("transient", "first_transient", "exponent_periods"):
@@ -64,7 +72,8 @@ class BifurcationSettings:
 
 @dataclass(frozen=True)
 class PointTask:
-    """One point of a continuation chain (picklable: it travels to the workers)."""
+    """One point of a continuation chain (picklable: it travels to the workers);
+    ``recognition``: how it recognises the previous point's cycle (None: it does not)."""
 
     scenario: Scenario
     engine: str
@@ -77,6 +86,37 @@ class PointTask:
     periods: int
     exponent_periods: int
     classify: ClassifySettings
+    recognition: RecurrenceSettings | None = None
+
+
+def _reference(record: dict | None) -> KnownAttractor | None:
+    """The cycle a periodic point's record ends on (its last ``period`` section points)."""
+    if (not record or record.get("status") != "ok" or record.get("kind") != "periodic"
+            or not record.get("period")):
+        return None
+    p, sec = int(record["period"]), record.get("section") or ()
+    if len(sec) < p or record.get("impacts_per_period") is None:
+        return None
+    return KnownAttractor("periodic", states(sec[-p:]), float(record["impacts_per_period"]), p,
+                          float(record.get("residual") or 0.0))
+
+
+@dataclass
+class _Continuation(sweep.ListChain):
+    """A continuation chain whose tasks also get the previous point's cycle:
+    ``(payload, carry, reference)`` (:func:`_reference`)."""
+
+    def first(self):
+        self._i = 0
+        return self._ref_item(self.carry0, None)
+
+    def next(self, record):
+        self._i += 1
+        return self._ref_item(record.get("carry"), _reference(record))
+
+    def _ref_item(self, carry, ref):
+        item = self._item(carry)
+        return None if item is None else (item[0], (*item[1], ref))
 
 
 def _with_param(scenario: Scenario, param: str, value: float) -> Scenario:
@@ -92,11 +132,15 @@ def _with_param(scenario: Scenario, param: str, value: float) -> Scenario:
 def bifurcation_point(task: tuple[PointTask, list]) -> BifurcationPoint:
     """One point of a continuation chain (runs in a worker).
 
-    task: ``(point, carry)``; carry is the start state (6,): the seed or the
-    previous point's final state, on the section phase.  The record's
-    ``carry`` is this point's final state (its start state if it failed).
+    task: ``(point, carry)`` or ``(point, carry, reference)``; carry is the
+    start state (6,): the seed or the previous point's final state, on the
+    section phase; reference: the previous point's cycle
+    (:class:`~._recurrence.KnownAttractor`, or None), which a point with
+    ``point.recognition`` stops on once settled on it
+    (:func:`~._sections.run_section`).  The record's ``carry`` is this point's
+    final state (its start state if it failed).
     """
-    pt, carry = task
+    pt, carry, ref = (*task, None) if len(task) == 2 else task
     sc = _with_param(pt.scenario, pt.param, pt.value)
     eng = make_study_engine(pt.engine, sc, pt.options)
     x_start = np.asarray(carry, float)
@@ -110,7 +154,7 @@ def bifurcation_point(task: tuple[PointTask, list]) -> BifurcationPoint:
         return failed(f"the start state penetrates the wall at {pt.param} = {pt.value:g} (Eq. 36)")
     try:
         run = run_section(eng, x_start, transient_periods=pt.transient, periods=pt.periods,
-                          settings=pt.classify)
+                          settings=pt.classify, reference=ref, recurrence=pt.recognition)
     except Exception as exc:  # an engine error ends nothing but this point
         return failed(f"{type(exc).__name__}: {exc}")
     exps, error = None, None
@@ -125,7 +169,7 @@ def bifurcation_point(task: tuple[PointTask, list]) -> BifurcationPoint:
         section=states(np.round(run.section, 12)), impacts_per_period=run.impacts_per_period,
         exponents=exps, kind=cls.kind if run.ok else "failed", period=cls.period, how=cls.how,
         residual=cls.residual, carry=tuple((run.x_final if run.ok else x_start).tolist()),
-        wall_time=run.wall_time, exponents_error=error)
+        wall_time=run.wall_time, exponents_error=error, recognised=run.recognised)
 
 
 def _point_record(task) -> dict:
@@ -143,8 +187,10 @@ def discover_seeds(scenario: Scenario, branches: int, *, engine: str = "referenc
     NumPy generator seeded with 1000 + k), each classified as a basin cell
     (:func:`~._basins.basin_cell` with ``settings``) until ``branches``
     different attractors (:func:`~._classify.merge_attractors`) are found or
-    ``tries`` (default 10 per branch) states are used up.  Each seed's state
-    is its cell's final state, on the section phase.
+    ``tries`` (default 10 per branch) states are used up; with
+    ``settings.recurrence`` a state is recognised as an attractor found
+    before it.  Each seed's state is the final state of the first cell of its
+    attractor (one run by its own classification), on the section phase.
     """
     settings = settings or BasinSettings()
     tries = 10 * branches if tries is None else tries
@@ -159,8 +205,10 @@ def discover_seeds(scenario: Scenario, branches: int, *, engine: str = "referenc
             candidates.append(x)
     cells, starts, failures = [], [], []
     for x in candidates:
+        known = (known_attractors(cells, settings.classify, settings.recognition)
+                 if settings.recurrence else ())
         cell = basin_cell(CellTask(scenario=scenario, x0=tuple(x.tolist()), engine=engine,
-                                   options=dict(options or {}), settings=settings))
+                                   options=dict(options or {}), settings=settings, known=known))
         if cell.status != "ok":
             failures.append(cell.message or cell.status)
             continue
@@ -224,7 +272,10 @@ def bifurcation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float, 
     classify = settings.classify
     if len(seed_info) < branches:
         seed_info += discover_seeds(scenario, branches - len(seed_info), engine=engine,
-                                    options=options, settings=BasinSettings(classify=classify))
+                                    options=options,
+                                    settings=BasinSettings(classify=classify,
+                                                           recurrence=settings.recurrence,
+                                                           recognition=settings.recognition))
     seed_states = [np.asarray(si.state, float) for si in seed_info]
     for i, s in enumerate(seed_states):
         _check_seed(i, s, scenario)
@@ -232,7 +283,8 @@ def bifurcation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float, 
     template = PointTask(scenario=scenario, engine=engine, options=options, param=param,
                          value=math.nan, branch="", index=0, transient=0,
                          periods=int(settings.periods),
-                         exponent_periods=int(settings.exponent_periods), classify=classify)
+                         exponent_periods=int(settings.exponent_periods), classify=classify,
+                         recognition=settings.recognition if settings.recurrence else None)
     values = np.linspace(lo, hi, points)
     chains = []
     for si, seed in enumerate(seed_states):
@@ -242,7 +294,7 @@ def bifurcation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float, 
                 template, value=float(v), branch=name, index=k,
                 transient=int(settings.first_transient if k == 0 else settings.transient)))
                 for k, v in enumerate(values[::-1] if d == "down" else values)]
-            chains.append(sweep.ListChain(name, items, carry0=seed.tolist()))
+            chains.append(_Continuation(name, items, carry0=seed.tolist()))
     config = {"study": "bifurcation", "scenario": scenario.data,
               "run": dataclasses.asdict(scenario.run), "param": param, "lo": lo,
               "hi": hi, "points": points, "seeds": [s.tolist() for s in seed_states],
@@ -250,6 +302,8 @@ def bifurcation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float, 
               "transient": settings.transient, "first_transient": settings.first_transient,
               "periods": settings.periods, "exponent_periods": settings.exponent_periods,
               "classify": classify.to_dict()}
+    if settings.recurrence:  # only when on: a store of the current rules stays valid
+        config["recurrence"] = settings.recognition.to_dict()
     store = open_store(run, study="bifurcation", config=config, scenario=scenario.name)
     store_name = str(store.path) if store is not None else None
     results, stats = execute(_point_record, chains=chains, run=run, store=store,
@@ -291,7 +345,8 @@ class _Bisect(sweep.Chain):
             return None
         mid = 0.5 * (self.a + self.b)
         pt = dataclasses.replace(self.task, value=float(mid), branch=self.name, index=0)
-        return f"refine/{self.name}/{mid:.12g}", (pt, list(self.rec_a.carry))
+        return (f"refine/{self.name}/{mid:.12g}",
+                (pt, list(self.rec_a.carry), _reference(self.rec_a.to_dict())))
 
     def first(self):
         return self._task()
@@ -328,7 +383,8 @@ def refine_transitions(result: BifurcationResult, scenario: Scenario, *, tol: fl
     task = PointTask(scenario=scenario, engine=result.engine, options=dict(options or {}),
                      param=result.param, value=math.nan, branch="", index=0,
                      transient=int(s.transient), periods=int(s.periods),
-                     exponent_periods=int(s.exponent_periods), classify=s.classify)
+                     exponent_periods=int(s.exponent_periods), classify=s.classify,
+                     recognition=s.recognition if s.recurrence else None)
     chains = [_Bisect(name=f"{tr.branch}#{n}", a=tr.between[0], b=tr.between[1],
                       rec_a=pts[(tr.branch, tr.between[0])], task=task, tol=tol, jump=tr.jump)
               for n, tr in enumerate(result.transitions)]

@@ -29,7 +29,11 @@ periodic for a while); a basin cell also stops as non-periodic from
 cycles equal up to a cyclic shift within ``match_tol`` plus their
 uncertainties; non-periodic: both impact-free or both impacting with impact
 rates within 20 % + 0.05 per period), in grid order, so the labels do not
-depend on the order in which parallel workers finish.
+depend on the order in which parallel workers finish.  With recurrence
+(:mod:`._recurrence`), a run also stops as soon as its section points stay
+near an attractor already identified by these rules (basins: in earlier
+cells; a continuation: at the previous parameter value); new attractors,
+periodic or not, are identified by the rules above alone.
 
 Pure NumPy on section points (n, 6); no engine is run here.
 """

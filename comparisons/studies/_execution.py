@@ -2,7 +2,8 @@
 
 :class:`SweepOptions` is the same for every sweep (bifurcation points, basin
 cells, bisections of transitions); :func:`open_store` and :func:`execute` run
-the tasks with :func:`mbxval.comparisons.runs.sweep.run_chains` on local
+the tasks with :func:`mbxval.comparisons.runs.sweep.run_chains` (or, in stages
+whose tasks know what the stages before found, ``run_stages``) on local
 processes or a Dask cluster, every finished task written to the store at once.
 """
 from __future__ import annotations
@@ -54,13 +55,17 @@ def open_store(run: SweepOptions, *, study: str, config: dict,
 
 
 def execute(fn: Callable, *, chains: list | None = None, items: list | None = None,
-            run: SweepOptions, store: sweep.Store | None, title: str, unit: str,
-            total: int | None) -> tuple[dict, sweep.SweepStats]:
-    """Run ``fn`` on ``chains`` (continuations) or on independent ``items`` (``(key, payload)``)
-    and return ``({key: record}, stats)``; ``store`` is closed at the end."""
+            stages: Callable | None = None, run: SweepOptions, store: sweep.Store | None,
+            title: str, unit: str, total: int | None) -> tuple[dict, sweep.SweepStats]:
+    """Run ``fn`` on ``chains`` (continuations), on independent ``items`` (``(key, payload)``)
+    or on the chains that ``stages(results so far)`` gives stage by stage
+    (:func:`~mbxval.comparisons.runs.sweep.run_stages`), and return ``({key: record}, stats)``;
+    ``store`` is closed at the end."""
     kw = {"store": store, "workers": run.workers, "scheduler": run.scheduler}
     try:
         with sweep.progress_bar(total, desc=title, unit=unit, enabled=run.progress) as bar:
+            if stages is not None:
+                return sweep.run_stages(fn, stages, progress=bar, **kw)
             if items is not None:
                 return sweep.run_map(fn, items, progress=bar, **kw)
             return sweep.run_chains(fn, chains, progress=bar, **kw)

@@ -68,7 +68,8 @@ class BifurcationPoint:
     'quasi-periodic', 'chaotic', 'hyperchaotic', 'non-periodic' or 'failed';
     how, residual: of the period detection (``how`` is None for a point that
     never ran, whose record has neither key); exponents: the two largest
-    (nats per unit time) or None.
+    (nats per unit time) or None; recognised: the point stopped once settled
+    on the previous point's cycle (the record has the key only then).
     """
 
     value: float
@@ -86,6 +87,7 @@ class BifurcationPoint:
     carry: tuple[float, ...] = ()
     wall_time: float = 0.0
     exponents_error: str | None = None
+    recognised: bool = False
 
     @property
     def ok(self) -> bool:
@@ -101,6 +103,8 @@ class BifurcationPoint:
         d.update(carry=list(self.carry), wall_time=self.wall_time)
         if self.exponents_error is not None:
             d["exponents_error"] = self.exponents_error
+        if self.recognised:
+            d["recognised"] = True
         return d
 
     @classmethod
@@ -113,7 +117,8 @@ class BifurcationPoint:
                    period=d.get("period"), how=d.get("how"), residual=_number(d.get("residual")),
                    carry=tuple(float(v) for v in d.get("carry") or ()),
                    wall_time=float(d.get("wall_time", 0.0)),
-                   exponents_error=d.get("exponents_error"))
+                   exponents_error=d.get("exponents_error"),
+                   recognised=bool(d.get("recognised", False)))
 
 
 @dataclass(frozen=True)
@@ -217,6 +222,7 @@ class BifurcationResult:
                           "periods": s.periods, "exponent_periods": s.exponent_periods,
                           "branches": len(self.seeds), "directions": list(self.directions),
                           "classify": s.classify.to_dict(),
+                          "recurrence": (s.recognition.to_dict() if s.recurrence else False),
                           "exponent_unit": "nats per unit time"},
              "sweep": self.sweep.to_dict(), "store": self.store, "config_hash": self.config_hash}
         if self.refined is not None:
@@ -248,6 +254,7 @@ class BasinCell:
     x_final: tuple[float, ...] | None = None
     wall_time: float = 0.0
     message: str = ""
+    points: tuple | None = None
 
     def to_dict(self) -> dict:
         if self.status == "infeasible":
@@ -255,15 +262,18 @@ class BasinCell:
         if self.status == "failed":
             return {"feasible": True, "kind": self.kind, "status": self.status,
                     "message": self.message, "periods_run": self.periods_run}
-        return {"feasible": True, "kind": self.kind, "period": self.period, "how": self.how,
-                "residual": self.residual, "impacts_per_period": self.impacts_per_period,
-                "cycle": as_lists(self.cycle), "periods_run": self.periods_run,
-                "x_final": _list(self.x_final), "status": self.status,
-                "wall_time": self.wall_time}
+        d = {"feasible": True, "kind": self.kind, "period": self.period, "how": self.how,
+             "residual": self.residual, "impacts_per_period": self.impacts_per_period,
+             "cycle": as_lists(self.cycle), "periods_run": self.periods_run,
+             "x_final": _list(self.x_final), "status": self.status,
+             "wall_time": self.wall_time}
+        if self.points is not None:
+            d["points"] = as_lists(self.points)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> BasinCell:
-        cyc, xf = d.get("cycle"), d.get("x_final")
+        cyc, xf, pts = d.get("cycle"), d.get("x_final"), d.get("points")
         return cls(status=d.get("status", "ok"), kind=d["kind"],
                    feasible=bool(d.get("feasible", True)), period=d.get("period"),
                    how=d.get("how", ""), residual=_number(d.get("residual")),
@@ -271,7 +281,8 @@ class BasinCell:
                    cycle=None if cyc is None else states(cyc),
                    periods_run=int(d.get("periods_run", 0)),
                    x_final=None if xf is None else tuple(float(v) for v in xf),
-                   wall_time=float(d.get("wall_time", 0.0)), message=d.get("message", ""))
+                   wall_time=float(d.get("wall_time", 0.0)), message=d.get("message", ""),
+                   points=None if pts is None else states(pts))
 
 
 @dataclass(frozen=True)

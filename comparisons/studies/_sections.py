@@ -12,6 +12,7 @@ x(t0 + kT), k = 0, 1, ... (phase ω1 t = 0 mod 2π).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -19,11 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from mbxval.engines import make_engine, spectrum_method
-from mbxval.reference.geometry import points, wrap_angle
+from mbxval.reference.geometry import points, state_distance, wrap_angle
 from mbxval.reference.scenario import Scenario
 
 from ..analysis.lyapunov import lyapunov_spectrum
 from ._classify import ClassifySettings, cycle_distance, detect_period
+from ._recurrence import KnownAttractor, RecurrenceSettings
 
 __all__ = ["STATE_NAMES", "OBSERVABLES", "make_study_engine", "SectionRun", "sample_section",
            "run_section", "exponents", "observable"]
@@ -56,7 +58,8 @@ class SectionRun:
     section: x(t0 + kT) for the sampled periods, shape (n, 6);
     impacts: impacts (plus persistent-contact phases) in the sampled window;
     x_final, t_final: where the run ended; periods: sampled periods (n - 1 intervals
-    when the first sample is the transient's end).
+    when the first sample is the transient's end); recognised: the run stopped
+    on a known cycle (:func:`run_section`'s ``reference``).
     """
 
     section: np.ndarray
@@ -67,6 +70,7 @@ class SectionRun:
     ok: bool = True
     message: str = ""
     wall_time: float = 0.0
+    recognised: bool = False
 
     @property
     def impacts_per_period(self) -> float:
@@ -99,7 +103,8 @@ def sample_section(engine, x0, *, t0: float = 0.0, transient_periods: int = 100,
 
 def run_section(engine, x0, *, transient_periods: int, periods: int,
                 settings: ClassifySettings | None = None, early_stop: bool = True,
-                chunk: int = 20, min_samples: int = 40) -> SectionRun:
+                chunk: int = 20, min_samples: int = 40, reference: KnownAttractor | None = None,
+                recurrence: RecurrenceSettings | None = None) -> SectionRun:
     """Like :func:`sample_section`, but span by span (:meth:`Engine.flow`), stopping early on a
     periodic attractor.
 
@@ -109,6 +114,17 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
     since more samples of a periodic orbit add nothing.  Starts at t = 0 (the
     section phase).  Returns up to ``periods + 1`` section points.  ``settings``: of
     :func:`detect_period` (None: the defaults).
+
+    ``reference`` (with ``recurrence`` and ``early_stop``): a known periodic
+    cycle, the previous point's of a continuation.  Every ``recurrence.span``
+    periods from the start (the transient included), the run stops once it has
+    *settled on that cycle*: :func:`detect_period` (periods up to the
+    reference's) finds the reference's period on the tail, with a cycle within
+    ``recurrence.radius`` (plus its residual) of the reference's, and whole
+    cycles of the tail have the reference's impacts per cycle.  The run's
+    section is then that tail (``recognised``); a cycle that changed
+    (another period: a period doubling; other impacts: a grazing; no period: a
+    torus) is not recognised, and the run goes on by the rules above.
     """
     settings = settings or ClassifySettings()
     T = engine.scenario.period
@@ -116,6 +132,10 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
     flow = engine.flow(np.asarray(x0, float), 0.0)
     x = np.asarray(x0, float)
     k = 0
+    watch = None
+    if (early_stop and reference is not None and recurrence is not None
+            and reference.periodic and reference.period):
+        watch = _Settling(reference, recurrence, settings, T)
 
     def fail(msg, sec):
         return SectionRun(section=np.array(sec).reshape(-1, 6), impacts=0, periods=0,
@@ -123,21 +143,45 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
                           wall_time=time.perf_counter() - start)
 
     if transient_periods > 0:
-        span = flow.advance(transient_periods * T, t_out=np.array([transient_periods * T]))
-        if not span.status.ok:
-            return fail(span.message or span.status.message, [])
-        x, k = np.asarray(span.x[-1], float), transient_periods
+        if watch is None:
+            span = flow.advance(transient_periods * T, t_out=np.array([transient_periods * T]))
+            if not span.status.ok:
+                return fail(span.message or span.status.message, [])
+            x, k = np.asarray(span.x[-1], float), transient_periods
+        else:  # watched: the transient in spans with every period sampled
+            watch.add(x, ())
+            while k < transient_periods:
+                m = min(recurrence.span, transient_periods - k)
+                span = flow.advance((k + m) * T, t_out=T * np.arange(k + 1, k + m + 1))
+                if not span.status.ok:
+                    return fail(span.message or span.status.message, [])
+                x, k = np.asarray(span.x[-1], float), k + m
+                watch.add(span.x, _event_times(span))
+                got = watch.settled()
+                if got is not None:
+                    return _settled_run(got, x, k * T, start)
     sec = [x]
     impacts = 0
     prev = None
+    if watch is not None and not watch.rows:
+        watch.add(x, ())
     while len(sec) - 1 < periods:
         m = min(chunk, periods - (len(sec) - 1))
+        if watch is not None:
+            m = min(m, recurrence.span)
         span = flow.advance((k + m) * T, t_out=T * np.arange(k + 1, k + m + 1))
         if not span.status.ok:
             return fail(span.message or span.status.message, sec)
         sec.extend(span.x)
         impacts += len(span.impacts) + len(span.contacts)
         x, k = np.asarray(span.x[-1], float), k + m
+        if watch is not None:
+            watch.add(span.x, _event_times(span))
+            got = watch.settled()
+            if got is not None:
+                return _settled_run(got, x, k * T, start)
+            if (len(sec) - 1) % chunk and len(sec) - 1 < periods:
+                continue  # not one of the checks of the rules above
         if early_stop and len(sec) >= min_samples and len(sec) - 1 < periods:
             p, _, resid, cyc = detect_period(np.array(sec), settings)
             cand = None if p is None else (p, cyc, resid)
@@ -147,6 +191,64 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
             prev = cand
     return SectionRun(section=np.array(sec), impacts=impacts, periods=len(sec) - 1, x_final=x,
                       t_final=k * T, ok=True, wall_time=time.perf_counter() - start)
+
+
+def _event_times(span) -> list[float]:
+    return [i.t for i in span.impacts] + [c.t_start for c in span.contacts]
+
+
+def _settled_run(got, x, t_final, start) -> SectionRun:
+    tail, impacts = got
+    return SectionRun(section=tail, impacts=impacts, periods=len(tail) - 1, x_final=x,
+                      t_final=t_final, ok=True, wall_time=time.perf_counter() - start,
+                      recognised=True)
+
+
+class _Settling:
+    """The test of :func:`run_section` for a run settling on a reference cycle.
+
+    Keeps the last section points (one per period, the first at t = 0) and the
+    impact times among them; :meth:`settled` returns ``(tail, impacts in it)``
+    once settled.
+    """
+
+    def __init__(self, reference: KnownAttractor, recurrence: RecurrenceSettings,
+                 settings: ClassifySettings, period: float):
+        self.ref = reference
+        self.p = int(reference.period)
+        self.cycle = np.asarray(reference.points, float)
+        self.radius = recurrence.radius
+        self.T = period
+        self.settings = dataclasses.replace(settings, max_period=self.p)
+        # the longest tail detect_period reads at this period (fit_points iterates per
+        # phase, at least 14, for the extrapolation; fewer for a converged cycle)
+        self.keep = self.p * max(14, settings.fit_points) + 1
+        self.rows: list = []
+        self.times: list[float] = []
+        self.k = -1  # period of the last row
+
+    def add(self, xs, times):
+        xs = np.asarray(xs, float).reshape(-1, 6)
+        self.rows.extend(xs)
+        self.k += len(xs)
+        self.times.extend(times)
+        del self.rows[:-self.keep]
+
+    def settled(self):
+        p, n = self.p, len(self.rows)
+        whole = ((n - 1) // p) * p  # the tail: whole cycles, in periods
+        if whole < p or state_distance(self.rows[-1], self.cycle).min() >= self.radius:
+            return None
+        tail = np.array(self.rows[n - 1 - whole:])
+        fit = detect_period(tail, self.settings)
+        if fit.period != p or (cycle_distance(fit.cycle, self.cycle)
+                               >= self.radius + fit.residual + self.ref.residual):
+            return None
+        t0 = (self.k - whole) * self.T
+        self.times = [t for t in self.times if t > t0]
+        if not self.ref.impacts_agree(len(self.times), whole):
+            return None
+        return tail, len(self.times)
 
 
 def exponents(engine, x0, *, t0: float = 0.0, t_transient: float | None = None, t_end: float,

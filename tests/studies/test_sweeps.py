@@ -48,8 +48,10 @@ def test_basins_label_infeasible_cells_and_reach_three_attractors():
     assert math.isclose(sum(a.fraction for a in res.attractors), 1.0)
     assert math.isclose(res.infeasible_fraction, 4 / 36)
     # q1 = 0.7885: the paper's three coexisting periodic solutions (Fig. 6a), green without
-    # impacts, red with 2 and blue with 4 per period (this grid also meets a fourth, strongly
-    # stable period-1 orbit with 4 impacts per period)
+    # impacts, red with 2 and blue with 4 per period (the current rules also meet a fourth,
+    # strongly stable period-1 orbit with 4 impacts per period on this grid: its one cell's
+    # trajectory stays within 0.1 of the blue cycle for 17 periods on its way there, so the
+    # recurrence rules label it blue)
     assert {a.kind for a in res.attractors} == {"periodic"}
     assert {a.period for a in res.attractors} == {1}
     assert {round(a.impacts_per_period, 6) for a in res.attractors} == {0.0, 2.0, 4.0}
