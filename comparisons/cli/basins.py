@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import math
 
-from ._common import add_scenario_argument, add_sweep_arguments, dump_json, scenario_from_args
+from ._common import (add_scenario_argument, add_sweep_arguments, check_output_file, check_sweep_budget,
+                      dump_json, scenario_from_args)
 
 
 def _num(text: str) -> float:
@@ -125,6 +126,11 @@ def _check(args) -> None:
              f"--exponent-periods: must be at least 0, got {args.exponent_periods}")
     _require(args.workers is None or args.workers >= 1,
              f"--workers: must be at least 1, got {args.workers}")
+    _require(args.tol > 0, f"--tol: must be positive, got {args.tol}")
+    if args.store:
+        check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
+    if args.figure:
+        check_output_file(args.figure + ".png", "--figure")
 
 
 def run(args) -> int:
@@ -134,6 +140,10 @@ def run(args) -> int:
     _check(args)
     grid, resolution = _grid(args), _resolution(args.resolution)
     ranges, base = _ranges(args.range), _base(args.base)
+    cells = resolution[0] * resolution[1]
+    check_sweep_budget(args, sc, tasks=cells, periods_per_task=min(12, args.min_periods),
+                       bytes_per_task=2048, what=f"the {resolution[0]}x{resolution[1]} grid",
+                       advice="lower --resolution")
     settings = studies.BasinSettings(
         min_periods=args.min_periods, settle_periods=args.settle_periods,
         max_periods=args.max_periods, chunk=args.chunk, window=args.window,

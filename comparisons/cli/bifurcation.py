@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import math
 
-from ._common import add_scenario_argument, add_sweep_arguments, dump_json, scenario_from_args
+from ._common import (add_scenario_argument, add_sweep_arguments, check_output_file, check_sweep_budget,
+                      dump_json, scenario_from_args)
 
 
 def _range(text: str, flag: str) -> tuple[float, float]:
@@ -98,6 +99,11 @@ def _check(args, sc) -> None:
              f"(known: {', '.join(OBSERVABLES)})")
     _require(args.workers is None or args.workers >= 1,
              f"--workers: must be at least 1, got {args.workers}")
+    _require(args.tol > 0, f"--tol: must be positive, got {args.tol}")
+    if args.store:
+        check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
+    if args.figure:
+        check_output_file(args.figure + ".png", "--figure")
 
 
 def run(args) -> int:
@@ -109,6 +115,11 @@ def run(args) -> int:
     sc = scenario_from_args(args)
     _check(args, sc)
     lo, hi = _range(args.range, "--range")
+    for end in (lo, hi):  # both ends must be valid parameter values (e.g. omega1 > 0)
+        try:
+            sc.params.replace(**{args.param: end})
+        except ValueError as exc:
+            raise ValueError(f"--range {args.range}: {exc}") from None
     zoom = _range(args.zoom, "--zoom") if args.zoom else None
     dirs = tuple(d.strip() for d in args.directions.split(",") if d.strip())
     _require(bool(dirs) and set(dirs) <= {"down", "up"},
@@ -119,6 +130,12 @@ def run(args) -> int:
         _require(not (sc.params.has_wall and (gaps(sc.params, x0) < 0).any()),
                  f"--seed-scenario {name}: its x0 penetrates the wall (Eq. 36)")
         seeds.append(x0)
+    n_dirs = len(dirs)
+    check_sweep_budget(args, sc, tasks=args.points * max(args.branches, len(seeds), 1) * n_dirs,
+                       periods_per_task=args.transient + min(args.periods, 20),
+                       bytes_per_task=(args.periods + 1) * 6 * 8 * 4 + 4096,
+                       what=f"the bifurcation sweep ({args.points} values)",
+                       advice="use fewer --points or --branches")
     settings = studies.BifurcationSettings(
         transient=args.transient, first_transient=args.first_transient, periods=args.periods,
         exponent_periods=args.exponents, refine=args.refine,

@@ -157,7 +157,9 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
                     return fail(span.message or span.status.message, [])
                 x, k = np.asarray(span.x[-1], float), k + m
                 watch.add(span.x, _event_times(span))
-                got = watch.settled()
+                # inside the requested transient only a converged cycle counts: near a fold
+                # the ghost of the lost orbit looks settled by extrapolation for tens of periods
+                got = watch.settled(converged_only=True)
                 if got is not None:
                     return _settled_run(got, x, k * T, start)
     sec = [x]
@@ -234,13 +236,15 @@ class _Settling:
         self.times.extend(times)
         del self.rows[:-self.keep]
 
-    def settled(self):
+    def settled(self, converged_only: bool = False):
         p, n = self.p, len(self.rows)
         whole = ((n - 1) // p) * p  # the tail: whole cycles, in periods
         if whole < p or state_distance(self.rows[-1], self.cycle).min() >= self.radius:
             return None
         tail = np.array(self.rows[n - 1 - whole:])
         fit = detect_period(tail, self.settings)
+        if converged_only and fit.how != "converged":
+            return None
         if fit.period != p or (cycle_distance(fit.cycle, self.cycle)
                                >= self.radius + fit.residual + self.ref.residual):
             return None
