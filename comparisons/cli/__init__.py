@@ -39,6 +39,7 @@ COMMANDS = {
     "compare": "mbxval.comparisons.cli.compare",
     "check": "mbxval.comparisons.cli.check",
     "report": "mbxval.comparisons.cli.report",
+    "workprecision": "mbxval.comparisons.cli.workprecision",
 }
 
 

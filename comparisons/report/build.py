@@ -26,7 +26,27 @@ from pathlib import Path
 from .figures import figure_error, figure_impacts, figure_psi, figure_spectra
 from .html import render_html
 
-__all__ = ["report_checks", "build_report", "write_report"]
+__all__ = ["report_checks", "build_report", "write_report", "workprecision_results"]
+
+
+def workprecision_results(folder=None) -> dict | None:
+    """The committed results of ``mbxval workprecision`` (``reports/workprecision/summary.json``
+    and its PNG figures, from the working directory or beside the package), or None."""
+    import json
+    candidates = [Path(folder)] if folder else [
+        Path.cwd() / "reports" / "workprecision",
+        Path(__file__).resolve().parents[2] / "reports" / "workprecision"]
+    for c in candidates:
+        f = c / "summary.json"
+        if f.is_file():
+            summary = json.loads(f.read_text(encoding="utf-8"))
+            try:  # shown on the page: no machine path where the checkout's one will do
+                shown = str(c.resolve().relative_to(Path.cwd().resolve()))
+            except ValueError:
+                shown = "reports/workprecision" if c.name == "workprecision" else c.name
+            return {"summary": summary, "folder": shown,
+                    "figures": sorted(str(p) for p in c.glob("wp-*.png"))}
+    return None
 
 
 def report_checks(profile, names, *, engines=None, sets=(), spectra=None):
@@ -95,7 +115,8 @@ def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: boo
     from ..analysis.table1 import periodic_columns
     errata = evaluate_errata()
     return {"records": records, "crosscheck": cross, "errata": errata,
-            "table1_floquet": periodic_columns(), "wall_time": time.perf_counter() - start}
+            "table1_floquet": periodic_columns(), "workprecision": workprecision_results(),
+            "wall_time": time.perf_counter() - start}
 
 
 def _summary(profile, data, prov) -> dict:

@@ -68,6 +68,50 @@ def _studies_section() -> str:
     return "\n".join(parts) if len(parts) > 2 else ""
 
 
+def _workprecision_section(wp) -> str:
+    """The engine-choice study's committed results: recommendation tables, orders, figures."""
+    if not wp:
+        return ""
+    from ..studies import recommendation_cell
+    s = wp["summary"]
+    cmd = (s.get("provenance") or {}).get("command") or "mbxval workprecision"
+    parts = ["<h2 id='workprecision'>Engine choice: work-precision</h2>",
+             f"<p class='small'>Made by <code>{_e(cmd)}</code> (results in {_e(wp['folder'])}): CPU seconds "
+             "per simulated time unit against errors measured from the reference engine's DOPRI5 at rtol "
+             "1e-13. Each cell: the cheapest configuration of the engine reaching an impact-time error ε, "
+             "or <i>cannot</i> with its floor (its smallest error).</p>"]
+    recs = s.get("recommendations", [])
+    for sc in dict.fromkeys(r["scenario"] for r in recs):
+        rs = [r for r in recs if r["scenario"] == sc]
+        eps = sorted({r["epsilon"] for r in rs}, reverse=True)
+        rows = []
+        for eng in dict.fromkeys(r["engine"] for r in rs):
+            cells = [_e(eng)]
+            for e in eps:
+                r = next(x for x in rs if x["engine"] == eng and x["epsilon"] == e)
+                cells.append(_e(recommendation_cell(r)))
+            rows.append(cells)
+        parts.append(f"<h3>{_e(sc)}</h3>" + _table(["engine"] + [f"ε = {e:g}" for e in eps], rows))
+    from ..studies import order_findings
+    orders = [o for o in s.get("orders", []) if o.get("expected") is not None]
+    parts.append("<h3>Convergence orders</h3><p class='small'>Slope of log error against log setting "
+                 "(least squares, standard error and 95% interval); <i>matches</i>: within the 95% "
+                 "interval, for the compliant walls' k^(-1/2) within 0.05.</p>")
+    parts.append(_table(["engine", "line", "scenario", "axis", "order", "std. error", "± 95%", "theory",
+                         "within 95%", "matches"],
+                        [[_e(o["engine"]), _e(o["line"]), _e(o["scenario"]), _e(o["axis"]),
+                          _fmt(o["order"], ".3f"), _fmt(o.get("order_stderr"), ".2g"),
+                          _fmt(o.get("order_ci95"), ".2g"), _fmt(o["expected"]),
+                          _fmt(o.get("within_ci95")), _fmt(o.get("matches"))] for o in orders],
+                        num=(4, 5, 6, 7)))
+    found = order_findings(orders)
+    if found:
+        parts.append("<ul class='small'>" + "".join(f"<li>{_e(f)}</li>" for f in found) + "</ul>")
+    for i, f in enumerate(wp.get("figures", []), start=1):  # numbered like the studies' figures
+        parts.append(_img(base64.b64encode(Path(f).read_bytes()).decode(), f"Fig. WP{i}: {Path(f).stem}"))
+    return "\n".join(parts)
+
+
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:0 auto;max-width:1100px;
 padding:1em 2em;color:#222;line-height:1.4}
@@ -305,6 +349,7 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
         body.append(_scenario_section(rec, figures.get(rec["check"].name, {})))
     body.append(_table1_section(data.get("table1_floquet")))
     body.append(_studies_section())
+    body.append(_workprecision_section(data.get("workprecision")))
     body.append(_crosscheck_section(cross))
     body.append(_errata_section(data["errata"]))
     body.append(_provenance_section(summary["provenance"], profile))

@@ -18,6 +18,10 @@ names start with ``_`` so that no module shadows the study it implements):
   doublings, Neimark-Sacker points and grazings in :mod:`._bifurcations_located`,
   records in :mod:`._continuation_records`), and Section 5's transitions compared
   in :mod:`._transition_table`;
+* :mod:`._workprecision`: the engine-choice study (work-precision of every engine,
+  integrator and contact model against a converged reference; the configuration matrix in
+  :mod:`._workprecision_matrix`, the measurements in :mod:`._workprecision_errors`, its
+  tables in :mod:`._workprecision_text`);
 * :mod:`._records`: the typed records they return (``to_dict()``: the JSON
   that stores, figures and ``--json`` read); :mod:`._execution`: how sweeps run
   (:class:`SweepOptions`); :mod:`._summaries`: text accounts; :mod:`._paper`:
@@ -113,6 +117,32 @@ from ._transition_table import (
     transition_table_text,
 )
 from ._transitions import find_transitions, find_windows
+from ._workprecision import (
+    EPSILONS,
+    FULL_BUDGET,
+    QUICK_BUDGET,
+    WorkPrecisionResult,
+    WorkPrecisionSettings,
+    estimate_time,
+    fit_order,
+    fit_orders,
+    pareto_front,
+    recommend,
+    study_checks,
+    workprecision,
+)
+from ._workprecision import plan_tasks as plan_workprecision
+from ._workprecision_matrix import LINES as WORKPRECISION_LINES
+from ._workprecision_matrix import PLANS as WORKPRECISION_PLANS
+from ._workprecision_matrix import Line, Plan
+from ._workprecision_text import (
+    order_findings,
+    orders_table,
+    recommendation_cell,
+    recommendation_table,
+    refined,
+    workprecision_summary,
+)
 
 __all__ = [
     # sections
@@ -140,4 +170,9 @@ __all__ = [
     # text, the paper
     "bifurcation_summary", "basins_summary", "poincare_summary", "exponent_vs_step_summary",
     "PAPER_TRANSITIONS", "PAPER_WINDOWS",
+    # the engine-choice study (work-precision)
+    "WorkPrecisionSettings", "WorkPrecisionResult", "workprecision", "estimate_time", "fit_order",
+    "fit_orders", "pareto_front", "recommend", "plan_workprecision", "study_checks", "EPSILONS", "QUICK_BUDGET", "FULL_BUDGET",
+    "WORKPRECISION_LINES", "WORKPRECISION_PLANS", "Line", "Plan", "recommendation_table",
+    "orders_table", "workprecision_summary", "refined", "recommendation_cell", "order_findings",
 ]

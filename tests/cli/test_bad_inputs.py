@@ -107,6 +107,11 @@ CASES = [
  (["poincare","paper-q07885-green","--fig8","--steps","0"], 2, "--steps"), (["poincare","paper-q07885-green","--fig8","--steps","x"], 2, "--steps"),
  (["poincare","paper-q07885-green","--engine","nope"], 2, "--engine"), (["poincare","paper-q07885-green","--exponents","-1"], 2, "--exponents"),
  (["poincare","paper-q07885-green","--fig8","--engine","pinocchio"], 2, "--engine"),
+ (["workprecision","--scenarios","nope"], 2, "--scenarios"), (["workprecision","--engines","nope"], 2, "--engines"),
+ (["workprecision","--quick","--scenarios","paper-q0750-hyperchaotic"], 2, "--scenarios"),
+ (["workprecision","--run-limit","-1"], 2, "--run-limit"), (["workprecision","--run-limit","x"], 2, "--run-limit"),
+ (["workprecision","--workers","0"], 2, "--workers"), (["workprecision","--out","{B}/afile"], 2, "--out"),
+ (["workprecision","--store","{B}/adir"], 2, "--store"), (["workprecision","--resume","--overwrite"], 2, "--resume"),
  (["engines","--bogus"], 2, "--bogus"),
 ]
 
