@@ -48,16 +48,9 @@ def run(args) -> int:
                   f"  {100 * share:5.1f} % in its library{notes.get(name, '')}")
         st = results.get("studies")
         if st:
-            b, c = st["bifurcation_point"], st["basin_cell"]
-            print(f"  studies: bifurcation point {b['serial']['s_per_point']:.3g} s serial, "
-                  f"{b['all_cores']['s_per_point']:.3g} s on {st['cores']} cores (x{b['speedup']:.2f}); "
-                  f"Fig. 4a at 400 points estimated {b['fig4a_400_estimate_s']['serial']:.0f} s serial")
-            print(f"  studies: basin cell {c['serial']['s_per_cell']:.3g} s serial, "
-                  f"{c['all_cores']['s_per_cell']:.3g} s on {st['cores']} cores (x{c['speedup']:.2f}); "
-                  f"100x100 basin estimated {c['basin_100x100_estimate_s']['all_cores']:.0f} s")
-            for key in ("fig4a_400", "basin_100x100"):
-                if key in st:
-                    print(f"  studies: {key} {st[key]['wall_s']:.0f} s (target {st[key]['target_s']:.0f} s)")
+            from ..bench.studies import summary_lines
+            for line in summary_lines(st):
+                print("  studies:", line)
         if "max_state_error" in results:
             print(f"  max state error over t <= {results['accuracy_window']:g}: {results['max_state_error']}")
     return 0

@@ -148,7 +148,7 @@ def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *
 
 
 def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name)) or "run"
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in str(name)).strip("_") or "run"
 
 
 def versions() -> dict:

@@ -467,5 +467,6 @@ def store_path(template: str | None, *, scenario: str, config: dict) -> Path | N
     """The store path from a ``--store`` template ({scenario}, {hash}); None if empty."""
     if not template:
         return None
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in str(scenario)).strip(".") or "scenario"
+    # a name is never a path: only letters, digits, '-' and '_' (no separators, no dots)
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in str(scenario)) or "scenario"
     return Path(template.replace("{scenario}", safe).replace("{hash}", config_hash(config)))
