@@ -148,7 +148,11 @@ def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *
 
 
 def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in str(name)).strip("_") or "run"
+    """A file or folder name from any text: letters, digits, '-', '_' and single inner dots."""
+    out = "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
+    while ".." in out:
+        out = out.replace("..", "_")
+    return out.strip("._") or "run"
 
 
 def versions() -> dict:
