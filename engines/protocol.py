@@ -53,7 +53,8 @@ class Capabilities:
 
     contact: wall models, from {'rigid', 'penalty', 'soft'} ('rigid': event-driven
         generalised Newton rule, Eq. 22-23; 'penalty': a compliant wall with a
-        restitution-matched force law; 'soft': the engine's own compliant contact);
+        restitution-matched force law; 'soft': the engine's own compliant contact, with
+        its model named too: 'spring-damper' (MuJoCo's solref), 'hunt-crossley' (Drake));
     integrators: names accepted by the ``integrator`` option; spectra:
         {'variational', 'perturbation'}; restart: can :meth:`Engine.advance` from an
         arbitrary state (what the perturbation spectrum needs); persistent_contact:

@@ -160,7 +160,8 @@ def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
     if ref.contacts or other.contacts:
         t_stop = min(horizon, t_end)
         contact = contact_mismatch(ref, other, t_stop)
-        cmatch = match_contacts(ref.contacts, other.contacts, window=tol.match_window, t_stop=t_stop)
+        cmatch = match_contacts(ref.contacts, other.contacts, window=tol.match_window, t_stop=t_stop,
+                                event_window=max(tol.impact_time_tol, tol.impact_exclusion))
         if contact > tol.contact_time_tol:
             reasons.append(f"persistent-contact phases differ for {contact:.3g} > contact_time_tol "
                            f"{tol.contact_time_tol:.3g}")

@@ -223,24 +223,35 @@ class ContactMatch:
                 "start_errors": self.dt_start.tolist(), "end_errors": self.dt_end.tolist()}
 
 
-def _force_error(a, b) -> float:
+def _force_error(a, b, window: float) -> float:
+    """The difference of the wall's impulse ∫ f dt on the two phases' common interval, relative
+    to the reference's: the quantity the motion feels, robust to a soft wall's chatter and to
+    force jumps (another point's impact) that the two runs place ``window`` apart.  Both
+    integrals are taken on the reference's sample times (the other's force interpolated
+    there), so the sampling error of the quadrature cancels."""
     if len(a.force) < 2 or len(b.force) < 2:
         return math.nan
     lo, hi = max(a.t_start, b.t_start), min(a.t_end, b.t_end)
-    ta = np.asarray(a.force_t, float)
+    ta, fa = np.asarray(a.force_t, float), np.asarray(a.force, float)
+    tb, fb = np.asarray(b.force_t, float), np.asarray(b.force, float)
     sel = (ta >= lo) & (ta <= hi)
-    if not np.any(sel):
+    jumps = np.r_[ta[1:][np.diff(ta) == 0.0], tb[1:][np.diff(tb) == 0.0]]
+    if jumps.size:  # leave out both runs' jumps and their neighbourhoods, alike for both
+        sel &= np.abs(ta[:, None] - jumps[None, :]).min(axis=1) > window
+    if np.count_nonzero(sel) < 2:
         return math.nan
-    fa = np.asarray(a.force, float)[sel]
-    fb = np.interp(ta[sel], np.asarray(b.force_t, float), np.asarray(b.force, float))
-    scale = max(float(np.abs(fa).max()), 1e-300)
-    return float(np.abs(fb - fa).max() / scale)
+    fb = np.interp(ta[sel], tb, fb)
+    ia, ib = float(np.trapezoid(fa[sel], ta[sel])), float(np.trapezoid(fb, ta[sel]))
+    return abs(ib - ia) / abs(ia) if ia != 0.0 else math.nan
 
 
 def match_contacts(ref_contacts, other_contacts, *, window: float,
-                   t_stop: float = math.inf) -> ContactMatch:
+                   t_stop: float = math.inf, event_window: float = 1e-6) -> ContactMatch:
     """Pair the contact phases of two runs per constraint by their start times (monotone, at most
-    ``window`` apart, the most pairs and then the smallest total error, as for impacts)."""
+    ``window`` apart, the most pairs and then the smallest total error, as for impacts).
+
+    Forces are compared away from their jumps (an impact of another point) by more than
+    ``event_window`` (the impact-time tolerance: where the two runs' jumps may differ)."""
     ref_contacts, other_contacts = list(ref_contacts), list(other_contacts)
     pairs = []
     for c in (1, 2, 3):
@@ -257,4 +268,5 @@ def match_contacts(ref_contacts, other_contacts, *, window: float,
         dt_end=np.array([other_contacts[q].t_end - ref_contacts[p].t_end for p, q in pairs]),
         missed=[i for i, ph in enumerate(ref_contacts) if i not in ma and ph.t_start <= t_stop],
         spurious=[j for j, ph in enumerate(other_contacts) if j not in mb and ph.t_start <= t_stop],
-        force_error=np.array([_force_error(ref_contacts[p], other_contacts[q]) for p, q in pairs]))
+        force_error=np.array([_force_error(ref_contacts[p], other_contacts[q], event_window)
+                              for p, q in pairs]))

@@ -22,9 +22,9 @@ class Tolerances:
     contact_time_tol: largest start or end time error of a matched persistent-contact
         phase, and largest total duration (per constraint, summed) covered by a phase of
         one engine but not the other, up to the horizon.
-    contact_force_tol: largest normal-force difference over matched contact phases,
-        relative to the reference's largest force there (only where both engines expose
-        their contact forces).
+    contact_force_tol: largest difference of the wall's impulse (∫ normal force dt) over the
+        common part of matched contact phases, relative to the reference's (only where both
+        engines expose their contact forces).
     horizon_safety: s in t_h = t_s + s ln(state_tol/δ0)/λ1, in (0, 1].
     initial_periods: forcing periods [t0, t_s] over which δ0 is measured.
     lambda_chaos: λ1 at or below this counts as regular (horizon = whole run).

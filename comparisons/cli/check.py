@@ -28,6 +28,9 @@ Profile file (TOML), every key documented::
     [tolerances]                   # defaults of every check: the fields of
     state_tol = 1e-6               # mbxval.comparisons.analysis.tolerances.Tolerances
 
+    [options]                      # optional: engine options of every check (a check's own
+    drake = { stiffness = 1e8 }    # options table adds to them)
+
     [[override]]                   # tolerance changes for engines that declare a capability
     when = { contact = "penalty" } # capability = value (tuple capabilities: contains it)
     tolerances = { state_tol = 0.05 }
@@ -52,6 +55,10 @@ Profile file (TOML), every key documented::
     spectrum_perturbation = { t_end = 300.0 }   # optional: changes for engines whose spectrum
                                    # is by perturbation (7 runs per period: a shorter window)
     options = { pinocchio = { integrator = "rk45" } }     # optional: engine options
+    expect = { exudyn-penalty = { kind = "divergence", growth_rate = [0.1, 0.5],
+               reason = "..." } }  # optional: stated findings (kind "limitation" or "divergence":
+                                   # shown as KNOWN LIMITATION / EXPECTED DIVERGENCE, never PASS;
+                                   # see mbxval.comparisons.analysis.expectations)
     timeout = 60                   # optional: this check's limit per engine run [s]
     table1 = "5b/c"                # optional: the paper's Table 1 column shown by `mbxval report`
                                    # (a key of mbxval.comparisons.analysis.table1.PAPER_TABLE1)

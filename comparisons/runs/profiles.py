@@ -57,7 +57,7 @@ __all__ = ["PROFILE_DIR", "Profile", "CheckSpec", "load_profile", "select_engine
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 
-_PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "override", "check"}
+_PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "override", "options", "check"}
 _CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "override", "expect",
                "lambda1", "spectra", "spectrum", "spectrum_perturbation", "options", "timeout", "table1"}
 
@@ -159,6 +159,10 @@ def load_profile(profile: str) -> Profile:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"--profile {profile}: invalid TOML: {exc}") from None
     _unknown("profile", data, _PROFILE_KEYS)
+    base_options = data.get("options", {})
+    _unknown("options", base_options, set(ENGINES))
+    for engine, opts in base_options.items():
+        _unknown(f"options.{engine}", opts, set(opts))  # a table
     base = Tolerances().updated(data.get("tolerances", {}), where="tolerances")
     overrides = _overrides("override", data.get("override", []))
     timeout = _timeout("timeout", data.get("timeout"))
@@ -219,6 +223,8 @@ def load_profile(profile: str) -> Profile:
         expect = _expectations(f"{where}.expect", c.get("expect", {}), engines)
         options = c.get("options", {})
         _unknown(f"{where}.options", options, set(ENGINES))
+        options = {e: {**base_options.get(e, {}), **options.get(e, {})}
+                   for e in set(base_options) | set(options)}
         spectrum = c.get("spectrum", {})
         sp_pert = c.get("spectrum_perturbation", {})
         for key, val in (("spectrum", spectrum), ("spectrum_perturbation", sp_pert)):

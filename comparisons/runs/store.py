@@ -22,7 +22,8 @@ NPZ arrays (all non-dimensional, t = α1 τ; see ``time_unit`` in ENGINE.json):
 ``t`` (n,), ``x`` (n, 6) with columns ψ1 ψ2 ψ3 ψ̇1 ψ̇2 ψ̇3, ``impact_t`` (k,),
 ``impact_constraint`` (k,) int (1, 2, 3 = O2, O3, O4), ``impact_psi``,
 ``impact_dpsi_minus``, ``impact_dpsi_plus`` (k, 3), ``contacts`` (c, 3) rows
-(t_start, t_end, constraint).
+(t_start, t_end, constraint), ``contact_force`` (m, 3) rows (phase index, t, normal force in
+M1/l1) of the phases' force samples.
 
 The default root is ``./results`` (``$MBXVAL_RESULTS`` overrides it); each
 command writes ``ROOT/COMMAND/NAME-YYYYmmddTHHMMSSZ/`` unless given ``--out``.
@@ -212,7 +213,9 @@ def save_result(folder: Path, result: Result, *, stem: str | None = None) -> Non
         impact_dpsi_minus=np.array([i.dpsi_minus for i in imp], float).reshape(-1, 3),
         impact_dpsi_plus=np.array([i.dpsi_plus for i in imp], float).reshape(-1, 3),
         contacts=np.array([[c.t_start, c.t_end, c.constraint] for c in result.contacts],
-                          float).reshape(-1, 3))
+                          float).reshape(-1, 3),
+        contact_force=np.array([[k, t, f] for k, c in enumerate(result.contacts)
+                                for t, f in zip(c.force_t, c.force)], float).reshape(-1, 3))
 
 
 def load_result(folder: Path, stem: str) -> Result:
@@ -223,7 +226,11 @@ def load_result(folder: Path, stem: str) -> Result:
         impacts = tuple(Impact(t=float(t), constraint=int(c), psi=p, dpsi_minus=m, dpsi_plus=q)
                         for t, c, p, m, q in zip(z["impact_t"], z["impact_constraint"], z["impact_psi"],
                                                  z["impact_dpsi_minus"], z["impact_dpsi_plus"]))
-        contacts = tuple(ContactPhase(float(a), float(b), int(c)) for a, b, c in z["contacts"])
+        forces = z["contact_force"] if "contact_force" in z.files else np.zeros((0, 3))
+        contacts = tuple(ContactPhase(float(a), float(b), int(c),
+                                      tuple(forces[forces[:, 0] == k, 1].tolist()),
+                                      tuple(forces[forces[:, 0] == k, 2].tolist()))
+                         for k, (a, b, c) in enumerate(z["contacts"]))
         t, x = z["t"], z["x"]
     fin = meta["final"]
     return Result(engine=meta["engine"], t=t, x=x, impacts=impacts, contacts=contacts,

@@ -154,7 +154,8 @@ class DrakeEngine(_DrakeEngine):
     """
 
     name = "drake"
-    capabilities = Capabilities(contact=("soft",), integrators=INTEGRATORS, spectra=("perturbation",),
+    capabilities = Capabilities(contact=("soft", "hunt-crossley"), integrators=INTEGRATORS,
+                                spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")
     _integrators = INTEGRATORS
@@ -202,7 +203,8 @@ class DrakeDiscreteEngine(_DrakeEngine):
     """
 
     name = "drake-discrete"
-    capabilities = Capabilities(contact=("soft",), integrators=("discrete",), spectra=("perturbation",),
+    capabilities = Capabilities(contact=("soft", "hunt-crossley"), integrators=("discrete",),
+                                spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")
     _integrators = ("discrete",)

@@ -144,8 +144,11 @@ class MuJoCoEngine(Engine):
     """
 
     name = "mujoco"
-    capabilities = Capabilities(contact=("soft",), integrators=tuple(INTEGRATORS), spectra=("perturbation",),
-                                restart=True, persistent_contact=True, multi_contact=True,
+    # soft contact, a linear spring-damper constraint (solref); a resting point chatters with
+    # the contact period and its contacts are merged into phases: no held constraint
+    capabilities = Capabilities(contact=("soft", "spring-damper"), integrators=tuple(INTEGRATORS),
+                                spectra=("perturbation",), restart=True, persistent_contact=False,
+                                multi_contact=True,
                                 coordinates="minimal", time="physical")
 
     def __init__(self, scenario, **options):

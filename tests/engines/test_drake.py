@@ -54,7 +54,7 @@ def test_registered_with_capabilities():
         d = get_engine(name).describe()
         assert not d["version"].startswith("unavailable"), d["version"]
         caps = d["capabilities"]
-        assert caps["contact"] == ["soft"] and caps["restart"] and caps["spectra"] == ["perturbation"]
+        assert caps["contact"] == ["soft", "hunt-crossley"] and caps["restart"] and caps["spectra"] == ["perturbation"]
     assert set(get_engine("drake").capabilities.integrators) >= {"runge_kutta3", "radau3",
                                                                    "implicit_euler"}
 
