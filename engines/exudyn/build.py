@@ -19,7 +19,14 @@ right, y up, O1 at the origin, rod i hangs from O_i along its local -y axis):
   ground coordinate), the forcing as a symbolic ``LoadCoordinate`` on phi_1.
 
 Both expose markers at the joint points O2, O3 and the tip O4, from which the engines read
-the gaps of Eq. 36, their rates and Jacobians.  Nothing here evaluates the reference model.
+the gaps of Eq. 36, their rates and Jacobians.
+
+The rigid wall's resting contact (:func:`add_wall_joints`): one ``ObjectJointSpherical`` per
+point, between a ground marker on the wall (y = -h) and the point's marker, with only the
+normal axis constrained (``constrainedAxes = [0, 1, 0]``: y(O_k) = -h, sliding free, no
+friction) and ``activeConnector = False`` until the point is held; Exudyn's implicit solver
+enforces an active one (velocity level, index 2) and its Lagrange multiplier is the wall's
+normal force (the joint's ``Force`` output).  Nothing here evaluates the reference model.
 """
 from __future__ import annotations
 
@@ -34,13 +41,13 @@ from exudyn.itemInterface import (LoadCoordinate, LoadMassProportional, MarkerBo
                                   MarkerBodyPosition, MarkerKinematicTreeRigid,
                                   MarkerNodeCoordinate, NodeGenericODE2, NodePointGround,
                                   NodeRigidBody2D, ObjectConnectorCoordinateSpringDamper, ObjectGround,
-                                  ObjectJointRevolute2D, ObjectKinematicTree,
-                                  ObjectRigidBody2D)
+                                  ObjectJointRevolute2D, ObjectJointSpherical, ObjectKinematicTree,
+                                  ObjectRigidBody2D, SensorKinematicTree)
 
 from mbxval.reference.params import PhysicalParams
 
 __all__ = ["RELATIVE", "RELATIVE_INV", "TreeModel", "RedundantModel", "build_tree",
-           "build_redundant", "simulation_settings", "chain_points"]
+           "build_redundant", "simulation_settings", "chain_points", "add_wall_joints"]
 
 #: psi = RELATIVE @ theta (absolute angles from relative joint angles), shape (3, 3)
 RELATIVE = np.tril(np.ones((3, 3)))
@@ -91,6 +98,9 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
         ga.newmarkBeta = 0.25
         ga.newmarkGamma = 0.5
         ga.spectralRadius = 1.0
+        # the steppers set consistent accelerations and multipliers themselves (KKT, see
+        # steppers.py); Exudyn's own initial solve would warn on a singular start
+        ga.computeInitialAccelerations = False
         ti.newton.relativeTolerance = newton_rtol
         ti.newton.absoluteTolerance = newton_atol
     else:  # pragma: no cover - callers validate
@@ -117,6 +127,9 @@ class TreeModel:
     Attributes:
         points: markers at O2, O3, O4 (constraints 1, 2, 3 of Eq. 36).
         contacts: the item carrying the penalty wall (the tree), or empty.
+        walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`), or empty.
+        accelerations: ``SensorKinematicTree`` s of the points' accelerations (for the wall
+            constraints' velocity-product terms), or empty.
         keep: symbolic user functions that must outlive the system.
     """
 
@@ -127,12 +140,17 @@ class TreeModel:
     tree: object
     points: list
     contacts: list = field(default_factory=list)
+    walls: list = field(default_factory=list)
+    accelerations: list = field(default_factory=list)
     keep: list = field(default_factory=list)
 
 
-def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None) -> TreeModel:
+def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None,
+               wall_joints: bool = False) -> TreeModel:
     """Minimal-coordinate chain (see the module docstring); ``penalty = (k [N/m], e)`` adds
-    compliant wall contacts at O2, O3, O4 (:func:`add_penalty_contacts`)."""
+    compliant wall contacts at O2, O3, O4 (:func:`add_penalty_contacts`); ``wall_joints`` the
+    (inactive) rigid-wall joints of :func:`add_wall_joints` and acceleration sensors at the
+    points (a system for Exudyn's implicit solver: the explicit solvers take no joints)."""
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     node = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * 3, initialCoordinates=[0.0] * 3,
@@ -166,8 +184,33 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
     model.keep.append(_symbolic_load(mbs, load, ph.forcing_amplitude, ph.forcing_frequency))
     if penalty is not None and math.isfinite(ph.wall_depth):
         add_penalty_contacts(model, *penalty)
+    if wall_joints and math.isfinite(ph.wall_depth):
+        model.walls = add_wall_joints(mbs, points, ph.wall_depth)
+        acc = exu.OutputVariableType.Acceleration
+        model.accelerations = [mbs.AddSensor(SensorKinematicTree(
+            objectNumber=tree, linkNumber=i, localPosition=[0.0, -l[i], 0.0], outputVariableType=acc,
+            writeToFile=False)) for i in range(3)]
     mbs.Assemble()
     return model
+
+
+def add_wall_joints(mbs, points, depth: float) -> list:
+    """The rigid wall y = -depth for the markers ``points`` (O2, O3, O4) as Exudyn joints.
+
+    One ``ObjectJointSpherical`` per point between a ground marker at (0, -depth) and the
+    point, constraining only the global y axis (the relative x, z are free: the point slides
+    on the wall without friction), inactive (``activeConnector = False``: its multipliers are
+    zero and it constrains nothing) until the engine holds the point.  Exudyn writes the
+    joint's equations as M q'' + C_qᵀ λ = f with C = p(point) - p(ground), so the wall's
+    upward normal force on the point is -λ_y (the joint's ``Force`` output, y component).
+    """
+    ground = mbs.AddObject(ObjectGround())
+    walls = []
+    for marker in points:
+        anchor = mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=[0.0, -float(depth), 0.0]))
+        walls.append(mbs.AddObject(ObjectJointSpherical(markerNumbers=[anchor, marker], constrainedAxes=[0, 1, 0],
+                                                        activeConnector=False)))
+    return walls
 
 
 def _record_tree_force(mbs, tree, function, n: int):
@@ -254,6 +297,9 @@ class RedundantModel:
             points are the contact points of constraints 1, 2, 3.
         joint_pairs: (body_a, local_a, body_b, local_b) of each revolute joint (body_a None:
             ground), for the constraints' velocity-product terms.
+        joints: the three revolute joints.
+        walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`; empty without a wall).
+        point_locals: the contact points' positions in their bodies (for their accelerations).
     """
 
     physical: PhysicalParams
@@ -265,6 +311,9 @@ class RedundantModel:
     points: list
     joint_pairs: list
     ltg: np.ndarray  # (3, 3) ODE2 indices of (x, y, phi) per rod
+    joints: list = field(default_factory=list)
+    walls: list = field(default_factory=list)
+    point_locals: list = field(default_factory=list)
     keep: list = field(default_factory=list)
 
 
@@ -312,9 +361,9 @@ def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
         mass = mbs.AddMarker(MarkerBodyMass(bodyNumber=b))
         mbs.AddLoad(LoadMassProportional(markerNumber=mass, loadVector=[0.0, -ph.gravity, 0.0]))
     pairs = [(None, None, bodies[0], [0.0, ph.com[0], 0.0])]
-    mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[origin, tops[0]]))
+    joints = [mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[origin, tops[0]]))]
     for i in (1, 2):
-        mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[points[i - 1], tops[i]]))
+        joints.append(mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[points[i - 1], tops[i]])))
         pairs.append((bodies[i - 1], [0.0, ph.com[i - 1] - ph.length[i - 1], 0.0],
                       bodies[i], [0.0, ph.com[i], 0.0]))
     # viscous dampers on the relative rotations: force d (phi_i' - phi_{i-1}') against it
@@ -325,7 +374,9 @@ def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
         previous = rotations[i]
     load = mbs.AddLoad(LoadCoordinate(markerNumber=rotations[0], load=0.0))
     keep = [_symbolic_load(mbs, load, ph.forcing_amplitude, ph.forcing_frequency)]
+    walls = add_wall_joints(mbs, points, ph.wall_depth) if math.isfinite(ph.wall_depth) else []
     mbs.Assemble()
     ltg = np.array([[mbs.GetNodeODE2Index(n) + k for k in range(3)] for n in nodes])
     return RedundantModel(physical=ph, SC=SC, mbs=mbs, nodes=nodes, bodies=bodies, tops=tops,
-                          points=points, joint_pairs=pairs, ltg=ltg, keep=keep)
+                          points=points, joint_pairs=pairs, ltg=ltg, joints=joints, walls=walls,
+                          point_locals=[[0.0, ph.com[i] - ph.length[i], 0.0] for i in range(3)], keep=keep)

@@ -38,7 +38,8 @@ from ..protocol import Capabilities, Engine, RawRun
 from .build import build_redundant, build_tree
 from .events import EventOptions, run_event_driven
 from .penalty import run_penalty
-from .steppers import RedundantStepper, TreeStepper
+from .redundant import RedundantStepper
+from .steppers import TreeStepper
 
 __all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine",
            "penalty_convergence", "fit_order"]
@@ -46,10 +47,9 @@ __all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine"
 DEFAULT_STIFFNESS = 1e6  # non-dimensional, see ExudynPenaltyEngine
 
 
-#: what the Exudyn engines change in the common options (plumbing.COMMON_OPTIONS): no engine
-#: here holds a point on the wall, and the rattle guard is this loop's own rule (see
-#: :mod:`.events`) with its own default
-_DEFAULTS = {"persistent_contact": False, "max_rattle_impacts": 100}
+#: what the Exudyn engines change in the common options (plumbing.COMMON_OPTIONS): the rattle
+#: guard is this loop's own rule (see :mod:`.events`) with its own default
+_DEFAULTS = {"max_rattle_impacts": 100}
 
 
 class _ExudynEngine(Engine):
@@ -73,9 +73,6 @@ class _ExudynEngine(Engine):
             if options.get(name) is not None:
                 raise EngineOptionError(f"{self.name}: option {name}: not used by this engine "
                                         f"(its own options: {', '.join(sorted(self._own)) or 'none'})")
-        if opts["persistent_contact"] and "persistent_contact" not in self._unused:
-            raise EngineOptionError(f"{self.name}: option persistent_contact: this engine cannot hold a "
-                                    "point on the wall (accumulating impacts stop the run); only false")
         super().__init__(scenario, **opts)
         self.scenario = scenario = scenario.with_run(
             steps_per_period=opts["steps_per_period"], rtol=opts["rtol"], atol=opts["atol"],
@@ -99,7 +96,8 @@ class _ExudynEngine(Engine):
                             event_tol=o["event_tol"], v_stick=o["v_stick"],
                             max_events_per_step=o["max_events_per_step"],
                             max_rattle_impacts=o["max_rattle_impacts"], gap_tol=o["gap_tol"],
-                            wall_clock_limit=o["wall_clock_limit"])
+                            wall_clock_limit=o["wall_clock_limit"],
+                            persistent_contact=o["persistent_contact"])
 
     def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
         raw = run_event_driven(self.stepper, x0, t0, grid, t_end, self._event_options())
@@ -128,9 +126,14 @@ class ExudynMinimalEngine(_ExudynEngine):
             scenario's ``run.integrator``) or 'dopri5' (DOPRI5, rtol/atol of the scenario,
             maximum step and event-check interval 2π/(ω1 N)).
         steps_per_period, rtol, atol, event_tol: override the scenario's ``[run]``.
-        v_stick: impacts slower than this (non-dimensional gap rate) while the free motion
-            presses into the wall stop the run (Status.IMPACT_ACCUMULATION), default 1e-6.
-        persistent_contact: false only (this engine cannot hold a point on the wall).
+        v_stick: an impact slower than this (non-dimensional gap rate) while the free motion
+            presses into the wall holds the point on the wall (default 1e-6).
+        persistent_contact: hold resting points on the wall (default true: Exudyn's wall
+            joints, see below); false: such an impact, or a resting start, stops the run
+            (Status.IMPACT_ACCUMULATION).
+        contact_substeps: implicit steps per lattice step while points are held (default 8:
+            the held phases' trapezoidal rule is second order; 8 substeps put its error on
+            the phase end below 1e-6, see tests/engines/test_exudyn_contact.py).
         max_events_per_step: impacts allowed in one step before Status.MAX_EVENTS (1000).
         max_rattle_impacts: a run of this many consecutive impacts of one point stops the run
             (IMPACT_ACCUMULATION); this loop's rule: each less than one step after the last,
@@ -139,19 +142,34 @@ class ExudynMinimalEngine(_ExudynEngine):
         gap_tol: penetration tolerance on h_i (1e-9, units of l1; see
             :func:`.events.allowed_penetration`).
         wall_clock_limit: seconds after which a run stops with Status.TIME_LIMIT (3600).
+        newton_rtol: Newton tolerance of the held phases' implicit steps (1e-10).
+
+    Resting contact (CONTACT_RULE.md rules 2-3): free flight is the explicit solver on the
+    tree; while points are held the same chain, built a second time with its wall joints
+    (:func:`~.build.add_wall_joints`: ``ObjectJointSpherical`` on the point markers, only y
+    constrained), is integrated by Exudyn's implicit trapezoidal rule with the held points'
+    joints active, and the wall's normal force is the joints' Lagrange multiplier; a point is
+    released where it reaches zero (located to event_tol).
     """
 
     name = "exudyn-minimal"
     capabilities = Capabilities(contact=("rigid",), integrators=("rk4", "dopri5"), spectra=("perturbation",),
-                                restart=True, persistent_contact=False, coordinates="minimal",
-                                time="physical")
+                                restart=True, persistent_contact=True, multi_contact=True,
+                                coordinates="minimal", time="physical")
+    _own = {"contact_substeps": Option("count", 16, "implicit steps per lattice step while points are held",
+                                       minimum=1),
+            "newton_rtol": Option("positive", 1e-12, "Newton tolerance of the held phases' implicit steps")}
 
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
         scenario = self.scenario  # with any run-option overrides
         self.model = build_tree(self.physical)
+        self.held_model = build_tree(self.physical, wall_joints=True) if self.has_wall else None
         self.stepper = TreeStepper(self.model, self.scaling, scenario.step, self.integrator,
-                                   rtol=scenario.run.rtol, atol=scenario.run.atol, engine=self.name)
+                                   rtol=scenario.run.rtol, atol=scenario.run.atol, engine=self.name,
+                                   held_model=self.held_model, substeps=self.options["contact_substeps"],
+                                   newton_rtol=self.options["newton_rtol"])
+        self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
 
 
 class ExudynRedundantEngine(_ExudynEngine):
@@ -168,12 +186,16 @@ class ExudynRedundantEngine(_ExudynEngine):
             level, see ``RedundantStepper._project``).
         steps_per_period, event_tol, v_stick, persistent_contact, max_events_per_step,
         max_rattle_impacts, gap_tol, wall_clock_limit: as for exudyn-minimal.
+
+    Resting contact: the wall joints (:func:`~.build.add_wall_joints`) are part of the same
+    system; a held point's joint is switched active and the same trapezoidal rule, on the same
+    step, enforces it; the wall's normal force is its Lagrange multiplier.
     """
 
     name = "exudyn-redundant"
     capabilities = Capabilities(contact=("rigid",), integrators=("trapezoidal",), spectra=("perturbation",),
-                                restart=True, persistent_contact=False, coordinates="redundant",
-                                time="physical")
+                                restart=True, persistent_contact=True, multi_contact=True,
+                                coordinates="redundant", time="physical")
     _own = {"newton_rtol": Option("positive", 1e-10, "Newton tolerance of the implicit steps"),
             "project": Option("bool", True, "put the centres of mass back on the joints after each step")}
 
@@ -184,6 +206,7 @@ class ExudynRedundantEngine(_ExudynEngine):
         self.stepper = RedundantStepper(self.model, self.scaling, scenario.step,
                                         newton_rtol=self.options["newton_rtol"],
                                         project=self.options["project"], engine=self.name)
+        self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
 
 
 class ExudynPenaltyEngine(_ExudynEngine):
@@ -212,14 +235,15 @@ class ExudynPenaltyEngine(_ExudynEngine):
 
     name = "exudyn-penalty"
     capabilities = Capabilities(contact=("penalty",), integrators=("dopri5",), spectra=("perturbation",),
-                                restart=True, persistent_contact=False, coordinates="minimal",
-                                time="physical")
+                                restart=True, persistent_contact=False, multi_contact=True,
+                                coordinates="minimal", time="physical")
     _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)"),
             "stiffness_physical": Option("positive", None, "k in N/m")}
     _unused = ("v_stick", "persistent_contact", "max_events_per_step", "max_rattle_impacts")
 
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
+        self.options["persistent_contact"] = False  # no point is held: it rests on the springs
         scenario = self.scenario  # with any run-option overrides
         sc = self.scaling
         k, k_phys = self.options["stiffness"], self.options["stiffness_physical"]

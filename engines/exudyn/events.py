@@ -1,46 +1,58 @@
-"""Event-driven integration with rigid wall impacts, shared by the Exudyn engines.
+"""Event-driven integration with a rigid wall, shared by the Exudyn engines: impacts, resting
+contact held by Exudyn's joints, releases.
 
 The driver walks a lattice t0 + k h (h = the scenario's step 2π/(ω1 N), non-dimensional),
-one lattice step per solver call, and after each step looks at the gaps of Eq. 36 *as the
-engine computes them* (Exudyn marker positions).  Everything it needs from an engine is the
-small :class:`Stepper` interface, so the explicit minimal-coordinate solver and the implicit
-redundant-coordinate solver share one event logic (and one set of tests).
+one lattice step per solver call (while points are held the engine's implicit solver takes
+that call in substeps of its own, ``Stepper.hs``), and after each step looks at the gaps of
+Eq. 36 *as the engine computes them* (Exudyn marker positions) and, for held points, at the
+wall's normal forces *as Exudyn's solver computes them* (the wall joints' Lagrange
+multipliers).  Everything it
+needs from an engine is the small :class:`Stepper` interface, so the explicit
+minimal-coordinate solver and the implicit redundant-coordinate solver share one event logic.
+The contact rules are those of CONTACT_RULE.md (:mod:`.contact`).
 
-Per lattice step [t, t_next] (snapshot S taken at t):
+Per step [t, t_next] (snapshot S taken at t):
 
-* **crossing**: a gap h_i that is positive at t and negative at t_next brackets a root; it is
-  located by Brent's method on s -> h_i(state after one solver step of length s from S), to
-  ``event_tol`` in time (the solver's own step, partial, so the located state is exactly the
-  engine's trajectory).  Of several gaps crossing in one step the earliest root wins.
+* **crossing**: a free gap h_i that is positive at t and negative at t_next brackets a root;
+  it is located by Brent's method on s -> h_i(state after one solver step of length s from
+  S), to ``event_tol`` in time (the solver's own step, partial, so the located state is
+  exactly the engine's trajectory).  Of several gaps crossing in one step the earliest wins.
 * **grazing**: a gap positive at both ends but with a minimum inside the step (h_i' < 0 at t,
   > 0 at t_next, checked only when the point is within reach of the wall) is minimised over
-  the step by the same partial steps; a negative minimum brackets a root as above.  A touch
-  that stays at h >= 0 is no impact.
+  the step by the same partial steps; a negative minimum brackets a root as above.
 * **restart after an impact**: a step that starts on the wall (h_i <= 0, an impact located
   on its far side) with the gap opening, and ends inside it, is a re-entry within one step:
-  it is bracketed from the first point where the gap is positive again (halving s).  A gap
-  that starts on the wall and does not open means the point rests on the wall.
-* **impact**: the engine's generalised Newton rule (Eq. 20-23).  After it every other gap
-  that is closing and would reach zero within ``event_tol`` is treated in turn (exactly
-  simultaneous impacts are applied one after the other, the located constraint first, then
-  by most negative gap rate -- an order-dependent choice, as for any sequential rule); then
-  the step is completed to the same lattice node: impacts do not shift the lattice.
-* **rattling** (the rattling rule of the reference engine): an impact with |h_i'-| < v_stick
-  while the free gap acceleration points into the wall, a gap that cannot reopen after an
-  impact, ``max_rattle_impacts`` consecutive impacts of one point (this loop's rule: each
-  less than one lattice step after the last, with the free motion pressing the point into
-  the wall; default 100, 0: never -- with e = 1 and damping such a sequence would otherwise
-  need ~1/(c v_stick) impacts to reach v_stick), or more than ``max_events_per_step``
-  impacts in one lattice step stop the run with Status.IMPACT_ACCUMULATION (MAX_EVENTS for
-  the last) and a message naming the time and the constraint.  No engine here holds
-  persistent contact.
+  it is bracketed from the first point where the gap is positive again (halving s).  A point
+  that has just left the wall with zero rate (a release) counts as still touching until its
+  gap is positive beyond round-off; only a penetration deeper than ``gap_tol`` is a re-entry.
+* **impact** (rule 1): the touching points T (the located one, the held ones, any other
+  within ``event_tol`` of the wall) take the generalised Newton rule of Eq. 20-23 on the
+  active set (:func:`~.contact.impact_active_set`); exactly simultaneous impacts are one
+  impact with |A| = 2.  An approaching point slower than ``v_stick`` whose free motion
+  presses it into the wall sticks (e = 0 for it: recorded as one impact with post-impact
+  normal rate 0).  One Impact per approaching point of A.  The step is then completed to
+  the same lattice node: events do not shift the lattice.
+* **resting contact** (rule 2): after every event (and at the start) the touching points at
+  rest (|h_i'| at round-off) are settled by the LCP of :func:`~.contact.held_set`; the held
+  set H is handed to the stepper (:meth:`Stepper.hold`: Exudyn's wall joints of H active,
+  implicit solver, consistent accelerations and multipliers).
+* **release** (rule 3): a held point whose normal force (Exudyn's multiplier after each
+  step) changes sign is released at the root of s -> N_k(partial step from S), located by
+  Brent's method to ``event_tol``; the held set is then recomputed without it.  No impact.
+* **records** (rule 4): a ContactPhase per held phase of a point, with normal-force samples
+  (non-dimensional, units of M1/l1) at its start, at the output grid times inside it and at
+  its end.
+* **rattling**: with ``persistent_contact`` False an impact with |h_i'-| < v_stick while the
+  free motion presses the point into the wall, or a resting start, stops the run
+  (Status.IMPACT_ACCUMULATION).  ``max_rattle_impacts`` consecutive impacts of one point,
+  each less than one lattice step after the last, with the free motion pressing the point
+  into the wall (an e = 1 rattle under damping never reaches v_stick), stop it too, and more
+  than ``max_events_per_step`` impacts in one lattice step give Status.MAX_EVENTS.
 * **penetration**: ``gap_tol`` is the one penetration tolerance; a crossing located to
   event_tol in time leaves the gap up to |h_i'| event_tol inside the wall, so an initial
-  state (a restart, possibly from a located crossing) may have h_i down to
-  -(gap_tol + |h_i'| event_tol), h_i' its own rates (:func:`allowed_penetration`, the one
-  place this bound is made; at the default event_tol 1e-12 it is gap_tol to 1e-11).
-* **wall clock**: the ``wall_clock_limit`` is checked once per lattice step
-  (Status.TIME_LIMIT, the message names the impacts of the last second and h).
+  state may have h_i down to -(gap_tol + |h_i'| event_tol) (:func:`allowed_penetration`).
+* **wall clock**: the ``wall_clock_limit`` is checked once per step, held steps included
+  (Status.TIME_LIMIT, the message names the impacts of the last second and the step).
 
 Output samples on the grid are taken by a partial solver step from the lattice state before
 them, so the lattice (and the result) does not depend on the output grid.
@@ -54,10 +66,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from mbxval.reference.results import Impact, SimulationError, Status
+from mbxval.reference.results import ContactPhase, Impact, SimulationError, Status
 
 from ..plumbing import GAP_TOL, Stop, WallClock, hermite_min
 from ..protocol import RawRun
+from .contact import held_set, impact_active_set
 
 __all__ = ["Stepper", "EventOptions", "run_event_driven", "allowed_penetration"]
 
@@ -67,13 +80,19 @@ class Stepper:
 
     Attributes:
         h: lattice step (the driver asks :meth:`advance` for at most one lattice step).
+        hs: the solver's step while points are held (h or a fraction of it: a call of
+            :meth:`advance` then takes steps hs and a last partial one).
+        held: the held points (0-based, sorted tuple); can_hold: whether :meth:`hold` works.
         stats: counters the engine adds to the result.
     """
 
     h: float
+    hs: float
+    held: tuple = ()
+    can_hold: bool = False
 
     def set_state(self, x: np.ndarray, t: float) -> None:
-        """Restart the solver at state x (shape (6,)) and time t."""
+        """Restart the solver at state x (shape (6,)) and time t, nothing held."""
         raise NotImplementedError
 
     def state(self) -> np.ndarray:
@@ -81,7 +100,7 @@ class Stepper:
         raise NotImplementedError
 
     def snapshot(self):
-        """Everything needed to redo a step from here."""
+        """Everything needed to redo a step from here (the held set included)."""
         raise NotImplementedError
 
     def restore(self, snap) -> None:
@@ -104,7 +123,27 @@ class Stepper:
         raise NotImplementedError
 
     def free_gap_acceleration(self, i: int) -> float:
-        """d²h_i/dt² of the free (impact-less) motion at the current state."""
+        """d²h_i/dt² of the motion with the held points held, at the current state."""
+        raise NotImplementedError
+
+    def hold(self, H) -> None:
+        """Hold the points H on the wall from the current state (empty: free motion)."""
+        raise NotImplementedError
+
+    def contact_forces(self) -> np.ndarray:
+        """The held points' normal forces (3,) from the engine (0 for free points)."""
+        raise NotImplementedError
+
+    def gap_accelerations(self, H=None):
+        """(N_H, ḧ (3,)) at the current state with the points H held."""
+        raise NotImplementedError
+
+    def percussion(self, A, e):
+        """(q'⁺, Λ_A, gap rates after) of Eq. 20-23 on the set A, not applied."""
+        raise NotImplementedError
+
+    def set_velocity(self, v) -> None:
+        """Set the engine's coordinate rates (as returned by :meth:`percussion`)."""
         raise NotImplementedError
 
 
@@ -121,6 +160,7 @@ class EventOptions:
     max_rattle_impacts: int = 100  # 0: off
     gap_tol: float = GAP_TOL
     wall_clock_limit: float = 3600.0
+    persistent_contact: bool = True
     progress_every: float = 10.0  # seconds of wall time between progress lines on stderr
 
 
@@ -130,18 +170,32 @@ def allowed_penetration(gap_tol: float, event_tol: float, rates) -> np.ndarray:
     return gap_tol + event_tol * np.abs(np.asarray(rates, float))
 
 
+class _Phase:
+    """An open contact phase of one point: start time and force samples."""
+
+    def __init__(self, t: float, force: float):
+        self.t0 = t
+        self.force_t, self.force = [t], [force]
+
+
 class _Run:
     """One event-driven run (state of the driver)."""
 
     def __init__(self, stepper: Stepper, opt: EventOptions):
         self.s, self.opt = stepper, opt
         self.impacts: list[Impact] = []
+        self.contacts: list[ContactPhase] = []
+        self.phases: dict[int, _Phase] = {}
+        self.fresh: set[int] = set()  # points that left the wall with zero rate (released)
         self.samples_t: list[float] = []
         self.samples_x: list[np.ndarray] = []
+        self.samples_f: list[dict] = []
         self.vmax = 1.0  # running bound of |h'| for the grazing test
         self.evaluations = 0
         self.grazing_checks = 0
+        self.releases = 0
         self.end_rates = None  # (t, gap rates) at the end of the last step, when known
+        self.forces0 = np.zeros(3)  # held points' forces at the start of the step
         self.last_impact = [None, None, None]
         self.rattle = [0, 0, 0]
         self.clock: WallClock | None = None
@@ -155,6 +209,10 @@ class _Run:
             self.s.advance(t + s)
         return self.s.gap_values()
 
+    def forces_after(self, snap, t: float, s: float) -> np.ndarray:
+        self.gaps_after(snap, t, s)
+        return self.s.contact_forces()
+
     def root(self, snap, t, i, a, b) -> float:
         """Root of gap i in (a, b] (gap(a) > 0 > gap(b)), to event_tol."""
         f = lambda s: float(self.gaps_after(snap, t, s)[i])  # noqa: E731
@@ -163,18 +221,32 @@ class _Run:
     def sample(self, t: float, x: np.ndarray):
         self.samples_t.append(float(t))
         self.samples_x.append(np.array(x, dtype=float))
+        if self.s.held:
+            f = self.s.contact_forces()
+            self.samples_f.append({k: float(f[k]) for k in self.s.held})
+        else:
+            self.samples_f.append({})
+
+    def rest_tol(self, x) -> float:
+        """A gap rate at round-off (non-dimensional), the reference engine's scale."""
+        return 1e-12 * (1.0 + float(np.sum(np.abs(x[3:]))))
+
+    def penetrating(self, g, held) -> list:
+        """Free points inside the wall, a just-released one only beyond ``gap_tol``."""
+        return [i for i in range(3) if i not in held and g[i] < 0.0
+                and not (i in self.fresh and g[i] >= -self.opt.gap_tol)]
 
     # -- event search within one step --------------------------------------------
     def find_crossing(self, snap, t, t_next, g0, g1):
-        """Earliest (s, i) with gap i crossing zero in (0, s_end], s_end = t_next - t, or None.
-
-        The solver is at the end of the step on entry; on a None return it is left there.
-        """
+        """Earliest (s, i) with a free gap i crossing zero in (0, s_end], s_end = t_next - t,
+        or None.  The solver is at the end of the step on entry; on a None return it is left
+        there."""
         s = self.s
+        held = s.held
         s_end = t_next - t
         previous = self.end_rates
         # grazing candidates: positive at both ends, within reach of the wall
-        near = [i for i in range(3) if g1[i] >= 0.0 and g0[i] > 0.0
+        near = [i for i in range(3) if i not in held and i not in self.fresh and g1[i] >= 0.0 and g0[i] > 0.0
                 and min(g0[i], g1[i]) < 4.0 * s.h * self.vmax + 1e-3]
         rates1 = s.gap_rates() if near else None
         self.end_rates = (t_next, rates1) if near else None
@@ -184,7 +256,7 @@ class _Run:
         def start_rates():
             nonlocal end, rates0
             if rates0 is None and previous is not None and previous[0] == t:
-                rates0 = previous[1]  # the previous step ended here, no impact since
+                rates0 = previous[1]  # the previous step ended here, no event since
             if rates0 is None:
                 if end is None:
                     end = s.snapshot()
@@ -193,18 +265,16 @@ class _Run:
             return rates0
 
         cands = []
-        for i in range(3):
-            if g1[i] >= 0.0:
-                continue
-            if g0[i] > 0.0:
+        for i in self.penetrating(g1, held):
+            if g0[i] > 0.0 and i not in self.fresh:
                 cands.append((i, 0.0, s_end))
                 continue
-            # the step started on the wall (an impact located on its far side): only an
-            # opening gap may close again
-            if start_rates()[i] <= 0.0:
+            # the step started on the wall (an impact located on its far side, or a release):
+            # only an opening gap may close again
+            if i not in self.fresh and start_rates()[i] <= 0.0:
                 s.restore(snap)
                 raise Stop(Status.IMPACT_ACCUMULATION,
-                            self.accumulation_message(t, i, "the point does not leave the wall after the impact"))
+                           self.accumulation_message(t, i, "the point does not leave the wall after the impact"))
             cands.append((i, self.opening(snap, t, i, s_end), s_end))
         if near:
             r0 = start_rates()
@@ -231,6 +301,22 @@ class _Run:
                 best = (root, i)
         return best
 
+    def find_release(self, snap, t, s_end, forces1):
+        """Earliest (s, k) in (0, s_end] where a held point's normal force reaches zero, or None
+        (located by Brent's method on partial steps; the solver is moved)."""
+        best = None
+        for k in self.s.held:
+            if forces1[k] > 0.0:
+                continue
+            if self.forces0[k] <= 0.0:  # held at a force already at zero (round-off): leaves now
+                r = 0.0
+            else:
+                f = lambda x, k=k: float(self.forces_after(snap, t, x)[k])  # noqa: E731
+                r = brentq(f, 0.0, s_end, xtol=self.opt.event_tol, rtol=4 * np.finfo(float).eps, maxiter=200)
+            if best is None or r < best[0]:
+                best = (r, k)
+        return best
+
     def opening(self, snap, t, i, s_end) -> float:
         """First s = s_end / 2^k with gap i open (> 0) after a step that starts on the wall."""
         trial = 0.5 * s_end
@@ -242,40 +328,124 @@ class _Run:
         raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(t, i, "the gap does not reopen"))
 
     def accumulation_message(self, t, i, why):
+        tail = ("persistent contact is disabled (persistent_contact = false)" if not self.opt.persistent_contact
+                else "the point can neither rebound nor rest")
         return (f"{self.opt.engine}: impacts accumulate at t = {t:.12g} on constraint {i + 1} "
-                f"(point O{i + 2}): {why}; persistent contact is not supported by this engine")
+                f"(point O{i + 2}): {why}; {tail}")
+
+    # -- contact phases -------------------------------------------------------------
+    def open_phase(self, t, k, force):
+        self.phases[k] = _Phase(t, force)
+
+    def close_phase(self, t, k, force):
+        ph = self.phases.pop(k)
+        inside = [(ts, fd[k]) for ts, fd in zip(self.samples_t, self.samples_f)
+                  if ph.t0 < ts < t and k in fd]
+        force_t = ph.force_t + [ts for ts, _ in inside] + [float(t)]
+        force = ph.force + [f for _, f in inside] + [float(force)]
+        self.contacts.append(ContactPhase(t_start=float(ph.t0), t_end=float(t), constraint=k + 1,
+                                          force_t=tuple(force_t), force=tuple(force)))
+        self.rattle[k] = 0
+        self.last_impact[k] = None
+
+    def settle(self, t, exclude=()):
+        """Rule 2 after an event: hold the touching points at rest that the LCP holds."""
+        s, opt = self.s, self.opt
+        if not opt.has_wall:
+            return
+        g, gd, x = s.gap_values(), s.gap_rates(), s.state()
+        tol = self.rest_tol(x)
+        before = tuple(s.held)
+        # the held points (at rest by construction) and the touching points at rest
+        resting = [i for i in range(3) if i not in exclude
+                   and (i in before or (g[i] <= opt.gap_tol and abs(gd[i]) <= tol))]
+        forces = s.contact_forces() if before else np.zeros(3)
+        H = ()
+        if resting:
+            if not s.can_hold:
+                raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
+                    t, resting[0], "the point rests on the wall and this stepper cannot hold it"))
+            found = held_set(s, resting)
+            if found is None:
+                raise Stop(Status.ENGINE_FAILURE, f"{opt.engine}: no held set satisfies the contact "
+                                                  f"conditions at t = {t:.12g} (points {resting})")
+            H = found[0]
+            if H and not opt.persistent_contact:
+                i = [k for k in H if k not in before][0] if set(H) - set(before) else H[0]
+                raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
+                    t, i, "the point rests on the wall, pressed into it"))
+        for k in before:
+            if k not in H:
+                self.close_phase(t, k, forces[k])
+                self.fresh.add(k)
+        if H != before:
+            s.hold(H)
+        f = s.contact_forces()
+        for k in H:
+            if k not in before:
+                self.open_phase(t, k, float(f[k]))
+                self.fresh.discard(k)
+                self.clock.event()
+        for k in resting:
+            if k not in H:
+                self.fresh.add(k)  # at rest on the wall, free motion leaving it
+        self.forces0 = f
+        self.end_rates = None
+
+    def release(self, t, k):
+        """Rule 3: the force of held point k reached zero; recompute the held set without it."""
+        self.releases += 1
+        self.settle(t, exclude=(k,))
 
     # -- impacts at the located crossing ------------------------------------------------
     def resolve(self, t, first):
-        count = 0
-        while True:
-            g = self.s.gap_values()
-            gd = self.s.gap_rates()
-            self.vmax = max(self.vmax, float(np.max(np.abs(gd))))
-            x = self.s.state()
-            v_eps = 1e-13 * max(1.0, float(np.max(np.abs(x[3:]))))
-            # closing gaps that are at zero -- the located one, and any other that would
-            # reach zero within the event tolerance (simultaneous impacts)
-            closing = [j for j in range(3) if gd[j] < -v_eps
-                       and (j == first or g[j] <= -gd[j] * self.opt.event_tol)]
-            if not closing:
-                return
-            j = first if first in closing else min(closing, key=lambda k: gd[k])
-            first = None
-            if -gd[j] < self.opt.v_stick and self.s.free_gap_acceleration(j) < 0.0:
-                raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
-                    t, j, f"pre-impact gap velocity {gd[j]:.3g} is below v_stick = {self.opt.v_stick:g} "
-                          "and the free motion presses the point into the wall"))
-            self.s.apply_impact(j, self.opt.restitution)
-            self.end_rates = None
-            xp = self.s.state()
-            self.impacts.append(Impact(t=float(t), constraint=j + 1, psi=x[:3].copy(),
-                                       dpsi_minus=x[3:].copy(), dpsi_plus=xp[3:].copy()))
-            self.clock.event()
-            count += 1
-            self.check_rattling(t, j, gd[j])
-            if count > 3 * self.opt.max_events_per_step:
-                raise Stop(Status.MAX_EVENTS, f"{self.opt.engine}: more than {count} impacts at t = {t:.12g}")
+        s, opt = self.s, self.opt
+        g, gd, x = s.gap_values(), s.gap_rates(), s.state()
+        self.vmax = max(self.vmax, float(np.max(np.abs(gd))))
+        v_eps = 1e-13 * max(1.0, float(np.max(np.abs(x[3:]))))
+        held = tuple(s.held)
+        # touching: the located point, the held ones, any other within event_tol of the wall
+        # (a just-released one: within gap_tol)
+        touching = sorted(set(held) | {first} | {
+            j for j in range(3)
+            if g[j] <= (opt.gap_tol if j in self.fresh else max(1e-13, 4.0 * opt.event_tol * abs(gd[j])))})
+        approaching = [j for j in touching if j not in held and gd[j] < -v_eps]
+        if not approaching:
+            self.settle(t)
+            return
+        e = {j: (0.0 if j in held else opt.restitution) for j in touching}
+        for j in approaching:
+            if -gd[j] < opt.v_stick and s.free_gap_acceleration(j) < 0.0:
+                if not opt.persistent_contact:
+                    raise Stop(Status.IMPACT_ACCUMULATION, self.accumulation_message(
+                        t, j, f"pre-impact gap velocity {gd[j]:.3g} is below v_stick = {opt.v_stick:g} "
+                              "and the free motion presses the point into the wall"))
+                e[j] = 0.0  # sticks: a plastic impact, then held
+        found = impact_active_set(s, touching, e)
+        if found is None:
+            raise Stop(Status.ENGINE_FAILURE, f"{opt.engine}: no active set satisfies the impact "
+                                              f"conditions at t = {t:.12g} (points {touching})")
+        A, vp, _, _ = found
+        forces = s.contact_forces() if held else np.zeros(3)
+        s.set_velocity(vp)
+        xp = s.state()
+        for j in A:
+            if j in approaching:
+                self.impacts.append(Impact(t=float(t), constraint=j + 1, psi=x[:3].copy(),
+                                           dpsi_minus=x[3:].copy(), dpsi_plus=xp[3:].copy()))
+                self.clock.event()
+                self.check_rattling(t, j, gd[j])
+        self.end_rates = None
+        # held points the impact lifted off end their phase here (at their pre-impact force)
+        gd_after = s.gap_rates()
+        tol = self.rest_tol(xp)
+        lifted = [k for k in held if gd_after[k] > tol]
+        for k in lifted:
+            self.close_phase(t, k, forces[k])
+            self.fresh.add(k)
+        if lifted:
+            s.hold(tuple(k for k in held if k not in lifted))
+        self.settle(t)
 
     def check_rattling(self, t, j, rate):
         """Stop when ``max_rattle_impacts`` consecutive impacts of one point came less than one
@@ -310,9 +480,6 @@ class _Run:
                                       "gap_tol + |dh/dt| event_tol)")
         grid = np.asarray(grid, dtype=float)
         gi = 0
-        while gi < len(grid) and grid[gi] <= t0 + tiny:
-            self.sample(grid[gi], x0)
-            gi += 1
         t, k = float(t0), 0
         steps = 0
         events_in_step = 0
@@ -320,28 +487,43 @@ class _Run:
         start = last_print = time.perf_counter()
         clock = self.clock = WallClock(opt.engine, opt.wall_clock_limit,
                                        lambda: f"{clock.recent()} impacts in the last second, "
-                                               f"lattice step h = {s.h:.4g}")
-        g0 = s.gap_values() if opt.has_wall else None
+                                               f"lattice step h = {s.h:.4g}"
+                                               + (f", held step {s.hs:.4g}" if s.held else ""))
+        g0 = None
+        while gi < len(grid) and grid[gi] <= t0 + tiny:
+            self.sample(grid[gi], x0)
+            gi += 1
         try:
+            if opt.has_wall:
+                self.settle(t)
+            g0 = s.gap_values() if opt.has_wall else None
             while t < t_end - tiny:
                 clock.check(t, t_end)
                 node = t0 + (k + 1) * s.h
-                if node <= t + tiny:  # an impact exactly at the node
+                if node <= t + tiny:  # an event exactly at the node
                     k += 1
                     events_in_step = 0
                     continue
                 t_next = min(node, t_end)
                 if t_end - t_next < tiny:
                     t_next = t_end
+                held_now = tuple(s.held)
                 snap = s.snapshot()
                 s.advance(t_next)
                 steps += 1
                 hit = None
+                forces1 = None
                 if opt.has_wall:
                     g1 = s.gap_values()
                     if not np.isfinite(g1.sum()):
                         raise Stop(Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t_next:.12g}")
-                    hit = self.find_crossing(snap, t, t_next, g0, g1)
+                    if held_now:
+                        forces1 = s.contact_forces()
+                    hit = self.find_crossing(snap, t, t_next, g0, g1)  # the solver stays at t_next if None
+                    if held_now:
+                        rel = self.find_release(snap, t, t_next - t, forces1)  # moves it only if found
+                        if rel is not None and (hit is None or rel[0] < hit[0]):
+                            hit = (rel[0], rel[1], "release")
                 elif steps % 64 == 0 and not np.isfinite(s.state().sum()):
                     raise Stop(Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t_next:.12g}")
                 if hit is None and gi < len(grid) and grid[gi] < t_next - tiny:
@@ -352,9 +534,9 @@ class _Run:
                         gi = gi_new
                         s.restore(end)
                     else:  # a touch the grazing test did not expect, seen at a sample: locate it
-                        del self.samples_t[n_samples:], self.samples_x[n_samples:]
+                        del self.samples_t[n_samples:], self.samples_x[n_samples:], self.samples_f[n_samples:]
                         i, s_in = missed
-                        a = 0.0 if g0[i] > 0.0 else self.opening(snap, t, i, s_in)
+                        a = 0.0 if (g0[i] > 0.0 and i not in self.fresh) else self.opening(snap, t, i, s_in)
                         hit = (self.root(snap, t, i, a, s_in), i)
                 if hit is None:
                     while gi < len(grid) and grid[gi] <= t_next + tiny:
@@ -366,44 +548,58 @@ class _Run:
                         events_in_step = 0
                     if opt.has_wall:
                         g0 = g1
+                        if self.fresh:
+                            self.fresh = {i for i in self.fresh if g1[i] <= 1e-14}
+                        if forces1 is not None:
+                            self.forces0 = forces1
                 else:
-                    s_hit, i = hit
+                    s_hit, i = hit[0], hit[1]
                     t_hit = t + s_hit
                     gi, _ = self.sample_between(snap, t, t_hit, grid, gi, tiny)
-                    self.gaps_after(snap, t, s_hit)  # solver now at the crossing
+                    self.gaps_after(snap, t, s_hit)  # solver now at the event
                     n_before = len(self.impacts)
-                    self.resolve(t_hit, i)
+                    if len(hit) == 3:
+                        self.release(t_hit, i)
+                    else:
+                        self.resolve(t_hit, i)
                     events_in_step += len(self.impacts) - n_before
                     if events_in_step > opt.max_events_per_step:
                         raise Stop(Status.MAX_EVENTS, f"{opt.engine}: more than {opt.max_events_per_step} "
-                                    f"impacts in one step at t = {t_hit:.12g} (constraint {i + 1}); "
-                                    "impacts accumulate")
+                                   f"impacts in one step at t = {t_hit:.12g} (constraint {i + 1}); "
+                                   "impacts accumulate")
                     t = t_hit
                     g0 = s.gap_values()
                 now = time.perf_counter()
                 if now - last_print > opt.progress_every:
                     last_print = now
                     print(f"{opt.engine}: t = {t:.6g} / {t_end:.6g} ({100 * (t - t0) / (t_end - t0):.0f}%), "
-                          f"{len(self.impacts)} impacts, {now - start:.0f} s", file=sys.stderr, flush=True)
+                          f"{len(self.impacts)} impacts, {len(self.contacts) + len(self.phases)} contact phases, "
+                          f"{now - start:.0f} s", file=sys.stderr, flush=True)
         except Stop as stop:
             status, message = stop.status, stop.message
-            t = s.t  # where the solver was left: the step start or the last impact
+            t = s.t  # where the solver was left: the step start or the last event
         x_final = s.state()
+        if self.phases:  # phases still open at the end of the run
+            f = s.contact_forces()
+            for kk in sorted(self.phases):
+                self.close_phase(t, kk, float(f[kk]))
         if status is Status.SUCCESS and not np.all(np.isfinite(x_final)):
             status, message = Status.NONFINITE, f"{opt.engine}: non-finite state at t = {t:.12g}"
         stats = {"steps": steps, "impacts": len(self.impacts), "event_evaluations": self.evaluations,
-                 "grazing_checks": self.grazing_checks}
+                 "grazing_checks": self.grazing_checks, "contact_phases": len(self.contacts),
+                 "releases": self.releases}
         stats.update(getattr(s, "stats", {}))
+        contacts = sorted(self.contacts, key=lambda c: (c.t_start, c.constraint))
         return RawRun(t=np.array(self.samples_t), x=np.array(self.samples_x).reshape(-1, 6),
-                      t_final=t, x_final=x_final, impacts=self.impacts, stats=stats,
+                      t_final=t, x_final=x_final, impacts=self.impacts, contacts=contacts, stats=stats,
                       status=status, message=message)
 
     def sample_between(self, snap, t, t_stop, grid, gi, tiny, check=False):
         """Samples at grid times in (t, t_stop) by partial steps from ``snap``.
 
         Returns (new gi, missed): with ``check``, sampling stops at the first sample with a
-        negative gap and ``missed`` = (constraint, offset from t) -- a crossing the step-end
-        tests did not see (the samples taken are then discarded by the caller).
+        free point inside the wall and ``missed`` = (constraint, offset from t) -- a crossing
+        the step-end tests did not see (the samples taken are then discarded by the caller).
         """
         while gi < len(grid) and grid[gi] < t_stop - tiny:
             self.s.restore(snap)
@@ -413,11 +609,14 @@ class _Run:
             gi += 1
             if check:
                 g = self.s.gap_values()
-                if g.min() < 0.0:
-                    return gi, (int(np.argmin(g)), float(grid[gi - 1] - t))
+                inside = self.penetrating(g, self.s.held)
+                if inside:
+                    i = min(inside, key=lambda j: g[j])
+                    return gi, (i, float(grid[gi - 1] - t))
         return gi, None
 
 
 def run_event_driven(stepper: Stepper, x0, t0, grid, t_end, opt: EventOptions) -> RawRun:
-    """Integrate with impacts (see the module docstring); non-dimensional in and out."""
+    """Integrate with impacts and resting contact (see the module docstring); non-dimensional
+    in and out."""
     return _Run(stepper, opt).run(np.asarray(x0, float), float(t0), grid, float(t_end))

@@ -30,7 +30,8 @@ import exudyn as exu
 from mbxval.reference.params import PhysicalParams, scaling
 
 from .build import RELATIVE_INV, build_redundant, build_tree
-from .steppers import RedundantStepper, TreeStepper
+from .redundant import RedundantStepper
+from .steppers import TreeStepper
 
 __all__ = ["TreeProbe", "RedundantProbe", "probes"]
 

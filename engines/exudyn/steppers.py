@@ -1,16 +1,35 @@
 """Exudyn solvers driven step by step: the :class:`~.events.Stepper` of each engine.
 
-A stepper owns one assembled Exudyn system and one *initialised* solver; a restart writes the
-state into it (``systemData.SetODE2Coordinates``/``_t``, ``SetTime`` and the solver's
+A stepper owns assembled Exudyn systems and *initialised* solvers; a restart writes the state
+into them (``systemData.SetODE2Coordinates``/``_t``, ``SetTime`` and the solver's
 ``it.currentTime``) instead of rebuilding anything, and a step is ``SolveSteps`` with
 ``it.endTime`` moved forward.  Conversions (scenario <-> engine), all in one place:
 
 * time: τ = t / α1 (Eq. 16); rates: dψ/dτ = α1 dψ/dt (Eq. 17);
 * minimal coordinates: θ = RELATIVE_INV ψ (θ1 = ψ1, θ2 = ψ2 - ψ1, θ3 = ψ3 - ψ2);
 * redundant coordinates: (x_ci, y_ci, φ_i) with φ_i = ψ_i, centres of mass from
-  :func:`~.build.chain_points`;
+  :func:`~.build.chain_points` (:class:`~.redundant.RedundantStepper`);
 * gaps h_i = (y(O_{i+1}) + h) / l1 from Exudyn's marker positions, rates from its marker
-  velocities, contact Jacobians from ``ComputeItem(marker, PositionJacobian)``.
+  velocities, contact Jacobians from ``ComputeItem(marker, PositionJacobian)``;
+* wall forces: N_k = -λ_y of point k's wall joint (its ``Force`` output, newtons, see
+  :func:`~.build.add_wall_joints`), non-dimensional N_k l1 / M1 (units of M1/l1, the
+  multiplier of h_k = 0); percussions Λ_k [N s] -> Λ_k l1 α1 / M1.
+
+Held points (persistent contact, CONTACT_RULE.md rule 2): :meth:`_Common.hold` switches the
+integration to Exudyn's implicit trapezoidal rule with index-2 constraints
+(``MainSolverImplicitSecondOrder``, TrapezoidalIndex2) with the held points' wall joints
+active.  The joints are enforced on velocity level, so their position residual drifts
+(O(h²) per unit time); after each held step the held points are put back on the wall by a
+mass-weighted Newton projection with Exudyn's marker Jacobians (coordinate projection; it
+changes the step by O(drift), so the method stays second order).  A restart or a velocity
+jump recomputes consistent accelerations and multipliers from the KKT system
+
+    [M    J_Hᵀ] [q'']   [ f      ]
+    [J_H  0   ] [ν  ] = [ -γ_H   ]      (N_H = -ν; Exudyn's convention M q'' + C_qᵀ λ = f),
+
+with Exudyn's mass matrix and right-hand side (``ComputeMassMatrix``, ``ComputeODE2RHS``),
+marker Jacobians J and the points' accelerations at q'' = 0, γ = J' q' (Exudyn's
+``SensorKinematicTree`` / body accelerations): the Newmark step starts from them.
 """
 from __future__ import annotations
 
@@ -20,35 +39,51 @@ import exudyn as exu
 
 from mbxval.reference.results import EngineError
 
-from .build import RELATIVE_INV, RedundantModel, TreeModel, chain_points, simulation_settings
+from .build import RELATIVE_INV, TreeModel, simulation_settings
 from .events import Stepper
 
-__all__ = ["TreeStepper", "RedundantStepper"]
+__all__ = ["TreeStepper"]
 
 _POS = exu.OutputVariableType.Position
 _VEL = exu.OutputVariableType.Velocity
 _ACC = exu.OutputVariableType.Acceleration
+_FORCE = exu.OutputVariableType.Force
 _JAC = exu.ComputeItemType.PositionJacobian
 
 
 class _Common(Stepper):
-    """Time bookkeeping and gap read-out shared by both steppers."""
+    """Time bookkeeping, gap read-out and the wall's constraint algebra shared by both steppers.
+
+    A subclass provides ``normal(i)`` (∂y(O_{i+2})/∂q, physical), ``_gammas(points)`` (the
+    points' y accelerations at q'' = 0), ``_kkt(H)`` -> (q'', ν) and ``_solve_percussion``.
+    """
+
+    held: tuple = ()
 
     def _init_common(self, model, scaling, h: float, engine: str):
         self.model, self.mbs = model, model.mbs
         self.sd = model.mbs.systemData
         self.a1 = scaling.alpha1
         self.l1 = scaling.l1
+        self.M1 = scaling.M1
         self.depth = model.physical.wall_depth
         self.h = float(h)
         self.H = self.h / self.a1  # physical lattice step
+        self.hs = self.h  # the step while points are held (non-dimensional)
+        #: held points are projected back on the wall once they drift by this much (units of
+        #: l1; the engines set 0.1 gap_tol)
+        self.drift_tol = 1e-10
         self.engine = engine
         self.t = 0.0
+        self.held = ()
         self.stats = {"solver_calls": 0}
 
     def reset_stats(self):
         """Zero the counters (at the start of each run)."""
         self.stats = {k: (v if k == "stages_per_step" else 0) for k, v in self.stats.items()}
+
+    def _count(self, key: str, n: int = 1):
+        self.stats[key] = self.stats.get(key, 0) + n
 
     def _set_time(self, t: float):
         tau = t / self.a1
@@ -78,23 +113,10 @@ class _Common(Stepper):
         self.sd.SetODE2Coordinates_t(list(qd))
         return self.mbs.GetMarkerOutput(self.model.points[i], _VEL)[1] / (self.l1 * self.a1)
 
-    def free_gap_acceleration(self, i: int) -> float:
-        """d²h_i/dt² = d/dt (J_i q') of the free motion: J_i q'' exactly plus (dJ_i/dt) q' by a
-        central difference of Exudyn's marker velocity along (q', q'') -- only its sign is used."""
-        q = np.array(self.sd.GetODE2Coordinates())
-        qd = np.array(self.sd.GetODE2Coordinates_t())
-        qdd = self._free_accelerations()
-        eps = 1e-6 / max(1.0, float(np.max(np.abs(qd))), float(np.max(np.abs(qdd))))
-        plus = self._gap_rate_at(i, q + eps * qd, qd + eps * qdd)
-        minus = self._gap_rate_at(i, q - eps * qd, qd - eps * qdd)
-        self.sd.SetODE2Coordinates(list(q))
-        self.sd.SetODE2Coordinates_t(list(qd))
-        # per unit physical time -> per unit non-dimensional time
-        return (plus - minus) / (2.0 * eps) / self.a1
-
     def mass_and_rhs(self):
         """Exudyn's mass matrix (n, n) and ODE2 right-hand side (n,) = generalized forces
-        (``ComputeMassMatrix``, ``ComputeODE2RHS``) at the current state, physical units."""
+        (``ComputeMassMatrix``, ``ComputeODE2RHS``; no constraint forces) at the current
+        state, physical units."""
         self.solver.ComputeMassMatrix(self.mbs)
         M = np.array(self.solver.GetSystemMassMatrix())
         self.solver.ComputeODE2RHS(self.mbs)
@@ -102,13 +124,94 @@ class _Common(Stepper):
         n = M.shape[0]
         return M[:n, :n], f[:n]
 
+    # -- the wall: contact forces, held accelerations, percussions --------------------
+    def _normals(self, points) -> np.ndarray:
+        return np.array([self.normal(i) for i in points]).reshape(len(points), -1)
+
+    def contact_forces(self) -> np.ndarray:
+        """Normal forces N_k (3,) of the held points from Exudyn's wall joints (the Lagrange
+        multipliers of its last step), non-dimensional (units of M1/l1); 0 for free points."""
+        out = np.zeros(3)
+        for k in self.held:
+            out[k] = -self.mbs.GetObjectOutput(self._walls[k], _FORCE)[1] * self.l1 / self.M1
+        return out
+
+    def gap_accelerations(self, H=None):
+        """(N_H, ḧ): the normal forces (len(H),) and gap accelerations d²h/dt² (3,) at the
+        current state with the points H held (default: the held set), from the KKT system of
+        the module docstring; non-dimensional.  The held set's ḧ_H is 0 (to round-off)."""
+        H = self.held if H is None else tuple(H)
+        qdd, nu = self._kkt(H)
+        J = self._normals(range(3))
+        hdd = (J @ qdd + self._gammas(range(3))) / (self.l1 * self.a1**2)
+        return -nu * self.l1 / self.M1, hdd
+
+    def free_gap_acceleration(self, i: int) -> float:
+        """d²h_i/dt² of the motion with the held points held (all free: the free motion)."""
+        return float(self.gap_accelerations()[1][i])
+
+    def percussion(self, A, e):
+        """The generalised Newton rule (Eq. 20-23) on the active set A (CONTACT_RULE.md rule 1):
+
+            M Δq' = J_Aᵀ Λ_A,   J_A q'⁺ = -e J_A q'⁻   (e: one restitution per point of A)
+
+        at the current state, *not applied*.  Returns (q'⁺ (n,), Λ_A (len(A),) non-dimensional,
+        post-impact gap rates (3,)).  For one point it is the Eq. 22-23 map."""
+        A = tuple(A)
+        v = np.array(self.sd.GetODE2Coordinates_t())
+        vp, lam = self._solve_percussion(A, np.asarray(e, float), v)
+        rates = self._normals(range(3)) @ vp / (self.l1 * self.a1)
+        return vp, lam * self.l1 * self.a1 / self.M1, rates
+
+    def set_velocity(self, v):
+        """Set the coordinates' rates (after a percussion); held: new consistent accelerations."""
+        self.sd.SetODE2Coordinates_t(list(v))
+        self._after_velocity_jump()
+
+    def _after_velocity_jump(self):
+        if self.held:
+            self._consistent()
+
+    def _consistent(self):
+        """Consistent accelerations and multipliers of the held set (KKT), into Exudyn's state."""
+        qdd, nu = self._kkt(self.held)
+        self.sd.SetODE2Coordinates_tt(list(qdd))
+        ae = np.array(self.sd.GetAECoordinates())
+        for k in range(3):
+            ae[self._wall_rows[k]] = 0.0
+        for k, value in zip(self.held, nu):
+            ae[self._wall_rows[k]] = value
+        self._joint_multipliers(ae)
+        self.sd.SetAECoordinates(list(ae))
+
+    def _joint_multipliers(self, ae):
+        """Hook: the redundant stepper writes its joints' multipliers too."""
+
+    def _delassus_solve(self, M, W, rhs, v):
+        """Λ with (W M⁻¹ Wᵀ) Λ = rhs - W v and q'⁺ = v + M⁻¹ Wᵀ Λ (no other constraints)."""
+        MinvWt = np.linalg.solve(M, W.T)
+        lam = np.linalg.solve(W @ MinvWt, rhs - W @ v)
+        return v + MinvWt @ lam, lam
+
+    def _wall_projection(self, M, W, residual):
+        """The mass-weighted least-norm correction -M⁻¹Wᵀ(W M⁻¹ Wᵀ)⁻¹ residual."""
+        MinvWt = np.linalg.solve(M, W.T)
+        return -MinvWt @ np.linalg.solve(W @ MinvWt, residual)
+
 
 class TreeStepper(_Common):
     """Explicit solver (RK44 fixed step, or DOPRI5 with error control and maximum step h) on a
-    :class:`TreeModel`; used by exudyn-minimal and exudyn-penalty."""
+    :class:`TreeModel`; used by exudyn-minimal and exudyn-penalty.
+
+    With ``held_model`` (the same chain built with its wall joints, :func:`~.build.build_tree`
+    ``wall_joints=True``) a held set is integrated on that second system by Exudyn's implicit
+    trapezoidal rule (index 2) with ``substeps`` steps per lattice step (the explicit solvers
+    take no joints); the state moves between the two systems at :meth:`hold`.
+    """
 
     def __init__(self, model: TreeModel, scaling, h: float, integrator: str, *, rtol: float = 1e-10,
-                 atol: float = 1e-12, engine: str = "exudyn"):
+                 atol: float = 1e-12, engine: str = "exudyn", held_model: TreeModel | None = None,
+                 substeps: int = 8, newton_rtol: float = 1e-10):
         self._init_common(model, scaling, h, engine)
         self.integrator = integrator
         # DOPRI5 measures the error of the physical coordinates and velocities (rad, rad/s):
@@ -120,13 +223,59 @@ class TreeStepper(_Common):
         self.adaptive = integrator == "dopri5"
         self._h_try = self.H
         self.stats.update({"exudyn_steps": 0, "rejected_steps": 0, "stages_per_step": self.solver.GetNumberOfStages()})
+        self._free = (model, self.mbs, self.sd, self.solver, self.ss)
+        self._held_sys = None
+        self.substeps = int(substeps)
+        self.hs = self.h / self.substeps  # the held phases' step (non-dimensional)
+        if held_model is not None and held_model.walls:
+            hss = simulation_settings("trapezoidal", self.H / self.substeps, newton_rtol=newton_rtol,
+                                      newton_atol=newton_rtol * 1e-2)
+            hsolver = exu.MainSolverImplicitSecondOrder()
+            if not hsolver.InitializeSolver(held_model.mbs, hss):
+                raise EngineError(f"{engine}: Exudyn's implicit solver did not initialise")
+            hsd = held_model.mbs.systemData
+            self._held_sys = (held_model, held_model.mbs, hsd, hsolver, hss)
+            self._walls = held_model.walls
+            self._wall_rows = [hsd.GetObjectLTGAE(w)[1] for w in held_model.walls]
+            self._flags = [False, False, False]
+
+    @property
+    def can_hold(self) -> bool:
+        return self._held_sys is not None
+
+    def _switch(self, H):
+        """Make the free system (H empty) or the held system with the joints of H active current."""
+        H = tuple(sorted(H))
+        if H and self._held_sys is None:
+            raise EngineError(f"{self.engine}: this stepper has no wall joints to hold a point")
+        if H:
+            hm = self._held_sys[0]
+            for k in range(3):
+                if self._flags[k] != (k in H):
+                    hm.mbs.SetObjectParameter(hm.walls[k], "activeConnector", k in H)
+                    self._flags[k] = k in H
+        self.model, self.mbs, self.sd, self.solver, self.ss = self._held_sys if H else self._free
+        self.held = H
 
     def set_state(self, x, t):
+        self._switch(())
         x = np.asarray(x, float)
         self.sd.SetODE2Coordinates(list(RELATIVE_INV @ x[:3]))
         self.sd.SetODE2Coordinates_t(list(RELATIVE_INV @ x[3:] * self.a1))
         self._set_time(t)
         self._h_try = self.H
+
+    def hold(self, H):
+        """Hold the points H (0-based) on the wall from the current state (H empty: free)."""
+        q, qd, t = self.sd.GetODE2Coordinates(), self.sd.GetODE2Coordinates_t(), self.t
+        self._switch(H)
+        self.sd.SetODE2Coordinates(q)
+        self.sd.SetODE2Coordinates_t(qd)
+        self._set_time(t)
+        self._h_try = self.H
+        if self.held:
+            self._project(force=True)
+            self._consistent()
 
     def state(self) -> np.ndarray:
         x = np.empty(6)
@@ -135,18 +284,33 @@ class TreeStepper(_Common):
         return x
 
     def snapshot(self):
-        return (self.sd.GetODE2Coordinates(), self.sd.GetODE2Coordinates_t(), self.t, self._h_try)
+        if self.held:
+            sd = self.sd
+            return (self.held, sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(), sd.GetODE2Coordinates_tt(),
+                    sd.GetAECoordinates(), self.t, self._h_try)
+        return ((), self.sd.GetODE2Coordinates(), self.sd.GetODE2Coordinates_t(), None, None, self.t, self._h_try)
 
     def restore(self, snap):
-        q, qd, t, h_try = snap
+        H, q, qd, qdd, ae, t, h_try = snap
+        if H != self.held:
+            self._switch(H)
         self.sd.SetODE2Coordinates(q)
         self.sd.SetODE2Coordinates_t(qd)
+        if H:
+            self.sd.SetODE2Coordinates_tt(qdd)
+            self.sd.SetAECoordinates(ae)
         self._set_time(t)
         self._h_try = h_try
 
     def advance(self, t: float):
         it = self.solver.it
-        if self.adaptive:
+        if self.held:
+            before = it.newtonStepsCount
+            self._solve_to(t)
+            self._count("held_steps")
+            self._count("newton_iterations", it.newtonStepsCount - before)
+            self._project()
+        elif self.adaptive:
             interval = (t - self.t) / self.a1
             it.initialStepSize = min(self._h_try, interval)
             rejected = it.rejectedAutomaticStepSizeSteps
@@ -174,6 +338,68 @@ class TreeStepper(_Common):
         """∂y(O_{i+2})/∂θ from Exudyn's marker Jacobian, shape (3,) [m/rad]."""
         return np.array(self.mbs.ComputeItem(self.model.points[i], _JAC))[1, :3]
 
+    def _gammas(self, points) -> np.ndarray:
+        """The points' y accelerations at q'' = 0 (J' q', m/s²) from Exudyn's SensorKinematicTree
+        on the held system (the current coordinates copied there when free)."""
+        if self._held_sys is None:
+            raise EngineError(f"{self.engine}: no acceleration sensors (no wall joints)")
+        hm, _, hsd = self._held_sys[:3]
+        qdd = hsd.GetODE2Coordinates_tt()
+        if not self.held:
+            hsd.SetODE2Coordinates(self.sd.GetODE2Coordinates())
+            hsd.SetODE2Coordinates_t(self.sd.GetODE2Coordinates_t())
+        hsd.SetODE2Coordinates_tt([0.0] * 3)
+        out = np.array([hm.mbs.GetSensorValues(hm.accelerations[i])[1] for i in points])
+        hsd.SetODE2Coordinates_tt(qdd)
+        return out
+
+    def free_gap_acceleration(self, i: int) -> float:
+        if self._held_sys is not None:
+            return super().free_gap_acceleration(i)
+        # no acceleration sensors: J_i q'' exactly plus (dJ_i/dt) q' by a central difference
+        # of Exudyn's marker velocity along (q', q'') -- only its sign is used
+        q = np.array(self.sd.GetODE2Coordinates())
+        qd = np.array(self.sd.GetODE2Coordinates_t())
+        qdd = self._free_accelerations()
+        eps = 1e-6 / max(1.0, float(np.max(np.abs(qd))), float(np.max(np.abs(qdd))))
+        plus = self._gap_rate_at(i, q + eps * qd, qd + eps * qdd)
+        minus = self._gap_rate_at(i, q - eps * qd, qd - eps * qdd)
+        self.sd.SetODE2Coordinates(list(q))
+        self.sd.SetODE2Coordinates_t(list(qd))
+        return (plus - minus) / (2.0 * eps) / self.a1
+
+    def _kkt(self, H):
+        M, f = self.mass_and_rhs()
+        if not H:
+            return np.linalg.solve(M, f), np.zeros(0)
+        W = self._normals(H)
+        m = len(H)
+        K = np.block([[M, W.T], [W, np.zeros((m, m))]])
+        sol = np.linalg.solve(K, np.concatenate([f, -self._gammas(H)]))
+        return sol[:3], sol[3:]
+
+    def _solve_percussion(self, A, e, v):
+        W = self._normals(A)
+        return self._delassus_solve(self.mass_matrix(), W, -e * (W @ v), v)
+
+    def _project(self, force: bool = False):
+        """Put the held points back on the wall once their drift exceeds ``drift_tol`` (any
+        drift with ``force``): one mass-weighted Newton step on the gaps (Exudyn's marker
+        positions and Jacobians; the drift is tiny, so one step leaves round-off), then the
+        rates onto J_H q' = 0 at the new configuration."""
+        H = self.held
+        g = np.array([self.mbs.GetMarkerOutput(self.model.points[k], _POS)[1] + self.depth for k in H])
+        if np.max(np.abs(g)) <= (1e-15 if force else self.drift_tol) * self.l1:
+            return
+        W = self._normals(H)
+        MinvWt = np.linalg.solve(self.mass_matrix(), W.T)
+        q = np.array(self.sd.GetODE2Coordinates())
+        self.sd.SetODE2Coordinates(list(q - MinvWt @ np.linalg.solve(W @ MinvWt, g)))
+        W = self._normals(H)  # at the new configuration: J_H q' = 0 there to round-off
+        qd = np.array(self.sd.GetODE2Coordinates_t())
+        self.sd.SetODE2Coordinates_t(list(qd - MinvWt @ np.linalg.solve(W @ MinvWt, W @ qd)))
+        self._count("projections")
+
     def apply_impact(self, i: int, e: float):
         """Eq. 20-23 in θ: θ'+ = θ'- - (1+e) (n·θ'-)/(nᵀM⁻¹n) M⁻¹n with Exudyn's mass matrix
         and n the marker Jacobian row (the rule is coordinate-invariant, so it is the same map
@@ -184,6 +410,7 @@ class TreeStepper(_Common):
         w = np.linalg.solve(M, n)
         v = v - (1.0 + e) * (n @ v) / (n @ w) * w
         self.sd.SetODE2Coordinates_t(list(v))
+        self._after_velocity_jump()
         self.stats["impact_maps"] = self.stats.get("impact_maps", 0) + 1
 
     def effective_mass(self, i: int) -> float:
@@ -191,211 +418,3 @@ class TreeStepper(_Common):
         M = self.mass_matrix()
         n = self.normal(i)
         return 1.0 / float(n @ np.linalg.solve(M, n))
-
-
-class RedundantStepper(_Common):
-    """Implicit trapezoidal rule with index-2 constraints (Exudyn's TrapezoidalIndex2 setting
-    of MainSolverImplicitSecondOrder) on a :class:`RedundantModel`.
-
-    The Newmark/trapezoidal step uses the accelerations of the current state, so a snapshot
-    keeps (q, q', q'', λ) and a restart or an impact recomputes consistent accelerations and
-    multipliers from the KKT system (:meth:`_consistent_accelerations`).
-    """
-
-    def __init__(self, model: RedundantModel, scaling, h: float, *, newton_rtol: float = 1e-10,
-                 project: bool = True, engine: str = "exudyn-redundant"):
-        self._init_common(model, scaling, h, engine)
-        self.project = project
-        self.ss = simulation_settings("trapezoidal", self.H, newton_rtol=newton_rtol,
-                                      newton_atol=newton_rtol * 1e-2)
-        self.solver = exu.MainSolverImplicitSecondOrder()
-        if not self.solver.InitializeSolver(self.mbs, self.ss):
-            raise EngineError(f"{engine}: Exudyn's implicit solver did not initialise")
-        self.n = self.solver.GetODE2size()
-        self.nae = self.solver.GetAEsize()
-        self.ltg = model.ltg
-        self.stats.update({"newton_iterations": 0})
-        self._signs = self._constraint_signs()
-
-    # -- coordinates -------------------------------------------------------------
-    def _coordinates(self, x):
-        ph = self.model.physical
-        psi, w = x[:3], x[3:] * self.a1
-        c, v = chain_points(ph, psi, w)
-        q, qd = np.zeros(self.n), np.zeros(self.n)
-        for i in range(3):
-            q[self.ltg[i]] = (c[i, 0], c[i, 1], psi[i])
-            qd[self.ltg[i]] = (v[i, 0], v[i, 1], w[i])
-        return q, qd
-
-    def set_state(self, x, t):
-        q, qd = self._coordinates(np.asarray(x, float))
-        self.sd.SetODE2Coordinates(list(q))
-        self.sd.SetODE2Coordinates_t(list(qd))
-        self._set_time(t)
-        self._consistent_accelerations()
-
-    def state(self) -> np.ndarray:
-        q = np.array(self.sd.GetODE2Coordinates())
-        qd = np.array(self.sd.GetODE2Coordinates_t())
-        phi = self.ltg[:, 2]
-        return np.concatenate([q[phi], qd[phi] / self.a1])
-
-    def snapshot(self):
-        sd = self.sd
-        return (sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(), sd.GetODE2Coordinates_tt(),
-                sd.GetAECoordinates(), self.t)
-
-    def restore(self, snap):
-        q, qd, qdd, lam, t = snap
-        sd = self.sd
-        sd.SetODE2Coordinates(q)
-        sd.SetODE2Coordinates_t(qd)
-        sd.SetODE2Coordinates_tt(qdd)
-        sd.SetAECoordinates(lam)
-        self._set_time(t)
-
-    def advance(self, t: float):
-        before = self.solver.it.newtonStepsCount
-        self._solve_to(t)
-        self.stats["newton_iterations"] += self.solver.it.newtonStepsCount - before
-        if self.project:
-            self._project()
-
-    def _project(self):
-        """Put the centres of mass back on the joints, keeping φ and φ'.
-
-        The index-2 formulation enforces the joints on velocity level only, so their
-        position residual drifts (O(h²) per unit time, ~1e-5 l1 after 30 time units at
-        h = 2π/1000, growing linearly, faster with impacts).  Rebuilding x_c, y_c and their
-        rates from (φ, φ') -- coordinate partitioning with the rotations as the independent
-        set -- removes the drift; it changes the step by O(drift), so the method stays
-        second order, and the gaps read from the markers agree with the angles returned.
-        The accelerations of the step are kept (they enter the next trapezoidal step).
-        """
-        q = np.array(self.sd.GetODE2Coordinates())
-        qd = np.array(self.sd.GetODE2Coordinates_t())
-        phi = self.ltg[:, 2]
-        c, v = chain_points(self.model.physical, q[phi], qd[phi])
-        for i in range(3):
-            q[self.ltg[i, :2]] = c[i]
-            qd[self.ltg[i, :2]] = v[i]
-        self.sd.SetODE2Coordinates(list(q))
-        self.sd.SetODE2Coordinates_t(list(qd))
-
-    # -- constraint algebra --------------------------------------------------------
-    def constraint_jacobian(self) -> np.ndarray:
-        """C_q of the joints, shape (nAE, nODE2), from ComputeJacobianAE.
-
-        ComputeJacobianAE only writes the constraint blocks of the system Jacobian, so
-        ComputeJacobianODE2RHS(mbs, 0, 0, 0) first clears whatever a previous factorisation
-        left there.
-        """
-        self.solver.ComputeJacobianODE2RHS(self.mbs, 0.0, 0.0, 0.0)
-        self.solver.ComputeJacobianAE(self.mbs, 1.0, 0.0, 0.0, False)
-        jac = np.array(self.solver.GetSystemJacobian())
-        return jac[self.n:self.n + self.nae, :self.n]
-
-    def _point_velocity_products(self) -> np.ndarray:
-        """(d/dt C_q) q' of each joint, shape (nAE,): the joint points' accelerations at q'' = 0."""
-        qdd = self.sd.GetODE2Coordinates_tt()
-        self.sd.SetODE2Coordinates_tt([0.0] * self.n)
-        out = []
-        for j, (ba, la, bb, lb) in enumerate(self.model.joint_pairs):
-            acc = np.array(self.mbs.GetObjectOutputBody(bb, _ACC, lb))[:2]
-            if ba is not None:
-                acc = acc - np.array(self.mbs.GetObjectOutputBody(ba, _ACC, la))[:2]
-            out.append(self._signs[j] * acc)
-        self.sd.SetODE2Coordinates_tt(qdd)
-        return np.concatenate(out)
-
-    def _constraint_signs(self):
-        """Orientation of each joint's two constraint rows relative to p_b - p_a (read once
-        from C_q q' against the marker velocities at a random velocity)."""
-        q0, qd0 = self.sd.GetODE2Coordinates(), self.sd.GetODE2Coordinates_t()
-        rng = np.random.default_rng(0)
-        self.sd.SetODE2Coordinates_t(list(rng.normal(size=self.n)))
-        Cq = self.constraint_jacobian()
-        qd = np.array(self.sd.GetODE2Coordinates_t())
-        signs = []
-        for j, (ba, la, bb, lb) in enumerate(self.model.joint_pairs):
-            v = np.array(self.mbs.GetObjectOutputBody(bb, _VEL, lb))[:2]
-            if ba is not None:
-                v = v - np.array(self.mbs.GetObjectOutputBody(ba, _VEL, la))[:2]
-            row = Cq[2 * j:2 * j + 2] @ qd
-            if np.allclose(row, v, rtol=1e-9, atol=1e-12):
-                signs.append(1.0)
-            elif np.allclose(row, -v, rtol=1e-9, atol=1e-12):
-                signs.append(-1.0)
-            else:
-                raise EngineError(f"{self.engine}: joint {j + 1}: Exudyn's constraint Jacobian is not "
-                                  "the difference of the joint points' Jacobians")
-        self.sd.SetODE2Coordinates(q0)
-        self.sd.SetODE2Coordinates_t(qd0)
-        return signs
-
-    def _consistent_accelerations(self):
-        """Solve [M C_qᵀ; C_q 0] [q''; λ] = [f; -(d/dt C_q) q'] and store q'', λ."""
-        qdd, lam = self.accelerations()
-        self.sd.SetODE2Coordinates_tt(list(qdd))
-        self.sd.SetAECoordinates(list(lam))
-
-    def accelerations(self):
-        """Constrained accelerations q'' (nODE2,) and multipliers λ (nAE,) at the current state."""
-        M, f = self.mass_and_rhs()
-        Cq = self.constraint_jacobian()
-        gamma = self._point_velocity_products()
-        K = np.block([[M, Cq.T], [Cq, np.zeros((self.nae, self.nae))]])
-        sol = np.linalg.solve(K, np.concatenate([f, -gamma]))
-        return sol[:self.n], sol[self.n:]
-
-    def _free_accelerations(self):
-        return self.accelerations()[0]
-
-    def normal(self, i: int) -> np.ndarray:
-        """∂y(O_{i+2})/∂q over all ODE2 coordinates, shape (nODE2,)."""
-        J = np.array(self.mbs.ComputeItem(self.model.points[i], _JAC))
-        w = np.zeros(self.n)
-        w[self.ltg[i]] = J[1, :3]
-        return w
-
-    def apply_impact(self, i: int, e: float):
-        """Eq. 20-23 in redundant coordinates: the percussion acts along the contact normal w
-        and the joint constraints (multipliers μ), and the post-impact velocity satisfies the
-        joints and Newton's rule:
-
-            [M    C_qᵀ  w] [Δq']   [ 0                ]
-            [C_q  0     0] [ μ ] = [ -C_q q'-          ]
-            [wᵀ   0     0] [ Λ ]   [ -(1+e) wᵀ q'-     ]
-
-        On the constraint manifold q' = G θ' with C_q G = 0, so projecting the first row on G
-        gives Gᵀ M G Δθ' = Gᵀ w Λ: exactly the minimal-coordinate rule with M_θ = Gᵀ M G and
-        n = Gᵀ w.
-
-        Conditioning: the part of w along the joint reactions C_qᵀ is taken up by μ and only
-        n = Gᵀ w matters, which is small when the contact point barely moves normal to the wall
-        (|∇h_i| = 1.4e-4 with rod 1 near the vertical).  With w itself the bordered system is
-        then nearly singular (Δq' off by eps/|∇h_i|², 3e-9 relative at that state), so w is
-        first replaced by its unit complement w⊥ = w - C_qᵀ (C_q M⁻¹ C_qᵀ)⁻¹ C_q M⁻¹ w
-        (C_q M⁻¹ w⊥ = 0; w⊥ᵀ u = wᵀ u for every u with C_q u = 0, so the rule is unchanged):
-        the error drops to eps/|∇h_i|.
-        """
-        M, _ = self.mass_and_rhs()
-        Cq = self.constraint_jacobian()
-        w = self.normal(i)
-        Minv_CqT = np.linalg.solve(M, Cq.T)
-        w = w - Cq.T @ np.linalg.solve(Cq @ Minv_CqT, Minv_CqT.T @ w)
-        w = w / np.linalg.norm(w)
-        v = np.array(self.sd.GetODE2Coordinates_t())
-        n, m = self.n, self.nae
-        K = np.zeros((n + m + 1, n + m + 1))
-        K[:n, :n] = M
-        K[:n, n:n + m] = Cq.T
-        K[n:n + m, :n] = Cq
-        K[:n, -1] = w
-        K[-1, :n] = w
-        rhs = np.concatenate([np.zeros(n), -Cq @ v, [-(1.0 + e) * (w @ v)]])
-        dv = np.linalg.solve(K, rhs)[:n]
-        self.sd.SetODE2Coordinates_t(list(v + dv))
-        self._consistent_accelerations()
-        self.stats["impact_maps"] = self.stats.get("impact_maps", 0) + 1

@@ -142,7 +142,9 @@ def test_registry_capabilities_version():
         cls = get_engine(name)
         assert cls.name == name and cls.version() == exudyn.__version__
         caps = cls.capabilities
-        assert caps.spectra == ("perturbation",) and caps.restart and not caps.persistent_contact
+        assert caps.spectra == ("perturbation",) and caps.restart and caps.multi_contact
+        # the rigid walls hold resting points (Exudyn's wall joints); the penalty wall has none
+        assert caps.persistent_contact == (name != "exudyn-penalty")
     assert get_engine("exudyn-minimal").capabilities.contact == ("rigid",)
     assert get_engine("exudyn-redundant").capabilities.integrators == ("trapezoidal",)
     assert get_engine("exudyn-penalty").capabilities.contact == ("penalty",)
@@ -247,12 +249,14 @@ def test_redundant_impacts_match_to_second_order_accuracy(impacts40):
 
 def test_unequal_rods_impacts_and_inelastic_collapse():
     """Physical scenario, unequal rods, e = 0.8: 79 impacts, then the tip's impacts accumulate
-    (intervals shrink by e per bounce); both the lattice RK4 and the engine stop at the first
-    impact slower than v_stick = 1e-6, on constraint 3, at the same time."""
+    (intervals shrink by e per bounce); with persistent_contact = false both the lattice RK4
+    and the engine stop at the first impact slower than v_stick = 1e-6, on constraint 3, at
+    the same time (with persistent contact, the default, the engine holds the tip there:
+    tests/engines/test_exudyn_contact.py)."""
     sc = load_scenario("unequal-rods")
     _, imps = LatticeRK4(sc).run(sc.x0, sc.t0, sc.run.t_end)
     t_stop, con_stop, _ = imps.pop()
-    r = ExudynMinimalEngine(sc).simulate(dt_out=0.0)
+    r = ExudynMinimalEngine(sc, persistent_contact=False).simulate(dt_out=0.0)
     assert r.status is Status.IMPACT_ACCUMULATION and "v_stick" in r.message
     assert f"constraint {con_stop}" in r.message and r.t_final == pytest.approx(t_stop, abs=1e-9)
     assert len(r.impacts) == len(imps) > 50
@@ -439,7 +443,9 @@ def test_output_grid_does_not_change_the_solution(name):
     ("exudyn-penalty", {"stiffness": 1e5, "stiffness_physical": 1e5}, r"give only one"),
     ("exudyn-minimal", {"rattle_impacts": 5}, r"option rattle_impacts: unknown"),
     ("exudyn-minimal", {"max_rattle_impacts": -1}, r"option max_rattle_impacts: expected an integer >= 0"),
-    ("exudyn-minimal", {"persistent_contact": True}, r"option persistent_contact: this engine cannot hold"),
+    ("exudyn-minimal", {"contact_substeps": 0}, r"option contact_substeps: expected an integer >= 1"),
+    ("exudyn-redundant", {"persistent_contact": "yes"}, r"option persistent_contact: expected true or false"),
+    ("exudyn-penalty", {"persistent_contact": True}, r"option persistent_contact: not used by this engine"),
     ("exudyn-redundant", {"gap_tol": 0.0}, r"exudyn-redundant: option gap_tol: must be positive"),
     ("exudyn-redundant", {"project": 1}, r"option project: expected true or false"),
     ("exudyn-minimal", {"wall_clock_limit": "1h"}, r"option wall_clock_limit: expected a number"),
@@ -460,7 +466,8 @@ def test_options_are_the_common_set():
         opts = make_engine(name, sc, event_tol=1e-11).options
         assert set(COMMON_OPTIONS) <= set(opts)
         assert opts["event_tol"] == 1e-11 and opts["steps_per_period"] == sc.run.steps_per_period
-        assert opts["gap_tol"] == GAP_TOL and opts["persistent_contact"] is False
+        assert opts["gap_tol"] == GAP_TOL
+        assert opts["persistent_contact"] is (name != "exudyn-penalty")
     assert make_engine("exudyn-minimal", sc).options["max_rattle_impacts"] == 100
     eng = make_engine("exudyn-minimal", sc, steps_per_period=500, integrator="dopri5")
     assert eng.scenario.step == pytest.approx(2 * sc.step) and eng.integrator == "dopri5"

@@ -1,0 +1,79 @@
+"""The contact rules of CONTACT_RULE.md on a :class:`~.events.Stepper`: which touching points
+take part in an impact (rule 1) and which resting points the wall holds (rule 2).
+
+Both are small complementarity problems over at most three constraints, solved here by
+enumerating the subsets of the candidate points, largest first, with the engine's own linear
+algebra (the stepper's :meth:`percussion` and :meth:`gap_accelerations`: Exudyn's mass matrix,
+right-hand side, marker Jacobians and point accelerations):
+
+* **impact** (Eq. 20-23 on the active set): at an instant where the points T touch the wall
+  and at least one approaches, the active set A ⊆ T and percussions Λ_A with
+
+      M Δq' = J_Aᵀ Λ_A,   J_A q'⁺ = -E J_A q'⁻,   Λ_A >= 0,   J_k q'⁺ >= 0 for k in T \\ A
+
+  (E = diag(e_k): the wall's e, 0 for a held point and for one that sticks by the v_stick
+  rule).  For one point this is Eq. 22-23; two points hit at the same instant are one impact
+  with |A| = 2.
+* **held set** (the LCP of resting contact): of the touching points at rest R, the set H ⊆ R
+  with
+
+      M q'' = f + J_Hᵀ N_H,   J_H q'' = -J_H' q',   N_H >= 0,   ḧ_k >= 0 for k in R \\ H,
+
+  unique because the Delassus matrix J M⁻¹ Jᵀ is positive definite.
+
+Tolerances are round-off scales: a multiplier counts as non-negative above -1e-12 of the
+largest one, a rate or an acceleration above -1e-12 (1 + scale).
+"""
+from __future__ import annotations
+
+from itertools import combinations
+
+import numpy as np
+
+__all__ = ["impact_active_set", "held_set", "subsets"]
+
+
+def subsets(points):
+    """The subsets of ``points``, largest first (then in lexicographic order)."""
+    points = tuple(sorted(points))
+    for size in range(len(points), -1, -1):
+        yield from combinations(points, size)
+
+
+def _nonnegative(values, scale: float) -> bool:
+    values = np.asarray(values, float)
+    return bool(np.all(values >= -1e-12 * max(1.0, scale)))
+
+
+def impact_active_set(stepper, touching, restitution: dict):
+    """Rule 1 at the current state: (A, q'⁺, Λ_A, post-impact gap rates (3,)).
+
+    touching: the points T (0-based) on the wall; restitution: e_k for each k in T.
+    Returns None when no subset satisfies the conditions (cannot happen for e in [0, 1]
+    with independent normals, but a degenerate geometry must not pass silently).
+    """
+    touching = tuple(sorted(touching))
+    rates_minus = stepper.gap_rates()
+    scale = float(np.max(np.abs(rates_minus))) if len(rates_minus) else 1.0
+    for A in subsets(touching):
+        if not A:
+            continue
+        vp, lam, rates = stepper.percussion(A, [restitution[k] for k in A])
+        rest = [k for k in touching if k not in A]
+        if _nonnegative(lam, float(np.max(np.abs(lam)))) and _nonnegative(rates[rest], scale):
+            return A, vp, lam, rates
+    return None
+
+
+def held_set(stepper, resting):
+    """Rule 2 at the current state: (H, N_H, ḧ (3,)) over the resting points R (0-based).
+
+    Returns None when no subset satisfies the conditions (a degenerate geometry)."""
+    resting = tuple(sorted(resting))
+    for H in subsets(resting):
+        lam, hdd = stepper.gap_accelerations(H)
+        rest = [k for k in resting if k not in H]
+        scale = float(np.max(np.abs(hdd)))
+        if _nonnegative(lam, float(np.max(np.abs(lam))) if len(lam) else 1.0) and _nonnegative(hdd[rest], scale):
+            return H, lam, hdd
+    return None
