@@ -60,7 +60,8 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
     """Settings for stepping a solver by hand: no files, no console output.
 
     Args:
-        solver: 'rk4' (RK44, fixed step), 'dopri5' (DOPRI5, automatic step size) or
+        solver: 'rk4' (RK44, fixed step), 'dopri5' (DOPRI5, automatic step size, absolute
+            tolerance max(atol, rtol) on the physical coordinates and rates, see below) or
             'trapezoidal' (implicit trapezoidal rule = Newmark beta=1/4, gamma=1/2, with
             index-2 constraints: Exudyn's TrapezoidalIndex2).
         step: physical step [s] (the maximum step for DOPRI5).
@@ -86,9 +87,17 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
     elif solver == "dopri5":
         ti.solverType = exu.DynamicSolverType.DOPRI5
         ti.automaticStepSize = True
-        ti.relativeTolerance = rtol
-        ti.absoluteTolerance = atol
-        ti.minimumStepSize = 1e-14 * step
+        # Exudyn's DOPRI5 scales the error of coordinate i by atol + max(x_i, x0_i) rtol -- signed
+        # (CSolverExplicit.cpp) -- which vanishes where a coordinate or rate passes -atol/rtol
+        # (-0.01 rad or rad/s at the scenarios' tolerances): the error estimate is then huge,
+        # the step drops to the minimum and, once the minimum is reached, is rejected forever
+        # (a hang inside one SolveSteps call).  So the relative part is folded into a purely
+        # absolute tolerance at the coordinates' unit scale, max(atol, rtol), with rtol 0
+        ti.relativeTolerance = 0.0
+        ti.absoluteTolerance = max(atol, rtol)
+        # and the minimum step stays above the clock's round-off (a step below one ulp of
+        # the time would not advance it): 1e-9 of the step, > ulp(τ) up to τ ~ 1e4 s
+        ti.minimumStepSize = 1e-9 * step
     elif solver == "trapezoidal":
         ti.solverType = exu.DynamicSolverType.TrapezoidalIndex2
         ga = ti.generalizedAlpha
@@ -127,6 +136,8 @@ class TreeModel:
     Attributes:
         points: markers at O2, O3, O4 (constraints 1, 2, 3 of Eq. 36).
         contacts: the item carrying the penalty wall (the tree), or empty.
+        penalty_modes: the penalty law's branch of each point (Exudyn symbolic Reals, see
+            :func:`add_penalty_contacts`), or empty.
         walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`), or empty.
         accelerations: ``SensorKinematicTree`` s of the points' accelerations (for the wall
             constraints' velocity-product terms), or empty.
@@ -140,6 +151,7 @@ class TreeModel:
     tree: object
     points: list
     contacts: list = field(default_factory=list)
+    penalty_modes: list = field(default_factory=list)
     walls: list = field(default_factory=list)
     accelerations: list = field(default_factory=list)
     keep: list = field(default_factory=list)
@@ -259,11 +271,20 @@ def add_penalty_contacts(model: TreeModel, stiffness: float, restitution: float)
     ψ = cumulative sums of θ), written in Exudyn symbolics; a test checks Q against
     Exudyn's own marker positions and Jacobians.  (Three ObjectConnectorCartesianSpringDamper
     on the tree markers give the same forces but make a step 3.5x dearer.)
+
+    Branch of the law per point (``model.penalty_modes[k]``, an Exudyn symbolic Real the
+    engine sets between solver calls, read by the C++ function): 0 -- by the sign of the
+    point's velocity (the law above, what every impact uses); 1 -- k (loading) and 2 -- e² k
+    (unloading) frozen over a call.  A point resting on the wall sits where the law is
+    discontinuous (zero normal velocity: its force may lie anywhere in [e² k δ, k δ], a
+    sliding mode on which error-controlled steps collapse and Newton iterations cycle), so
+    the engine freezes its branch there (:mod:`.penalty`).
     """
     ph = model.physical
     k, e2, depth = float(stiffness), float(restitution) ** 2, float(ph.wall_depth)
     lengths = [float(v) for v in ph.length]
     sym = exu.symbolic
+    modes = [sym.Real(f"penalty_branch_{id(model)}_{i}", 0.0) for i in range(3)]
 
     def penalty_wall(mbs, t, itemNumber, q, q_t):
         psi = [q[0], q[0] + q[1], q[0] + q[1] + q[2]]
@@ -276,7 +297,11 @@ def add_penalty_contacts(model: TreeModel, stiffness: float, restitution: float)
             y = y - lengths[kk] * sym.cos(psi[kk])
             vy = vy + lengths[kk] * sin[kk] * rate[kk]
             gap = y + depth
-            normal = sym.IfThenElse(gap < 0.0, sym.IfThenElse(vy < 0.0, -k * gap, -e2 * k * gap), zero)
+            mode = modes[kk]
+            k_in, k_out = sym.Real(k), sym.Real(e2 * k)
+            stiff = sym.IfThenElse(mode > 1.5, k_out, sym.IfThenElse(mode > 0.5, k_in, sym.IfThenElse(
+                vy < 0.0, k_in, k_out)))
+            normal = sym.IfThenElse(gap < 0.0, -stiff * gap, zero)
             for i in range(kk + 1):          # ∂y/∂ψ_i = l_i sin ψ_i, ∂ψ_i/∂θ_j = 1 for j <= i
                 lever = normal * (lengths[i] * sin[i])
                 for j in range(i + 1):
@@ -284,6 +309,8 @@ def add_penalty_contacts(model: TreeModel, stiffness: float, restitution: float)
         return force
 
     model.keep.append(_record_tree_force(model.mbs, model.tree, penalty_wall, 3))
+    model.keep.extend(modes)
+    model.penalty_modes = modes
     model.contacts.append(model.tree)
 
 

@@ -238,7 +238,11 @@ class ExudynPenaltyEngine(_ExudynEngine):
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")
     _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)"),
-            "stiffness_physical": Option("positive", None, "k in N/m")}
+            "stiffness_physical": Option("positive", None, "k in N/m"),
+            "rest_after": Option("positive", 4.0, "a contact longer than this many nominal contact "
+                                 "durations rests (and is a contact phase)"),
+            "rest_rho": Option("nonnegative", 0.0, "spectral radius of the resting phases' "
+                               "generalized-alpha steps (< 1: the stiff mode is damped out)")}
     _unused = ("v_stick", "persistent_contact", "max_events_per_step", "max_rattle_impacts")
 
     def __init__(self, scenario: Scenario, **options):
@@ -268,9 +272,12 @@ class ExudynPenaltyEngine(_ExudynEngine):
                 i = int(np.argmin(g))
                 raise SimulationError(f"{self.name}: the initial state penetrates the wall: "
                                       f"h{i + 1} = {g[i]:.6g} < -gap_tol = -{gap_tol:g} (Eq. 36)")
+        if not self.options["rest_rho"] <= 1.0:
+            raise EngineOptionError(f"{self.name}: option rest_rho: must be in [0, 1], got {self.options['rest_rho']}")
         raw = run_penalty(self.stepper, x0, t0, grid, t_end, engine=self.name, has_wall=self.has_wall,
-                          stiffness_physical=self.stiffness_physical, event_tol=self.event_tol,
-                          wall_clock_limit=self.options["wall_clock_limit"])
+                          stiffness_physical=self.stiffness_physical, restitution=self.physical.restitution,
+                          event_tol=self.event_tol, wall_clock_limit=self.options["wall_clock_limit"],
+                          rest_after=self.options["rest_after"], rest_rho=self.options["rest_rho"])
         raw.stats.update({"integrator": self.integrator, "stiffness": self.stiffness,
                           "stiffness_physical": self.stiffness_physical})
         return raw

@@ -33,6 +33,8 @@ marker Jacobians J and the points' accelerations at q'' = 0, γ = J' q' (Exudyn'
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 import exudyn as exu
@@ -417,4 +419,5 @@ class TreeStepper(_Common):
         """1/(nᵀM⁻¹n) [kg] of contact point i in the current configuration."""
         M = self.mass_matrix()
         n = self.normal(i)
-        return 1.0 / float(n @ np.linalg.solve(M, n))
+        inverse = float(n @ np.linalg.solve(M, n))
+        return 1.0 / inverse if inverse > 0.0 else math.inf  # n = 0: the point moves along the wall
