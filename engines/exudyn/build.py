@@ -33,16 +33,27 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 from exudyn.advancedUtilities import CreateSymbolicUserFunction
-from exudyn.itemInterface import (LoadCoordinate, LoadMassProportional, MarkerBodyMass,
-                                  MarkerBodyPosition, MarkerKinematicTreeRigid,
-                                  MarkerNodeCoordinate, NodeGenericODE2, NodePointGround,
-                                  NodeRigidBody2D, ObjectConnectorCoordinateSpringDamper, ObjectGround,
-                                  ObjectJointRevolute2D, ObjectJointSpherical, ObjectKinematicTree,
-                                  ObjectRigidBody2D, SensorKinematicTree)
+from exudyn.itemInterface import (
+    LoadCoordinate,
+    LoadMassProportional,
+    MarkerBodyMass,
+    MarkerBodyPosition,
+    MarkerKinematicTreeRigid,
+    MarkerNodeCoordinate,
+    NodeGenericODE2,
+    NodePointGround,
+    NodeRigidBody2D,
+    ObjectConnectorCoordinateSpringDamper,
+    ObjectGround,
+    ObjectJointRevolute2D,
+    ObjectJointSpherical,
+    ObjectKinematicTree,
+    ObjectRigidBody2D,
+    SensorKinematicTree,
+)
 
 from mbxval.reference.params import PhysicalParams
 
@@ -167,7 +178,7 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
     mbs = SC.AddSystem()
     node = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * 3, initialCoordinates=[0.0] * 3,
                                        initialCoordinates_t=[0.0] * 3, numberOfODE2Coordinates=3))
-    l, e, m, J = ph.length, ph.com, ph.mass, ph.inertia
+    lengths, e, m, J = ph.length, ph.com, ph.mass, ph.inertia
     eye = np.eye(3)
     tree = mbs.AddObject(ObjectKinematicTree(
         nodeNumber=node,
@@ -175,7 +186,7 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
         linkParents=[-1, 0, 1],
         jointTransformations=exu.Matrix3DList([eye] * 3),
         # joint i sits at O_i: the origin, then l_{i-1} down the parent's local -y axis
-        jointOffsets=exu.Vector3DList([[0.0, 0.0, 0.0], [0.0, -l[0], 0.0], [0.0, -l[1], 0.0]]),
+        jointOffsets=exu.Vector3DList([[0.0, 0.0, 0.0], [0.0, -lengths[0], 0.0], [0.0, -lengths[1], 0.0]]),
         # only J_zz matters in the plane; the other two entries just keep the tensor regular
         linkInertiasCOM=exu.Matrix3DList([np.diag([J[i], J[i], J[i]]) for i in range(3)]),
         linkCOMs=exu.Vector3DList([[0.0, -e[i], 0.0] for i in range(3)]),
@@ -188,7 +199,7 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
         jointVelocityOffsetVector=[0.0] * 3,
     ))
     points = [mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=i,
-                                                     localPosition=[0.0, -l[i], 0.0]))
+                                                     localPosition=[0.0, -lengths[i], 0.0]))
               for i in range(3)]
     model = TreeModel(physical=ph, SC=SC, mbs=mbs, node=node, tree=tree, points=points)
     joint1 = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=node, coordinate=0))
@@ -200,7 +211,7 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
         model.walls = add_wall_joints(mbs, points, ph.wall_depth)
         acc = exu.OutputVariableType.Acceleration
         model.accelerations = [mbs.AddSensor(SensorKinematicTree(
-            objectNumber=tree, linkNumber=i, localPosition=[0.0, -l[i], 0.0], outputVariableType=acc,
+            objectNumber=tree, linkNumber=i, localPosition=[0.0, -lengths[i], 0.0], outputVariableType=acc,
             writeToFile=False)) for i in range(3)]
     mbs.Assemble()
     return model

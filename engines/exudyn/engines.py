@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.results import EngineError, SimulationError
 from mbxval.reference.scenario import Scenario, ScenarioError
@@ -210,7 +209,7 @@ class ExudynRedundantEngine(_ExudynEngine):
 
 
 class ExudynPenaltyEngine(_ExudynEngine):
-    """Exudyn ObjectKinematicTree with a compliant wall (penalty contact, restitution-matched), DOPRI5.
+    """Exudyn ObjectKinematicTree with a compliant wall (penalty contact, restitution-matched), DOPRI5 + implicit rest.
 
     The wall is the tree's symbolic ``forceUserFunction`` (see
     :func:`.build.add_penalty_contacts`): at each of O2, O3, O4 a normal force k δ while
@@ -224,13 +223,20 @@ class ExudynPenaltyEngine(_ExudynEngine):
         integrator: 'dopri5' (the only one: the contact needs step-size control).
         steps_per_period, rtol, atol, event_tol: override the scenario's ``[run]``.
         gap_tol: an initial gap below -gap_tol is an error (1e-9, units of l1).
-        wall_clock_limit: as for exudyn-minimal.
+        wall_clock_limit: as for exudyn-minimal (checked before every solver call, DOPRI5 and
+            implicit alike).
+        rest_after: a contact longer than this many nominal contact durations T_c rests and is
+            recorded as a contact phase (default 4).
+        rest_rho: spectral radius of the resting phases' generalized-α steps (default 0).
         (v_stick, persistent_contact, max_events_per_step and max_rattle_impacts belong to a
         rigid wall and are refused.)
 
     Contacts are reported as impacts (time of maximum penetration, velocity at first touch
-    and at separation; see :mod:`.penalty`).  Errors against the rigid limit scale like
-    the contact time, π/2 sqrt(m*/k) (1 + 1/e), i.e. k^(-1/2).
+    and at separation; see :mod:`.penalty`), resting ones also as contact phases with their
+    normal force.  DOPRI5 integrates free flight and impacts; a point resting on the wall is
+    integrated by Exudyn's generalized-α (the stiff contact implicitly, on the lattice step).
+    Errors against the rigid limit scale like the contact time, π/2 sqrt(m*/k) (1 + 1/e),
+    i.e. k^(-1/2).
     """
 
     name = "exudyn-penalty"

@@ -231,6 +231,12 @@ class _Run:
         """A gap rate at round-off (non-dimensional), the reference engine's scale."""
         return 1e-12 * (1.0 + float(np.sum(np.abs(x[3:]))))
 
+    def still_tol(self, x) -> float:
+        """The gap rate below which a touching point counts as at rest when it is settled
+        (non-dimensional): the round-off of a held state an engine hands back (its implicit
+        steps' Newton tolerance, ~1e-12 relative), with margin; far below v_stick."""
+        return 1e-10 * (1.0 + float(np.sum(np.abs(x[3:]))))
+
     def penetrating(self, g, held) -> list:
         """Free points inside the wall, a just-released one only beyond ``gap_tol``."""
         return [i for i in range(3) if i not in held and g[i] < 0.0
@@ -354,7 +360,7 @@ class _Run:
         if not opt.has_wall:
             return
         g, gd, x = s.gap_values(), s.gap_rates(), s.state()
-        tol = self.rest_tol(x)
+        tol = self.still_tol(x)
         before = tuple(s.held)
         # the held points (at rest by construction) and the touching points at rest
         resting = [i for i in range(3) if i not in exclude
@@ -495,7 +501,15 @@ class _Run:
             gi += 1
         try:
             if opt.has_wall:
-                self.settle(t)
+                # the start: touching points moving into the wall take their impact now (rule 1),
+                # resting ones are settled (rule 2)
+                g, gd, x = s.gap_values(), s.gap_rates(), s.state()
+                hitting = [j for j in range(3) if gd[j] < -self.still_tol(x)
+                           and g[j] <= max(1e-13, 4.0 * opt.event_tol * abs(gd[j]))]
+                if hitting:
+                    self.resolve(t, min(hitting, key=lambda j: gd[j]))
+                else:
+                    self.settle(t)
             g0 = s.gap_values() if opt.has_wall else None
             while t < t_end - tiny:
                 clock.check(t, t_end)

@@ -20,9 +20,8 @@ Two solvers on the same system, switched by phase:
   smooth and DOPRI5 never meets the law's jump; this is the law of
   :func:`~.build.add_penalty_contacts` exactly, its switch located to event_tol.
 * **implicit rest** -- Exudyn's generalized-α (``MainSolverImplicitSecondOrder``, spectral
-  radius ``rest_rho``, second order) on steps h, while every point in contact is *resting*,
-  its loading time T is below h/4 (the stiff mode is then damped out by the steps) and no
-  free point is within reach.  A point rests when its contact cannot end in one
+  radius ``rest_rho``, second order) on steps h, while every point in contact is *resting*
+  and no free point is within reach.  A point rests when its contact cannot end in one
   bounce: at its first reversal the unloading force cannot push it out (its gap
   acceleration with e² k δ points into the wall), or its normal velocity reverses a second
   time inside the wall, or the contact has lasted ``rest_after`` nominal contact durations
@@ -30,12 +29,12 @@ Two solvers on the same system, switched by phase:
   the force may lie anywhere in [e² k δ, k δ]), where DOPRI5's steps collapse and a Newton
   iteration would cycle; its branch is therefore frozen at unloading (e² k:
   ``model.penalty_modes``) while it rests -- a linear spring that neither dissipates nor
-  pumps energy, in rest steps and DOPRI5 calls alike (a softer wall, T >= h/4, rests in
-  DOPRI5 calls of T/2 throughout).  The stiff mode, period ~T ≪ h, is damped out by the
-  implicit steps (spectral radius < 1), so the point follows the quasi-static penetration
-  N/(e² k): the force N is what holding the point takes on either branch, only the
-  penetration differs from the loading one, by O(N/k); it lifts off on the unloading branch,
-  as the law says, where N reaches zero.  When a resting point's force is predicted to reach zero
+  pumps energy, in rest steps and DOPRI5 calls (of T/2) alike.  The stiff mode, period ~T,
+  is damped out by the implicit steps (spectral radius < 1; in place of the law's
+  hysteresis, which a frozen branch lacks), so the point follows the quasi-static
+  penetration N/(e² k): the force N is what holding the point takes on either branch, only
+  the penetration differs from the loading one, by O(N/k); it lifts off on the unloading
+  branch, as the law says, where N reaches zero.  When a resting point's force is predicted to reach zero
   within two steps (linear extrapolation), or a free point comes within reach, the loop
   goes back to DOPRI5 (branch frozen at unloading for a point about to lift off), which
   locates the separation; a rest step that ends with a resting point off the wall or a free
@@ -51,8 +50,10 @@ contact that comes to rest, at the reversal (normal velocity 0: like a rigid eng
 plastic impact into persistent contact).  A contact that rests or lasts longer than
 ``rest_after`` T_c is also a :class:`ContactPhase` (first touch to separation) with the
 normal force N = k δ or e² k δ (non-dimensional, units of M1/l1) at its start, at the output
-times inside it and at its end.  Stats: the simulated time and wall time spent in free flight
-(DOPRI5, no point in contact), in contact (DOPRI5) and at rest (implicit).
+times inside it and at its end.  Stats: the simulated time, wall time and solver calls spent
+in free flight (DOPRI5, no point in contact: ``time_flight``, ``wall_flight``,
+``calls_flight``), in contact (DOPRI5: ``*_contact``) and at rest (implicit: ``*_rest``);
+``max_contact_time``, the largest nominal contact duration T_c of a point near the wall.
 
 The ``wall_clock_limit`` is checked before every call, in both modes (Status.TIME_LIMIT).
 """
@@ -62,10 +63,9 @@ import math
 import sys
 import time
 
+import exudyn as exu
 import numpy as np
 from scipy.optimize import brentq
-
-import exudyn as exu
 
 from mbxval.reference.results import ContactPhase, EngineError, Impact, Status
 
@@ -180,6 +180,8 @@ class _PenaltyRun:
         self.rest_force = [None, None, None]  # resting points' (N, N') at the last rest step
         self.clock: WallClock | None = None
         self.cost = {"flight": [0.0, 0.0], "contact": [0.0, 0.0], "rest": [0.0, 0.0]}  # [t, wall]
+        self.calls = {"flight": 0, "contact": 0, "rest": 0}  # loop iterations (solver calls) by mode
+        self.max_contact_time = 0.0  # the largest nominal contact duration T_c met
 
     # -- helpers ---------------------------------------------------------------
     def set_mode(self, i, mode):
@@ -199,6 +201,8 @@ class _PenaltyRun:
 
     def contact_time(self, i) -> float:
         """Nominal contact duration T_c = T (1 + 1/e) of point i (non-dimensional)."""
+        if self.t_load[i] is None:
+            self.t_load[i] = 0.5 * math.pi * math.sqrt(self.s.effective_mass(i) / self.kp) * self.s.a1
         return self.t_load[i] * (1.0 + 1.0 / max(self.e, 1e-3))
 
     def normal_forces(self, g, gd) -> np.ndarray:
@@ -398,9 +402,13 @@ class _PenaltyRun:
         t = float(t0)
         last_call = math.nan
         mode_name = "flight"
-        self.clock = clock = WallClock(self.engine, self.wall_clock_limit, lambda: (
-            f"{clock.recent()} contacts in the last second, {mode_name}, last call {last_call:.3g} "
-            f"(lattice step h = {h:.4g})"))
+        def cause():
+            touching = [c for c in self.open if c is not None]
+            resting = sum(1 for c in touching if c.resting)
+            return (f"{clock.recent()} contacts in the last second, {len(touching)} points in contact "
+                    f"({resting} resting), last call {last_call:.3g} (lattice step h = {h:.4g})")
+
+        self.clock = clock = WallClock(self.engine, self.wall_clock_limit, cause)
         start = last_print = time.perf_counter()
         status, message = Status.SUCCESS, ""
         g = gd = None
@@ -420,8 +428,7 @@ class _PenaltyRun:
                 if self.has_wall:
                     resting = [i for i in range(3) if self.open[i] is not None and self.open[i].resting]
                     bouncing = [i for i in range(3) if self.open[i] is not None and not self.open[i].resting]
-                    stiff = all(self.t_load[i] is not None and self.t_load[i] < h / 4.0 for i in resting)
-                    if resting and stiff and not bouncing and not self.reach(g, gd, h) and t >= self.explicit_until:
+                    if resting and not bouncing and not self.reach(g, gd, h) and t >= self.explicit_until:
                         mode_name = "rest"
                         done = self.rest_step(t, min(t_next, t + h))
                         if done is None:
@@ -432,8 +439,9 @@ class _PenaltyRun:
                         for i in range(3):
                             if self.open[i] is not None or g[i] < 2.0 * (abs(gd[i]) * h + 10.0 * h * h):
                                 if self.t_load[i] is None:  # m* changes little while a point stays near
-                                    m_eff = s.effective_mass(i)
-                                    self.t_load[i] = 0.5 * math.pi * math.sqrt(m_eff / self.kp) * s.a1
+                                    tc = self.contact_time(i)
+                                    if math.isfinite(tc):
+                                        self.max_contact_time = max(self.max_contact_time, tc)
                                 c = self.open[i]
                                 # a resting point's branch is frozen per call: T/2 resolves its switching
                                 dt_i = self.t_load[i] / (2.0 if c is not None and c.resting else 8.0)
@@ -452,6 +460,7 @@ class _PenaltyRun:
                 cost = self.cost[mode_name]
                 cost[0] += done - t_before
                 cost[1] += time.perf_counter() - wall0
+                self.calls[mode_name] += 1
                 last_call = done - t
                 t = done
                 if self.has_wall and any(c is not None for c in self.open) and gi < len(grid) \
@@ -483,10 +492,12 @@ class _PenaltyRun:
                         force_t=tuple(c.force_t) + ((float(t),) if t > c.force_t[-1] else ()),
                         force=tuple(c.force) + ((float(f[i]),) if t > c.force_t[-1] else ())))
         stats = {"contacts": len(self.impacts), "open_contacts": n_open, "max_penetration": self.max_depth,
-                 "event_evaluations": self.evaluations, "contact_phases": len(self.contacts)}
+                 "event_evaluations": self.evaluations, "contact_phases": len(self.contacts),
+                 "max_contact_time": self.max_contact_time}
         for name, (dt_sim, wall) in self.cost.items():
             stats[f"time_{name}"] = dt_sim
             stats[f"wall_{name}"] = wall
+            stats[f"calls_{name}"] = self.calls[name]
         stats.update(s.stats)
         return RawRun(t=np.array(samples_t), x=np.array(samples_x).reshape(-1, 6), t_final=t,
                       x_final=x_final, impacts=self.impacts,

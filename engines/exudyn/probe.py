@@ -23,9 +23,8 @@ Nothing here evaluates the reference model.
 """
 from __future__ import annotations
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.params import PhysicalParams, scaling
 

@@ -17,9 +17,8 @@ held set; the wall's normal forces are N_H = -ν (Exudyn's joint multipliers onc
 """
 from __future__ import annotations
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.results import EngineError
 

@@ -35,9 +35,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.results import EngineError
 

@@ -19,8 +19,13 @@ import pytest
 from scipy.optimize import brentq
 
 from mbxval.engines import get_engine, make_engine
-from mbxval.engines.exudyn.engines import (ExudynMinimalEngine, ExudynPenaltyEngine, ExudynRedundantEngine,
-                                           fit_order, penalty_convergence)
+from mbxval.engines.exudyn.engines import (
+    ExudynMinimalEngine,
+    ExudynPenaltyEngine,
+    ExudynRedundantEngine,
+    fit_order,
+    penalty_convergence,
+)
 from mbxval.engines.plumbing import EngineOptionError
 from mbxval.reference.model import model
 from mbxval.reference.params import paper_parameters
@@ -47,9 +52,9 @@ def cvodes_solution(sc, grid):
     ode = ca.vertcat(ca.substitute(md.f, ca.vertcat(md.x, md.t, md.p), ca.vertcat(z, sc.params.vector())), 1)
     grid = np.asarray(grid, float)
     out = [sc.x0]
-    I = ca.integrator("I", "cvodes", {"x": z, "ode": ode}, float(grid[0]), grid[1:].tolist(),
-                      {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000})
-    zf = np.array(I(x0=np.r_[sc.x0, grid[0]])["xf"])
+    cvodes = ca.integrator("I", "cvodes", {"x": z, "ode": ode}, float(grid[0]), grid[1:].tolist(),
+                           {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000})
+    zf = np.array(cvodes(x0=np.r_[sc.x0, grid[0]])["xf"])
     out.extend(zf[:6].T)
     return np.array(out)
 
@@ -116,7 +121,7 @@ class LatticeRK4:
             if not self.wall or np.all(g >= 0):
                 return xe
             g0 = np.array(self.gap(x)).ravel()
-            gap = lambda s, i: float(np.array(self.step(x, t, s)[1]).ravel()[i])  # noqa: E731
+            gap = lambda s, i, x=x, t=t: float(np.array(self.step(x, t, s)[1]).ravel()[i])  # noqa: E731
             roots = []
             for i in np.where(g < 0)[0]:
                 a = 0.0

@@ -1,0 +1,379 @@
+"""Resting contact, several points at once and the penalty wall of the Exudyn engines, on the
+built-in contact scenarios, against the reference engine (pinocchio for two-point-contact,
+which the reference engine does not hold yet) and against the reference model's formulas
+(tests may use them; the engines never do).
+
+Scenarios: ``unequal-rods`` (e = 0.8, run to 20 s = 69.77: the tip rests on [50.06, 53.92]
+and [62.00, 65.28]), ``unequal-rods-collapse`` (e = 0.9: ~120 collapse impacts, rest on
+[6.075, 8.280], lift-off), ``two-point-contact`` (O3 and the tip rest together from t = 0,
+O3 lifts off at 0.828, the tip at 5.445, rests again from 7.676).
+
+Measured (``python -m pytest tests/engines/test_exudyn_contact.py``; contact start/end
+errors against the reference, final-state error, all non-dimensional):
+
+* exudyn-minimal (RK4 on the lattice, held phases by Exudyn's implicit trapezoidal rule at
+  16 substeps): collapse start -2.8e-10, end +8.1e-8, final 6.0e-7; two-point ends +1.6e-9,
+  +1.2e-7, start +2.3e-7, final 3.2e-7; unequal-rods starts +6.4e-10, -2.4e-7, ends
+  +1.5e-7, +5.0e-7, final 3.5e-6.  The held phases' error is second order in the substep
+  (collapse end 3.2e-7 / 8.1e-8 at 8 / 16 substeps).
+* exudyn-redundant (trapezoidal rule on the scenario's step 2π/(ω1 N) throughout): see
+  ``test_redundant_contact_times_are_second_order``.
+* exudyn-penalty: see ``test_penalty_contact_phases_within_the_contact_time_bound`` and
+  ``test_penalty_converges_to_the_rigid_contact_phase``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mbxval.engines import make_engine
+from mbxval.engines.exudyn.engines import ExudynMinimalEngine, ExudynPenaltyEngine, fit_order
+from mbxval.reference.model import model
+from mbxval.reference.results import Status
+from mbxval.reference.scenario import load_scenario
+
+pytestmark = pytest.mark.exudyn
+
+SCENARIOS = ("unequal-rods-collapse", "two-point-contact", "unequal-rods")
+#: the engine whose contact phases are the yardstick for each scenario
+YARDSTICK = {"unequal-rods-collapse": "reference", "two-point-contact": "pinocchio",
+             "unequal-rods": "reference"}
+#: the rigid engines' contact-time tolerance (the issue's 1e-6)
+CONTACT_TIME_TOL = 1e-6
+#: exudyn-minimal's final-state tolerance: the contact-time tolerance times the growth of a
+#: state error over the rest of the run -- the measured ratio final-state error / largest
+#: contact-time error is 7.4 (collapse), 2.6 (two-point) and 7.0 (unequal-rods): 10
+MINIMAL_STATE_TOL = 10 * CONTACT_TIME_TOL
+DT_OUT = 0.1
+
+
+def scenario(name):
+    return load_scenario(name)
+
+
+def t_end(name):
+    sc = scenario(name)
+    return 20.0 * sc.scaling.alpha1 if name == "unequal-rods" else sc.run.t_end
+
+
+def run(name, engine, **options):
+    sc = scenario(name)
+    return make_engine(engine, sc, **options).simulate(t_end=t_end(name), dt_out=DT_OUT)
+
+
+@pytest.fixture(scope="module")
+def yardstick():
+    return {name: run(name, YARDSTICK[name]) for name in SCENARIOS}
+
+
+@pytest.fixture(scope="module")
+def minimal():
+    return {name: run(name, "exudyn-minimal") for name in SCENARIOS}
+
+
+def phase_errors(result, reference):
+    """(start, end) errors of the contact phases paired in order (same count and constraints)."""
+    assert [c.constraint for c in result.contacts] == [c.constraint for c in reference.contacts]
+    return [(a.t_start - b.t_start, a.t_end - b.t_end) for a, b in zip(result.contacts, reference.contacts)]
+
+
+# ------------------------------------------------------------------ exudyn-minimal --
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick):
+    r, ref = minimal[name], yardstick[name]
+    assert r.status is Status.SUCCESS and r.t_final == pytest.approx(t_end(name))
+    errors = phase_errors(r, ref)
+    assert len(errors) >= 2 or name == "unequal-rods-collapse"
+    assert max(abs(e) for pair in errors for e in pair) < CONTACT_TIME_TOL, errors
+    assert np.max(np.abs(r.x_final - ref.x_final)) < MINIMAL_STATE_TOL
+    # the impacts before the first phase are the reference's (same lattice RK4): the collapse
+    # ends with the same entering impact
+    if YARDSTICK[name] == "reference":
+        first = ref.contacts[0].t_start
+        a = [i for i in r.impacts if i.t <= first + 1e-9]
+        b = [i for i in ref.impacts if i.t <= first + 1e-9]
+        assert [i.constraint for i in a] == [i.constraint for i in b]
+        assert max(abs(i.t - j.t) for i, j in zip(a, b)) < 1e-9
+
+
+def test_minimal_held_phases_are_second_order():
+    """The held phases' trapezoidal rule: halving the substep divides the collapse's
+    contact-end error by 4 (measured 3.2e-7 -> 8.1e-8, ratio 4.0); a bound of 3 to 5.5."""
+    ref = run("unequal-rods-collapse", "reference").contacts[0].t_end
+    errors = [abs(run("unequal-rods-collapse", "exudyn-minimal", contact_substeps=n).contacts[0].t_end - ref)
+              for n in (8, 16)]
+    assert 3.0 < errors[0] / errors[1] < 5.5, errors
+
+
+def test_minimal_contact_forces_are_the_constraint_multiplier(minimal):
+    """The tip's normal force of the collapse's rest (Exudyn's wall-joint multiplier, units of
+    M1/l1) equals the reference model's multiplier Λ of h3 = 0 (Eq. 2 with the contact
+    held, ``contact_rhs``) at the engine's own sampled states, to the held phases' O(hs²)
+    accuracy (measured 3e-8 relative to max N); and it is positive inside the phase and zero
+    at its end: the lift-off (rule 3)."""
+    name = "unequal-rods-collapse"
+    r, sc = minimal[name], scenario(name)
+    md, p = model(), sc.params.vector()
+    (phase,) = r.contacts
+    assert phase.constraint == 3 and len(phase.force) >= 10
+    samples = {round(t, 9): x for t, x in zip(r.t, r.x)}
+    inside = [(t, f) for t, f in zip(phase.force_t, phase.force) if phase.t_start < t < phase.t_end]
+    assert len(inside) == len(phase.force) - 2
+    scale = max(f for _, f in inside)
+    for t, f in inside:
+        lam = np.array(md.contact_rhs[2](samples[round(t, 9)], t, p)[1]).item()
+        assert f > 0 and abs(f - lam) < 1e-6 * scale, (t, f, lam)
+    assert abs(phase.force[-1]) < 1e-9 * scale  # released where its force reached zero
+    eng = ExudynMinimalEngine(sc)
+    after = [x for t, x in zip(r.t, r.x) if phase.t_end < t < phase.t_end + 0.5]
+    assert after and all(eng.gaps(x)[0][2] > 0 for x in after)  # and the tip has left the wall
+
+
+def test_two_points_held_at_once_one_leaves_first(minimal):
+    """two-point-contact: O3 and the tip are held together from t = 0 (the LCP gives both a
+    positive force), O3's force reaches zero first (its phase ends at 0.828) while the tip's
+    stays positive and the tip stays held until 5.445."""
+    r = minimal["two-point-contact"]
+    o3, tip = r.contacts[0], r.contacts[1]
+    assert (o3.constraint, tip.constraint) == (2, 3) and o3.t_start == tip.t_start == 0.0
+    assert o3.force[0] > 0 and tip.force[0] > 0
+    assert o3.t_end < tip.t_end and abs(o3.force[-1]) < 1e-9 * max(o3.force)
+    at_release = [f for t, f in zip(tip.force_t, tip.force) if abs(t - o3.t_end) < DT_OUT]
+    assert at_release and min(at_release) > 0.1 * max(tip.force)
+    assert not [i for i in r.impacts if i.t < tip.t_end]  # no impact: both rest, then release
+
+
+def test_stick_a_pressed_point_stays():
+    """From a state with only the tip on the wall, at rest and pressed (the minimal engine's
+    own state at t = 1 of two-point-contact), over [1, 3] the tip stays held: one phase over
+    the whole run, force positive, gap zero, no impact -- and the motion is Pinocchio's
+    constrained motion from the same state."""
+    sc = scenario("two-point-contact")
+    eng = ExudynMinimalEngine(sc)
+    x1 = eng.simulate(t_end=1.0, dt_out=0.0).x_final
+    g, gd = eng.gaps(x1)
+    assert abs(g[2]) < 1e-10 and abs(gd[2]) < 1e-10 and g[1] > 1e-6
+    r = eng.simulate(x0=x1, t0=1.0, t_end=3.0, dt_out=0.1)
+    assert r.status is Status.SUCCESS and not r.impacts
+    (phase,) = r.contacts
+    assert (phase.constraint, phase.t_start, phase.t_end) == (3, 1.0, 3.0)
+    assert min(phase.force) > 0
+    assert max(abs(eng.gaps(x)[0][2]) for x in r.x) < 1e-10
+    pin = make_engine("pinocchio", sc).simulate(x0=x1, t0=1.0, t_end=3.0, dt_out=0.0)
+    assert [c.constraint for c in pin.contacts] == [3]
+    assert np.max(np.abs(r.x_final - pin.x_final)) < 1e-6
+
+
+@pytest.mark.parametrize("engine", ["exudyn-minimal", "exudyn-redundant"])
+def test_simultaneous_impact_at_two_points(engine):
+    """Rod 3 lying on the wall (h2 = h3 = 0) moving into it at both ends: one impact on the
+    active set A = {2, 3} (rule 1, Eq. 20-23): two Impact records at the same t, percussions
+    Λ >= 0 (recovered from the velocity jump with the reference model's M and ∇h: M Δψ̇ =
+    ∇h_Aᵀ Λ), J_A ψ̇⁺ = -e J_A ψ̇⁻, and the kinetic energy loss (1 - e²)/2 (J ψ̇⁻)ᵀ (J M⁻¹ Jᵀ)⁻¹
+    (J ψ̇⁻) of the rule."""
+    sc = scenario("two-point-contact")
+    md, p, e = model(), sc.params.vector(), sc.params.e
+    x0 = np.r_[sc.x0[:3], 0.3, -0.4, -0.6]
+    _, rates, _ = (np.array(a) for a in md.gaps(x0, p))
+    assert rates[1] < 0 and rates[2] < 0
+    r = make_engine(engine, sc).simulate(x0=x0, t0=0.0, t_end=0.01, dt_out=0.0)
+    assert r.status is Status.SUCCESS
+    assert [(i.t, i.constraint) for i in r.impacts] == [(0.0, 2), (0.0, 3)]
+    a, b = r.impacts
+    assert np.array_equal(a.dpsi_plus, b.dpsi_plus) and np.array_equal(a.dpsi_minus, b.dpsi_minus)
+    x_minus, x_plus = np.r_[a.psi, a.dpsi_minus], np.r_[a.psi, a.dpsi_plus]
+    M = np.array(md.mass_matrix(x_minus, p))
+    J = np.array(md.gaps(x_minus, p)[2])[1:]
+    dv = x_plus[3:] - x_minus[3:]
+    lam, *_ = np.linalg.lstsq(J.T, M @ dv, rcond=None)
+    tol = 1e-10 if engine == "exudyn-minimal" else 1e-9
+    assert np.max(np.abs(J.T @ lam - M @ dv)) < tol and np.all(lam > 0)
+    np.testing.assert_allclose(J @ x_plus[3:], -e * (J @ x_minus[3:]), rtol=0, atol=tol)
+    w = J @ x_minus[3:]
+    loss = 0.5 * (1 - e**2) * w @ np.linalg.solve(J @ np.linalg.solve(M, J.T), w)
+    kinetic = lambda v: 0.5 * v @ M @ v  # noqa: E731
+    assert kinetic(x_minus[3:]) - kinetic(x_plus[3:]) == pytest.approx(loss, rel=1e-9)
+
+
+def test_persistent_contact_false_stops_like_the_reference():
+    """persistent_contact = false: the collapse stops with IMPACT_ACCUMULATION at the impact
+    where the reference engine with the same option stops, and a resting start at t = 0."""
+    sc = scenario("unequal-rods-collapse")
+    r = ExudynMinimalEngine(sc, persistent_contact=False).simulate(dt_out=0.0)
+    ref = make_engine("reference", sc, persistent_contact=False).simulate(dt_out=0.0)
+    assert r.status is Status.IMPACT_ACCUMULATION and ref.status is Status.IMPACT_ACCUMULATION
+    assert "v_stick" in r.message and "constraint 3" in r.message
+    assert r.t_final == pytest.approx(ref.t_final, abs=1e-9) and not r.contacts
+    r = make_engine("exudyn-redundant", scenario("two-point-contact"), persistent_contact=False).simulate()
+    assert r.status is Status.IMPACT_ACCUMULATION and r.t_final == 0.0
+    assert "rests on the wall" in r.message and "persistent contact is disabled" in r.message
+
+
+def test_wall_clock_limit_in_a_held_phase():
+    """The limit is checked in held phases too: two-point-contact holds both points from
+    t = 0, so the first check already finds them held (its message names the held step)."""
+    for name in ("exudyn-minimal", "exudyn-redundant"):
+        r = make_engine(name, scenario("two-point-contact"), wall_clock_limit=1e-9).simulate()
+        assert r.status is Status.TIME_LIMIT and "held step" in r.message
+        assert r.message.startswith(f"{name}: wall-clock limit of 1e-09 s reached at t = 0")
+    r = ExudynPenaltyEngine(scenario("two-point-contact"), stiffness=1e6, wall_clock_limit=1e-9).simulate()
+    assert r.status is Status.TIME_LIMIT and "2 points in contact" in r.message  # both start on the wall
+
+
+# ---------------------------------------------------------------- exudyn-redundant --
+
+def test_redundant_contact_times_are_second_order(yardstick):
+    """exudyn-redundant (trapezoidal rule on the scenario's step h = 2π/(ω1 N) throughout, the
+    held phases included): contact times converge like h².  Halving h (N = 1000 -> 2000)
+    divides the errors by 3.8-4.3 on unequal-rods (all four phase times: 1.4e-2, 8.4e-4,
+    2.7e-2, 1.3e-3 at N = 1000) and by 3.7 on the collapse's end (3.0e-5); asserted 3 to
+    5.5.  The collapse's start, the accumulation point of ~120 bounces whose rebound
+    velocities carry the rule's error, converges pre-asymptotically (2.2e-3, 7.7e-4, 2.3e-4
+    at N = 1000, 2000, 4000: ratios 2.8, 3.4; asserted: it decreases), and so does
+    two-point-contact (O3's end 1.1e-5, 1.8e-6, 1.7e-7; the tip's 3.1e-5, 6.9e-6, 1.7e-6).
+    Finding: the issue's 1e-6 would take N ≈ 4000 sqrt(err(4000) / 1e-6) ≈ 60000 steps per
+    period on the collapse start and ≈ 155000 on unequal-rods -- not feasible (N = 4000
+    already takes ~10 s for unequal-rods); at N = 1000 the errors are as above."""
+    errs = {}
+    for name in ("unequal-rods-collapse", "unequal-rods"):
+        errs[name] = []
+        for n in (1000, 2000):
+            r = run(name, "exudyn-redundant", steps_per_period=n)
+            assert r.status is Status.SUCCESS
+            errs[name].append(np.array([abs(e) for pair in phase_errors(r, yardstick[name]) for e in pair]))
+    ratios = errs["unequal-rods"][0] / errs["unequal-rods"][1]
+    assert np.all((3.0 < ratios) & (ratios < 5.5)), ratios
+    start, end = errs["unequal-rods-collapse"][0] / errs["unequal-rods-collapse"][1]
+    assert 3.0 < end < 5.5 and start > 1.5, (start, end)
+    assert errs["unequal-rods-collapse"][0][0] > CONTACT_TIME_TOL  # the finding: 1e-6 is not met
+    r = run("two-point-contact", "exudyn-redundant")
+    assert r.status is Status.SUCCESS
+    assert max(abs(e) for pair in phase_errors(r, yardstick["two-point-contact"]) for e in pair) < 1e-4
+
+
+# ------------------------------------------------------------------ exudyn-penalty --
+
+def contact_time_bound(result, e):
+    """The k-dependent bound on the penalty wall's contact times (derived, not fitted):
+    t -> T_c (n(t) + e/(1-e)).
+
+    Each penalty contact holds its point in the wall for its duration T_c = T (1 + 1/e)
+    (T = (π/2) sqrt(m*/k), loading then unloading) where the rigid wall takes no time, so
+    every later event is shifted by at most the sum of the durations of the contacts before
+    it, n(t) T_c; and a collapse ends (the point no longer leaves the wall) when its rebound
+    is below the static penetration instead of at the accumulation point, cutting off at
+    most the rigid collapse's remaining flights, e/(1-e) times the last one, itself shorter
+    than T_c.  T_c is the largest the engine met (``max_contact_time``); the bound scales
+    like k^(-1/2) log k (n grows with log k)."""
+    tc = result.stats["max_contact_time"]
+    return lambda t: tc * (sum(1 for i in result.impacts if i.t < t) + e / (1.0 - e))
+
+
+#: unequal-rods is chaotic: its 79 impacts before the first rest amplify any difference (the
+#: rigid engines agree to 1e-9 because they share the lattice and the method); the penalty
+#: wall's contact behaviour is compared from the reference's state at t = 45, before the
+#: collapse (from t = 0 its phase times differ by -2.2e-2, +6.5e-3 (starts) and 5.8e-4,
+#: 1.8e-3 (ends) at k = 1e8, the final state by 1.5e-2)
+PENALTY_START = {"unequal-rods": 45.0}
+
+
+@pytest.fixture(scope="module")
+def penalty(yardstick):
+    """(penalty run at k = 1e8, rigid run from the same start) per scenario."""
+    out = {}
+    for name in SCENARIOS:
+        sc = scenario(name)
+        t0 = PENALTY_START.get(name, sc.t0)
+        ref = yardstick[name]
+        x0 = ref.x[int(np.argmin(np.abs(ref.t - t0)))] if t0 != sc.t0 else sc.x0
+        if t0 != sc.t0:
+            ref = make_engine(YARDSTICK[name], sc).simulate(x0=x0, t0=t0, t_end=t_end(name), dt_out=DT_OUT)
+        pen = ExudynPenaltyEngine(sc, stiffness=1e8).simulate(x0=x0, t0=t0, t_end=t_end(name), dt_out=DT_OUT)
+        out[name] = (pen, ref)
+    return out
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_penalty_contact_phases_within_the_contact_time_bound(name, penalty):
+    """k = 1e8: every rigid contact phase has a penalty phase of the same point starting and
+    ending within the bound of :func:`contact_time_bound` (measured start errors -4.2e-3
+    (collapse), -1.0e-3 (two-point, third phase), unequal-rods from t = 45 see
+    PENALTY_START; ends 6.6e-5 (collapse), -1.9e-5, 6.3e-5 (two-point); bounds 1e-2 and
+    more), the final state within max|ẋ| times the bound at the end (measured 1.1e-3 on
+    the collapse), and the phases carry the wall's force (0 at touch and
+    separation, positive inside).  A compliant wall is no rigid one with several points: in
+    two-point-contact O3's impact at 11.54 throws the resting tip off the wall for 7e-3 (the
+    rigid rule keeps it held, Λ_tip > 0), so the end of that last phase (it runs to the end
+    of the rigid run) and the final state are not compared there."""
+    r, ref = penalty[name]
+    assert r.status is Status.SUCCESS
+    bound = contact_time_bound(r, scenario(name).physical.restitution)
+    for b in ref.contacts:
+        a = min((c for c in r.contacts if c.constraint == b.constraint), key=lambda c: abs(c.t_start - b.t_start))
+        assert abs(a.t_start - b.t_start) <= bound(b.t_start), (b, a)
+        if b.t_end < t_end(name) - 1e-9:
+            assert abs(a.t_end - b.t_end) <= bound(b.t_end), (b, a)
+        assert a.force[0] == 0.0 and a.force[-1] == 0.0 and max(a.force) > 0.0 and min(a.force) >= 0.0
+    if name != "two-point-contact":
+        xdot = np.abs(np.diff(ref.x, axis=0) / np.diff(ref.t)[:, None]).max()
+        assert np.max(np.abs(r.x_final - ref.x_final)) <= xdot * bound(t_end(name))
+
+
+def test_penalty_rest_force_is_the_constraint_multiplier(penalty):
+    """Resting on the penalty wall (implicit steps, the stiff mode damped out), the tip's force
+    e² k δ is the rigid multiplier Λ of h3 = 0 at the engine's own state (reference model,
+    ``contact_rhs``) to within h max|dΛ/dt| (measured 5.9e-4, the bound 2.6e-3, at k = 1e8)."""
+    name = "unequal-rods-collapse"
+    r, _ = penalty[name]
+    md, p = model(), scenario(name).params.vector()
+    phase = max(r.contacts, key=lambda c: c.t_end - c.t_start)
+    samples = {round(t, 9): x for t, x in zip(r.t, r.x)}
+    inside = [(t, f) for t, f in zip(phase.force_t, phase.force)
+              if phase.t_start < t < phase.t_end and round(t, 9) in samples]
+    assert len(inside) > 10
+    lam = np.array([np.array(md.contact_rhs[2](samples[round(t, 9)], t, p)[1]).item() for t, _ in inside])
+    force = np.array([f for _, f in inside])
+    # generalized-α balances the forces at a shifted instant (ρ∞ = 0: the accelerations
+    # 2 a_{n+1} - a_n): the force of a step end is off by up to h |dΛ/dt|
+    rate = np.max(np.abs(np.diff(lam) / np.diff([t for t, _ in inside])))
+    assert np.max(np.abs(force - lam)) < scenario(name).step * rate, (np.max(np.abs(force - lam)), rate)
+
+
+def test_penalty_rest_is_implicit_at_the_lattice_step(penalty):
+    """Resting contact is integrated implicitly at the lattice step, not at the contact's time
+    scale: the implicit rest mode covers the rigid phases (at least 90 % of their duration)
+    with at most one solver call per lattice step (deterministic counts, unlike wall time;
+    the wall times are in the stats: measured at k = 1e8 in seconds per unit time, free flight
+    0.04-0.07, rest 0.03-0.2 -- under 3x free flight -- and 60-100 through the collapses'
+    bounces, which last a few hundredths of a time unit)."""
+    for name, (r, ref) in penalty.items():
+        st = r.stats
+        spans = sorted((c.t_start, c.t_end) for c in ref.contacts)
+        rigid, reach = 0.0, -math.inf  # the time with at least one point held
+        for a, b in spans:
+            rigid += max(0.0, b - max(a, reach))
+            reach = max(reach, b)
+        assert st["time_rest"] >= 0.9 * rigid, (name, st["time_rest"], rigid)
+        assert st["calls_rest"] <= 1.01 * st["time_rest"] / scenario(name).step + 1 + len(r.t), name
+
+
+def test_penalty_converges_to_the_rigid_contact_phase(yardstick):
+    """The collapse's rest, k = 1e6, 1e7, 1e8: the start error (where the bouncing stops)
+    falls like k^(-1/2) up to the log k growth of the number of contacts (measured slope
+    -0.46: 3.5e-2, 1.2e-2, 4.2e-3), the final-state error too (1.2e-2, 2.9e-3, 1.1e-3:
+    slope -0.53); the end error is below 2e-4 for all three (6.9e-5, 1.0e-4, 6.6e-5): the
+    rest forgets how it began, what remains is the rest steps' O(h²) error."""
+    ref = yardstick["unequal-rods-collapse"]
+    ks, starts, ends, finals = [1e6, 1e7, 1e8], [], [], []
+    for k in ks:
+        r = ExudynPenaltyEngine(scenario("unequal-rods-collapse"), stiffness=k).simulate(dt_out=0.0)
+        phase = max(r.contacts, key=lambda c: c.t_end - c.t_start)
+        starts.append(abs(phase.t_start - ref.contacts[0].t_start))
+        ends.append(abs(phase.t_end - ref.contacts[0].t_end))
+        finals.append(np.max(np.abs(r.x_final - ref.x_final)))
+    assert -0.6 < fit_order(ks, starts) < -0.4, starts
+    assert -0.65 < fit_order(ks, finals) < -0.4, finals
+    assert max(ends) < 2e-4, ends
