@@ -1,5 +1,6 @@
-"""The contact rules of CONTACT_RULE.md on a :class:`~.events.Stepper`: which touching points
-take part in an impact (rule 1) and which resting points the wall holds (rule 2).
+"""The contact rules of CONTACT_RULE.md on a :class:`Stepper` (the interface the event loop of
+:mod:`.events` drives every Exudyn engine through): which touching points take part in an
+impact (rule 1) and which resting points the wall holds (rule 2).
 
 Both are small complementarity problems over at most three constraints, solved here by
 enumerating the subsets of the candidate points, largest first, with the engine's own linear
@@ -30,7 +31,7 @@ from itertools import combinations
 
 import numpy as np
 
-__all__ = ["impact_active_set", "held_set", "subsets"]
+__all__ = ["Stepper", "impact_active_set", "held_set", "subsets"]
 
 
 def subsets(points):
@@ -77,3 +78,75 @@ def held_set(stepper, resting):
         if _nonnegative(lam, float(np.max(np.abs(lam))) if len(lam) else 1.0) and _nonnegative(hdd[rest], scale):
             return H, lam, hdd
     return None
+
+
+class Stepper:
+    """The solver interface the driver uses; all quantities non-dimensional.
+
+    Attributes:
+        h: lattice step (the driver asks :meth:`advance` for at most one lattice step).
+        hs: the solver's step while points are held (h or a fraction of it: a call of
+            :meth:`advance` then takes steps hs and a last partial one).
+        held: the held points (0-based, sorted tuple); can_hold: whether :meth:`hold` works.
+        stats: counters the engine adds to the result.
+    """
+
+    h: float
+    hs: float
+    held: tuple = ()
+    can_hold: bool = False
+
+    def set_state(self, x: np.ndarray, t: float) -> None:
+        """Restart the solver at state x (shape (6,)) and time t, nothing held."""
+        raise NotImplementedError
+
+    def state(self) -> np.ndarray:
+        """Current x = (ψ, dψ/dt), shape (6,)."""
+        raise NotImplementedError
+
+    def snapshot(self):
+        """Everything needed to redo a step from here (the held set included)."""
+        raise NotImplementedError
+
+    def restore(self, snap) -> None:
+        raise NotImplementedError
+
+    def advance(self, t: float) -> None:
+        """Integrate from the current time to t."""
+        raise NotImplementedError
+
+    def gap_values(self) -> np.ndarray:
+        """Gaps h_i (Eq. 36) at O2, O3, O4, shape (3,), in units of l1."""
+        raise NotImplementedError
+
+    def gap_rates(self) -> np.ndarray:
+        """dh_i/dt, shape (3,)."""
+        raise NotImplementedError
+
+    def apply_impact(self, i: int, e: float) -> None:
+        """Generalised Newton rule (Eq. 20-23) on gap i (0-based) at the current state."""
+        raise NotImplementedError
+
+    def free_gap_acceleration(self, i: int) -> float:
+        """d²h_i/dt² of the motion with the held points held, at the current state."""
+        raise NotImplementedError
+
+    def hold(self, H) -> None:
+        """Hold the points H on the wall from the current state (empty: free motion)."""
+        raise NotImplementedError
+
+    def contact_forces(self) -> np.ndarray:
+        """The held points' normal forces (3,) from the engine (0 for free points)."""
+        raise NotImplementedError
+
+    def gap_accelerations(self, H=None):
+        """(N_H, ḧ (3,)) at the current state with the points H held."""
+        raise NotImplementedError
+
+    def percussion(self, A, e):
+        """(q'⁺, Λ_A, gap rates after) of Eq. 20-23 on the set A, not applied."""
+        raise NotImplementedError
+
+    def set_velocity(self, v) -> None:
+        """Set the engine's coordinate rates (as returned by :meth:`percussion`)."""
+        raise NotImplementedError

@@ -8,16 +8,19 @@ the reference model: gaps, contact normals, mass matrices and right-hand sides a
 
 * :class:`ExudynMinimalEngine` ``exudyn-minimal`` -- ``ObjectKinematicTree`` (relative joint
   angles), explicit ``MainSolverExplicit``: RK44 on the paper's fixed step (default) or DOPRI5;
-  rigid wall, event-driven (:mod:`.events`), impacts by the generalised Newton rule with
-  Exudyn's mass matrix and marker Jacobians.
+  rigid wall, event-driven (:mod:`.events`), impacts by the generalised Newton rule on the
+  active set with Exudyn's mass matrix and marker Jacobians; resting points held by Exudyn's
+  wall joints (``ObjectJointSpherical``, y only) on a second copy of the tree integrated by
+  the implicit trapezoidal rule (16 substeps per step), the normal force their multiplier.
 * :class:`ExudynRedundantEngine` ``exudyn-redundant`` -- ``ObjectRigidBody2D`` +
   ``ObjectJointRevolute2D``; explicit solvers refuse the joint constraints, so the implicit
   trapezoidal rule with index-2 constraints (TrapezoidalIndex2, second order); the impact map
   is the KKT system with the constraint Jacobian (``ComputeJacobianAE``), equal to the
-  minimal-coordinate map.
+  minimal-coordinate map; resting points by the same system's wall joints.
 * :class:`ExudynPenaltyEngine` ``exudyn-penalty`` -- the tree with a compliant wall (stiffness
-  k, restitution-matched loading/unloading law), DOPRI5; converges to the rigid result like
-  k^(-1/2) (:func:`penalty_convergence`).
+  k, restitution-matched loading/unloading law): DOPRI5 for free flight and impacts,
+  Exudyn's generalized-α for resting contact (:mod:`.penalty`); converges to the rigid result
+  like k^(-1/2) (:func:`penalty_convergence`, :mod:`.convergence`).
 
 Module functions: :func:`penalty_convergence` and :func:`fit_order` (engine costs are
 measured by ``mbxval bench``; the model probes of ``mbxval crosscheck`` are in :mod:`.probe`).
@@ -130,9 +133,10 @@ class ExudynMinimalEngine(_ExudynEngine):
         persistent_contact: hold resting points on the wall (default true: Exudyn's wall
             joints, see below); false: such an impact, or a resting start, stops the run
             (Status.IMPACT_ACCUMULATION).
-        contact_substeps: implicit steps per lattice step while points are held (default 8:
-            the held phases' trapezoidal rule is second order; 8 substeps put its error on
-            the phase end below 1e-6, see tests/engines/test_exudyn_contact.py).
+        contact_substeps: implicit steps per lattice step while points are held (default 16:
+            the held phases' trapezoidal rule is second order; at 16 substeps its error on the
+            contact times is below 5e-7 on the built-in contact scenarios, at 8 it reaches
+            1.5e-6 -- tests/engines/test_exudyn_contact.py).
         max_events_per_step: impacts allowed in one step before Status.MAX_EVENTS (1000).
         max_rattle_impacts: a run of this many consecutive impacts of one point stops the run
             (IMPACT_ACCUMULATION); this loop's rule: each less than one step after the last,
@@ -141,7 +145,8 @@ class ExudynMinimalEngine(_ExudynEngine):
         gap_tol: penetration tolerance on h_i (1e-9, units of l1; see
             :func:`.events.allowed_penetration`).
         wall_clock_limit: seconds after which a run stops with Status.TIME_LIMIT (3600).
-        newton_rtol: Newton tolerance of the held phases' implicit steps (1e-10).
+        newton_rtol: Newton tolerance of the held phases' implicit steps (1e-12: at 1e-10 the
+            multipliers' Newton error moves the release times by ~1e-7).
 
     Resting contact (CONTACT_RULE.md rules 2-3): free flight is the explicit solver on the
     tree; while points are held the same chain, built a second time with its wall joints

@@ -41,7 +41,7 @@ import numpy as np
 from mbxval.reference.results import EngineError
 
 from .build import RELATIVE_INV, TreeModel, simulation_settings
-from .events import Stepper
+from .contact import Stepper
 
 __all__ = ["TreeStepper"]
 

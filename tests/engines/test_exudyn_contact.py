@@ -15,7 +15,8 @@ errors against the reference, final-state error, all non-dimensional):
   16 substeps): collapse start -2.8e-10, end +8.1e-8, final 6.0e-7; two-point ends +1.6e-9,
   +1.2e-7, start +2.3e-7, final 3.2e-7; unequal-rods starts +6.4e-10, -2.4e-7, ends
   +1.5e-7, +5.0e-7, final 3.5e-6.  The held phases' error is second order in the substep
-  (collapse end 3.2e-7 / 8.1e-8 at 8 / 16 substeps).
+  (collapse end 3.3e-7 / 8.1e-8 at 8 / 16 substeps; at 8 substeps unequal-rods' second end
+  is off by 1.6e-6, over the 1e-6 -- hence 16).
 * exudyn-redundant (trapezoidal rule on the scenario's step 2π/(ω1 N) throughout): see
   ``test_redundant_contact_times_are_second_order``.
 * exudyn-penalty: see ``test_penalty_contact_phases_within_the_contact_time_bound`` and
@@ -44,7 +45,7 @@ YARDSTICK = {"unequal-rods-collapse": "reference", "two-point-contact": "pinocch
 CONTACT_TIME_TOL = 1e-6
 #: exudyn-minimal's final-state tolerance: the contact-time tolerance times the growth of a
 #: state error over the rest of the run -- the measured ratio final-state error / largest
-#: contact-time error is 7.4 (collapse), 2.6 (two-point) and 7.0 (unequal-rods): 10
+#: contact-time error is 7.4 (collapse), 1.4 (two-point) and 7.0 (unequal-rods): 10
 MINIMAL_STATE_TOL = 10 * CONTACT_TIME_TOL
 DT_OUT = 0.1
 
@@ -101,7 +102,7 @@ def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick):
 
 def test_minimal_held_phases_are_second_order():
     """The held phases' trapezoidal rule: halving the substep divides the collapse's
-    contact-end error by 4 (measured 3.2e-7 -> 8.1e-8, ratio 4.0); a bound of 3 to 5.5."""
+    contact-end error by 4 (measured 3.3e-7 -> 8.1e-8, ratio 4.1); a bound of 3 to 5.5."""
     ref = run("unequal-rods-collapse", "reference").contacts[0].t_end
     errors = [abs(run("unequal-rods-collapse", "exudyn-minimal", contact_substeps=n).contacts[0].t_end - ref)
               for n in (8, 16)]
@@ -112,7 +113,8 @@ def test_minimal_contact_forces_are_the_constraint_multiplier(minimal):
     """The tip's normal force of the collapse's rest (Exudyn's wall-joint multiplier, units of
     M1/l1) equals the reference model's multiplier Λ of h3 = 0 (Eq. 2 with the contact
     held, ``contact_rhs``) at the engine's own sampled states, to the held phases' O(hs²)
-    accuracy (measured 3e-8 relative to max N); and it is positive inside the phase and zero
+    accuracy (measured 1.8e-7 relative to max N; asserted 1e-6, the contact-time tolerance);
+    and it is positive inside the phase and zero
     at its end: the lift-off (rule 3)."""
     name = "unequal-rods-collapse"
     r, sc = minimal[name], scenario(name)
@@ -298,12 +300,14 @@ def penalty(yardstick):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_penalty_contact_phases_within_the_contact_time_bound(name, penalty):
-    """k = 1e8: every rigid contact phase has a penalty phase of the same point starting and
-    ending within the bound of :func:`contact_time_bound` (measured start errors -4.2e-3
-    (collapse), -1.0e-3 (two-point, third phase), unequal-rods from t = 45 see
-    PENALTY_START; ends 6.6e-5 (collapse), -1.9e-5, 6.3e-5 (two-point); bounds 1e-2 and
-    more), the final state within max|ẋ| times the bound at the end (measured 1.1e-3 on
-    the collapse), and the phases carry the wall's force (0 at touch and
+    """k = 1e8, output every 0.1: every rigid contact phase has a penalty phase of the same
+    point starting and ending within the bound of :func:`contact_time_bound` -- measured
+    (bound): collapse start -4.3e-3 (1.4e-2), end +1.3e-4 (1.4e-2); two-point O3's end
+    +9.5e-5 (1.6e-3), the tip's end +3.8e-4 (1.6e-3), the third phase's start -7.2e-4
+    (8.0e-3); unequal-rods from t = 45 starts -3.3e-3 (1.1e-2), -1.2e-2 (2.1e-2), ends
+    -1.3e-3 (1.1e-2), +6.9e-4 (2.1e-2) -- the final state within max|ẋ| (Eq. 2 along the
+    rigid run) times the bound at the end (measured 2.1e-3 collapse, 8.5e-3 unequal-rods),
+    and the phases carry the wall's force (0 at touch and
     separation, positive inside).  A compliant wall is no rigid one with several points: in
     two-point-contact O3's impact at 11.54 throws the resting tip off the wall for 7e-3 (the
     rigid rule keeps it held, Λ_tip > 0), so the end of that last phase (it runs to the end
@@ -317,15 +321,16 @@ def test_penalty_contact_phases_within_the_contact_time_bound(name, penalty):
         if b.t_end < t_end(name) - 1e-9:
             assert abs(a.t_end - b.t_end) <= bound(b.t_end), (b, a)
         assert a.force[0] == 0.0 and a.force[-1] == 0.0 and max(a.force) > 0.0 and min(a.force) >= 0.0
-    if name != "two-point-contact":
-        xdot = np.abs(np.diff(ref.x, axis=0) / np.diff(ref.t)[:, None]).max()
+    if name != "two-point-contact":  # a time shift δt moves the state by at most max|ẋ| δt
+        md, p = model(), scenario(name).params.vector()
+        xdot = max(np.max(np.abs(np.array(md.rhs(x, t, p)))) for t, x in zip(ref.t, ref.x))
         assert np.max(np.abs(r.x_final - ref.x_final)) <= xdot * bound(t_end(name))
 
 
 def test_penalty_rest_force_is_the_constraint_multiplier(penalty):
     """Resting on the penalty wall (implicit steps, the stiff mode damped out), the tip's force
     e² k δ is the rigid multiplier Λ of h3 = 0 at the engine's own state (reference model,
-    ``contact_rhs``) to within h max|dΛ/dt| (measured 5.9e-4, the bound 2.6e-3, at k = 1e8)."""
+    ``contact_rhs``) to within h max|dΛ/dt| (measured 2.9e-3, the bound 4.4e-3, at k = 1e8)."""
     name = "unequal-rods-collapse"
     r, _ = penalty[name]
     md, p = model(), scenario(name).params.vector()
