@@ -182,11 +182,7 @@ class _Common(Stepper):
             ae[self._wall_rows[k]] = 0.0
         for k, value in zip(self.held, nu):
             ae[self._wall_rows[k]] = value
-        self._joint_multipliers(ae)
         self.sd.SetAECoordinates(list(ae))
-
-    def _joint_multipliers(self, ae):
-        """Hook: the redundant stepper writes its joints' multipliers too."""
 
     def _delassus_solve(self, M, W, rhs, v):
         """Λ with (W M⁻¹ Wᵀ) Λ = rhs - W v and q'⁺ = v + M⁻¹ Wᵀ Λ (no other constraints)."""

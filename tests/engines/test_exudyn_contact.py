@@ -31,6 +31,7 @@ import pytest
 
 from mbxval.engines import make_engine
 from mbxval.engines.exudyn.engines import ExudynMinimalEngine, ExudynPenaltyEngine, fit_order
+from mbxval.engines.plumbing import GAP_TOL
 from mbxval.reference.model import model
 from mbxval.reference.results import Status
 from mbxval.reference.scenario import load_scenario
@@ -151,8 +152,10 @@ def test_two_points_held_at_once_one_leaves_first(minimal):
 def test_stick_a_pressed_point_stays():
     """From a state with only the tip on the wall, at rest and pressed (the minimal engine's
     own state at t = 1 of two-point-contact), over [1, 3] the tip stays held: one phase over
-    the whole run, force positive, gap zero, no impact -- and the motion is Pinocchio's
-    constrained motion from the same state."""
+    the whole run, force positive (min 0.094), gap within the drift projection threshold
+    0.1 gap_tol (measured 8.6e-11), no impact -- and the motion is Pinocchio's constrained
+    motion from the same state (final states 4.0e-8 apart; asserted 1e-6, the contact-time
+    tolerance)."""
     sc = scenario("two-point-contact")
     eng = ExudynMinimalEngine(sc)
     x1 = eng.simulate(t_end=1.0, dt_out=0.0).x_final
@@ -163,7 +166,7 @@ def test_stick_a_pressed_point_stays():
     (phase,) = r.contacts
     assert (phase.constraint, phase.t_start, phase.t_end) == (3, 1.0, 3.0)
     assert min(phase.force) > 0
-    assert max(abs(eng.gaps(x)[0][2]) for x in r.x) < 1e-10
+    assert max(abs(eng.gaps(x)[0][2]) for x in r.x) <= 0.1 * GAP_TOL
     pin = make_engine("pinocchio", sc).simulate(x0=x1, t0=1.0, t_end=3.0, dt_out=0.0)
     assert [c.constraint for c in pin.contacts] == [3]
     assert np.max(np.abs(r.x_final - pin.x_final)) < 1e-6
@@ -239,13 +242,16 @@ def test_redundant_contact_times_are_second_order(yardstick):
     Finding: the issue's 1e-6 would take N ≈ 4000 sqrt(err(4000) / 1e-6) ≈ 60000 steps per
     period on the collapse start and ≈ 155000 on unequal-rods -- not feasible (N = 4000
     already takes ~10 s for unequal-rods); at N = 1000 the errors are as above."""
-    errs = {}
+    errs, finals = {}, {}
     for name in ("unequal-rods-collapse", "unequal-rods"):
-        errs[name] = []
+        errs[name], finals[name] = [], []
         for n in (1000, 2000):
             r = run(name, "exudyn-redundant", steps_per_period=n)
             assert r.status is Status.SUCCESS
             errs[name].append(np.array([abs(e) for pair in phase_errors(r, yardstick[name]) for e in pair]))
+            finals[name].append(np.max(np.abs(r.x_final - yardstick[name].x_final)))
+        # the final states too: 9.9e-4 -> 2.6e-4 (collapse), 1.1e-2 -> 3.0e-3 (unequal-rods)
+        assert 3.0 < finals[name][0] / finals[name][1] < 5.5, (name, finals[name])
     ratios = errs["unequal-rods"][0] / errs["unequal-rods"][1]
     assert np.all((3.0 < ratios) & (ratios < 5.5)), ratios
     start, end = errs["unequal-rods-collapse"][0] / errs["unequal-rods-collapse"][1]
