@@ -8,16 +8,19 @@ the reference model: gaps, contact normals, mass matrices and right-hand sides a
 
 * :class:`ExudynMinimalEngine` ``exudyn-minimal`` -- ``ObjectKinematicTree`` (relative joint
   angles), explicit ``MainSolverExplicit``: RK44 on the paper's fixed step (default) or DOPRI5;
-  rigid wall, event-driven (:mod:`.events`), impacts by the generalised Newton rule with
-  Exudyn's mass matrix and marker Jacobians.
+  rigid wall, event-driven (:mod:`.events`), impacts by the generalised Newton rule on the
+  active set with Exudyn's mass matrix and marker Jacobians; resting points held by Exudyn's
+  wall joints (``ObjectJointSpherical``, y only) on a second copy of the tree integrated by
+  the implicit trapezoidal rule (16 substeps per step), the normal force their multiplier.
 * :class:`ExudynRedundantEngine` ``exudyn-redundant`` -- ``ObjectRigidBody2D`` +
   ``ObjectJointRevolute2D``; explicit solvers refuse the joint constraints, so the implicit
   trapezoidal rule with index-2 constraints (TrapezoidalIndex2, second order); the impact map
   is the KKT system with the constraint Jacobian (``ComputeJacobianAE``), equal to the
-  minimal-coordinate map.
+  minimal-coordinate map; resting points by the same system's wall joints.
 * :class:`ExudynPenaltyEngine` ``exudyn-penalty`` -- the tree with a compliant wall (stiffness
-  k, restitution-matched loading/unloading law), DOPRI5; converges to the rigid result like
-  k^(-1/2) (:func:`penalty_convergence`).
+  k, restitution-matched loading/unloading law): DOPRI5 for free flight and impacts,
+  Exudyn's generalized-α for resting contact (:mod:`.penalty`); converges to the rigid result
+  like k^(-1/2) (:func:`penalty_convergence`, :mod:`.convergence`).
 
 Module functions: :func:`penalty_convergence` and :func:`fit_order` (engine costs are
 measured by ``mbxval bench``; the model probes of ``mbxval crosscheck`` are in :mod:`.probe`).
@@ -26,9 +29,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.results import EngineError, SimulationError
 from mbxval.reference.scenario import Scenario, ScenarioError
@@ -38,7 +40,8 @@ from ..protocol import Capabilities, Engine, RawRun
 from .build import build_redundant, build_tree
 from .events import EventOptions, run_event_driven
 from .penalty import run_penalty
-from .steppers import RedundantStepper, TreeStepper
+from .redundant import RedundantStepper
+from .steppers import TreeStepper
 
 __all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine",
            "penalty_convergence", "fit_order"]
@@ -46,10 +49,9 @@ __all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine"
 DEFAULT_STIFFNESS = 1e6  # non-dimensional, see ExudynPenaltyEngine
 
 
-#: what the Exudyn engines change in the common options (plumbing.COMMON_OPTIONS): no engine
-#: here holds a point on the wall, and the rattle guard is this loop's own rule (see
-#: :mod:`.events`) with its own default
-_DEFAULTS = {"persistent_contact": False, "max_rattle_impacts": 100}
+#: what the Exudyn engines change in the common options (plumbing.COMMON_OPTIONS): the rattle
+#: guard is this loop's own rule (see :mod:`.events`) with its own default
+_DEFAULTS = {"max_rattle_impacts": 100}
 
 
 class _ExudynEngine(Engine):
@@ -73,9 +75,6 @@ class _ExudynEngine(Engine):
             if options.get(name) is not None:
                 raise EngineOptionError(f"{self.name}: option {name}: not used by this engine "
                                         f"(its own options: {', '.join(sorted(self._own)) or 'none'})")
-        if opts["persistent_contact"] and "persistent_contact" not in self._unused:
-            raise EngineOptionError(f"{self.name}: option persistent_contact: this engine cannot hold a "
-                                    "point on the wall (accumulating impacts stop the run); only false")
         super().__init__(scenario, **opts)
         self.scenario = scenario = scenario.with_run(
             steps_per_period=opts["steps_per_period"], rtol=opts["rtol"], atol=opts["atol"],
@@ -99,7 +98,8 @@ class _ExudynEngine(Engine):
                             event_tol=o["event_tol"], v_stick=o["v_stick"],
                             max_events_per_step=o["max_events_per_step"],
                             max_rattle_impacts=o["max_rattle_impacts"], gap_tol=o["gap_tol"],
-                            wall_clock_limit=o["wall_clock_limit"])
+                            wall_clock_limit=o["wall_clock_limit"],
+                            persistent_contact=o["persistent_contact"])
 
     def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
         raw = run_event_driven(self.stepper, x0, t0, grid, t_end, self._event_options())
@@ -128,9 +128,15 @@ class ExudynMinimalEngine(_ExudynEngine):
             scenario's ``run.integrator``) or 'dopri5' (DOPRI5, rtol/atol of the scenario,
             maximum step and event-check interval 2π/(ω1 N)).
         steps_per_period, rtol, atol, event_tol: override the scenario's ``[run]``.
-        v_stick: impacts slower than this (non-dimensional gap rate) while the free motion
-            presses into the wall stop the run (Status.IMPACT_ACCUMULATION), default 1e-6.
-        persistent_contact: false only (this engine cannot hold a point on the wall).
+        v_stick: an impact slower than this (non-dimensional gap rate) while the free motion
+            presses into the wall holds the point on the wall (default 1e-6).
+        persistent_contact: hold resting points on the wall (default true: Exudyn's wall
+            joints, see below); false: such an impact, or a resting start, stops the run
+            (Status.IMPACT_ACCUMULATION).
+        contact_substeps: implicit steps per lattice step while points are held (default 16:
+            the held phases' trapezoidal rule is second order; at 16 substeps its error on the
+            contact times is below 5e-7 on the built-in contact scenarios, at 8 it reaches
+            1.5e-6 -- tests/engines/test_exudyn_contact.py).
         max_events_per_step: impacts allowed in one step before Status.MAX_EVENTS (1000).
         max_rattle_impacts: a run of this many consecutive impacts of one point stops the run
             (IMPACT_ACCUMULATION); this loop's rule: each less than one step after the last,
@@ -139,19 +145,35 @@ class ExudynMinimalEngine(_ExudynEngine):
         gap_tol: penetration tolerance on h_i (1e-9, units of l1; see
             :func:`.events.allowed_penetration`).
         wall_clock_limit: seconds after which a run stops with Status.TIME_LIMIT (3600).
+        newton_rtol: Newton tolerance of the held phases' implicit steps (1e-12: at 1e-10 the
+            multipliers' Newton error moves the release times by ~1e-7).
+
+    Resting contact (CONTACT_RULE.md rules 2-3): free flight is the explicit solver on the
+    tree; while points are held the same chain, built a second time with its wall joints
+    (:func:`~.build.add_wall_joints`: ``ObjectJointSpherical`` on the point markers, only y
+    constrained), is integrated by Exudyn's implicit trapezoidal rule with the held points'
+    joints active, and the wall's normal force is the joints' Lagrange multiplier; a point is
+    released where it reaches zero (located to event_tol).
     """
 
     name = "exudyn-minimal"
     capabilities = Capabilities(contact=("rigid",), integrators=("rk4", "dopri5"), spectra=("perturbation",),
-                                restart=True, persistent_contact=False, coordinates="minimal",
-                                time="physical")
+                                restart=True, persistent_contact=True, multi_contact=True,
+                                coordinates="minimal", time="physical")
+    _own = {"contact_substeps": Option("count", 16, "implicit steps per lattice step while points are held",
+                                       minimum=1),
+            "newton_rtol": Option("positive", 1e-12, "Newton tolerance of the held phases' implicit steps")}
 
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
         scenario = self.scenario  # with any run-option overrides
         self.model = build_tree(self.physical)
+        self.held_model = build_tree(self.physical, wall_joints=True) if self.has_wall else None
         self.stepper = TreeStepper(self.model, self.scaling, scenario.step, self.integrator,
-                                   rtol=scenario.run.rtol, atol=scenario.run.atol, engine=self.name)
+                                   rtol=scenario.run.rtol, atol=scenario.run.atol, engine=self.name,
+                                   held_model=self.held_model, substeps=self.options["contact_substeps"],
+                                   newton_rtol=self.options["newton_rtol"])
+        self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
 
 
 class ExudynRedundantEngine(_ExudynEngine):
@@ -168,12 +190,16 @@ class ExudynRedundantEngine(_ExudynEngine):
             level, see ``RedundantStepper._project``).
         steps_per_period, event_tol, v_stick, persistent_contact, max_events_per_step,
         max_rattle_impacts, gap_tol, wall_clock_limit: as for exudyn-minimal.
+
+    Resting contact: the wall joints (:func:`~.build.add_wall_joints`) are part of the same
+    system; a held point's joint is switched active and the same trapezoidal rule, on the same
+    step, enforces it; the wall's normal force is its Lagrange multiplier.
     """
 
     name = "exudyn-redundant"
     capabilities = Capabilities(contact=("rigid",), integrators=("trapezoidal",), spectra=("perturbation",),
-                                restart=True, persistent_contact=False, coordinates="redundant",
-                                time="physical")
+                                restart=True, persistent_contact=True, multi_contact=True,
+                                coordinates="redundant", time="physical")
     _own = {"newton_rtol": Option("positive", 1e-10, "Newton tolerance of the implicit steps"),
             "project": Option("bool", True, "put the centres of mass back on the joints after each step")}
 
@@ -184,10 +210,11 @@ class ExudynRedundantEngine(_ExudynEngine):
         self.stepper = RedundantStepper(self.model, self.scaling, scenario.step,
                                         newton_rtol=self.options["newton_rtol"],
                                         project=self.options["project"], engine=self.name)
+        self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
 
 
 class ExudynPenaltyEngine(_ExudynEngine):
-    """Exudyn ObjectKinematicTree with a compliant wall (penalty contact, restitution-matched), DOPRI5.
+    """Exudyn ObjectKinematicTree with a compliant wall (penalty contact, restitution-matched), DOPRI5 + implicit rest.
 
     The wall is the tree's symbolic ``forceUserFunction`` (see
     :func:`.build.add_penalty_contacts`): at each of O2, O3, O4 a normal force k δ while
@@ -201,25 +228,37 @@ class ExudynPenaltyEngine(_ExudynEngine):
         integrator: 'dopri5' (the only one: the contact needs step-size control).
         steps_per_period, rtol, atol, event_tol: override the scenario's ``[run]``.
         gap_tol: an initial gap below -gap_tol is an error (1e-9, units of l1).
-        wall_clock_limit: as for exudyn-minimal.
+        wall_clock_limit: as for exudyn-minimal (checked before every solver call, DOPRI5 and
+            implicit alike).
+        rest_after: a contact longer than this many nominal contact durations T_c rests and is
+            recorded as a contact phase (default 4).
+        rest_rho: spectral radius of the resting phases' generalized-α steps (default 0).
         (v_stick, persistent_contact, max_events_per_step and max_rattle_impacts belong to a
         rigid wall and are refused.)
 
     Contacts are reported as impacts (time of maximum penetration, velocity at first touch
-    and at separation; see :mod:`.penalty`).  Errors against the rigid limit scale like
-    the contact time, π/2 sqrt(m*/k) (1 + 1/e), i.e. k^(-1/2).
+    and at separation; see :mod:`.penalty`), resting ones also as contact phases with their
+    normal force.  DOPRI5 integrates free flight and impacts; a point resting on the wall is
+    integrated by Exudyn's generalized-α (the stiff contact implicitly, on the lattice step).
+    Errors against the rigid limit scale like the contact time, π/2 sqrt(m*/k) (1 + 1/e),
+    i.e. k^(-1/2).
     """
 
     name = "exudyn-penalty"
     capabilities = Capabilities(contact=("penalty",), integrators=("dopri5",), spectra=("perturbation",),
-                                restart=True, persistent_contact=False, coordinates="minimal",
-                                time="physical")
+                                restart=True, persistent_contact=False, multi_contact=True,
+                                coordinates="minimal", time="physical")
     _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)"),
-            "stiffness_physical": Option("positive", None, "k in N/m")}
+            "stiffness_physical": Option("positive", None, "k in N/m"),
+            "rest_after": Option("positive", 4.0, "a contact longer than this many nominal contact "
+                                 "durations rests (and is a contact phase)"),
+            "rest_rho": Option("nonnegative", 0.0, "spectral radius of the resting phases' "
+                               "generalized-alpha steps (< 1: the stiff mode is damped out)")}
     _unused = ("v_stick", "persistent_contact", "max_events_per_step", "max_rattle_impacts")
 
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
+        self.options["persistent_contact"] = False  # no point is held: it rests on the springs
         scenario = self.scenario  # with any run-option overrides
         sc = self.scaling
         k, k_phys = self.options["stiffness"], self.options["stiffness_physical"]
@@ -244,9 +283,12 @@ class ExudynPenaltyEngine(_ExudynEngine):
                 i = int(np.argmin(g))
                 raise SimulationError(f"{self.name}: the initial state penetrates the wall: "
                                       f"h{i + 1} = {g[i]:.6g} < -gap_tol = -{gap_tol:g} (Eq. 36)")
+        if not self.options["rest_rho"] <= 1.0:
+            raise EngineOptionError(f"{self.name}: option rest_rho: must be in [0, 1], got {self.options['rest_rho']}")
         raw = run_penalty(self.stepper, x0, t0, grid, t_end, engine=self.name, has_wall=self.has_wall,
-                          stiffness_physical=self.stiffness_physical, event_tol=self.event_tol,
-                          wall_clock_limit=self.options["wall_clock_limit"])
+                          stiffness_physical=self.stiffness_physical, restitution=self.physical.restitution,
+                          event_tol=self.event_tol, wall_clock_limit=self.options["wall_clock_limit"],
+                          rest_after=self.options["rest_after"], rest_rho=self.options["rest_rho"])
         raw.stats.update({"integrator": self.integrator, "stiffness": self.stiffness,
                           "stiffness_physical": self.stiffness_physical})
         return raw

@@ -23,14 +23,14 @@ Nothing here evaluates the reference model.
 """
 from __future__ import annotations
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.params import PhysicalParams, scaling
 
 from .build import RELATIVE_INV, build_redundant, build_tree
-from .steppers import RedundantStepper, TreeStepper
+from .redundant import RedundantStepper
+from .steppers import TreeStepper
 
 __all__ = ["TreeProbe", "RedundantProbe", "probes"]
 
