@@ -22,7 +22,11 @@ from dataclasses import dataclass
 
 from .trajectories import error_growth
 
-__all__ = ["Expectation", "apply_expectation", "VERDICTS"]
+__all__ = ["Expectation", "apply_expectation", "VERDICTS", "GROWTH_FROM", "GROWTH_TO"]
+
+#: the error's growth is measured while it rises from GROWTH_FROM to GROWTH_TO: above round-off
+#: and the engines' local errors, below the nonlinear saturation of a state difference
+GROWTH_FROM, GROWTH_TO = 1e-6, 0.1
 
 #: the verdicts a pair can have
 VERDICTS = ("PASS", "FAIL", "KNOWN LIMITATION", "EXPECTED DIVERGENCE")
@@ -76,7 +80,7 @@ def apply_expectation(pair, exp: Expectation | None) -> None:
             pair.passed, pair.verdict = True, "KNOWN LIMITATION"
     else:
         tol = pair.tolerances.state_tol
-        growth = error_growth(pair.error, tol / 10.0, 0.1)
+        growth = error_growth(pair.error, GROWTH_FROM, GROWTH_TO)
         finding["measured"] = growth
         lo, hi = exp.growth_rate
         if pair.max_state_error <= tol:
