@@ -50,9 +50,9 @@ def chain_from_physical(mass, length, com, inertia, gravity, joint_damping=None)
     """Build the Lagrangian chain for per-rod arrays of any common length n >= 1."""
     m = np.asarray(mass, float)
     n = m.size
-    l, e, J = (np.asarray(a, float) for a in (length, com, inertia))
+    ell, e, J = (np.asarray(a, float) for a in (length, com, inertia))
     c = np.zeros(n) if joint_damping is None else np.asarray(joint_damping, float)
-    if not (l.size == e.size == J.size == c.size == n) or n < 1:
+    if not (ell.size == e.size == J.size == c.size == n) or n < 1:
         raise ValueError("chain: mass, length, com, inertia, joint_damping need one entry per rod")
     psi = ca.SX.sym("psi", n)
     dpsi = ca.SX.sym("dpsi", n)
@@ -66,7 +66,7 @@ def chain_from_physical(mass, length, com, inertia, gravity, joint_damping=None)
         v = ca.jtimes(r, psi, dpsi)
         T += 0.5 * m[k] * ca.dot(v, v) + 0.5 * J[k] * dpsi[k] ** 2
         V += m[k] * gravity * r[1]
-        base = base + l[k] * u
+        base = base + ell[k] * u
     rel = ca.vertcat(dpsi[0], dpsi[1:] - dpsi[:-1]) if n > 1 else dpsi
     R = 0.5 * ca.sum1(ca.DM(c) * rel**2)
     dT = ca.gradient(T, dpsi)

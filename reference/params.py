@@ -138,10 +138,10 @@ class PhysicalParams:
         s(self, "joint_damping", _triple("joint_damping", self.joint_damping, _nonnegative))
         s(self, "forcing_amplitude", _finite("forcing.amplitude", self.forcing_amplitude))
         s(self, "forcing_frequency", _frequency("forcing.frequency", self.forcing_frequency, "rad/s"))
-        for i, (e, l) in enumerate(zip(self.com, self.length)):
-            if e > l:
+        for i, (e, length) in enumerate(zip(self.com, self.length)):
+            if e > length:
                 raise ParameterError(f"rods[{i}].com: the centre of mass must lie on the rod "
-                                     f"(0 < com <= length = {l:g} m), got {e:g} m")
+                                     f"(0 < com <= length = {length:g} m), got {e:g} m")
         wd = float(self.wall_depth) if self.wall_depth is not None else math.inf
         if wd != math.inf:
             wd = _positive("wall.depth", wd)
@@ -327,17 +327,17 @@ def realize(nd: NondimParams, *, length1: float = 1.0, gravity: float = 9.81,
     if not math.isclose(nd.nu12 / nd.mu2, s, rel_tol=1e-9):
         raise ParameterError(
             f"nu12: a rod chain has nu12 / mu2 = nu13 / mu3 = {s:.12g}, got {nd.nu12 / nd.mu2:.12g}")
-    # Units: l1 = length1, B1 = mass_scale * length1^2, M1 = s * B1 * g / l1.
-    l = tuple(length1 * x for x in lam)
+    # Units (ell = the paper's l_i): l1 = length1, B1 = mass_scale * length1^2, M1 = s * B1 * g / l1.
+    ell = tuple(length1 * x for x in lam)
     B1 = mass_scale * length1**2
-    e = tuple(x / 2.0 for x in l)
-    m3 = nd.nu13 * B1 / (e[2] * l[0])
-    m2 = (nd.nu12 * B1 / l[0] - m3 * l[1]) / e[1]
-    M1 = s * B1 * gravity / l[0]
-    m1 = (M1 / gravity - (m2 + m3) * l[0]) / e[0]
+    e = tuple(x / 2.0 for x in ell)
+    m3 = nd.nu13 * B1 / (e[2] * ell[0])
+    m2 = (nd.nu12 * B1 / ell[0] - m3 * ell[1]) / e[1]
+    M1 = s * B1 * gravity / ell[0]
+    m1 = (M1 / gravity - (m2 + m3) * ell[0]) / e[0]
     J3 = nd.beta3 * B1 - m3 * e[2] ** 2
-    J2 = nd.beta2 * B1 - m2 * e[1] ** 2 - m3 * l[1] ** 2
-    J1 = B1 - m1 * e[0] ** 2 - (m2 + m3) * l[0] ** 2
+    J2 = nd.beta2 * B1 - m2 * e[1] ** 2 - m3 * ell[1] ** 2
+    J1 = B1 - m1 * e[0] ** 2 - (m2 + m3) * ell[0] ** 2
     for name, val in (("mass[0]", m1), ("mass[1]", m2), ("mass[2]", m3),
                       ("inertia[0]", J1), ("inertia[1]", J2), ("inertia[2]", J3)):
         if val <= 0.0:
@@ -347,10 +347,10 @@ def realize(nd: NondimParams, *, length1: float = 1.0, gravity: float = 9.81,
     root = math.sqrt(M1 * B1)
     alpha1 = math.sqrt(M1 / B1)
     return PhysicalParams(
-        mass=(m1, m2, m3), length=l, com=e, inertia=(J1, J2, J3), gravity=gravity,
+        mass=(m1, m2, m3), length=ell, com=e, inertia=(J1, J2, J3), gravity=gravity,
         joint_damping=(nd.c1 * root, nd.c2 * root, nd.c3 * root),
         forcing_amplitude=nd.q1 * M1, forcing_frequency=nd.omega1 * alpha1,
-        wall_depth=nd.eta * l[0], restitution=nd.e,
+        wall_depth=nd.eta * ell[0], restitution=nd.e,
     )
 
 

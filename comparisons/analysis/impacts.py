@@ -159,7 +159,7 @@ def match_impacts(ref_impacts, other_impacts, *, window: float, params,
         events.append((ref_impacts[i].t, "missed", ref_impacts[i].constraint, i, None))
     for j in spurious:
         events.append((other_impacts[j].t, "spurious", other_impacts[j].constraint, j, None))
-    for k, (p, q) in enumerate(pairs):
+    for k, (p, _q) in enumerate(pairs):
         if k not in slow_set and abs(dt[k]) > time_tol and ref_impacts[p].t <= t_stop + 1e-12:
             events.append((ref_impacts[p].t, "time_error", ref_impacts[p].constraint, p, float(dt[k])))
     first = None

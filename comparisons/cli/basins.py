@@ -19,8 +19,14 @@ from __future__ import annotations
 
 import math
 
-from ._common import (add_scenario_argument, add_sweep_arguments, check_output_file, check_sweep_budget,
-                      dump_json, scenario_from_args)
+from ._common import (
+    add_scenario_argument,
+    add_sweep_arguments,
+    check_output_file,
+    check_sweep_budget,
+    dump_json,
+    scenario_from_args,
+)
 
 
 def _num(text: str) -> float:

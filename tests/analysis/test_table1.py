@@ -56,7 +56,6 @@ def test_chaotic_and_quasiperiodic_columns(column, scenario, t_transient, period
     spec = lyapunov_spectrum(make_engine("reference", sc), t_transient=t_transient,
                              t_end=t_transient + periods * sc.period)
     bits = spec.spectrum7 / LN2
-    se = np.sort(np.r_[0.0, spec.stderr_bits])  # order does not matter for the bound below
     printed = np.array(PAPER_TABLE1[column][2])
     printed_digits = 0.005 if column == "5b/c" else 0.00005
     tol = 4 * spec.stderr_bits.max() + printed_digits

@@ -85,11 +85,13 @@ def test_impact_map_properties(which, e):
             M = np.array(m.mass_matrix(x, p))
             dv = xp[3:] - x[3:]
             # Eq. 23: M (dpsi+ - dpsi-) is parallel to grad h, so tangential components vanish
-            t1 = np.cross(n, [1.0, 0.3, -0.2]); t1 /= np.linalg.norm(t1)
-            t2 = np.cross(n, t1); t2 /= np.linalg.norm(t2)
+            t1 = np.cross(n, [1.0, 0.3, -0.2])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n, t1)
+            t2 /= np.linalg.norm(t2)
             for t in (t1, t2):
                 assert abs(t @ M @ dv) <= 1e-12 * max(1.0, np.abs(M @ dv).max())
-            T = lambda v: 0.5 * v @ M @ v  # noqa: E731
+            T = lambda v, M=M: 0.5 * v @ M @ v  # noqa: E731
             if e == 1.0:
                 assert T(xp[3:]) == pytest.approx(T(x[3:]), rel=1e-12)
             else:
