@@ -9,9 +9,10 @@ impact).  Such a pair is never shown as PASS:
 * a ``limitation`` that fails is a KNOWN LIMITATION; one that passes is a failure
   (the profile is out of date: remove the entry);
 * a ``divergence`` is an EXPECTED DIVERGENCE when the state error leaves the
-  tolerance and grows at a rate (:func:`~.trajectories.error_growth`, from
-  state_tol/10 to 0.1) inside the stated range; otherwise it fails, naming the rate
-  measured.
+  tolerance and grows at a rate (:func:`~.trajectories.error_growth`: while it
+  rises from GROWTH_FROM to GROWTH_TO, or over the stated ``window`` when the rate
+  was derived over a known time window) inside the stated range; otherwise it fails,
+  naming the rate measured.
 
 Both outcomes count as met for the verdict of a report or a check, so a main job
 passes when every other comparison passes and every stated finding is reproduced.
@@ -38,13 +39,16 @@ class Expectation:
 
     kind: 'limitation' or 'divergence'; reason: the measured reason, shown in the report;
     growth_rate: (lo, hi), the range of the error's exponential growth rate per unit
-    non-dimensional time ('divergence' only).
+    non-dimensional time ('divergence' only); window: (t_from, t_to), the time window
+    the stated rate was derived over, and the one the error's growth is measured over
+    (optional; default: while the error rises from GROWTH_FROM to GROWTH_TO).
     """
 
     engine: str
     kind: str
     reason: str
     growth_rate: tuple[float, float] | None = None
+    window: tuple[float, float] | None = None
 
     def __post_init__(self):
         if self.kind not in ("limitation", "divergence"):
@@ -57,10 +61,15 @@ class Expectation:
             if g is None or len(g) != 2 or not 0 < g[0] < g[1]:
                 raise ValueError(f"expect.{self.engine}.growth_rate: expected [lo, hi] with "
                                  f"0 < lo < hi, got {g!r}")
+        w = self.window
+        if w is not None and (self.kind != "divergence" or len(w) != 2 or not 0 <= w[0] < w[1]):
+            raise ValueError(f"expect.{self.engine}.window: expected [t_from, t_to] with "
+                             f"0 <= t_from < t_to on a divergence, got {w!r}")
 
     def to_dict(self) -> dict:
         return {"engine": self.engine, "kind": self.kind, "reason": self.reason,
-                "growth_rate": list(self.growth_rate) if self.growth_rate else None}
+                "growth_rate": list(self.growth_rate) if self.growth_rate else None,
+                "window": list(self.window) if self.window else None}
 
 
 def apply_expectation(pair, exp: Expectation | None) -> None:
@@ -80,7 +89,7 @@ def apply_expectation(pair, exp: Expectation | None) -> None:
             pair.passed, pair.verdict = True, "KNOWN LIMITATION"
     else:
         tol = pair.tolerances.state_tol
-        growth = error_growth(pair.error, GROWTH_FROM, GROWTH_TO)
+        growth = error_growth(pair.error, GROWTH_FROM, GROWTH_TO, window=exp.window)
         finding["measured"] = growth
         lo, hi = exp.growth_rate
         if pair.max_state_error <= tol:

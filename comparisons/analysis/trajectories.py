@@ -132,11 +132,14 @@ def predictability_horizon(lambda1: float | None, delta0: float, tol: float, t_s
     return float(min(t_end, t_start + need / lambda1))
 
 
-def error_growth(err: TrajectoryError, lo: float, hi: float) -> dict | None:
+def error_growth(err: TrajectoryError, lo: float, hi: float,
+                 window: tuple[float, float] | None = None) -> dict | None:
     """The exponential growth rate of the state error while it rises from ``lo`` to ``hi``.
 
     The window is [t_lo, t_hi]: the first included samples where the running maximum
-    of the error reaches ``lo`` and ``hi`` (or the last sample); the rate is the
+    of the error reaches ``lo`` and ``hi`` (or the last sample); with ``window`` =
+    (t_from, t_to) it is that time window instead (where a predicted rate was derived
+    over a known window, the measurement uses the same one).  The rate is the
     least-squares slope of ln e(t) over the window's samples, with its standard
     error.  Returns {"rate", "rate_stderr", "t_from", "t_to", "samples"} (rates per unit
     non-dimensional time) or None when the error never reaches ``lo`` or the window holds
@@ -146,13 +149,19 @@ def error_growth(err: TrajectoryError, lo: float, hi: float) -> dict | None:
     t, e = err.t[sel], err.err[sel]
     if t.size == 0:
         return None
-    peak = np.maximum.accumulate(e)
-    above = np.nonzero(peak >= lo)[0]
-    if above.size == 0:
-        return None
-    i0 = int(above[0])
-    top = np.nonzero(peak >= hi)[0]
-    i1 = int(top[0]) if top.size else t.size - 1
+    if window is not None:
+        inside = np.nonzero((t >= window[0]) & (t <= window[1]))[0]
+        if inside.size == 0:
+            return None
+        i0, i1 = int(inside[0]), int(inside[-1])
+    else:
+        peak = np.maximum.accumulate(e)
+        above = np.nonzero(peak >= lo)[0]
+        if above.size == 0:
+            return None
+        i0 = int(above[0])
+        top = np.nonzero(peak >= hi)[0]
+        i1 = int(top[0]) if top.size else t.size - 1
     if i1 - i0 + 1 < 4:
         return None
     tt, y = t[i0:i1 + 1], np.log(e[i0:i1 + 1])

@@ -56,7 +56,8 @@ Profile file (TOML), every key documented::
                                    # is by perturbation (7 runs per period: a shorter window)
     options = { pinocchio = { integrator = "rk45" } }     # optional: engine options
     expect = { exudyn-penalty = { kind = "divergence", growth_rate = [0.1, 0.5],
-               reason = "..." } }  # optional: stated findings (kind "limitation" or "divergence":
+               window = [2.6, 7.9], reason = "..." } }  # optional: stated findings (kind
+                                   # "limitation" or "divergence", with its optional time window:
                                    # shown as KNOWN LIMITATION / EXPECTED DIVERGENCE, never PASS;
                                    # see mbxval.comparisons.analysis.expectations)
     timeout = 60                   # optional: this check's limit per engine run [s]

@@ -252,12 +252,13 @@ def _expectations(where: str, table, engines) -> dict:
     _unknown(where, table, set(engines))
     out = {}
     for engine, spec in table.items():
-        _unknown(f"{where}.{engine}", spec, {"kind", "reason", "growth_rate"})
-        g = spec.get("growth_rate")
+        _unknown(f"{where}.{engine}", spec, {"kind", "reason", "growth_rate", "window"})
+        g, w = spec.get("growth_rate"), spec.get("window")
         try:
             out[engine] = Expectation(engine=engine, kind=str(spec.get("kind", "")),
                                       reason=str(spec.get("reason", "")),
-                                      growth_rate=tuple(float(v) for v in g) if g is not None else None)
+                                      growth_rate=tuple(float(v) for v in g) if g is not None else None,
+                                      window=tuple(float(v) for v in w) if w is not None else None)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{where}: {exc}") from None
     return out

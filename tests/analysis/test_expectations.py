@@ -39,6 +39,20 @@ def test_error_growth_measures_the_exponential_rate():
     assert error_growth(state_error(a, a), 1e-6, 0.1) is None
 
 
+def test_a_stated_window_measures_the_growth_where_the_rate_was_derived():
+    """An error that jumps by 1e3 early and then grows at 0.7: the default window (from 1e-6)
+    starts at the jump, the stated window measures the growth after it."""
+    a, b = diverging(0.7, d0=1e-9)
+    b.x[:, 4] = a.x[:, 4] + np.where(a.t < 2.0, 1e-9 * np.exp(0.7 * a.t), 1e-6 * np.exp(0.7 * a.t))
+    err = state_error(a, b)
+    g = error_growth(err, 1e-6, 0.1, window=(5.0, 15.0))
+    assert g["rate"] == pytest.approx(0.7, rel=1e-6)
+    assert g["t_from"] >= 5.0 and g["t_to"] <= 15.0
+    assert error_growth(err, 1e-6, 0.1, window=(50.0, 60.0)) is None
+    exp = Expectation("engine", "divergence", "stated", growth_rate=(0.5, 1.0), window=(5.0, 15.0))
+    assert exp.to_dict()["window"] == [5.0, 15.0]
+
+
 def test_an_expected_divergence_at_the_stated_rate_is_a_finding_not_a_pass():
     exp = Expectation("engine", "divergence", "a compliant wall's phase lag", growth_rate=(0.5, 1.0))
     p = pair(0.7, exp)
@@ -69,6 +83,8 @@ def test_a_known_limitation_fails_as_stated_and_a_passing_one_is_out_of_date():
     ({"kind": "limitation", "reason": ""}, "reason"),
     ({"kind": "divergence", "reason": "r"}, "growth_rate"),
     ({"kind": "divergence", "reason": "r", "growth_rate": (2.0, 1.0)}, "growth_rate"),
+    ({"kind": "divergence", "reason": "r", "growth_rate": (1.0, 2.0), "window": (5.0, 1.0)}, "window"),
+    ({"kind": "limitation", "reason": "r", "window": (1.0, 5.0)}, "window"),
 ])
 def test_expectations_are_validated(kw, match):
     with pytest.raises(ValueError, match=match):
