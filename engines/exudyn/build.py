@@ -57,6 +57,8 @@ from exudyn.itemInterface import (
 
 from mbxval.reference.params import PhysicalParams
 
+from .chunks import Recorders, add_recorders, finish_recorders
+
 __all__ = ["RELATIVE", "RELATIVE_INV", "TreeModel", "RedundantModel", "build_tree",
            "build_redundant", "simulation_settings", "chain_points", "add_wall_joints"]
 
@@ -79,7 +81,8 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
     """
     ss = exu.SimulationSettings()
     ss.solution.file.write = False
-    ss.solution.sensors.active = False
+    ss.solution.sensors.active = False  # switched on only while a chunk is recorded (.chunks)
+    ss.solution.sensors.writePeriod = 0.0  # then: every step
     ss.solution.restart.write = False
     ss.show.computationTime = False
     ss.show.statistics = False
@@ -152,6 +155,7 @@ class TreeModel:
         walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`), or empty.
         accelerations: ``SensorKinematicTree`` s of the points' accelerations (for the wall
             constraints' velocity-product terms), or empty.
+        recorders: the sensors that record chunks of steps (:mod:`.chunks`), or None.
         keep: symbolic user functions that must outlive the system.
     """
 
@@ -165,15 +169,18 @@ class TreeModel:
     penalty_modes: list = field(default_factory=list)
     walls: list = field(default_factory=list)
     accelerations: list = field(default_factory=list)
+    recorders: Recorders | None = None
     keep: list = field(default_factory=list)
 
 
 def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None,
-               wall_joints: bool = False) -> TreeModel:
+               wall_joints: bool = False, record: bool = False) -> TreeModel:
     """Minimal-coordinate chain (see the module docstring); ``penalty = (k [N/m], e)`` adds
     compliant wall contacts at O2, O3, O4 (:func:`add_penalty_contacts`); ``wall_joints`` the
     (inactive) rigid-wall joints of :func:`add_wall_joints` and acceleration sensors at the
-    points (a system for Exudyn's implicit solver: the explicit solvers take no joints)."""
+    points (a system for Exudyn's implicit solver: the explicit solvers take no joints);
+    ``record`` the sensors that record chunks of steps (:func:`.chunks.add_recorders`: the
+    points' positions, the coordinates and rates)."""
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     node = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * 3, initialCoordinates=[0.0] * 3,
@@ -213,7 +220,11 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
         model.accelerations = [mbs.AddSensor(SensorKinematicTree(
             objectNumber=tree, linkNumber=i, localPosition=[0.0, -lengths[i], 0.0], outputVariableType=acc,
             writeToFile=False)) for i in range(3)]
+    if record:
+        model.recorders = add_recorders(mbs, points, [node], lengths, ph.wall_depth)
     mbs.Assemble()
+    if record:
+        model.recorders = finish_recorders(model.recorders, mbs)
     return model
 
 
@@ -336,8 +347,10 @@ class RedundantModel:
         joint_pairs: (body_a, local_a, body_b, local_b) of each revolute joint (body_a None:
             ground), for the constraints' velocity-product terms.
         joints: the three revolute joints.
-        walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`; empty without a wall).
+        walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`; empty without a wall
+            or without ``wall_joints``).
         point_locals: the contact points' positions in their bodies (for their accelerations).
+        recorders: the sensors that record chunks of steps (:mod:`.chunks`), or None.
     """
 
     physical: PhysicalParams
@@ -352,6 +365,7 @@ class RedundantModel:
     joints: list = field(default_factory=list)
     walls: list = field(default_factory=list)
     point_locals: list = field(default_factory=list)
+    recorders: Recorders | None = None
     keep: list = field(default_factory=list)
 
 
@@ -374,8 +388,12 @@ def chain_points(ph: PhysicalParams, psi, dpsi_dtau):
     return c, v
 
 
-def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
-    """Redundant-coordinate chain (see the module docstring), assembled at angles ``psi0``."""
+def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0), *, wall_joints: bool = True,
+                    record: bool = False) -> RedundantModel:
+    """Redundant-coordinate chain (see the module docstring), assembled at angles ``psi0``;
+    ``wall_joints``: with the (inactive) joints of the wall (:func:`add_wall_joints`);
+    ``record``: with the sensors that record chunks of steps (:func:`.chunks.add_recorders`:
+    the points' positions, the coordinates, rates and accelerations)."""
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     ground = mbs.AddObject(ObjectGround())
@@ -412,9 +430,13 @@ def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
         previous = rotations[i]
     load = mbs.AddLoad(LoadCoordinate(markerNumber=rotations[0], load=0.0))
     keep = [_symbolic_load(mbs, load, ph.forcing_amplitude, ph.forcing_frequency)]
-    walls = add_wall_joints(mbs, points, ph.wall_depth) if math.isfinite(ph.wall_depth) else []
+    walls = add_wall_joints(mbs, points, ph.wall_depth) if wall_joints and math.isfinite(ph.wall_depth) else []
+    recorders = add_recorders(mbs, points, nodes, ph.length, ph.wall_depth, accelerations=True) if record else None
     mbs.Assemble()
+    if record:
+        recorders = finish_recorders(recorders, mbs)
     ltg = np.array([[mbs.GetNodeODE2Index(n) + k for k in range(3)] for n in nodes])
     return RedundantModel(physical=ph, SC=SC, mbs=mbs, nodes=nodes, bodies=bodies, tops=tops,
                           points=points, joint_pairs=pairs, ltg=ltg, joints=joints, walls=walls,
-                          point_locals=[[0.0, ph.com[i] - ph.length[i], 0.0] for i in range(3)], keep=keep)
+                          point_locals=[[0.0, ph.com[i] - ph.length[i], 0.0] for i in range(3)],
+                          recorders=recorders, keep=keep)

@@ -89,12 +89,19 @@ class Stepper:
             :meth:`advance` then takes steps hs and a last partial one).
         held: the held points (0-based, sorted tuple); can_hold: whether :meth:`hold` works.
         stats: counters the engine adds to the result.
+        can_record: whether :meth:`record` can advance the current state in a chunk of
+            lattice steps recorded by Exudyn (:mod:`.chunks`; False: step by step only);
+            recorders: the :class:`~.chunks.Recorders` it records with; chunk_margin: a
+            recorded gap below it (units of l1) is looked at step by step.
     """
 
     h: float
     hs: float
     held: tuple = ()
     can_hold: bool = False
+    can_record: bool = False
+    recorders = None
+    chunk_margin: float = 0.0
 
     def set_state(self, x: np.ndarray, t: float) -> None:
         """Restart the solver at state x (shape (6,)) and time t, nothing held."""
@@ -119,9 +126,31 @@ class Stepper:
         """Gaps h_i (Eq. 36) at O2, O3, O4, shape (3,), in units of l1."""
         raise NotImplementedError
 
+    def gap_value(self, i: int) -> float:
+        """h_i alone (what a root search on one gap evaluates)."""
+        return float(self.gap_values()[i])
+
     def gap_rates(self) -> np.ndarray:
         """dh_i/dt, shape (3,)."""
         raise NotImplementedError
+
+    def gap_rate(self, i: int) -> float:
+        """dh_i/dt alone."""
+        return float(self.gap_rates()[i])
+
+    # -- chunks (only if can_record) ---------------------------------------------------
+    def record(self, times):
+        """Advance from the lattice node ``times[0]`` (the current time) through the nodes
+        ``times[1:]`` in one solver call, recording every step: a :class:`~.chunks.Record`."""
+        raise NotImplementedError
+
+    def restore_row(self, rec, j: int) -> None:
+        """Put the solver at row j of the chunk ``rec`` (the state recorded there)."""
+        raise NotImplementedError
+
+    def after_chunk(self, quiet: bool) -> None:
+        """Called with the solver at the row a chunk ends on (``quiet``: every step of the
+        chunk was kept; otherwise the step-by-step path takes the next step)."""
 
     def apply_impact(self, i: int, e: float) -> None:
         """Generalised Newton rule (Eq. 20-23) on gap i (0-based) at the current state."""

@@ -12,11 +12,15 @@ the reference model: gaps, contact normals, mass matrices and right-hand sides a
   active set with Exudyn's mass matrix and marker Jacobians; resting points held by Exudyn's
   wall joints (``ObjectJointSpherical``, y only) on a second copy of the tree integrated by
   the implicit trapezoidal rule (16 substeps per step), the normal force their multiplier.
+  With RK44, free flight advances in chunks of lattice steps recorded by Exudyn's sensors
+  (:mod:`.chunks`); DOPRI5 runs step by step.
 * :class:`ExudynRedundantEngine` ``exudyn-redundant`` -- ``ObjectRigidBody2D`` +
   ``ObjectJointRevolute2D``; explicit solvers refuse the joint constraints, so the implicit
   trapezoidal rule with index-2 constraints (TrapezoidalIndex2, second order); the impact map
   is the KKT system with the constraint Jacobian (``ComputeJacobianAE``), equal to the
-  minimal-coordinate map; resting points by the same system's wall joints.
+  minimal-coordinate map; resting points by the wall joints of a second copy of the system
+  (free flight runs on the chain alone, in chunks of lattice steps recorded by Exudyn's
+  sensors, :mod:`.chunks`, projected back onto the joints where a chunk ends, :mod:`.redundant`).
 * :class:`ExudynPenaltyEngine` ``exudyn-penalty`` -- the tree with a compliant wall (stiffness
   k, restitution-matched loading/unloading law): DOPRI5 for free flight and impacts,
   Exudyn's generalized-α for resting contact (:mod:`.penalty`); converges to the rigid result
@@ -167,7 +171,7 @@ class ExudynMinimalEngine(_ExudynEngine):
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
         scenario = self.scenario  # with any run-option overrides
-        self.model = build_tree(self.physical)
+        self.model = build_tree(self.physical, record=self.integrator == "rk4")
         self.held_model = build_tree(self.physical, wall_joints=True) if self.has_wall else None
         self.stepper = TreeStepper(self.model, self.scaling, scenario.step, self.integrator,
                                    rtol=scenario.run.rtol, atol=scenario.run.atol, engine=self.name,
@@ -206,10 +210,12 @@ class ExudynRedundantEngine(_ExudynEngine):
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
         scenario = self.scenario  # with any run-option overrides
-        self.model = build_redundant(self.physical, scenario.x0[:3])
+        self.model = build_redundant(self.physical, scenario.x0[:3], wall_joints=False, record=True)
+        self.held_model = build_redundant(self.physical, scenario.x0[:3]) if self.has_wall else None
         self.stepper = RedundantStepper(self.model, self.scaling, scenario.step,
                                         newton_rtol=self.options["newton_rtol"],
-                                        project=self.options["project"], engine=self.name)
+                                        project=self.options["project"], engine=self.name,
+                                        held_model=self.held_model)
         self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
 
 

@@ -1,15 +1,25 @@
 """Event-driven integration with a rigid wall, shared by the Exudyn engines: impacts, resting
 contact held by Exudyn's joints, releases.
 
-The driver walks a lattice t0 + k h (h = the scenario's step 2π/(ω1 N), non-dimensional),
-one lattice step per solver call (while points are held the engine's implicit solver takes
-that call in substeps of its own, ``Stepper.hs``), and after each step looks at the gaps of
-Eq. 36 *as the engine computes them* (Exudyn marker positions) and, for held points, at the
-wall's normal forces *as Exudyn's solver computes them* (the wall joints' Lagrange
-multipliers).  Everything it
-needs from an engine is the small :class:`Stepper` interface, so the explicit
-minimal-coordinate solver and the implicit redundant-coordinate solver share one event logic.
-The contact rules are those of CONTACT_RULE.md (:mod:`.contact`).
+The driver walks a lattice t0 + k h (h = the scenario's step 2π/(ω1 N), non-dimensional)
+and after each step looks at the gaps of Eq. 36 *as the engine computes them* (Exudyn marker
+positions) and, for held points, at the wall's normal forces *as Exudyn's solver computes
+them* (the wall joints' Lagrange multipliers).  Everything it needs from an engine is the
+small :class:`Stepper` interface, so the explicit minimal-coordinate solver and the implicit
+redundant-coordinate solver share one event logic.  The contact rules are those of
+CONTACT_RULE.md (:mod:`.contact`).
+
+Two paths walk the lattice.  In free flight on a fixed step (every point free, none just
+released, every gap positive, at a lattice node) Exudyn takes a *chunk* of lattice steps in
+one solver call and records the points' positions and the coordinates after every step
+(:mod:`.chunks`); the loop keeps the chunk's steps up to the first one that needs a closer
+look -- a gap that closes, one that comes within grazing distance, a non-finite state --
+rewinds to the node before it (the recorded state, exactly) and takes that step by the
+*step-by-step* path below, one lattice step per solver call (while points are held the
+engine's implicit solver takes that call in substeps of its own, ``Stepper.hs``).  Both
+paths give the same lattice states (to round-off; exudyn-redundant projects its joints once
+per chunk instead of after every step, see :mod:`.redundant`), and the step-by-step path
+decides every event.
 
 Per step [t, t_next] (snapshot S taken at t):
 
@@ -51,16 +61,16 @@ Per step [t, t_next] (snapshot S taken at t):
 * **penetration**: ``gap_tol`` is the one penetration tolerance; a crossing located to
   event_tol in time leaves the gap up to |h_i'| event_tol inside the wall, so an initial
   state may have h_i down to -(gap_tol + |h_i'| event_tol) (:func:`allowed_penetration`).
-* **wall clock**: the ``wall_clock_limit`` is checked once per step, held steps included
-  (Status.TIME_LIMIT, the message names the impacts of the last second and the step).
+* **wall clock**: the ``wall_clock_limit`` is checked once per step, held steps included, and
+  once per chunk (Status.TIME_LIMIT, the message names the impacts of the last second and
+  the step); each check also reports the time reached to the caller's progress callback
+  (:class:`~mbxval.engines.plumbing.WallClock`).
 
 Output samples on the grid are taken by a partial solver step from the lattice state before
 them, so the lattice (and the result) does not depend on the output grid.
 """
 from __future__ import annotations
 
-import sys
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +80,7 @@ from mbxval.reference.results import ContactPhase, Impact, SimulationError, Stat
 
 from ..plumbing import GAP_TOL, Stop, WallClock, hermite_min
 from ..protocol import RawRun
+from .chunks import RecordedSteps
 from .contact import Stepper, held_set, impact_active_set
 
 __all__ = ["Stepper", "EventOptions", "run_event_driven", "allowed_penetration"]
@@ -89,7 +100,6 @@ class EventOptions:
     gap_tol: float = GAP_TOL
     wall_clock_limit: float = 3600.0
     persistent_contact: bool = True
-    progress_every: float = 10.0  # seconds of wall time between progress lines on stderr
 
 
 def allowed_penetration(gap_tol: float, event_tol: float, rates) -> np.ndarray:
@@ -106,8 +116,8 @@ class _Phase:
         self.force_t, self.force = [t], [force]
 
 
-class _Run:
-    """One event-driven run (state of the driver)."""
+class _Run(RecordedSteps):
+    """One event-driven run (state of the driver; chunks of quiet steps: :class:`.chunks.RecordedSteps`)."""
 
     def __init__(self, stepper: Stepper, opt: EventOptions):
         self.s, self.opt = stepper, opt
@@ -141,9 +151,16 @@ class _Run:
         self.gaps_after(snap, t, s)
         return self.s.contact_forces()
 
-    def root(self, snap, t, i, a, b) -> float:
-        """Root of gap i in (a, b] (gap(a) > 0 > gap(b)), to event_tol."""
-        f = lambda s: float(self.gaps_after(snap, t, s)[i])  # noqa: E731
+    def root(self, snap, t, i, a, b, fb=None) -> float:
+        """Root of gap i in (a, b] (gap(a) > 0 > gap(b); ``fb``: gap(b) if known), to event_tol."""
+        def f(s):
+            if s == b and fb is not None:
+                return float(fb)
+            self.evaluations += 1
+            self.s.restore(snap)
+            if s > 0.0:
+                self.s.advance(t + s)
+            return self.s.gap_value(i)
         return brentq(f, a, b, xtol=self.opt.event_tol, rtol=4 * np.finfo(float).eps, maxiter=200)
 
     def sample(self, t: float, x: np.ndarray):
@@ -201,7 +218,7 @@ class _Run:
         cands = []
         for i in self.penetrating(g1, held):
             if g0[i] > 0.0 and i not in self.fresh:
-                cands.append((i, 0.0, s_end))
+                cands.append((i, 0.0, s_end, g1[i]))
                 continue
             # the step started on the wall (an impact located on its far side, or a release):
             # only an opening gap may close again
@@ -209,7 +226,7 @@ class _Run:
                 s.restore(snap)
                 raise Stop(Status.IMPACT_ACCUMULATION,
                            self.accumulation_message(t, i, "the point does not leave the wall after the impact"))
-            cands.append((i, self.opening(snap, t, i, s_end), s_end))
+            cands.append((i, self.opening(snap, t, i, s_end), s_end, g1[i]))
         if near:
             r0 = start_rates()
             self.vmax = max(self.vmax, float(np.max(np.abs(r0))), float(np.max(np.abs(rates1))))
@@ -222,15 +239,15 @@ class _Run:
                 res = minimize_scalar(lambda x, i=i: float(self.gaps_after(snap, t, x)[i]), bounds=(0.0, s_end),
                                       method="bounded", options={"xatol": 1e-9 * s_end})
                 if res.fun < 0.0:
-                    cands.append((i, 0.0, float(res.x)))
+                    cands.append((i, 0.0, float(res.x), float(res.fun)))
         if not cands:
             if end is not None:
                 s.restore(end)
             return None
         self.end_rates = None  # the step will not reach t_next
         best = None
-        for i, a, b in cands:
-            root = self.root(snap, t, i, a, b)
+        for i, a, b, fb in cands:
+            root = self.root(snap, t, i, a, b, fb)
             if best is None or root < best[0]:
                 best = (root, i)
         return best
@@ -418,7 +435,6 @@ class _Run:
         steps = 0
         events_in_step = 0
         status, message = Status.SUCCESS, ""
-        start = last_print = time.perf_counter()
         clock = self.clock = WallClock(opt.engine, opt.wall_clock_limit,
                                        lambda: f"{clock.recent()} impacts in the last second, "
                                                f"lattice step h = {s.h:.4g}"
@@ -446,6 +462,18 @@ class _Run:
                     k += 1
                     events_in_step = 0
                     continue
+                n = self.chunk_size(t, t0, k, t_end, tiny, g0)
+                if n:
+                    m, gi, pending = self.recorded_steps(t0, k, n, grid, gi, tiny)
+                    steps += m
+                    if m:
+                        k += m
+                        t = t0 + k * s.h
+                        events_in_step = 0
+                        g0 = self.chunk_gaps
+                    if not pending:
+                        continue
+                    node = t0 + (k + 1) * s.h
                 t_next = min(node, t_end)
                 if t_end - t_next < tiny:
                     t_next = t_end
@@ -511,12 +539,6 @@ class _Run:
                                    "impacts accumulate")
                     t = t_hit
                     g0 = s.gap_values()
-                now = time.perf_counter()
-                if now - last_print > opt.progress_every:
-                    last_print = now
-                    print(f"{opt.engine}: t = {t:.6g} / {t_end:.6g} ({100 * (t - t0) / (t_end - t0):.0f}%), "
-                          f"{len(self.impacts)} impacts, {len(self.contacts) + len(self.phases)} contact phases, "
-                          f"{now - start:.0f} s", file=sys.stderr, flush=True)
         except Stop as stop:
             status, message = stop.status, stop.message
             t = s.t  # where the solver was left: the step start or the last event

@@ -60,7 +60,6 @@ The ``wall_clock_limit`` is checked before every call, in both modes (Status.TIM
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import exudyn as exu
@@ -157,7 +156,7 @@ class _Contact:
 
 class _PenaltyRun:
     def __init__(self, stepper, *, engine, has_wall, stiffness_physical, restitution, event_tol,
-                 wall_clock_limit, rest_after, rest_rho, progress_every):
+                 wall_clock_limit, rest_after, rest_rho):
         self.s = stepper
         self.engine, self.has_wall = engine, has_wall
         self.kp, self.e = float(stiffness_physical), float(restitution)
@@ -165,7 +164,6 @@ class _PenaltyRun:
         self.event_tol = event_tol
         self.wall_clock_limit = wall_clock_limit
         self.rest_after = rest_after
-        self.progress_every = progress_every
         self.rest = RestSolver(stepper, rest_rho, stiffness=self.k_nd, stiffness_physical=self.kp) if has_wall else None
         self.modes = list(stepper.model.penalty_modes) if has_wall else []
         self.open: list = [None, None, None]
@@ -182,6 +180,7 @@ class _PenaltyRun:
         self.cost = {"flight": [0.0, 0.0], "contact": [0.0, 0.0], "rest": [0.0, 0.0]}  # [t, wall]
         self.calls = {"flight": 0, "contact": 0, "rest": 0}  # loop iterations (solver calls) by mode
         self.max_contact_time = 0.0  # the largest nominal contact duration T_c met
+        self.end_gaps = None  # (gaps, rates) where the last explicit call ended without an event
 
     # -- helpers ---------------------------------------------------------------
     def set_mode(self, i, mode):
@@ -325,6 +324,7 @@ class _PenaltyRun:
             elif t_next - c.t_in > self.rest_after * self.contact_time(i):
                 events.append((ds_end, i, "long"))
         if not events:
+            self.end_gaps = (g1, gd1)  # the solver is at t_next: the loop reuses them
             return t_next
         ds, i, kind = min(events)
         if ds < ds_end:
@@ -409,7 +409,6 @@ class _PenaltyRun:
                     f"({resting} resting), last call {last_call:.3g} (lattice step h = {h:.4g})")
 
         self.clock = clock = WallClock(self.engine, self.wall_clock_limit, cause)
-        start = last_print = time.perf_counter()
         status, message = Status.SUCCESS, ""
         g = gd = None
         if self.has_wall:
@@ -450,8 +449,10 @@ class _PenaltyRun:
                                 dt = min(dt, dt_i)
                             else:
                                 self.t_load[i] = None
+                        self.end_gaps = None
                         done = self.explicit_call(t, min(t_next, t + dt), g, gd)
-                    g, gd = s.gap_values(), s.gap_rates()
+                    g, gd = self.end_gaps if self.end_gaps is not None else (s.gap_values(), s.gap_rates())
+                    self.end_gaps = None
                 else:
                     mode_name = "flight"
                     done = self.explicit_call(t, min(t_next, t + h), g, gd)
@@ -472,11 +473,6 @@ class _PenaltyRun:
                         samples_t.append(float(grid[gi]))
                         samples_x.append(x1)
                         gi += 1
-                now = time.perf_counter()
-                if now - last_print > self.progress_every:
-                    last_print = now
-                    print(f"{self.engine}: t = {t:.6g} / {t_end:.6g}, {len(self.impacts)} contacts, "
-                          f"{mode_name}, {now - start:.0f} s", file=sys.stderr, flush=True)
         except Stop as stop:
             status, message = stop.status, stop.message
         x_final = s.state()
@@ -507,10 +503,9 @@ class _PenaltyRun:
 
 def run_penalty(stepper, x0, t0, grid, t_end, *, engine: str, has_wall: bool, stiffness_physical: float,
                 restitution: float, event_tol: float, wall_clock_limit: float = 3600.0, rest_after: float = 4.0,
-                rest_rho: float = 0.0, progress_every: float = 10.0) -> RawRun:
+                rest_rho: float = 0.0) -> RawRun:
     """Integrate from (x0, t0) to t_end on the engine's :class:`TreeStepper` (DOPRI5) and a
     :class:`RestSolver`, samples on grid (see the module docstring)."""
     return _PenaltyRun(stepper, engine=engine, has_wall=has_wall, stiffness_physical=stiffness_physical,
                        restitution=restitution, event_tol=event_tol, wall_clock_limit=wall_clock_limit,
-                       rest_after=rest_after, rest_rho=rest_rho,
-                       progress_every=progress_every).run(np.asarray(x0, float), float(t0), grid, float(t_end))
+                       rest_after=rest_after, rest_rho=rest_rho).run(np.asarray(x0, float), float(t0), grid, float(t_end))

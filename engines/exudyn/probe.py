@@ -100,7 +100,7 @@ class RedundantProbe:
     def __init__(self, physical: PhysicalParams):
         self.scaling = sc = scaling(physical)
         self.restitution = physical.restitution
-        self.model = build_redundant(physical)
+        self.model = build_redundant(physical, wall_joints=False)
         self.stepper = RedundantStepper(self.model, sc, _STEP, engine="exudyn-redundant")
 
     def evaluate(self, quantity: str, x, t: float, constraint: int = 1) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The stepper of exudyn-redundant: ``ObjectRigidBody2D`` + ``ObjectJointRevolute2D`` on
 Exudyn's implicit trapezoidal rule with index-2 constraints (TrapezoidalIndex2 setting of
-``MainSolverImplicitSecondOrder``), the rigid wall's joints on the same system.
+``MainSolverImplicitSecondOrder``); the rigid wall's joints on a second copy of the system.
 
 Coordinates q = (x_ci, y_ci, φ_i) per rod (φ_i = ψ_i, centres of mass from
 :func:`~.build.chain_points`).  The joint constraints C(q) = 0 (their Jacobian C_q from
@@ -14,6 +14,13 @@ the point markers, velocity products from the points' accelerations) enter one K
 
 whose solution is the consistent start of a Newmark step after a restart, an impact or a new
 held set; the wall's normal forces are N_H = -ν (Exudyn's joint multipliers once it steps).
+
+Two systems, identical but for the wall: free motion runs on the chain alone (inactive wall
+joints would still be unknowns of every Newton step, 24 instead of 15, for multipliers that
+stay zero: the same trajectory, 40 % dearer), a held set on the chain with its wall joints
+(:func:`~.build.add_wall_joints`); the state moves between the two at :meth:`hold`.  Newton
+updates its Jacobian at every step (``modifiedNewtonJacUpdatePerStep``), as it does when it
+is called step by step, so a chunk of steps (:mod:`.chunks`) takes the same iterations.
 """
 from __future__ import annotations
 
@@ -23,6 +30,7 @@ import numpy as np
 from mbxval.reference.results import EngineError
 
 from .build import RedundantModel, chain_points, simulation_settings
+from .chunks import Record
 from .steppers import _Common
 
 __all__ = ["RedundantStepper"]
@@ -32,6 +40,14 @@ _VEL = exu.OutputVariableType.Velocity
 _ACC = exu.OutputVariableType.Acceleration
 _JAC = exu.ComputeItemType.PositionJacobian
 
+#: a recorded chunk is not projected (:meth:`RedundantStepper._project`) after every step, so
+#: its points sit off the projected trajectory by the joints' position residual, which the
+#: index-2 steps leave at ~1e-7 l1 per step and which stays below ~1e-5 over a chunk (the
+#: projection at a chunk's end moved a gap by at most 1.6e-5 l1 on the built-in scenarios):
+#: gaps below this are looked at step by step, so a chunk only ends (and is projected) with
+#: every gap well above what the projection can move
+CHUNK_MARGIN = 1e-3
+
 
 class RedundantStepper(_Common):
     """Implicit trapezoidal rule with index-2 constraints on a :class:`RedundantModel`.
@@ -39,31 +55,49 @@ class RedundantStepper(_Common):
     The Newmark/trapezoidal step uses the accelerations of the current state, so a snapshot
     keeps (q, q', q'', λ) and a restart or an impact recomputes consistent accelerations and
     multipliers from the KKT system (:meth:`_consistent_accelerations`).  Held points
-    (:meth:`hold`) activate their wall joints; held phases run on the same step h.
+    (:meth:`hold`) are integrated on ``held_model`` (the same chain with its wall joints) with
+    their joints active; held phases run on the same step h.
     """
 
-    can_hold = True
+    chunk_margin = CHUNK_MARGIN
 
     def __init__(self, model: RedundantModel, scaling, h: float, *, newton_rtol: float = 1e-10,
-                 project: bool = True, engine: str = "exudyn-redundant"):
+                 project: bool = True, engine: str = "exudyn-redundant", held_model: RedundantModel | None = None):
         self._init_common(model, scaling, h, engine)
         self.project = project
-        self.ss = simulation_settings("trapezoidal", self.H, newton_rtol=newton_rtol,
-                                      newton_atol=newton_rtol * 1e-2)
-        self.solver = exu.MainSolverImplicitSecondOrder()
-        if not self.solver.InitializeSolver(self.mbs, self.ss):
-            raise EngineError(f"{engine}: Exudyn's implicit solver did not initialise")
+        self._free = self._system(model, newton_rtol)
+        self._held_sys = self._system(held_model, newton_rtol) if held_model is not None and held_model.walls \
+            else None
         self.n = self.solver.GetODE2size()
         self.ltg = model.ltg
-        # AE rows of the revolute joints (2 each) and the y row of each wall joint
+        # AE rows of the revolute joints (2 each; the same in both systems: the wall joints
+        # come after them) and the y row of each wall joint
         self.joint_rows = np.concatenate([self.sd.GetObjectLTGAE(j) for j in model.joints]).astype(int)
         self.nae = len(self.joint_rows)
-        self._walls = list(model.walls)
-        self._wall_rows = [self.sd.GetObjectLTGAE(w)[1] for w in model.walls]
-        self.can_hold = bool(model.walls)
-        self._flags = [False] * len(model.walls)
+        self._walls, self._wall_rows, self._flags = [], [], []
+        if self._held_sys is not None:
+            hsd = held_model.mbs.systemData
+            self._walls = list(held_model.walls)
+            self._wall_rows = [hsd.GetObjectLTGAE(w)[1] for w in held_model.walls]
+            self._flags = [False] * len(held_model.walls)
+        self.recorders = model.recorders
+        self._recording = self.ss.solution.sensors  # (a reference into the free system's ss)
         self.stats.update({"newton_iterations": 0})
         self._signs = self._constraint_signs()
+
+    def _system(self, model, newton_rtol):
+        ss = simulation_settings("trapezoidal", self.H, newton_rtol=newton_rtol, newton_atol=newton_rtol * 1e-2)
+        ss.timeIntegration.newton.modifiedNewtonJacUpdatePerStep = True
+        solver = exu.MainSolverImplicitSecondOrder()
+        if not solver.InitializeSolver(model.mbs, ss):
+            raise EngineError(f"{self.engine}: Exudyn's implicit solver did not initialise")
+        if model is self.model:
+            self.solver, self.ss = solver, ss
+        return (model, model.mbs, model.mbs.systemData, solver, ss)
+
+    @property
+    def can_hold(self) -> bool:
+        return self._held_sys is not None
 
     # -- coordinates -------------------------------------------------------------
     def _coordinates(self, x):
@@ -76,18 +110,22 @@ class RedundantStepper(_Common):
             qd[self.ltg[i]] = (v[i, 0], v[i, 1], w[i])
         return q, qd
 
-    def _activate(self, H):
+    def _switch(self, H):
+        """Make the free system (H empty) or the held system with the joints of H active current."""
         H = tuple(sorted(H))
-        if H and not self.can_hold:
+        if H and self._held_sys is None:
             raise EngineError(f"{self.engine}: no wall joints to hold a point")
-        for k in range(len(self._walls)):
-            if self._flags[k] != (k in H):
-                self.mbs.SetObjectParameter(self._walls[k], "activeConnector", k in H)
-                self._flags[k] = k in H
+        if H:
+            mbs = self._held_sys[1]
+            for k in range(len(self._walls)):
+                if self._flags[k] != (k in H):
+                    mbs.SetObjectParameter(self._walls[k], "activeConnector", k in H)
+                    self._flags[k] = k in H
+        self.model, self.mbs, self.sd, self.solver, self.ss = self._held_sys if H else self._free
         self.held = H
 
     def set_state(self, x, t):
-        self._activate(())
+        self._switch(())
         q, qd = self._coordinates(np.asarray(x, float))
         self.sd.SetODE2Coordinates(list(q))
         self.sd.SetODE2Coordinates_t(list(qd))
@@ -96,7 +134,13 @@ class RedundantStepper(_Common):
 
     def hold(self, H):
         """Hold the points H (0-based) on the wall from the current state (H empty: free)."""
-        self._activate(H)
+        sd = self.sd
+        q, qd, t = sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(), self.t
+        self._switch(H)
+        if self.sd is not sd:
+            self.sd.SetODE2Coordinates(q)
+            self.sd.SetODE2Coordinates_t(qd)
+            self._set_time(t)
         if self.held:
             self._project_wall(force=True)
         self._consistent_accelerations()
@@ -115,7 +159,7 @@ class RedundantStepper(_Common):
     def restore(self, snap):
         H, q, qd, qdd, lam, t = snap
         if H != self.held:
-            self._activate(H)
+            self._switch(H)
         sd = self.sd
         sd.SetODE2Coordinates(q)
         sd.SetODE2Coordinates_t(qd)
@@ -133,6 +177,22 @@ class RedundantStepper(_Common):
             self._project()
         if self.held:
             self._project_wall()
+
+    # -- chunks (:mod:`.chunks`) --------------------------------------------------------
+    def record(self, times) -> Record:
+        rec = super().record(times)
+        self.stats["newton_iterations"] += self.solver.it.newtonStepsCount  # counted from InitializeSolver
+        return rec
+
+    def _row_state(self, rec: Record, j: int) -> np.ndarray:
+        phi = self.ltg[:, 2]
+        return np.concatenate([rec.q[j, phi], rec.qd[j, phi] / self.a1])
+
+    def after_chunk(self, quiet: bool):
+        """A chunk is projected once, where it ends with every step kept; otherwise the
+        step-by-step path starts from the recorded state (and projects after every step)."""
+        if quiet and self.project:
+            self._project()
 
     def _project(self):
         """Put the centres of mass back on the joints, keeping φ and φ'.

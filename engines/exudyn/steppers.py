@@ -3,7 +3,11 @@
 A stepper owns assembled Exudyn systems and *initialised* solvers; a restart writes the state
 into them (``systemData.SetODE2Coordinates``/``_t``, ``SetTime`` and the solver's
 ``it.currentTime``) instead of rebuilding anything, and a step is ``SolveSteps`` with
-``it.endTime`` moved forward.  Conversions (scenario <-> engine), all in one place:
+``it.endTime`` moved forward.  In free flight on a fixed step a stepper with recording
+sensors (:mod:`.chunks`) also takes a whole chunk of lattice steps in one ``SolveSteps``
+call (:meth:`_Common.record`, Exudyn storing the points' positions and the coordinates after
+every step) and can be put back at any of its rows exactly (:meth:`_Common.restore_row`).
+Conversions (scenario <-> engine), all in one place:
 
 * time: τ = t / α1 (Eq. 16); rates: dψ/dτ = α1 dψ/dt (Eq. 17);
 * minimal coordinates: θ = RELATIVE_INV ψ (θ1 = ψ1, θ2 = ψ2 - ψ1, θ3 = ψ3 - ψ2);
@@ -41,6 +45,7 @@ import numpy as np
 from mbxval.reference.results import EngineError
 
 from .build import RELATIVE_INV, TreeModel, simulation_settings
+from .chunks import Record, read_record
 from .contact import Stepper
 
 __all__ = ["TreeStepper"]
@@ -56,7 +61,9 @@ class _Common(Stepper):
     """Time bookkeeping, gap read-out and the wall's constraint algebra shared by both steppers.
 
     A subclass provides ``normal(i)`` (∂y(O_{i+2})/∂q, physical), ``_gammas(points)`` (the
-    points' y accelerations at q'' = 0), ``_kkt(H)`` -> (q'', ν) and ``_solve_percussion``.
+    points' y accelerations at q'' = 0), ``_kkt(H)`` -> (q'', ν) and ``_solve_percussion``;
+    for chunks (:mod:`.chunks`) ``recorders`` (the free system's recording sensors, None: no
+    chunks), ``_recording`` (its ``solution.sensors`` settings) and ``_row_state``.
     """
 
     held: tuple = ()
@@ -100,9 +107,73 @@ class _Common(Stepper):
                               f"to t = {t:.12g} ({self.solver.GetErrorString() or 'no message'})")
         self._set_time(t)  # the same clock as the driver, no accumulated round-off
 
+    # -- chunks of steps, recorded by Exudyn (:mod:`.chunks`) ----------------------------
+    @property
+    def can_record(self) -> bool:
+        """Whether :meth:`record` can advance the current (free) state in a chunk."""
+        return self.recorders is not None and not self.held
+
+    def record(self, times) -> Record:
+        """Advance from the lattice node ``times[0]`` (the current time) through the nodes
+        ``times[1:]`` (steps of h) in one ``SolveSteps`` call with Exudyn recording every
+        step; the solver is left at ``times[-1]``.  ``InitializeSolver`` empties the stores
+        (and starts from the initial configuration: the current state is put back after it;
+        the implicit solver's Newton iteration starts every step from zero multipliers, so
+        the coordinates, rates and accelerations are its whole state).  The system is not
+        projected inside a chunk (see :meth:`after_chunk`)."""
+        sd, solver = self.sd, self.solver
+        accelerations = self.recorders.orders == (0, 1, 2)
+        q, qd = sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t()
+        qdd = sd.GetODE2Coordinates_tt() if accelerations else None
+        sensors = self._recording
+        sensors.active = True
+        try:
+            if not solver.InitializeSolver(self.mbs, self.ss):
+                raise EngineError(f"{self.engine}: Exudyn's {solver.GetSolverName()} did not initialise for a chunk")
+            sd.SetODE2Coordinates(q)
+            sd.SetODE2Coordinates_t(qd)
+            if accelerations:
+                sd.SetODE2Coordinates_tt(qdd)
+            self._set_time(times[0])
+            # steps of exactly H at the times τ0 + j H (Exudyn's clock without adaptive steps)
+            # instead of a clock that adds H up step by step: the lattice to an ulp
+            it = solver.it
+            it.adaptiveStep = False
+            it.startTime = times[0] / self.a1
+            self._solve_to(times[-1])
+        finally:
+            sensors.active = False
+            solver.it.adaptiveStep = True
+        rec = read_record(self.mbs, self.recorders, times, self.depth, self.l1, self.engine)
+        rec.state = lambda j: self._row_state(rec, j)
+        stats = self.stats
+        stats["chunks"] = stats.get("chunks", 0) + 1
+        stats["chunk_steps"] = stats.get("chunk_steps", 0) + len(times) - 1
+        return rec
+
+    def restore_row(self, rec: Record, j: int):
+        """Put the solver at row j of a chunk (the state Exudyn recorded there, exactly)."""
+        self.sd.SetODE2Coordinates(list(rec.q[j]))
+        self.sd.SetODE2Coordinates_t(list(rec.qd[j]))
+        if rec.qdd is not None:
+            self.sd.SetODE2Coordinates_tt(list(rec.qdd[j]))
+        self._set_time(float(rec.t[j]))
+
+    def _row_state(self, rec: Record, j: int) -> np.ndarray:
+        """The scenario state x (6,) at row j of a chunk (what :meth:`state` gives there)."""
+        raise NotImplementedError
+
     def gap_values(self) -> np.ndarray:
         return np.array([(self.mbs.GetMarkerOutput(m, _POS)[1] + self.depth) / self.l1
                          for m in self.model.points])
+
+    def gap_value(self, i: int) -> float:
+        """h_i alone (what a root search on one gap evaluates)."""
+        return (self.mbs.GetMarkerOutput(self.model.points[i], _POS)[1] + self.depth) / self.l1
+
+    def gap_rate(self, i: int) -> float:
+        """dh_i/dt alone."""
+        return self.mbs.GetMarkerOutput(self.model.points[i], _VEL)[1] / (self.l1 * self.a1)
 
     def gap_rates(self) -> np.ndarray:
         return np.array([self.mbs.GetMarkerOutput(m, _VEL)[1] / (self.l1 * self.a1)
@@ -214,6 +285,12 @@ class TreeStepper(_Common):
         # DOPRI5 measures the error of the physical coordinates and velocities (rad, rad/s):
         # atol on dψ/dt is atol * α1 on dψ/dτ; the smaller of the two keeps both
         self.ss = simulation_settings(integrator, self.H, rtol=rtol, atol=atol * min(1.0, self.a1))
+        # the free system's accelerations are never read (the contact algebra computes its own
+        # from Exudyn's mass matrix and right-hand side): no extra right-hand side per step
+        self.ss.timeIntegration.explicit.computeEndOfStepAccelerations = False
+        # chunks need a fixed step (DOPRI5 steps would not fall on the lattice nodes)
+        self.recorders = model.recorders if integrator == "rk4" else None
+        self._recording = self.ss.solution.sensors  # (a reference into ss)
         self.solver = exu.MainSolverExplicit()
         if not self.solver.InitializeSolver(self.mbs, self.ss):
             raise EngineError(f"{engine}: Exudyn's explicit solver did not initialise")
@@ -286,6 +363,16 @@ class TreeStepper(_Common):
             return (self.held, sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(), sd.GetODE2Coordinates_tt(),
                     sd.GetAECoordinates(), self.t, self._h_try)
         return ((), self.sd.GetODE2Coordinates(), self.sd.GetODE2Coordinates_t(), None, None, self.t, self._h_try)
+
+    def _row_state(self, rec: Record, j: int) -> np.ndarray:
+        x = np.empty(6)
+        x[:3] = np.cumsum(rec.q[j])
+        x[3:] = np.cumsum(rec.qd[j]) / self.a1
+        return x
+
+    def restore_row(self, rec: Record, j: int):
+        super().restore_row(rec, j)
+        self._h_try = self.H
 
     def restore(self, snap):
         H, q, qd, qdd, ae, t, h_try = snap

@@ -438,6 +438,28 @@ def test_output_grid_does_not_change_the_solution(name):
     assert [i.t for i in a.impacts] == pytest.approx([i.t for i in b.impacts], abs=1e-13)
 
 
+@pytest.mark.parametrize("name,tol", [("exudyn-minimal", 1e-10), ("exudyn-redundant", 1e-6)])
+def test_recorded_chunks_change_only_the_cost(name, tol):
+    """Free flight in chunks recorded by Exudyn (engines/exudyn/chunks.py) against the same run
+    step by step (no recorders): the same impacts on the same lattice.  exudyn-minimal differs
+    by round-off (measured 7e-12 on the impact times over 27 impacts, 1.5e-11 on the samples);
+    exudyn-redundant projects onto its joints once per chunk instead of after every step
+    (measured 7e-8 on the impact times, 3e-7 on the samples: ~1/600 of its own O(h^2) error,
+    4.4e-5 on the impact times at this step, see the test above)."""
+    sc = impacting(40.0)
+    chunked = make_engine(name, sc)
+    a = chunked.simulate(dt_out=0.1)
+    stepwise = make_engine(name, sc)
+    stepwise.stepper.recorders = None  # can_record False: one lattice step per solver call
+    b = stepwise.simulate(dt_out=0.1)
+    assert a.stats["chunks"] > 0 and "chunks" not in b.stats
+    assert a.stats["steps"] == b.stats["steps"]
+    assert [i.constraint for i in a.impacts] == [i.constraint for i in b.impacts]
+    assert max(abs(i.t - j.t) for i, j in zip(a.impacts, b.impacts)) < tol
+    assert max(np.max(np.abs(i.dpsi_plus - j.dpsi_plus)) for i, j in zip(a.impacts, b.impacts)) < 10 * tol
+    assert np.max(np.abs(a.x - b.x)) < 10 * tol
+
+
 # ---------------------------------------------------------------------- bad input --
 
 @pytest.mark.parametrize("name,options,match", [
