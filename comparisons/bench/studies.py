@@ -29,10 +29,12 @@ assertion is made here: the numbers are printed (:func:`summary_lines`).
 """
 from __future__ import annotations
 
+import logging
 import os
 import resource
 import tempfile
 import time
+import warnings
 
 import numpy as np
 
@@ -174,8 +176,14 @@ def _dask_section(quick: bool, repeats: int = 2) -> dict:
     n = 20 if quick else 50
     out: dict = {"sweep": f"basins paper-q0750-green {n}x{n} (recurrence)",
                  "repeats": repeats}
-    clusters = {k: distributed.LocalCluster(n_workers=k, threads_per_worker=1, processes=True,
-                                            dashboard_address=None) for k in (1, 2)}
+    # the scheduler runs in this process: keep its INFO lines and the dashboard's port notice
+    # off the bench's output
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+        clusters = {k: distributed.LocalCluster(n_workers=k, threads_per_worker=1, processes=True,
+                                                dashboard_address=None, silence_logs=logging.WARNING)
+                    for k in (1, 2)}
     try:
         clients = {k: distributed.Client(c) for k, c in clusters.items()}
         for c in clients.values():
@@ -282,6 +290,13 @@ def summary_lines(st: dict) -> list[str]:
                      f"{dk['workers_2']['cpu_workers_s']:.1f} s)")
     elif dk:
         lines.append(f"Dask: {dk['skipped']}")
+    if st.get("quick") and "bifurcation_point" in st:
+        bp = st["bifurcation_point"]
+        est = bp["fig4a_400_estimate_s"]
+        lines.append(f"Fig. 4a at 400 points estimated {est['all_cores_ideal']:.0f} s wall on {cores} cores "
+                     f"({est['serial']:.0f} s serial: {bp['s_first_point']:.2f} s per chain's first "
+                     f"point, {1e3 * bp['s_continuation_point']:.0f} ms per continuation point; "
+                     f"target {st['targets']['fig4a_400']:g} s)")
     if st.get("quick") and "basin_cell" in st:
         est = st["basin_cell"]["basin_100x100_estimate_s"]
         lines.append(f"100x100 Fig. 5a basin estimated {est['all_cores']:.0f} s wall "
