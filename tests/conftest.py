@@ -32,7 +32,7 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def report_profile_text() -> str:
     """A two-check profile (a physical wall case and a smooth case with spectra and Table 1)
-    for the tests of `mbxval report` and `mbxval check`."""
+    for the tests of `mbxval report`."""
     return """
 description = "test profile"
 

@@ -221,6 +221,15 @@ def add_sweep_arguments(parser, study: str):
     g.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 
 
+def check_sweep_outputs(args) -> None:
+    """A sweep's store (its {scenario}, {hash} placeholders filled) and its figure (PNG), if
+    asked for, must be writable files: checked before any work."""
+    if args.store:
+        check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
+    if getattr(args, "figure", None):
+        check_output_file(args.figure + ".png", "--figure")
+
+
 def _writable_dir(path: Path, flag: str) -> None:
     """The nearest existing ancestor of ``path`` must be a writable directory."""
     probe = path

@@ -22,8 +22,8 @@ import math
 from ._common import (
     add_scenario_argument,
     add_sweep_arguments,
-    check_output_file,
     check_sweep_budget,
+    check_sweep_outputs,
     dump_json,
     scenario_from_args,
 )
@@ -130,13 +130,8 @@ def _check(args) -> None:
     _require(args.window >= 8, f"--window: must be at least 8 periods, got {args.window}")
     _require(args.exponent_periods >= 0,
              f"--exponent-periods: must be at least 0, got {args.exponent_periods}")
-    _require(args.workers is None or args.workers >= 1,
-             f"--workers: must be at least 1, got {args.workers}")
     _require(args.tol > 0, f"--tol: must be positive, got {args.tol}")
-    if args.store:
-        check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
-    if args.figure:
-        check_output_file(args.figure + ".png", "--figure")
+    check_sweep_outputs(args)
 
 
 def run(args) -> int:

@@ -24,8 +24,8 @@ import math
 from ._common import (
     add_scenario_argument,
     add_sweep_arguments,
-    check_output_file,
     check_sweep_budget,
+    check_sweep_outputs,
     dump_json,
     scenario_from_args,
 )
@@ -103,13 +103,8 @@ def _check(args, sc) -> None:
     _require(args.periods >= 1, f"--periods: must be at least 1, got {args.periods}")
     _require(args.observable in OBSERVABLES, f"--observable {args.observable!r}: unknown "
              f"(known: {', '.join(OBSERVABLES)})")
-    _require(args.workers is None or args.workers >= 1,
-             f"--workers: must be at least 1, got {args.workers}")
     _require(args.tol > 0, f"--tol: must be positive, got {args.tol}")
-    if args.store:
-        check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
-    if args.figure:
-        check_output_file(args.figure + ".png", "--figure")
+    check_sweep_outputs(args)
 
 
 def run(args) -> int:

@@ -19,50 +19,7 @@ scenario in every check where KEY applies (scenario keys as for --set:
 non-dimensional one), e.g. ``mbxval check --perturb pinocchio:wall.restitution=0.9``
 must fail.  A perturbation that applies to no check is an error.
 
-Profile file (TOML), every key documented::
-
-    description = "..."            # one line, shown in the report
-    workers = 2                    # optional: processes (default: the CPU count)
-    timeout = 120                  # optional: wall-clock limit per engine run [s]
-
-    [tolerances]                   # defaults of every check: the fields of
-    state_tol = 1e-6               # mbxval.comparisons.analysis.tolerances.Tolerances
-
-    [options]                      # optional: engine options of every check (a check's own
-    drake = { stiffness = 1e8 }    # options table adds to them)
-
-    [[override]]                   # tolerance changes for engines that declare a capability
-    when = { contact = "penalty" } # capability = value (tuple capabilities: contains it)
-    tolerances = { state_tol = 0.05 }
-
-    [[check]]
-    name = "smooth"                # unique; the testcases are CHECK/ENGINE
-    scenario = "smooth"            # built-in name, or a TOML file relative to the profile
-    set = ["run.t_end=20"]         # optional: --set overrides of the scenario
-    engines = ["pinocchio"]        # engines compared with the reference, or "all"
-    when = { persistent_contact = true }   # optional: keep only engines declaring these
-                                   # capabilities (same matching as [[override]].when)
-    reference = "reference"        # optional
-    tolerances = { ... }           # optional: this check's tolerance changes
-    override = [ { when = {...}, tolerances = {...} } ]   # optional, after the profile's
-    lambda1 = 0.06                 # optional: largest exponent for the horizon, or "auto"
-                                   # (default: the reference's finite-time exponent along
-                                   # the run) or "none" (no horizon: the whole run pointwise)
-    spectra = false                # optional: also compare Lyapunov spectra (true: of every
-                                   # engine; or a list of engines)
-    spectrum = { t_transient = 100.0, t_end = 1000.0 }    # optional: spectrum options (default:
-                                   # the scenario's [lyapunov] window; also stop_stderr, blocks)
-    spectrum_perturbation = { t_end = 300.0 }   # optional: changes for engines whose spectrum
-                                   # is by perturbation (7 runs per period: a shorter window)
-    options = { pinocchio = { integrator = "rk45" } }     # optional: engine options
-    expect = { exudyn-penalty = { kind = "divergence", growth_rate = [0.1, 0.5],
-               window = [2.6, 7.9], reason = "..." } }  # optional: stated findings (kind
-                                   # "limitation" or "divergence", with its optional time window:
-                                   # shown as KNOWN LIMITATION / EXPECTED DIVERGENCE, never PASS;
-                                   # see mbxval.comparisons.analysis.expectations)
-    timeout = 60                   # optional: this check's limit per engine run [s]
-    table1 = "5b/c"                # optional: the paper's Table 1 column shown by `mbxval report`
-                                   # (a key of mbxval.comparisons.analysis.table1.PAPER_TABLE1)
+The profile file format follows (``mbxval.comparisons.runs.profiles.PROFILE_FORMAT``).
 """
 from __future__ import annotations
 
@@ -70,9 +27,12 @@ import contextlib
 import time
 from pathlib import Path
 
+from ..runs.profiles import PROFILE_FORMAT
 from ._common import check_output_dir, check_output_file, dump_json, exit_code, parse_perturbations, positive_int
 
 __all__ = ["add_arguments", "run"]
+
+__doc__ += "\n" + PROFILE_FORMAT
 
 
 def add_arguments(parser):

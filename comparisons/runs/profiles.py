@@ -7,7 +7,23 @@ statistics beyond the predictability horizon, Lyapunov spectra) and ``paper``
 one's own works the same way.  Tolerances follow what an engine *declares*
 (:class:`~mbxval.engines.Capabilities`), never its name.
 
-Profile file (TOML), every key documented::
+The file format, every key documented, is :data:`PROFILE_FORMAT` (printed by
+`mbxval check --help`).
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..analysis.tolerances import Tolerances
+
+__all__ = ["PROFILE_DIR", "PROFILE_FORMAT", "Profile", "CheckSpec", "load_profile", "select_engines",
+           "capabilities_match", "tolerances_for"]
+
+PROFILE_DIR = Path(__file__).with_name("profiles")
+
+PROFILE_FORMAT = """Profile file (TOML), every key documented::
 
     description = "..."            # one line, shown in the report
     workers = 2                    # optional: processes (default: the CPU count)
@@ -15,6 +31,9 @@ Profile file (TOML), every key documented::
 
     [tolerances]                   # defaults of every check: the fields of
     state_tol = 1e-6               # mbxval.comparisons.analysis.tolerances.Tolerances
+
+    [options]                      # optional: engine options of every check (a check's own
+    drake = { stiffness = 1e8 }    # options table adds to them)
 
     [[override]]                   # tolerance changes for engines that declare a capability
     when = { contact = "penalty" } # capability = value (tuple capabilities: contains it)
@@ -40,22 +59,15 @@ Profile file (TOML), every key documented::
     spectrum_perturbation = { t_end = 300.0 }   # optional: changes for engines whose spectrum
                                    # is by perturbation (7 runs per period: a shorter window)
     options = { pinocchio = { integrator = "rk45" } }     # optional: engine options
+    expect = { exudyn-penalty = { kind = "divergence", growth_rate = [0.1, 0.5],
+               window = [2.6, 7.9], reason = "..." } }  # optional: stated findings (kind
+                                   # "limitation" or "divergence", with its optional time window:
+                                   # shown as KNOWN LIMITATION / EXPECTED DIVERGENCE, never PASS;
+                                   # see mbxval.comparisons.analysis.expectations)
     timeout = 60                   # optional: this check's limit per engine run [s]
     table1 = "5b/c"                # optional: the paper's Table 1 column shown by `mbxval report`
                                    # (a key of mbxval.comparisons.analysis.table1.PAPER_TABLE1)
 """
-from __future__ import annotations
-
-import tomllib
-from dataclasses import dataclass, field
-from pathlib import Path
-
-from ..analysis.tolerances import Tolerances
-
-__all__ = ["PROFILE_DIR", "Profile", "CheckSpec", "load_profile", "select_engines",
-           "capabilities_match", "tolerances_for"]
-
-PROFILE_DIR = Path(__file__).with_name("profiles")
 
 _PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "override", "options", "check"}
 _CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "override", "expect",

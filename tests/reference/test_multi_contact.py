@@ -38,9 +38,10 @@ from itertools import combinations
 
 import numpy as np
 import pytest
+from contact_formulas import energy, held_kkt, newton, phases, terms  # tests/, on pytest's pythonpath
 
 from mbxval.engines import make_engine
-from mbxval.reference import Status, load_scenario, model
+from mbxval.reference import Status, load_scenario
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.driver.oracle import solve
 
@@ -57,47 +58,6 @@ def rest_tol(x) -> float:
 
 
 # ------------------------------------------------------------ reference formulas --
-def terms(sc, x, t):
-    """M, r = M ψ̈_free, G (rows ∇h_i), Ġψ̇ (curvature), h, ḣ from the reference model."""
-    m, p = model(), sc.params.vector()
-    x = np.asarray(x, float)
-    M = np.array(m.mass_matrix(x, p))
-    acc = np.array(m.rhs(x, t, p)).ravel()[3:]
-    h, hd, G = (np.array(a) for a in m.gaps(x, p))
-    curv = np.array(m.gap_acceleration(x, t, p)).ravel() - G @ acc
-    return M, M @ acc, G, curv, h.ravel(), hd.ravel()
-
-
-def held_kkt(sc, x, t, rows):
-    """ψ̈, λ (rows) and ḧ (all three) with ``rows`` held, by a KKT solve."""
-    M, r, G, curv, _, _ = terms(sc, x, t)
-    rows = list(rows)
-    n = len(rows)
-    K = np.zeros((3 + n, 3 + n))
-    K[:3, :3], K[:3, 3:], K[3:, :3] = M, -G[rows].T, G[rows]
-    sol = np.linalg.solve(K, np.r_[r, -curv[rows]])
-    acc, lam = sol[:3], sol[3:]
-    return acc, lam, G @ acc + curv
-
-
-def newton(sc, x, rows, e):
-    """ψ̇⁺, Λ of the generalised Newton impact on ``rows``."""
-    M, _, G, _, _, _ = terms(sc, x, 0.0)
-    Ga = G[list(rows)]
-    D = Ga @ np.linalg.solve(M, Ga.T)
-    lam = np.linalg.solve(D, -(1.0 + e) * (Ga @ x[3:]))
-    return x[3:] + np.linalg.solve(M, Ga.T @ lam), lam
-
-
-def energy(sc, x, t):
-    E, pf, pd = model().energy(np.asarray(x, float), t, sc.params.vector())
-    return float(E), float(pf) - float(pd)
-
-
-def phases(res, constraint):
-    return [c for c in res.contacts if c.constraint == constraint]
-
-
 def check_phase(sc, res, phase, rows_at):
     """Along a phase: the gap held at 0, λ >= 0 and equal to the KKT solve at the engine's
     states; samples at the start, the end and every grid time inside; the points not held are

@@ -9,35 +9,12 @@ import pytest
 
 from mbxval.comparisons.cli import main
 
-PROFILE = """
-description = "report test profile"
-
-[tolerances]
-state_tol = 1e-5
-impact_time_tol = 1e-5
-
-[[check]]
-name = "walls"
-scenario = "unequal-rods"
-set = ["run.t_end=3"]
-engines = ["pinocchio"]
-
-[[check]]
-name = "spectra"
-scenario = "smooth"
-set = ["run.t_end=6"]
-engines = ["pinocchio"]
-spectra = true
-spectrum = { t_transient = 0.0, t_end = 25.2 }
-table1 = "5d"
-"""
-
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
+def report(tmp_path_factory, report_profile_text):
     tmp = tmp_path_factory.mktemp("report")
     prof = tmp / "rep.toml"
-    prof.write_text(PROFILE)
+    prof.write_text(report_profile_text)
     out = tmp / "reports" / "test"
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MBXVAL_RESULTS", str(tmp / "results"))     # the raw runs

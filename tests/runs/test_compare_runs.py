@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from constructed_results import impact, result  # tests/, on pytest's pythonpath
 
 from mbxval.comparisons.analysis import Tolerances
 from mbxval.comparisons.cli import main
@@ -13,25 +14,7 @@ from mbxval.comparisons.runs.jobs import Job, run_jobs
 from mbxval.comparisons.runs.profiles import tolerances_for
 from mbxval.comparisons.runs.store import load_result, load_run, save_result
 from mbxval.reference import load_scenario
-from mbxval.reference.results import ContactPhase, Impact, Result, Status
-
-SC = load_scenario("impacting-periodic")   # identical rods, eta = 2.5
-P = SC.params
-
-
-def impact(t, c, speed=1.0):
-    """An impact on constraint c whose normal speed |∇h_c · ψ̇⁻| is ``speed``."""
-    psi = np.array([0.5, 0.5, 0.5])
-    grad = np.array([1.0, P.lambda2, P.lambda3])[:c] * np.sin(psi[:c])
-    dpsi = np.zeros(3)
-    dpsi[:c] = -speed * grad / (grad @ grad)
-    return Impact(t=t, constraint=c, psi=psi, dpsi_minus=dpsi, dpsi_plus=-dpsi)
-
-
-def result(t, x, impacts=(), engine="e", contacts=(), status=Status.SUCCESS):
-    return Result(engine=engine, t=np.asarray(t, float), x=np.asarray(x, float), impacts=tuple(impacts),
-                  t_final=float(t[-1]), x_final=np.asarray(x[-1], float), status=status,
-                  contacts=tuple(contacts))
+from mbxval.reference.results import ContactPhase, Status
 
 
 def test_tolerance_overrides_follow_capabilities_not_names():
