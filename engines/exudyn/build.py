@@ -19,28 +19,48 @@ right, y up, O1 at the origin, rod i hangs from O_i along its local -y axis):
   ground coordinate), the forcing as a symbolic ``LoadCoordinate`` on phi_1.
 
 Both expose markers at the joint points O2, O3 and the tip O4, from which the engines read
-the gaps of Eq. 36, their rates and Jacobians.  Nothing here evaluates the reference model.
+the gaps of Eq. 36, their rates and Jacobians.
+
+The rigid wall's resting contact (:func:`add_wall_joints`): one ``ObjectJointSpherical`` per
+point, between a ground marker on the wall (y = -h) and the point's marker, with only the
+normal axis constrained (``constrainedAxes = [0, 1, 0]``: y(O_k) = -h, sliding free, no
+friction) and ``activeConnector = False`` until the point is held; Exudyn's implicit solver
+enforces an active one (velocity level, index 2) and its Lagrange multiplier is the wall's
+normal force (the joint's ``Force`` output).  Nothing here evaluates the reference model.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 from exudyn.advancedUtilities import CreateSymbolicUserFunction
-from exudyn.itemInterface import (LoadCoordinate, LoadMassProportional, MarkerBodyMass,
-                                  MarkerBodyPosition, MarkerKinematicTreeRigid,
-                                  MarkerNodeCoordinate, NodeGenericODE2, NodePointGround,
-                                  NodeRigidBody2D, ObjectConnectorCoordinateSpringDamper, ObjectGround,
-                                  ObjectJointRevolute2D, ObjectKinematicTree,
-                                  ObjectRigidBody2D)
+from exudyn.itemInterface import (
+    LoadCoordinate,
+    LoadMassProportional,
+    MarkerBodyMass,
+    MarkerBodyPosition,
+    MarkerKinematicTreeRigid,
+    MarkerNodeCoordinate,
+    NodeGenericODE2,
+    NodePointGround,
+    NodeRigidBody2D,
+    ObjectConnectorCoordinateSpringDamper,
+    ObjectGround,
+    ObjectJointRevolute2D,
+    ObjectJointSpherical,
+    ObjectKinematicTree,
+    ObjectRigidBody2D,
+    SensorKinematicTree,
+)
 
 from mbxval.reference.params import PhysicalParams
 
+from .chunks import Recorders, add_recorders, finish_recorders
+
 __all__ = ["RELATIVE", "RELATIVE_INV", "TreeModel", "RedundantModel", "build_tree",
-           "build_redundant", "simulation_settings", "chain_points"]
+           "build_redundant", "simulation_settings", "chain_points", "add_wall_joints"]
 
 #: psi = RELATIVE @ theta (absolute angles from relative joint angles), shape (3, 3)
 RELATIVE = np.tril(np.ones((3, 3)))
@@ -53,14 +73,16 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
     """Settings for stepping a solver by hand: no files, no console output.
 
     Args:
-        solver: 'rk4' (RK44, fixed step), 'dopri5' (DOPRI5, automatic step size) or
+        solver: 'rk4' (RK44, fixed step), 'dopri5' (DOPRI5, automatic step size, absolute
+            tolerance max(atol, rtol) on the physical coordinates and rates, see below) or
             'trapezoidal' (implicit trapezoidal rule = Newmark beta=1/4, gamma=1/2, with
             index-2 constraints: Exudyn's TrapezoidalIndex2).
         step: physical step [s] (the maximum step for DOPRI5).
     """
     ss = exu.SimulationSettings()
     ss.solution.file.write = False
-    ss.solution.sensors.active = False
+    ss.solution.sensors.active = False  # switched on only while a chunk is recorded (.chunks)
+    ss.solution.sensors.writePeriod = 0.0  # then: every step
     ss.solution.restart.write = False
     ss.show.computationTime = False
     ss.show.statistics = False
@@ -79,9 +101,17 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
     elif solver == "dopri5":
         ti.solverType = exu.DynamicSolverType.DOPRI5
         ti.automaticStepSize = True
-        ti.relativeTolerance = rtol
-        ti.absoluteTolerance = atol
-        ti.minimumStepSize = 1e-14 * step
+        # Exudyn's DOPRI5 scales the error of coordinate i by atol + max(x_i, x0_i) rtol -- signed
+        # (CSolverExplicit.cpp) -- which vanishes where a coordinate or rate passes -atol/rtol
+        # (-0.01 rad or rad/s at the scenarios' tolerances): the error estimate is then huge,
+        # the step drops to the minimum and, once the minimum is reached, is rejected forever
+        # (a hang inside one SolveSteps call).  So the relative part is folded into a purely
+        # absolute tolerance at the coordinates' unit scale, max(atol, rtol), with rtol 0
+        ti.relativeTolerance = 0.0
+        ti.absoluteTolerance = max(atol, rtol)
+        # and the minimum step stays above the clock's round-off (a step below one ulp of
+        # the time would not advance it): 1e-9 of the step, > ulp(τ) up to τ ~ 1e4 s
+        ti.minimumStepSize = 1e-9 * step
     elif solver == "trapezoidal":
         ti.solverType = exu.DynamicSolverType.TrapezoidalIndex2
         ga = ti.generalizedAlpha
@@ -91,6 +121,9 @@ def simulation_settings(solver: str, step: float, *, rtol: float = 1e-10, atol: 
         ga.newmarkBeta = 0.25
         ga.newmarkGamma = 0.5
         ga.spectralRadius = 1.0
+        # the steppers set consistent accelerations and multipliers themselves (KKT, see
+        # steppers.py); Exudyn's own initial solve would warn on a singular start
+        ga.computeInitialAccelerations = False
         ti.newton.relativeTolerance = newton_rtol
         ti.newton.absoluteTolerance = newton_atol
     else:  # pragma: no cover - callers validate
@@ -117,6 +150,12 @@ class TreeModel:
     Attributes:
         points: markers at O2, O3, O4 (constraints 1, 2, 3 of Eq. 36).
         contacts: the item carrying the penalty wall (the tree), or empty.
+        penalty_modes: the penalty law's branch of each point (Exudyn symbolic Reals, see
+            :func:`add_penalty_contacts`), or empty.
+        walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`), or empty.
+        accelerations: ``SensorKinematicTree`` s of the points' accelerations (for the wall
+            constraints' velocity-product terms), or empty.
+        recorders: the sensors that record chunks of steps (:mod:`.chunks`), or None.
         keep: symbolic user functions that must outlive the system.
     """
 
@@ -127,17 +166,26 @@ class TreeModel:
     tree: object
     points: list
     contacts: list = field(default_factory=list)
+    penalty_modes: list = field(default_factory=list)
+    walls: list = field(default_factory=list)
+    accelerations: list = field(default_factory=list)
+    recorders: Recorders | None = None
     keep: list = field(default_factory=list)
 
 
-def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None) -> TreeModel:
+def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None,
+               wall_joints: bool = False, record: bool = False) -> TreeModel:
     """Minimal-coordinate chain (see the module docstring); ``penalty = (k [N/m], e)`` adds
-    compliant wall contacts at O2, O3, O4 (:func:`add_penalty_contacts`)."""
+    compliant wall contacts at O2, O3, O4 (:func:`add_penalty_contacts`); ``wall_joints`` the
+    (inactive) rigid-wall joints of :func:`add_wall_joints` and acceleration sensors at the
+    points (a system for Exudyn's implicit solver: the explicit solvers take no joints);
+    ``record`` the sensors that record chunks of steps (:func:`.chunks.add_recorders`: the
+    points' positions, the coordinates and rates)."""
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     node = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0] * 3, initialCoordinates=[0.0] * 3,
                                        initialCoordinates_t=[0.0] * 3, numberOfODE2Coordinates=3))
-    l, e, m, J = ph.length, ph.com, ph.mass, ph.inertia
+    lengths, e, m, J = ph.length, ph.com, ph.mass, ph.inertia
     eye = np.eye(3)
     tree = mbs.AddObject(ObjectKinematicTree(
         nodeNumber=node,
@@ -145,7 +193,7 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
         linkParents=[-1, 0, 1],
         jointTransformations=exu.Matrix3DList([eye] * 3),
         # joint i sits at O_i: the origin, then l_{i-1} down the parent's local -y axis
-        jointOffsets=exu.Vector3DList([[0.0, 0.0, 0.0], [0.0, -l[0], 0.0], [0.0, -l[1], 0.0]]),
+        jointOffsets=exu.Vector3DList([[0.0, 0.0, 0.0], [0.0, -lengths[0], 0.0], [0.0, -lengths[1], 0.0]]),
         # only J_zz matters in the plane; the other two entries just keep the tensor regular
         linkInertiasCOM=exu.Matrix3DList([np.diag([J[i], J[i], J[i]]) for i in range(3)]),
         linkCOMs=exu.Vector3DList([[0.0, -e[i], 0.0] for i in range(3)]),
@@ -158,7 +206,7 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
         jointVelocityOffsetVector=[0.0] * 3,
     ))
     points = [mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=i,
-                                                     localPosition=[0.0, -l[i], 0.0]))
+                                                     localPosition=[0.0, -lengths[i], 0.0]))
               for i in range(3)]
     model = TreeModel(physical=ph, SC=SC, mbs=mbs, node=node, tree=tree, points=points)
     joint1 = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=node, coordinate=0))
@@ -166,8 +214,37 @@ def build_tree(ph: PhysicalParams, *, penalty: tuple[float, float] | None = None
     model.keep.append(_symbolic_load(mbs, load, ph.forcing_amplitude, ph.forcing_frequency))
     if penalty is not None and math.isfinite(ph.wall_depth):
         add_penalty_contacts(model, *penalty)
+    if wall_joints and math.isfinite(ph.wall_depth):
+        model.walls = add_wall_joints(mbs, points, ph.wall_depth)
+        acc = exu.OutputVariableType.Acceleration
+        model.accelerations = [mbs.AddSensor(SensorKinematicTree(
+            objectNumber=tree, linkNumber=i, localPosition=[0.0, -lengths[i], 0.0], outputVariableType=acc,
+            writeToFile=False)) for i in range(3)]
+    if record:
+        model.recorders = add_recorders(mbs, points, [node], lengths, ph.wall_depth)
     mbs.Assemble()
+    if record:
+        model.recorders = finish_recorders(model.recorders, mbs)
     return model
+
+
+def add_wall_joints(mbs, points, depth: float) -> list:
+    """The rigid wall y = -depth for the markers ``points`` (O2, O3, O4) as Exudyn joints.
+
+    One ``ObjectJointSpherical`` per point between a ground marker at (0, -depth) and the
+    point, constraining only the global y axis (the relative x, z are free: the point slides
+    on the wall without friction), inactive (``activeConnector = False``: its multipliers are
+    zero and it constrains nothing) until the engine holds the point.  Exudyn writes the
+    joint's equations as M q'' + C_qᵀ λ = f with C = p(point) - p(ground), so the wall's
+    upward normal force on the point is -λ_y (the joint's ``Force`` output, y component).
+    """
+    ground = mbs.AddObject(ObjectGround())
+    walls = []
+    for marker in points:
+        anchor = mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=[0.0, -float(depth), 0.0]))
+        walls.append(mbs.AddObject(ObjectJointSpherical(markerNumbers=[anchor, marker], constrainedAxes=[0, 1, 0],
+                                                        activeConnector=False)))
+    return walls
 
 
 def _record_tree_force(mbs, tree, function, n: int):
@@ -216,11 +293,20 @@ def add_penalty_contacts(model: TreeModel, stiffness: float, restitution: float)
     ψ = cumulative sums of θ), written in Exudyn symbolics; a test checks Q against
     Exudyn's own marker positions and Jacobians.  (Three ObjectConnectorCartesianSpringDamper
     on the tree markers give the same forces but make a step 3.5x dearer.)
+
+    Branch of the law per point (``model.penalty_modes[k]``, an Exudyn symbolic Real the
+    engine sets between solver calls, read by the C++ function): 0 -- by the sign of the
+    point's velocity (the law above, what every impact uses); 1 -- k (loading) and 2 -- e² k
+    (unloading) frozen over a call.  A point resting on the wall sits where the law is
+    discontinuous (zero normal velocity: its force may lie anywhere in [e² k δ, k δ], a
+    sliding mode on which error-controlled steps collapse and Newton iterations cycle), so
+    the engine freezes its branch there (:mod:`.penalty`).
     """
     ph = model.physical
     k, e2, depth = float(stiffness), float(restitution) ** 2, float(ph.wall_depth)
     lengths = [float(v) for v in ph.length]
     sym = exu.symbolic
+    modes = [sym.Real(f"penalty_branch_{id(model)}_{i}", 0.0) for i in range(3)]
 
     def penalty_wall(mbs, t, itemNumber, q, q_t):
         psi = [q[0], q[0] + q[1], q[0] + q[1] + q[2]]
@@ -233,7 +319,11 @@ def add_penalty_contacts(model: TreeModel, stiffness: float, restitution: float)
             y = y - lengths[kk] * sym.cos(psi[kk])
             vy = vy + lengths[kk] * sin[kk] * rate[kk]
             gap = y + depth
-            normal = sym.IfThenElse(gap < 0.0, sym.IfThenElse(vy < 0.0, -k * gap, -e2 * k * gap), zero)
+            mode = modes[kk]
+            k_in, k_out = sym.Real(k), sym.Real(e2 * k)
+            stiff = sym.IfThenElse(mode > 1.5, k_out, sym.IfThenElse(mode > 0.5, k_in, sym.IfThenElse(
+                vy < 0.0, k_in, k_out)))
+            normal = sym.IfThenElse(gap < 0.0, -stiff * gap, zero)
             for i in range(kk + 1):          # ∂y/∂ψ_i = l_i sin ψ_i, ∂ψ_i/∂θ_j = 1 for j <= i
                 lever = normal * (lengths[i] * sin[i])
                 for j in range(i + 1):
@@ -241,6 +331,8 @@ def add_penalty_contacts(model: TreeModel, stiffness: float, restitution: float)
         return force
 
     model.keep.append(_record_tree_force(model.mbs, model.tree, penalty_wall, 3))
+    model.keep.extend(modes)
+    model.penalty_modes = modes
     model.contacts.append(model.tree)
 
 
@@ -254,6 +346,11 @@ class RedundantModel:
             points are the contact points of constraints 1, 2, 3.
         joint_pairs: (body_a, local_a, body_b, local_b) of each revolute joint (body_a None:
             ground), for the constraints' velocity-product terms.
+        joints: the three revolute joints.
+        walls: the wall joints of O2, O3, O4 (:func:`add_wall_joints`; empty without a wall
+            or without ``wall_joints``).
+        point_locals: the contact points' positions in their bodies (for their accelerations).
+        recorders: the sensors that record chunks of steps (:mod:`.chunks`), or None.
     """
 
     physical: PhysicalParams
@@ -265,6 +362,10 @@ class RedundantModel:
     points: list
     joint_pairs: list
     ltg: np.ndarray  # (3, 3) ODE2 indices of (x, y, phi) per rod
+    joints: list = field(default_factory=list)
+    walls: list = field(default_factory=list)
+    point_locals: list = field(default_factory=list)
+    recorders: Recorders | None = None
     keep: list = field(default_factory=list)
 
 
@@ -287,8 +388,12 @@ def chain_points(ph: PhysicalParams, psi, dpsi_dtau):
     return c, v
 
 
-def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
-    """Redundant-coordinate chain (see the module docstring), assembled at angles ``psi0``."""
+def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0), *, wall_joints: bool = True,
+                    record: bool = False) -> RedundantModel:
+    """Redundant-coordinate chain (see the module docstring), assembled at angles ``psi0``;
+    ``wall_joints``: with the (inactive) joints of the wall (:func:`add_wall_joints`);
+    ``record``: with the sensors that record chunks of steps (:func:`.chunks.add_recorders`:
+    the points' positions, the coordinates, rates and accelerations)."""
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     ground = mbs.AddObject(ObjectGround())
@@ -312,9 +417,9 @@ def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
         mass = mbs.AddMarker(MarkerBodyMass(bodyNumber=b))
         mbs.AddLoad(LoadMassProportional(markerNumber=mass, loadVector=[0.0, -ph.gravity, 0.0]))
     pairs = [(None, None, bodies[0], [0.0, ph.com[0], 0.0])]
-    mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[origin, tops[0]]))
+    joints = [mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[origin, tops[0]]))]
     for i in (1, 2):
-        mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[points[i - 1], tops[i]]))
+        joints.append(mbs.AddObject(ObjectJointRevolute2D(markerNumbers=[points[i - 1], tops[i]])))
         pairs.append((bodies[i - 1], [0.0, ph.com[i - 1] - ph.length[i - 1], 0.0],
                       bodies[i], [0.0, ph.com[i], 0.0]))
     # viscous dampers on the relative rotations: force d (phi_i' - phi_{i-1}') against it
@@ -325,7 +430,13 @@ def build_redundant(ph: PhysicalParams, psi0=(0.0, 0.0, 0.0)) -> RedundantModel:
         previous = rotations[i]
     load = mbs.AddLoad(LoadCoordinate(markerNumber=rotations[0], load=0.0))
     keep = [_symbolic_load(mbs, load, ph.forcing_amplitude, ph.forcing_frequency)]
+    walls = add_wall_joints(mbs, points, ph.wall_depth) if wall_joints and math.isfinite(ph.wall_depth) else []
+    recorders = add_recorders(mbs, points, nodes, ph.length, ph.wall_depth, accelerations=True) if record else None
     mbs.Assemble()
+    if record:
+        recorders = finish_recorders(recorders, mbs)
     ltg = np.array([[mbs.GetNodeODE2Index(n) + k for k in range(3)] for n in nodes])
     return RedundantModel(physical=ph, SC=SC, mbs=mbs, nodes=nodes, bodies=bodies, tops=tops,
-                          points=points, joint_pairs=pairs, ltg=ltg, keep=keep)
+                          points=points, joint_pairs=pairs, ltg=ltg, joints=joints, walls=walls,
+                          point_locals=[[0.0, ph.com[i] - ph.length[i], 0.0] for i in range(3)],
+                          recorders=recorders, keep=keep)

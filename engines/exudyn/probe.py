@@ -23,14 +23,14 @@ Nothing here evaluates the reference model.
 """
 from __future__ import annotations
 
-import numpy as np
-
 import exudyn as exu
+import numpy as np
 
 from mbxval.reference.params import PhysicalParams, scaling
 
 from .build import RELATIVE_INV, build_redundant, build_tree
-from .steppers import RedundantStepper, TreeStepper
+from .redundant import RedundantStepper
+from .steppers import TreeStepper
 
 __all__ = ["TreeProbe", "RedundantProbe", "probes"]
 
@@ -100,7 +100,7 @@ class RedundantProbe:
     def __init__(self, physical: PhysicalParams):
         self.scaling = sc = scaling(physical)
         self.restitution = physical.restitution
-        self.model = build_redundant(physical)
+        self.model = build_redundant(physical, wall_joints=False)
         self.stepper = RedundantStepper(self.model, sc, _STEP, engine="exudyn-redundant")
 
     def evaluate(self, quantity: str, x, t: float, constraint: int = 1) -> np.ndarray:
