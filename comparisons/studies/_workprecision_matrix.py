@@ -212,11 +212,11 @@ LINES: tuple[Line, ...] = (
     Line("exudyn-redundant", "trapezoidal", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
          quick=_n(250, 500, 1000), fixed={"integrator": "trapezoidal"}, expected=2.0,
          hyperchaotic=_n(2000,), note="revisit"),
-    # not on unequal-rods-collapse until its integrator handles resting contact (today a run
-    # that reaches the resting phase crawls into its wall-clock limit)
+    # through the collapse and rest too (the penalty wall's resting contact: seconds per run)
     Line("exudyn-penalty", "dopri5", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11),
-         quick=(1e4, 1e5, 1e6, 1e7), scenarios=("paper-q07885-blue",), expected=-0.5,
+         quick=(1e4, 1e5, 1e6, 1e7), scenarios=("impacting",), expected=-0.5,
          order_scenario="paper-q07885-blue", hyperchaotic=(1e6, 1e8), spectrum=(1e6,), cost="sqrtk",
+         per_scenario={"unequal-rods-collapse": ((1e4, 1e5, 1e6, 1e7, 1e8, 1e9), (1e4, 1e6))},
          note="revisit"),
     Line("exudyn-penalty", "dopri5 k=1e8", "rtol", (1e-6, 1e-8, 1e-10, 1e-12),
          fixed={"stiffness": 1e8}, scenarios=("paper-q07885-blue",), cost="tol5", note="revisit"),
