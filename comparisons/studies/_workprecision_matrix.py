@@ -10,8 +10,7 @@ theory gives for the slope of log error against log axis value on the line's
 ``order_scenario`` (None: no theory, only the measured slope is reported).
 
 To change what the study runs, edit :data:`LINES` (and :data:`PLANS` for the spans and
-what is measured); nothing else holds a setting.  Rows marked ``revisit`` depend on the
-Exudyn engines' integrators, which are being reworked for resting contact.
+what is measured); nothing else holds a setting.
 """
 from __future__ import annotations
 
@@ -201,25 +200,24 @@ LINES: tuple[Line, ...] = (
          fixed={"integrator": "rk45"}, cost="tol5"),
     Line("pinocchio", "radau", "rtol", _DECADES[:7], quick=(1e-5, 1e-7),
          fixed={"integrator": "radau"}, cost="tol5"),
-    # ---- Exudyn (revisit: the integrators are being reworked for resting contact) ---------
+    # ---- Exudyn (minimal: KinematicTree; redundant: index-2 trapezoidal; the penalty wall) ----
     Line("exudyn-minimal", "rk4", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
          quick=_n(250, 500, 1000), fixed={"integrator": "rk4"}, expected=4.0,
-         hyperchaotic=_n(1000,), spectrum=_n(1000,), note="revisit"),
+         hyperchaotic=_n(1000,), spectrum=_n(1000,)),
     # Exudyn's DOPRI5 steps at most the lattice step 2π/(ω1 steps_per_period): 32 per period
     # lets the tolerance decide (at the scenarios' 1000 every rtol above 1e-10 gives ~1e-11)
     Line("exudyn-minimal", "dopri5", "rtol", _DECADES, quick=(1e-5, 1e-8, 1e-11),
-         fixed={"integrator": "dopri5", "steps_per_period": 32}, cost="tol5", note="revisit"),
+         fixed={"integrator": "dopri5", "steps_per_period": 32}, cost="tol5"),
     Line("exudyn-redundant", "trapezoidal", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
          quick=_n(250, 500, 1000), fixed={"integrator": "trapezoidal"}, expected=2.0,
-         hyperchaotic=_n(2000,), note="revisit"),
+         hyperchaotic=_n(2000,)),
     # through the collapse and rest too (the penalty wall's resting contact: seconds per run)
     Line("exudyn-penalty", "dopri5", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11),
          quick=(1e4, 1e5, 1e6, 1e7), scenarios=("impacting",), expected=-0.5,
          order_scenario="paper-q07885-blue", hyperchaotic=(1e6, 1e8), spectrum=(1e6,), cost="sqrtk",
-         per_scenario={"unequal-rods-collapse": ((1e4, 1e5, 1e6, 1e7, 1e8, 1e9), (1e4, 1e6))},
-         note="revisit"),
+         per_scenario={"unequal-rods-collapse": ((1e4, 1e5, 1e6, 1e7, 1e8, 1e9), (1e4, 1e6))}),
     Line("exudyn-penalty", "dopri5 k=1e8", "rtol", (1e-6, 1e-8, 1e-10, 1e-12),
-         fixed={"stiffness": 1e8}, scenarios=("paper-q07885-blue",), cost="tol5", note="revisit"),
+         fixed={"stiffness": 1e8}, scenarios=("paper-q07885-blue",), cost="tol5"),
     # ---- MuJoCo (fixed steps, soft contact from e and a contact duration T) ----------------
     *(Line("mujoco", integ, "timestep", _h(250, 500, 1000, 2000, 4000, 8000),
            quick=_h(500, 1000, 2000), fixed={"integrator": integ}, scenarios=("smooth",),

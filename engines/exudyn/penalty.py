@@ -444,7 +444,9 @@ class _PenaltyRun:
                                 c = self.open[i]
                                 # a resting point's branch is frozen per call: T/2 resolves its switching
                                 dt_i = self.t_load[i] / (2.0 if c is not None and c.resting else 8.0)
-                                if c is None:  # no touch before |h'| dt + 5 dt² reaches the gap
+                                # no touch before |h'| dt + 5 dt² reaches the gap (none left
+                                # once a point that just separated is still within round-off of it)
+                                if c is None and g[i] > 0.0:
                                     dt_i = max(dt_i, (math.sqrt(gd[i] ** 2 + 20.0 * g[i]) - abs(gd[i])) / 10.0)
                                 dt = min(dt, dt_i)
                             else:
