@@ -388,3 +388,16 @@ def test_penalty_converges_to_the_rigid_contact_phase(yardstick):
     assert -0.6 < fit_order(ks, starts) < -0.4, starts
     assert -0.65 < fit_order(ks, finals) < -0.4, finals
     assert max(ends) < 2e-4, ends
+
+
+def test_penalty_at_the_stiffest_k_finishes_the_collapse(yardstick):
+    """k = 1e9 (the work-precision study's stiffest on the collapse; its step-size rule once
+    took the square root of a negative gap there): the run finishes, rests once, and the rest
+    starts within the law of the test above, 2 x 42.5 k^(-1/2) (the largest C measured,
+    k = 1e8; ci profile), = 2.7e-3."""
+    ref = yardstick["unequal-rods-collapse"]
+    k = 1e9
+    r = ExudynPenaltyEngine(scenario("unequal-rods-collapse"), stiffness=k).simulate(dt_out=0.0)
+    assert r.status is Status.SUCCESS, r.message
+    phase = max(r.contacts, key=lambda c: c.t_end - c.t_start)
+    assert abs(phase.t_start - ref.contacts[0].t_start) <= 2 * 42.5 / math.sqrt(k)
