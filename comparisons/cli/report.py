@@ -12,7 +12,9 @@ It shows, at the top, the verdict; per scenario the engines' ψ(t) overlaid,
 the error growth against the predictability horizon, an impact timeline per
 engine, the Lyapunov spectra side by side with error bars and, where the
 scenario is one of the paper's, Table 1; then the crosscheck table, the
-errata and the provenance.
+errata, the engine-choice section when reports/workprecision/ holds the
+results of `mbxval workprecision` (the report never runs that study), and
+the provenance.
 
 Without SCENARIO the scenarios are the [[check]] entries of the profile
 (default ``paper``: comparisons/runs/profiles/paper.toml, the paper's cases -- edit

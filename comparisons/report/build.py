@@ -1,21 +1,8 @@
-"""The verification report: run the checks, collect everything, write index.html + summary.json.
-
-Runs each scenario on the engines, compares them with the reference (as
-`mbxval compare`), runs the model crosscheck (`mbxval crosscheck`) and the
-errata checks, and writes OUT/index.html and OUT/summary.json (the engines'
-raw runs go to the results folder, results/report/NAME-STAMP/).  The page
-opens from disk with no network: figures are embedded PNGs, styles inline.
-It shows, at the top, the verdict; per scenario the engines' ψ(t) overlaid,
-the error growth against the predictability horizon, an impact timeline per
-engine, the Lyapunov spectra side by side with error bars and, where the
-scenario is one of the paper's, Table 1; then the crosscheck table, the
-errata and the provenance.
-
-Without SCENARIO the scenarios are the [[check]] entries of the profile
-(default ``paper``: comparisons/runs/profiles/paper.toml, the paper's cases -- edit
-or extend it there, its format is that of `mbxval check` profiles plus
-``table1``).  A SCENARIO named on the command line uses its profile entry if
-there is one, else every engine with the profile's tolerances.
+"""The verification report as a library: run a profile's checks (:func:`report_checks`),
+collect them with the crosscheck, the errata, Table 1 and, if committed, the work-precision
+study's results (:func:`workprecision_results`), and write OUT/index.html and
+OUT/summary.json (:func:`build_report`, :func:`write_report`).  What the page shows, and
+how scenarios are chosen, is in `mbxval report --help` (comparisons/cli/report.py).
 """
 from __future__ import annotations
 
