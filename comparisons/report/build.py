@@ -121,7 +121,18 @@ def _summary(profile, data, prov) -> dict:
     return {"passed": passed, "profile": profile.name, "description": profile.description,
             "engines": engines, "scenarios": scenarios, "crosscheck": cross, "errata": data["errata"],
             "table1_floquet": data.get("table1_floquet"),
+            "workprecision": _workprecision_summary(data.get("workprecision")),
             "provenance": prov}
+
+
+def _workprecision_summary(wp) -> dict | None:
+    """What summary.json says of the work-precision section: where its results are, which
+    commit made them, and the fitted orders (the recommendations are in its own summary)."""
+    if not wp:
+        return None
+    s = wp["summary"]
+    return {"folder": wp["folder"], "made_at": (s.get("provenance") or {}).get("git"),
+            "orders": s.get("orders")}
 
 
 def write_report(out, profile, data: dict, *, results_dir=None) -> dict:

@@ -51,8 +51,9 @@ __all__ = ["results_root", "new_run_dir", "provenance", "save_result", "load_res
            "release_lock", "claim_folder"]
 
 #: distribution name -> label in the provenance
-_PACKAGES = {"mbxval": "mbxval", "exudyn": "exudyn", "pin": "pinocchio", "casadi": "casadi",
-             "numpy": "numpy", "scipy": "scipy", "matplotlib": "matplotlib"}
+_PACKAGES = {"mbxval": "mbxval", "exudyn": "exudyn", "pin": "pinocchio", "mujoco": "mujoco",
+             "drake": "drake", "casadi": "casadi", "numpy": "numpy", "scipy": "scipy",
+             "matplotlib": "matplotlib", "xarray": "xarray"}
 
 
 def jsonable(obj):
