@@ -321,10 +321,19 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
     records = data["records"]
     cross = data["crosscheck"]
     passed = summary["passed"]
-    n_pairs = sum(len(r["outcome"].pairs) for r in records)
-    n_fail = sum(not p["passed"] for r in records for p in r["outcome"].pair_dicts())
-    lines = [f"{'PASS' if passed else 'FAIL'}: {n_pairs - n_fail} of {n_pairs} engine comparisons agree "
-             f"with the reference on {len(records)} scenarios"]
+    pairs = [p for r in records for p in r["outcome"].pair_dicts()]
+    verdicts = {v: sum(p.get("verdict") == v for p in pairs)
+                for v in ("PASS", "KNOWN LIMITATION", "EXPECTED DIVERGENCE", "FAIL")}
+    stated = verdicts["KNOWN LIMITATION"] + verdicts["EXPECTED DIVERGENCE"]
+    # a stated finding is never counted as agreement: it is reproduced, or it fails
+    line = (f"{'PASS' if passed else 'FAIL'}: {verdicts['PASS']} of {len(pairs)} engine comparisons "
+            f"agree with the reference on {len(records)} scenarios")
+    if stated:
+        line += (f"; {stated} stated findings reproduced ({verdicts['KNOWN LIMITATION']} known "
+                 f"limitations, {verdicts['EXPECTED DIVERGENCE']} expected divergences)")
+    if verdicts["FAIL"]:
+        line += f"; {verdicts['FAIL']} failed"
+    lines = [line]
     if cross is not None:
         lines.append(f"model crosscheck {'passed' if cross.get('passed') else 'FAILED'} "
                      f"({len(cross.get('checks', []))} checks)")
