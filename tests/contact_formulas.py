@@ -8,9 +8,15 @@ gradients.  No engine computes with these; the tests compare the engines' result
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from mbxval.reference import model
+import numpy as np
+import pytest
+
+from mbxval.reference import load_scenario, model
+
+#: impact velocities against the Newton rule at the same state: one linear solve each
+VELOCITY_TOL = 1e-12
 
 
 def terms(sc, x, t):
@@ -52,3 +58,42 @@ def energy(sc, x, t):
 
 def phases(res, constraint):
     return [c for c in res.contacts if c.constraint == constraint]
+
+
+def check_newton(sc, x, imps, active, *, dpsi_minus_tol=0.0):
+    """One impact record per point of A at t = 0, Λ_A >= 0 (from M Δψ̇ = G_Aᵀ Λ),
+    G_A ψ̇⁺ = -e G_A ψ̇⁻ and the kinetic energy loss ½(1 - e²) wᵀ D⁻¹ w, w = G_A ψ̇⁻;
+    the records' ψ̇⁻ is the state's to ``dpsi_minus_tol`` (0: exactly)."""
+    e = sc.params.e
+    assert sorted(i.constraint - 1 for i in imps) == sorted(active)
+    for i in imps:
+        np.testing.assert_array_equal(i.dpsi_plus, imps[0].dpsi_plus)
+        np.testing.assert_allclose(i.dpsi_minus, x[3:], rtol=0, atol=dpsi_minus_tol)
+    M, _, G, _, _, _ = terms(sc, x, 0.0)
+    vm, vp = x[3:], imps[0].dpsi_plus
+    Ga = G[list(active)]
+    lam, *_ = np.linalg.lstsq(Ga.T, M @ (vp - vm), rcond=None)
+    np.testing.assert_allclose(Ga.T @ lam, M @ (vp - vm), rtol=0, atol=VELOCITY_TOL)
+    assert np.all(lam > 0)
+    np.testing.assert_allclose(Ga @ vp, -e * (Ga @ vm), rtol=0, atol=VELOCITY_TOL)
+    w = Ga @ vm
+    loss = 0.5 * vm @ M @ vm - 0.5 * vp @ M @ vp
+    assert loss == pytest.approx(0.5 * (1 - e * e) * w @ np.linalg.solve(
+        Ga @ np.linalg.solve(M, Ga.T), w), rel=1e-12)
+    ref_vp, ref_lam = newton(sc, x, active, e)
+    np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=VELOCITY_TOL)
+    np.testing.assert_allclose(lam, ref_lam, rtol=1e-9)
+    return G @ vp
+
+
+#: O2 and the tip on the wall (eta = 0.9), rods 2 and 3 an inverted V with O3 above the wall:
+#: an upward percussion at O2 lifts the tip (the Delassus off-diagonal is positive)
+V_PSI = np.array([-math.acos(0.9), math.pi - 1.25, 1.25])
+
+
+def v_scenario():
+    base = load_scenario("two-point-contact")
+    nd = base.params.replace(eta=0.9)
+    return load_scenario({"name": "inverted-v", "nondimensional": nd.as_dict(),
+                          "initial": {"psi": [math.pi] * 3, "dpsi": [0.0, 0.0, 0.0]},
+                          "run": {"t_end": 1e-3, "dt_out": 1e-3}})

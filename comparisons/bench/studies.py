@@ -116,17 +116,7 @@ def label_agreement(a, b, match_tol: float = 0.1) -> float:
     ta, tb = {x.id: x for x in a.attractors}, {x.id: x for x in b.attractors}
 
     def same(i: int, j: int) -> bool:
-        if i < 0 or j < 0:
-            return i == j
-        x, y = ta[i], tb[j]
-        if (x.kind == "periodic") != (y.kind == "periodic"):
-            return False
-        if x.kind != "periodic":
-            r, s = x.impacts_per_period, y.impacts_per_period
-            return (r > 0) == (s > 0) and abs(r - s) <= 0.2 * max(r, s) + 0.05
-        return (x.period == y.period
-                and round(x.impacts_per_period * x.period) == round(y.impacts_per_period * y.period)
-                and studies.cycle_distance(x.cycle, y.cycle) < match_tol)
+        return i == j if i < 0 or j < 0 else studies.same_attractor(ta[i], tb[j], match_tol)
 
     la, lb = np.asarray(a.labels), np.asarray(b.labels)
     ok = [same(int(i), int(j)) for i, j in zip(la.ravel(), lb.ravel())]

@@ -22,6 +22,7 @@ Examples:
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ._common import (
     add_sweep_arguments,
@@ -120,7 +121,12 @@ def run(args) -> int:
                                  resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
     res = studies.workprecision(settings, run=sweep)
     res.stats["estimate"] = est
-    summary = res.write(out, figures=not args.no_figures)
+    figures = []
+    if not args.no_figures:
+        from ..report.workprecision_figures import workprecision_figures
+        Path(out).mkdir(parents=True, exist_ok=True)
+        figures = workprecision_figures(res.to_dict(), out)
+    summary = res.write(out, figures=figures)
     if args.json:
         dump_json(summary)
     else:

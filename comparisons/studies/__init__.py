@@ -31,8 +31,9 @@ Each study takes its numbers as one frozen settings object
 (:class:`BifurcationSettings`, :class:`BasinSettings`, both holding the
 :class:`ClassifySettings`) and where it runs as :class:`SweepOptions`.
 """
-from ._basins import BasinSettings, CellTask, basin_cell, basins
+from ._basins import BasinSettings, BasinsResult, CellTask, basin_cell, basins
 from ._bifurcation import (
+    BifurcationResult,
     BifurcationSettings,
     PointTask,
     bifurcation,
@@ -51,6 +52,7 @@ from ._classify import (
     kind_from_exponents,
     linear_fixed_point,
     merge_attractors,
+    same_attractor,
     set_distance,
     settled_nonperiodic,
 )
@@ -80,17 +82,14 @@ from ._orbits import (
     period_map,
 )
 from ._paper import PAPER_TRANSITIONS, PAPER_WINDOWS
-from ._poincare import exponent_vs_step, poincare
+from ._poincare import PoincareResult, exponent_vs_step, poincare
 from ._records import (
     FAILED,
     INFEASIBLE,
     Attractor,
     AttractorGroup,
     BasinCell,
-    BasinsResult,
     BifurcationPoint,
-    BifurcationResult,
-    PoincareResult,
     Seed,
     StepRun,
     StepStudy,
@@ -151,7 +150,7 @@ __all__ = [
     # classification
     "INFEASIBLE", "FAILED", "ClassifySettings", "Classification", "FixedPoint", "PeriodFit",
     "linear_fixed_point", "detect_period", "settled_nonperiodic", "kind_from_exponents",
-    "classify_section", "cycle_distance", "set_distance", "merge_attractors",
+    "classify_section", "cycle_distance", "set_distance", "merge_attractors", "same_attractor",
     # recognising known attractors
     "RecurrenceSettings", "KnownAttractor", "Recogniser", "known_attractors", "seed_waves",
     # studies and their settings

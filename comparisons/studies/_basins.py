@@ -29,6 +29,7 @@ from mbxval.reference.geometry import gaps
 from mbxval.reference.scenario import Scenario
 
 from ..runs import sweep
+from ..runs.sweep import SweepStats
 from ._classify import (
     ClassifySettings,
     cycle_distance,
@@ -38,7 +39,7 @@ from ._classify import (
     settled_nonperiodic,
 )
 from ._execution import SweepOptions, execute, open_store
-from ._records import Attractor, BasinCell, BasinsResult, states
+from ._records import FAILED, INFEASIBLE, Attractor, BasinCell, as_lists, states
 from ._recurrence import (
     KnownAttractor,
     Recogniser,
@@ -49,7 +50,7 @@ from ._recurrence import (
 )
 from ._sections import STATE_NAMES, exponents, make_study_engine
 
-__all__ = ["BasinSettings", "CellTask", "basin_cell", "basins"]
+__all__ = ["BasinSettings", "BasinsResult", "CellTask", "basin_cell", "basins"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,43 @@ class BasinSettings:
         if self.recurrence:
             d["recurrence"] = self.recognition.to_dict()
         return d
+
+
+@dataclass(frozen=True)
+class BasinsResult:
+    """Basins of attraction (:func:`~._basins.basins`).
+
+    labels[i][j]: attractor id of the cell grid[0] = axes[0][i], grid[1] =
+    axes[1][j]; INFEASIBLE = -1, FAILED = -2.
+    """
+
+    scenario: str
+    engine: str
+    q1: float
+    grid: tuple[str, str]
+    axes: tuple[tuple[float, ...], tuple[float, ...]]
+    labels: tuple[tuple[int, ...], ...]
+    attractors: tuple[Attractor, ...]
+    infeasible_fraction: float
+    failed: int
+    mean_periods_per_cell: float
+    base_state: tuple[float, ...]
+    settings: BasinSettings
+    sweep: SweepStats
+    store: str | None
+
+    def to_dict(self) -> dict:
+        g0, g1 = self.grid
+        return {"scenario": self.scenario, "engine": self.engine, "q1": self.q1,
+                "grid": list(self.grid), "axes": {g0: list(self.axes[0]), g1: list(self.axes[1])},
+                "index": f"labels[i][j] is the cell {g0}[i], {g1}[j]",
+                "labels": as_lists(self.labels),
+                "label_codes": {"infeasible": INFEASIBLE, "failed": FAILED},
+                "attractors": [a.to_dict() for a in self.attractors],
+                "infeasible_fraction": self.infeasible_fraction, "failed": self.failed,
+                "mean_periods_per_cell": self.mean_periods_per_cell,
+                "base_state": list(self.base_state), "settings": self.settings.cell_settings(),
+                "sweep": self.sweep.to_dict(), "store": self.store}
 
 
 @dataclass(frozen=True)

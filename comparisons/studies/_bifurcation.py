@@ -23,15 +23,16 @@ from mbxval.reference.params import NONDIM_FIELDS
 from mbxval.reference.scenario import Scenario, ScenarioError
 
 from ..runs import sweep
+from ..runs.sweep import SweepStats
 from ._basins import BasinSettings, CellTask, basin_cell
 from ._classify import ClassifySettings, classify_section, merge_attractors
 from ._execution import SweepOptions, execute, open_store
-from ._records import BifurcationPoint, BifurcationResult, Seed, Transition, states
+from ._records import BifurcationPoint, Seed, Transition, Window, states
 from ._recurrence import KnownAttractor, RecurrenceSettings, known_attractors
 from ._sections import exponents, make_study_engine, run_section
 from ._transitions import find_transitions, find_windows, section_jump, signature
 
-__all__ = ["BifurcationSettings", "PointTask", "bifurcation_point", "discover_seeds",
+__all__ = ["BifurcationSettings", "BifurcationResult", "PointTask", "bifurcation_point", "discover_seeds",
            "bifurcation", "refine_transitions"]
 
 
@@ -68,6 +69,50 @@ class BifurcationSettings:
             raise ValueError(f"periods: must be at least 1, got {self.periods}")
         if not self.refine >= 0:
             raise ValueError(f"refine: must be at least 0, got {self.refine}")
+
+
+@dataclass(frozen=True)
+class BifurcationResult:
+    """A bifurcation diagram (:func:`~._bifurcation.bifurcation`).
+
+    points: sorted by (branch, value); branch names are ``"s<seed>-<direction>"``;
+    refined: the transitions bisected (None unless ``settings.refine`` and
+    some transition); store: the results store's path or None.
+    """
+
+    param: str
+    lo: float
+    hi: float
+    scenario: str
+    engine: str
+    seeds: tuple[Seed, ...]
+    points: tuple[BifurcationPoint, ...]
+    transitions: tuple[Transition, ...]
+    windows: tuple[Window, ...]
+    settings: BifurcationSettings
+    directions: tuple[str, ...]
+    sweep: SweepStats
+    store: str | None
+    config_hash: str
+    refined: tuple[Transition, ...] | None = None
+
+    def to_dict(self) -> dict:
+        s = self.settings
+        d = {"param": self.param, "range": [self.lo, self.hi], "scenario": self.scenario,
+             "engine": self.engine, "seeds": [x.to_dict() for x in self.seeds],
+             "points": [p.to_dict() for p in self.points],
+             "transitions": [t.to_dict() for t in self.transitions],
+             "windows": [w.to_dict() for w in self.windows],
+             "settings": {"transient": s.transient, "first_transient": s.first_transient,
+                          "periods": s.periods, "exponent_periods": s.exponent_periods,
+                          "branches": len(self.seeds), "directions": list(self.directions),
+                          "classify": s.classify.to_dict(),
+                          "recurrence": (s.recognition.to_dict() if s.recurrence else False),
+                          "exponent_unit": "nats per unit time"},
+             "sweep": self.sweep.to_dict(), "store": self.store, "config_hash": self.config_hash}
+        if self.refined is not None:
+            d["refined"] = [t.to_dict() for t in self.refined]
+        return d
 
 
 @dataclass(frozen=True)

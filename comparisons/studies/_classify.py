@@ -50,7 +50,7 @@ from mbxval.reference.geometry import state_distance
 
 from ._records import FAILED, INFEASIBLE, AttractorGroup, BasinCell, states
 
-__all__ = ["INFEASIBLE", "FAILED", "ClassifySettings", "FixedPoint", "PeriodFit",
+__all__ = ["same_attractor", "INFEASIBLE", "FAILED", "ClassifySettings", "FixedPoint", "PeriodFit",
            "Classification", "linear_fixed_point", "detect_period", "settled_nonperiodic",
            "kind_from_exponents", "classify_section", "cycle_distance", "set_distance",
            "merge_attractors"]
@@ -278,6 +278,21 @@ def set_distance(a, b) -> float:
     return float(max(D.min(axis=1).max(), D.min(axis=0).max()))
 
 
+def same_attractor(a, b, match_tol: float) -> bool:
+    """Whether two classified solutions (:class:`BasinCell`, :class:`Attractor` or anything with
+    ``kind``, ``period``, ``impacts_per_period`` and ``cycle``) are one attractor, by the rule
+    :func:`merge_attractors` groups by: periodic, with the same period, the same impacts per
+    cycle and cycles within ``match_tol`` (up to a cyclic shift); or both non-periodic and
+    likewise impact-free or impacting with impact rates within 20 % + 0.05 per period."""
+    if (a.kind == "periodic") != (b.kind == "periodic"):
+        return False
+    r, s = float(a.impacts_per_period), float(b.impacts_per_period)
+    if a.kind != "periodic":
+        return (r > 0) == (s > 0) and abs(r - s) <= 0.2 * max(r, s) + 0.05
+    return (a.period == b.period and round(r * a.period) == round(s * b.period)
+            and cycle_distance(a.cycle, b.cycle) < match_tol)
+
+
 def merge_attractors(cells: list[BasinCell], settings: ClassifySettings = ClassifySettings()
                      ) -> tuple[list[int], list[AttractorGroup]]:
     """Group classified cells into attractors; returns ``(ids, groups)``.
@@ -303,20 +318,8 @@ def merge_attractors(cells: list[BasinCell], settings: ClassifySettings = Classi
             ids.append(INFEASIBLE)
             continue
         ipp = float(c.impacts_per_period)
-        found = None
-        for k, a in enumerate(examples):
-            if c.kind == "periodic" and a.kind == "periodic":
-                if (a.period == c.period
-                        and round(a.impacts_per_period * a.period) == round(ipp * c.period)
-                        and cycle_distance(a.cycle, c.cycle)
-                        < settings.match_tol + (a.residual or 0.0) + (c.residual or 0.0)):
-                    found = k
-            elif c.kind != "periodic" and a.kind != "periodic":
-                r = a.impacts_per_period
-                if (r > 0) == (ipp > 0) and abs(r - ipp) <= 0.2 * max(r, ipp) + 0.05:
-                    found = k
-            if found is not None:
-                break
+        found = next((k for k, a in enumerate(examples) if same_attractor(
+            a, c, settings.match_tol + (a.residual or 0.0) + (c.residual or 0.0))), None)
         if found is None:
             found = len(examples)
             examples.append(dataclasses.replace(c, impacts_per_period=ipp))

@@ -9,17 +9,51 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from mbxval.reference.scenario import Scenario
 
 from ..analysis.lyapunov import lyapunov_spectrum
-from ._classify import classify_section
-from ._records import PoincareResult, StepRun, StepStudy, states
+from ._classify import Classification, classify_section
+from ._records import StepRun, StepStudy, as_list, as_lists, states
 from ._sections import exponents, make_study_engine, sample_section
 
-__all__ = ["poincare", "exponent_vs_step"]
+__all__ = ["PoincareResult", "poincare", "exponent_vs_step"]
+
+
+@dataclass(frozen=True)
+class PoincareResult:
+    """A Poincaré map and a phase trajectory of one solution (:func:`~._poincare.poincare`).
+
+    section: x(t0 + kT) for t in ``t_window``; trajectory_t (m,), trajectory_x
+    (m, 6): samples on ``trajectory_window``.
+    """
+
+    scenario: str
+    engine: str
+    q1: float
+    period: float
+    t_window: tuple[float, float]
+    section: tuple
+    section_times: tuple[float, ...]
+    impacts_per_period: float
+    exponents: tuple[float, ...] | None
+    classification: Classification
+    trajectory_t: tuple[float, ...]
+    trajectory_x: tuple
+    trajectory_window: tuple[float, float]
+
+    def to_dict(self) -> dict:
+        cls = {k: v for k, v in self.classification.to_dict().items() if k != "cycle"}
+        return {"scenario": self.scenario, "engine": self.engine, "q1": self.q1,
+                "period": self.period, "t_window": list(self.t_window),
+                "section": as_lists(self.section), "section_times": list(self.section_times),
+                "impacts_per_period": self.impacts_per_period,
+                "exponents": as_list(self.exponents), "classification": cls,
+                "trajectory": {"t": list(self.trajectory_t), "x": as_lists(self.trajectory_x),
+                               "window": list(self.trajectory_window)}}
 
 
 def poincare(scenario: Scenario, *, engine: str = "reference", options: dict | None = None,

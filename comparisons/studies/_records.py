@@ -3,7 +3,8 @@
 Every record is a frozen dataclass of plain data (numbers, strings, tuples),
 and ``to_dict()`` gives its JSON form, with exactly the keys that the stores,
 the figures (:mod:`mbxval.comparisons.report.study_figures`), the commands'
-``--json`` output and the tests read.  Records that a results store holds
+``--json`` output and the tests read.  The studies' results (``BifurcationResult``, ``BasinsResult``, ``PoincareResult``) live
+beside the settings they hold, in their study's module.  Records that a results store holds
 (:class:`BifurcationPoint`, :class:`BasinCell`) also have ``from_dict()``, the
 inverse: ``Record.from_dict(r.to_dict()) == r``.
 
@@ -13,17 +14,11 @@ non-dimensional); ``np.asarray`` makes them arrays of shape (n, 6).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:  # annotations only: this module imports nothing of the studies at run time
-    from ..runs.sweep import SweepStats
-    from ._basins import BasinSettings
-    from ._bifurcation import BifurcationSettings
-    from ._classify import Classification
+from typing import Any
 
 __all__ = ["INFEASIBLE", "FAILED", "BifurcationPoint", "Seed", "Transition", "Window",
-           "BifurcationResult", "BasinCell", "AttractorGroup", "Attractor", "BasinsResult",
-           "PoincareResult", "StepRun", "StepStudy", "states", "as_lists"]
+           "BasinCell", "AttractorGroup", "Attractor", "StepRun", "StepStudy", "states", "as_lists",
+           "as_list"]
 
 
 #: label of an initial state that penetrates the wall (Eq. 36)
@@ -53,7 +48,8 @@ def as_lists(rows) -> list | None:
     return None if rows is None else [list(r) for r in rows]
 
 
-def _list(v) -> list | None:
+def as_list(v) -> list | None:
+    """A tuple back to a list (the JSON form); None stays None."""
     return None if v is None else list(v)
 
 
@@ -96,7 +92,7 @@ class BifurcationPoint:
     def to_dict(self) -> dict:
         d = {"value": self.value, "branch": self.branch, "index": self.index,
              "status": self.status, "message": self.message, "section": as_lists(self.section),
-             "impacts_per_period": self.impacts_per_period, "exponents": _list(self.exponents),
+             "impacts_per_period": self.impacts_per_period, "exponents": as_list(self.exponents),
              "kind": self.kind, "period": self.period}
         if self.how is not None:
             d.update(how=self.how, residual=self.residual)
@@ -186,50 +182,6 @@ class Window:
                 "period": list(self.period)}
 
 
-@dataclass(frozen=True)
-class BifurcationResult:
-    """A bifurcation diagram (:func:`~._bifurcation.bifurcation`).
-
-    points: sorted by (branch, value); branch names are ``"s<seed>-<direction>"``;
-    refined: the transitions bisected (None unless ``settings.refine`` and
-    some transition); store: the results store's path or None.
-    """
-
-    param: str
-    lo: float
-    hi: float
-    scenario: str
-    engine: str
-    seeds: tuple[Seed, ...]
-    points: tuple[BifurcationPoint, ...]
-    transitions: tuple[Transition, ...]
-    windows: tuple[Window, ...]
-    settings: BifurcationSettings
-    directions: tuple[str, ...]
-    sweep: SweepStats
-    store: str | None
-    config_hash: str
-    refined: tuple[Transition, ...] | None = None
-
-    def to_dict(self) -> dict:
-        s = self.settings
-        d = {"param": self.param, "range": [self.lo, self.hi], "scenario": self.scenario,
-             "engine": self.engine, "seeds": [x.to_dict() for x in self.seeds],
-             "points": [p.to_dict() for p in self.points],
-             "transitions": [t.to_dict() for t in self.transitions],
-             "windows": [w.to_dict() for w in self.windows],
-             "settings": {"transient": s.transient, "first_transient": s.first_transient,
-                          "periods": s.periods, "exponent_periods": s.exponent_periods,
-                          "branches": len(self.seeds), "directions": list(self.directions),
-                          "classify": s.classify.to_dict(),
-                          "recurrence": (s.recognition.to_dict() if s.recurrence else False),
-                          "exponent_unit": "nats per unit time"},
-             "sweep": self.sweep.to_dict(), "store": self.store, "config_hash": self.config_hash}
-        if self.refined is not None:
-            d["refined"] = [t.to_dict() for t in self.refined]
-        return d
-
-
 # -------------------------------------------------------------- basins ----
 
 @dataclass(frozen=True)
@@ -265,7 +217,7 @@ class BasinCell:
         d = {"feasible": True, "kind": self.kind, "period": self.period, "how": self.how,
              "residual": self.residual, "impacts_per_period": self.impacts_per_period,
              "cycle": as_lists(self.cycle), "periods_run": self.periods_run,
-             "x_final": _list(self.x_final), "status": self.status,
+             "x_final": as_list(self.x_final), "status": self.status,
              "wall_time": self.wall_time}
         if self.points is not None:
             d["points"] = as_lists(self.points)
@@ -327,83 +279,13 @@ class Attractor:
         d = {"id": self.id, "kind": self.kind, "impacts_per_period": self.impacts_per_period,
              "period": self.period, "fraction": self.fraction, "cells": self.cells,
              "example_initial_state": list(self.example_initial_state),
-             "cycle": as_lists(self.cycle), "exponents": _list(self.exponents)}
+             "cycle": as_lists(self.cycle), "exponents": as_list(self.exponents)}
         if self.exponents_error is not None:
             d["exponents_error"] = self.exponents_error
         return d
 
 
-@dataclass(frozen=True)
-class BasinsResult:
-    """Basins of attraction (:func:`~._basins.basins`).
-
-    labels[i][j]: attractor id of the cell grid[0] = axes[0][i], grid[1] =
-    axes[1][j]; INFEASIBLE = -1, FAILED = -2.
-    """
-
-    scenario: str
-    engine: str
-    q1: float
-    grid: tuple[str, str]
-    axes: tuple[tuple[float, ...], tuple[float, ...]]
-    labels: tuple[tuple[int, ...], ...]
-    attractors: tuple[Attractor, ...]
-    infeasible_fraction: float
-    failed: int
-    mean_periods_per_cell: float
-    base_state: tuple[float, ...]
-    settings: BasinSettings
-    sweep: SweepStats
-    store: str | None
-
-    def to_dict(self) -> dict:
-        g0, g1 = self.grid
-        return {"scenario": self.scenario, "engine": self.engine, "q1": self.q1,
-                "grid": list(self.grid), "axes": {g0: list(self.axes[0]), g1: list(self.axes[1])},
-                "index": f"labels[i][j] is the cell {g0}[i], {g1}[j]",
-                "labels": as_lists(self.labels),
-                "label_codes": {"infeasible": INFEASIBLE, "failed": FAILED},
-                "attractors": [a.to_dict() for a in self.attractors],
-                "infeasible_fraction": self.infeasible_fraction, "failed": self.failed,
-                "mean_periods_per_cell": self.mean_periods_per_cell,
-                "base_state": list(self.base_state), "settings": self.settings.cell_settings(),
-                "sweep": self.sweep.to_dict(), "store": self.store}
-
-
 # ------------------------------------------------------------ poincaré ----
-
-@dataclass(frozen=True)
-class PoincareResult:
-    """A Poincaré map and a phase trajectory of one solution (:func:`~._poincare.poincare`).
-
-    section: x(t0 + kT) for t in ``t_window``; trajectory_t (m,), trajectory_x
-    (m, 6): samples on ``trajectory_window``.
-    """
-
-    scenario: str
-    engine: str
-    q1: float
-    period: float
-    t_window: tuple[float, float]
-    section: tuple
-    section_times: tuple[float, ...]
-    impacts_per_period: float
-    exponents: tuple[float, ...] | None
-    classification: Classification
-    trajectory_t: tuple[float, ...]
-    trajectory_x: tuple
-    trajectory_window: tuple[float, float]
-
-    def to_dict(self) -> dict:
-        cls = {k: v for k, v in self.classification.to_dict().items() if k != "cycle"}
-        return {"scenario": self.scenario, "engine": self.engine, "q1": self.q1,
-                "period": self.period, "t_window": list(self.t_window),
-                "section": as_lists(self.section), "section_times": list(self.section_times),
-                "impacts_per_period": self.impacts_per_period,
-                "exponents": _list(self.exponents), "classification": cls,
-                "trajectory": {"t": list(self.trajectory_t), "x": as_lists(self.trajectory_x),
-                               "window": list(self.trajectory_window)}}
-
 
 @dataclass(frozen=True)
 class StepRun:

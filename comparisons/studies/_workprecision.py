@@ -340,9 +340,11 @@ class WorkPrecisionResult:
         """An xarray Dataset: dims ``config`` and ``metric``; the settings as coordinates."""
         return _dataset(self)
 
-    def write(self, out, *, figures: bool = True, command: str | None = None) -> dict:
-        """``OUT/workprecision.nc``, ``OUT/summary.json``, ``OUT/README.md`` (the tables and how
-        they were made) and (``figures``) the diagrams; returns the summary written."""
+    def write(self, out, *, figures=(), command: str | None = None) -> dict:
+        """``OUT/workprecision.nc``, ``OUT/summary.json`` and ``OUT/README.md`` (the tables and how
+        they were made); ``figures``: the diagrams' files, drawn by the caller from
+        :meth:`to_dict` (:func:`mbxval.comparisons.report.workprecision_figures`), listed in the
+        summary.  Returns the summary written."""
         from ..runs.store import provenance, write_json
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -353,9 +355,7 @@ class WorkPrecisionResult:
         tmp = nc.with_name(nc.name + ".tmp")
         ds.to_netcdf(tmp, engine="netcdf4", encoding=_encoding(ds))
         os.replace(tmp, nc)
-        if figures:
-            from ..report.workprecision_figures import workprecision_figures
-            self.files["figures"] = workprecision_figures(self.to_dict(), out)
+        self.files["figures"] = [str(f) for f in figures]
         summary = self.to_dict()
         summary["provenance"] = provenance(timings={"total": self.stats.get("wall_time", math.nan)})
         if command:

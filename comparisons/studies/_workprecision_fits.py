@@ -138,11 +138,15 @@ def _verdict(o: dict, theory: float) -> dict:
 def pareto_front(rows: list, scenario: str, metric: str) -> list[int]:
     """Indices (into ``rows``) of the configurations of ``scenario`` on the cost-``metric``
     Pareto front: completed runs with a finite error that no cheaper one beats, by cost."""
-    pts = sorted((r["cpu_per_time_unit"], r["errors"][metric], i) for i, r in enumerate(rows)
-                 if r["scenario"] == scenario and r["kind"] == "run" and r["status"] == "SUCCESS"
-                 and math.isfinite(r["errors"][metric]) and math.isfinite(r["cpu_per_time_unit"]))
+    return _front((r["cpu_per_time_unit"], r["errors"][metric], i) for i, r in enumerate(rows)
+                  if r["scenario"] == scenario and r["kind"] == "run" and r["status"] == "SUCCESS"
+                  and math.isfinite(r["errors"][metric]) and math.isfinite(r["cpu_per_time_unit"]))
+
+
+def _front(points) -> list[int]:
+    """The indices of (cost, error, index) points that no cheaper point beats, by cost."""
     front, best = [], math.inf
-    for _, err, i in pts:
+    for _, err, i in sorted(points):
         if err < best:
             front.append(i)
             best = err
@@ -212,13 +216,6 @@ def study_checks(floors: dict, orders: list, epsilons=EPSILONS) -> dict:
 
 def spectrum_front(rows: list, scenario: str) -> list[int]:
     """:func:`pareto_front` of the spectrum runs of ``scenario`` (error in combined standard errors)."""
-    sc = scenario
-    pts = sorted((r["cpu_per_time_unit"], r["errors"]["spectrum"], i) for i, r in enumerate(rows)
-                 if r["scenario"] == sc and r["kind"] == "spectrum"
-                 and math.isfinite(r["errors"]["spectrum"]))
-    front, best = [], math.inf
-    for _, err, i in pts:
-        if err < best:
-            front.append(i)
-            best = err
-    return front
+    return _front((r["cpu_per_time_unit"], r["errors"]["spectrum"], i) for i, r in enumerate(rows)
+                  if r["scenario"] == scenario and r["kind"] == "spectrum"
+                  and math.isfinite(r["errors"]["spectrum"]))

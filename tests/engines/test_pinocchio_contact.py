@@ -30,11 +30,19 @@ Stated tolerances (engine at the scenarios' rtol = 1e-10, atol = 1e-12, event_to
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
-from contact_formulas import energy, held_kkt, newton, phases, terms  # tests/, on pytest's pythonpath
+from contact_formulas import (  # tests/, on pytest's pythonpath
+    V_PSI,
+    VELOCITY_TOL,
+    check_newton,
+    energy,
+    held_kkt,
+    newton,
+    phases,
+    terms,
+    v_scenario,
+)
 
 from mbxval.engines import make_engine
 from mbxval.engines.pinocchio import PinocchioEngine
@@ -47,7 +55,6 @@ GAP_TOL = 1e-9
 FORCE_TOL = 1e-12
 EVENT_TOL = 1e-12
 PROJECTION_TOL = 1e-9
-VELOCITY_TOL = 1e-12
 PHASE_TIME_TOL = 1e-6
 ENERGY_TOL = 1e-8
 RATE_DRIFT_TOL = 1e-8
@@ -274,56 +281,18 @@ def impact_at(sc, psi, rates, moving):
     return x, [i for i in res.impacts if i.t == 0.0], res
 
 
-def check_newton(sc, x, imps, active):
-    """The records are one impact per point of A at t = 0, Λ_A >= 0 (from M Δψ̇ = G_Aᵀ Λ),
-    G_A ψ̇⁺ = -e G_A ψ̇⁻, and the kinetic energy loss ½(1 - e²) wᵀ D⁻¹ w, w = G_A ψ̇⁻."""
-    e = sc.params.e
-    assert sorted(i.constraint - 1 for i in imps) == sorted(active)
-    for i in imps:
-        np.testing.assert_array_equal(i.dpsi_plus, imps[0].dpsi_plus)
-        np.testing.assert_allclose(i.dpsi_minus, x[3:], rtol=0, atol=1e-14)
-    M, _, G, _, _, _ = terms(sc, x, 0.0)
-    vm, vp = x[3:], imps[0].dpsi_plus
-    Ga = G[list(active)]
-    lam, *_ = np.linalg.lstsq(Ga.T, M @ (vp - vm), rcond=None)
-    np.testing.assert_allclose(Ga.T @ lam, M @ (vp - vm), rtol=0, atol=VELOCITY_TOL)
-    assert np.all(lam > 0)
-    np.testing.assert_allclose(Ga @ vp, -e * (Ga @ vm), rtol=0, atol=VELOCITY_TOL)
-    w = Ga @ vm
-    loss = 0.5 * vm @ M @ vm - 0.5 * vp @ M @ vp
-    assert loss == pytest.approx(0.5 * (1 - e * e) * w @ np.linalg.solve(
-        Ga @ np.linalg.solve(M, Ga.T), w), rel=1e-12)
-    ref_vp, ref_lam = newton(sc, x, active, e)
-    np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=VELOCITY_TOL)
-    np.testing.assert_allclose(lam, ref_lam, rtol=1e-9)
-    return G @ vp
-
-
 @pytest.mark.parametrize("rates", [(-0.6, -0.4), (-0.12, -0.62), (-0.6, -0.01)])
 def test_simultaneous_impact_of_o3_and_tip_is_one_impact(rates):
     """Rod 3 flat on the wall (two-point geometry), O3 and the tip approaching at once: one
     impact with A = {O3, tip}, not two sequential ones (e = 0.5)."""
     sc = load_scenario("two-point-contact")
     x, imps, res = impact_at(sc, sc.x0[:3], rates, [1, 2])
-    hd_plus = check_newton(sc, x, imps, [1, 2])
+    hd_plus = check_newton(sc, x, imps, [1, 2], dpsi_minus_tol=1e-14)
     assert np.all(hd_plus[1:] > 0) and len(res.impacts) == 2
     # sequential impacts (O3 first, then the tip it drives down) would end elsewhere
     v1, _ = newton(sc, x, [1], sc.params.e)
     v2, _ = newton(sc, np.r_[x[:3], v1], [2], sc.params.e)
     assert np.abs(v2 - imps[0].dpsi_plus).max() > 1e-3
-
-
-#: O2 and the tip on the wall (eta = 0.9), rods 2 and 3 an inverted V with O3 above the wall:
-#: here an upward percussion at O2 lifts the tip (the Delassus off-diagonal is positive)
-V_PSI = np.array([-math.acos(0.9), math.pi - 1.25, 1.25])
-
-
-def v_scenario():
-    base = load_scenario("two-point-contact")
-    nd = base.params.replace(eta=0.9)
-    return load_scenario({"name": "inverted-v", "nondimensional": nd.as_dict(),
-                          "initial": {"psi": [math.pi] * 3, "dpsi": [0.0, 0.0, 0.0]},
-                          "run": {"t_end": 1e-3, "dt_out": 1e-3}})
 
 
 @pytest.mark.parametrize("rates", [(-1.0, -0.05), (-0.5, -0.5)])
@@ -334,14 +303,14 @@ def test_rule_drops_a_point_whose_percussion_would_be_negative(rates):
     x, imps, _ = impact_at(sc, V_PSI, rates, [0, 2])
     _, lam_pair = newton(sc, x, [0, 2], sc.params.e)
     assert lam_pair[0] > 0 > lam_pair[1]
-    hd_plus = check_newton(sc, x, imps, [0])
+    hd_plus = check_newton(sc, x, imps, [0], dpsi_minus_tol=1e-14)
     assert hd_plus[2] > 0
 
 
 def test_same_geometry_both_points_active_when_both_percussions_are_positive():
     sc = v_scenario()
     x, imps, _ = impact_at(sc, V_PSI, (-0.3, -1.0), [0, 2])
-    hd_plus = check_newton(sc, x, imps, [0, 2])
+    hd_plus = check_newton(sc, x, imps, [0, 2], dpsi_minus_tol=1e-14)
     assert hd_plus[0] > 0 and hd_plus[2] > 0
 
 

@@ -38,7 +38,17 @@ from itertools import combinations
 
 import numpy as np
 import pytest
-from contact_formulas import energy, held_kkt, newton, phases, terms  # tests/, on pytest's pythonpath
+from contact_formulas import (  # tests/, on pytest's pythonpath
+    V_PSI,
+    VELOCITY_TOL,
+    check_newton,
+    energy,
+    held_kkt,
+    newton,
+    phases,
+    terms,
+    v_scenario,
+)
 
 from mbxval.engines import make_engine
 from mbxval.reference import Status, load_scenario
@@ -48,7 +58,6 @@ from mbxval.reference.driver.oracle import solve
 GAP_TOL = 1e-13
 FORCE_TOL = 1e-12
 EVENT_TOL = 1e-12
-VELOCITY_TOL = 1e-12
 PHASE_TIME_TOL = 1e-6
 ADAPTIVE_FACTOR = 25 / 24
 
@@ -292,31 +301,6 @@ def impact_at(sc, psi, rates, moving):
     return x, [i for i in span.impacts if i.t == 0.0], flow
 
 
-def check_newton(sc, x, imps, active):
-    """One impact record per point of A at t = 0, Λ_A >= 0 (from M Δψ̇ = G_Aᵀ Λ),
-    G_A ψ̇⁺ = -e G_A ψ̇⁻ and the kinetic energy loss ½(1 - e²) wᵀ D⁻¹ w, w = G_A ψ̇⁻."""
-    e = sc.params.e
-    assert sorted(i.constraint - 1 for i in imps) == sorted(active)
-    for i in imps:
-        np.testing.assert_array_equal(i.dpsi_plus, imps[0].dpsi_plus)
-        np.testing.assert_array_equal(i.dpsi_minus, x[3:])
-    M, _, G, _, _, _ = terms(sc, x, 0.0)
-    vm, vp = x[3:], imps[0].dpsi_plus
-    Ga = G[list(active)]
-    lam, *_ = np.linalg.lstsq(Ga.T, M @ (vp - vm), rcond=None)
-    np.testing.assert_allclose(Ga.T @ lam, M @ (vp - vm), rtol=0, atol=VELOCITY_TOL)
-    assert np.all(lam > 0)
-    np.testing.assert_allclose(Ga @ vp, -e * (Ga @ vm), rtol=0, atol=VELOCITY_TOL)
-    w = Ga @ vm
-    loss = 0.5 * vm @ M @ vm - 0.5 * vp @ M @ vp
-    assert loss == pytest.approx(0.5 * (1 - e * e) * w @ np.linalg.solve(
-        Ga @ np.linalg.solve(M, Ga.T), w), rel=1e-12)
-    ref_vp, ref_lam = newton(sc, x, active, e)
-    np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=VELOCITY_TOL)
-    np.testing.assert_allclose(lam, ref_lam, rtol=1e-9)
-    return G @ vp
-
-
 @pytest.mark.parametrize("rates", [(-0.6, -0.4), (-0.12, -0.62), (-0.6, -0.01)])
 def test_simultaneous_impact_of_o3_and_tip_is_one_impact(rates):
     """Rod 3 flat on the wall (two-point geometry), O3 and the tip approaching at once: one
@@ -330,19 +314,6 @@ def test_simultaneous_impact_of_o3_and_tip_is_one_impact(rates):
     v1, _ = newton(sc, x, [1], sc.params.e)
     v2, _ = newton(sc, np.r_[x[:3], v1], [2], sc.params.e)
     assert np.abs(v2 - imps[0].dpsi_plus).max() > 1e-3
-
-
-#: O2 and the tip on the wall (eta = 0.9), rods 2 and 3 an inverted V with O3 above the wall:
-#: an upward percussion at O2 lifts the tip (the Delassus off-diagonal is positive)
-V_PSI = np.array([-math.acos(0.9), math.pi - 1.25, 1.25])
-
-
-def v_scenario():
-    base = load_scenario("two-point-contact")
-    nd = base.params.replace(eta=0.9)
-    return load_scenario({"name": "inverted-v", "nondimensional": nd.as_dict(),
-                          "initial": {"psi": [math.pi] * 3, "dpsi": [0.0, 0.0, 0.0]},
-                          "run": {"t_end": 1e-3, "dt_out": 1e-3}})
 
 
 @pytest.mark.parametrize("rates", [(-1.0, -0.05), (-0.5, -0.5)])

@@ -84,18 +84,6 @@ def test_seed_waves_partition_the_grid_coarse_first():
 
 # -------------------------------------------------------- basins: engine ----
 
-def _same_attractor(x, y, match_tol) -> bool:
-    """Two attractors of two results are one by the rules of merge_attractors."""
-    if x.kind != y.kind:
-        return False
-    if x.kind != "periodic":
-        r, s = x.impacts_per_period, y.impacts_per_period
-        return (r > 0) == (s > 0) and abs(r - s) <= 0.2 * max(r, s) + 0.05
-    return (x.period == y.period
-            and round(x.impacts_per_period * x.period) == round(y.impacts_per_period * y.period)
-            and studies.cycle_distance(x.cycle, y.cycle) < match_tol)
-
-
 def test_recurrence_labels_agree_with_the_current_rules_on_fig6a():
     sc = load_scenario(GREEN_07885)
     kw = dict(resolution=(12, 12), run=_quiet(workers=2))
@@ -105,7 +93,7 @@ def test_recurrence_labels_agree_with_the_current_rules_on_fig6a():
     tol = studies.ClassifySettings().match_tol
     ta, tb = {a.id: a for a in new.attractors}, {a.id: a for a in old.attractors}
     la, lb = np.asarray(new.labels).ravel(), np.asarray(old.labels).ravel()
-    same = [i == j if min(i, j) < 0 else _same_attractor(ta[i], tb[j], tol)
+    same = [i == j if min(i, j) < 0 else studies.same_attractor(ta[i], tb[j], tol)
             for i, j in zip(la, lb)]
     assert sum(same) >= len(same) - 1  # >= 99 % of 144 cells: all, or all but one
     assert np.array_equal(la == studies.INFEASIBLE, lb == studies.INFEASIBLE)

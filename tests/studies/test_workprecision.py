@@ -79,7 +79,7 @@ def test_netcdf_opens_with_the_configuration_coordinates(tmp_path):
              Line("reference", "dopri5", "rtol", (1e-6, 1e-9), fixed={"integrator": "dopri5"},
                   scenarios=("smooth",))]
     res = _study(lines, SMOOTH, tmp_path)
-    summary = res.write(tmp_path / "out", figures=False)
+    summary = res.write(tmp_path / "out")
     with xr.open_dataset(summary["netcdf"]) as ds:
         assert ds.sizes["config"] == 4
         for name in ("engine", "scenario", "integrator", "line", "axis", "axis_value",
