@@ -372,6 +372,7 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
     limit = 4 * n + 4
     queued: collections.deque = collections.deque()
     t0 = time.perf_counter()
+    running = None  # the key whose result is being collected (named if its worker died)
 
     def finish(chain, key, record, reused):
         results[key] = record
@@ -417,15 +418,20 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
                 finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
                 for fut in finished:
                     chain, key = pending.pop(fut)
-                    try:
-                        record = fut.result()
-                    except cf.process.BrokenProcessPool:
-                        where = f" in {store.path}" if store is not None else ""
-                        raise SweepError(f"sweep: a worker process died (killed, or out of "
-                                         f"memory) while running {key!r}; "
-                                         f"{stats.ran + stats.reused} finished points are "
-                                         f"safe{where}; rerun with --resume") from None
+                    running = key
+                    record = fut.result()
+                    running = None
                     feed(chain, finish(chain, key, record, False))
+    except cf.BrokenExecutor:  # BrokenProcessPool (cf.process is imported lazily)
+        # raised by the result of the task whose worker died, or by the next submit once the
+        # pool knows it is broken (whichever comes first): the same failure either way
+        for fut in pending:
+            fut.cancel()
+        where = f" in {store.path}" if store is not None else ""
+        during = f" while running {running!r}" if running is not None else ""
+        raise SweepError(f"sweep: a worker process died (killed, or out of memory){during}; "
+                         f"{stats.ran + stats.reused} finished points are safe{where}; "
+                         f"rerun with --resume") from None
     except BaseException:
         for fut in pending:
             fut.cancel()

@@ -2,7 +2,9 @@
 every finished point in their store, and --resume reuses them."""
 from __future__ import annotations
 
+import functools
 import json
+import operator
 import os
 import signal
 import subprocess
@@ -12,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-GRID = ["basins", "paper-q07885-green", "--resolution", "6", "--exponent-periods", "0", "--quiet"]
+GRID = ["basins", "paper-q07885-green", "--resolution", "10", "--exponent-periods", "0", "--quiet"]
+CELLS = 100  # the 10 x 10 grid above: long enough (about 1 s) to interrupt in its middle
 
 
 def _records(store: Path) -> int:
@@ -34,7 +37,7 @@ def _wait_for_records(proc, store: Path, n: int, timeout: float = 120.0) -> int:
         got = _records(store)
         if got >= n:
             return got
-        time.sleep(0.05)
+        time.sleep(0.01)
     proc.kill()
     pytest.fail(f"fewer than {n} points stored after {timeout} s")
 
@@ -67,7 +70,7 @@ def test_an_interrupted_serial_sweep_keeps_every_finished_point(tmp_path):
     assert kept >= 4
     res = _resume(store, "1")
     assert res["sweep"]["reused"] == kept
-    assert res["sweep"]["ran"] + kept == 36
+    assert res["sweep"]["ran"] + kept == CELLS
 
 
 @pytest.mark.slow
@@ -85,7 +88,30 @@ def test_a_killed_worker_loses_no_finished_point(tmp_path):
     kept = _records(store)
     assert kept >= 3
     res = _resume(store, "2")
-    assert res["sweep"]["reused"] == kept and res["sweep"]["ran"] + kept == 36
+    assert res["sweep"]["reused"] == kept and res["sweep"]["ran"] + kept == CELLS
+
+
+def test_a_dead_worker_is_a_named_error_whichever_call_sees_it_first(tmp_path):
+    """The pool reports a dead worker either through the result of the task it ran or through the
+    next submit, whichever the main thread reaches first: both must name the failure and keep the
+    finished points (the killed-worker test above met the second path on a loaded CI machine)."""
+    from mbxval.comparisons.runs import sweep
+
+    for attempt in range(3):
+        store = sweep.Store(tmp_path / f"die{attempt}.jsonl", study="test", config={})
+        # operator.call(payload) runs payload(): every task is a picklable partial; one kills its
+        # worker with os._exit (no exception, no cleanup: a SIGKILL as the pool sees it)
+        items = [(f"p{i}", functools.partial(dict, i=i)) for i in range(6)]
+        items += [("dies", functools.partial(os._exit, 9))]
+        items += [(f"q{i}", functools.partial(dict, i=i)) for i in range(40)]
+        with pytest.raises(sweep.SweepError, match="a worker process died.*rerun with --resume") as err:
+            sweep.run_map(operator.call, items, workers=2, store=store)
+        store.close()
+        again = sweep.Store(store.path, study="test", config={}, resume=True)
+        kept = dict(again.done)
+        again.close()
+        assert f"{len(kept)} finished points are safe" in str(err.value)
+        assert "dies" not in kept and all(kept[k] == {"i": int(k[1:])} for k in kept)
 
 
 def test_an_existing_store_is_never_emptied_silently(tmp_path):
