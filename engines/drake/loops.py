@@ -25,7 +25,8 @@ points, the largest gap of the points on the wall), which the Simulator isolates
 ``AdvanceTo`` (EventStatus.ReachedTermination), so the loop can record the event and set
 the matched dissipation before the integration goes on.  The Simulator's monitor, after
 every step, watches the wall clock, samples the contact forces and limits the next step
-while a point approaches the wall (:meth:`ContinuousRun.limit_step`).
+while a point approaches the wall and, for an explicit scheme, while points are in it
+(:meth:`ContinuousRun.limit_step`).
 
 **Discrete** (:class:`DiscreteRun`): one periodic update of the diagram per plant step Δτ
 (``EvalUniquePeriodicDiscreteUpdate``, i.e. Drake's discrete contact solver, then
@@ -62,6 +63,8 @@ __all__ = ["Watch", "ContinuousRun", "DiscreteRun"]
 PHASE_HALF_PERIODS = 2.0
 #: a run may start inside a contact, but not deeper than this (units of l1)
 MAX_DEPTH = 0.1
+#: Drake's explicit schemes among the engine's integrators (see ContinuousRun.limit_step)
+EXPLICIT = ("runge_kutta3", "bogacki_shampine3", "runge_kutta5")
 #: times a continuous run may go back to its last accepted step (see ContinuousRun.recover)
 MAX_RECOVERIES = 20
 
@@ -345,6 +348,7 @@ class ContinuousRun(_Run):
         integrator = self.integrator = sim.get_mutable_integrator()
         integrator.ResetStatistics()
         self.h_max = self.h_now = eng.options["max_step"] / self.alpha
+        self.explicit = eng.options["integrator"] in EXPLICIT
         integrator.set_maximum_step_size(self.h_max)
         integrator.request_initial_step_size_target(math.nan)  # Drake's own first step
         self.previous = []
@@ -465,12 +469,26 @@ class ContinuousRun(_Run):
         and the largest step is
         τ_i / 2 + T_i / 4, with τ_i the time the extrapolated gap takes to reach zero and
         T_i = π sqrt(m*/k) the contact's half-period; else ``max_step``.
+
+        The stability limit: while points are in the wall an explicit scheme (runge_kutta3,
+        bogacki_shampine3, runge_kutta5) steps at most T/4, T the shortest half-period of
+        the points in contact.  A contact is an oscillator of frequency ω_i = π / T_i; n
+        points in contact couple through the Delassus matrix W, whose largest eigenvalue is
+        at most its trace, so ω_max <= sqrt(n) max ω_i <= sqrt(3) π / T.  The third-order
+        schemes are stable on the imaginary axis up to |h ω| = sqrt(3) (the fifth-order
+        further), so h <= T/π would do for three points; T/4 keeps ``h ω <= 1.36``.
+        Without it the error control of runge_kutta5 at accuracy 1e-4 lets a step grow past
+        that bound in the collapse into rest; the unstable mode overflows before its error
+        estimate is seen (a non-finite pose near t = 5.9 on unequal-rods-collapse, k = 1e6,
+        once the recoveries are spent).
         """
         if self.cap_steps > 0:
             self.cap_steps -= 1
         else:
             self.h_cap = math.inf
         h = min(self.h_max, self.h_cap)
+        if self.explicit:  # the stability limit inside the wall
+            h = min([h] + [0.25 * self.t_contact[i] for i in range(3) if self.open[i] is not None])
         hist = self.previous
         if not hist or tau - hist[-1][0] >= 0.05 * min(self.t_contact):  # no round-off quotients
             hist.append((tau, gaps.copy()))

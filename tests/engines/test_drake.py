@@ -287,6 +287,27 @@ def test_resting_contact_is_a_phase_with_the_reference_force(scenarios):
     assert 0.35 < order < 0.65, errs
 
 
+def test_explicit_fifth_order_goes_through_the_collapse_into_rest():
+    """runge_kutta5 at a loose accuracy (1e-4, k = 1e6) on unequal-rods-collapse, with only two
+    output times so that nothing but the engine limits the step: without the stability limit in
+    the wall (h <= T/4, ContinuousRun.limit_step) the error control lets a step in the collapse
+    grow past the scheme's stability bound and Drake stops on a non-finite pose near t = 5.9.
+    With it the run finishes with the reference's one resting phase of the tip; its lift-off
+    within the Hunt-Crossley wall's derived time bound 2 C k^(-1/2) (C <= 16.8, the paper
+    profile's) of the reference's."""
+    from mbxval.engines import make_engine
+    from mbxval.reference import load_scenario
+    sc = load_scenario("unequal-rods-collapse")
+    t_end = sc.t0 + 12.0
+    (ref,) = make_engine("reference", sc).run(sc.x0, sc.t0, [t_end], t_end).contacts
+    res = make_engine("drake", sc, integrator="runge_kutta5", accuracy=1e-4, stiffness=1e6).run(
+        sc.x0, sc.t0, [sc.t0 + 1.0, t_end], t_end)
+    assert res.status.ok, res.message
+    (phase,) = res.contacts
+    assert phase.constraint == ref.constraint == 3
+    assert abs(phase.t_end - ref.t_end) < 2 * 16.8 * 1e6 ** -0.5
+
+
 # -- restarts ---------------------------------------------------------------------------------
 
 def test_advance_restarts_reproduce_one_run(scenarios):
