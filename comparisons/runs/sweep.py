@@ -425,18 +425,14 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
     except cf.BrokenExecutor:  # BrokenProcessPool (cf.process is imported lazily)
         # raised by the result of the task whose worker died, or by the next submit once the
         # pool knows it is broken (whichever comes first): the same failure either way
-        for fut in pending:
-            fut.cancel()
         where = f" in {store.path}" if store is not None else ""
         during = f" while running {running!r}" if running is not None else ""
         raise SweepError(f"sweep: a worker process died (killed, or out of memory){during}; "
                          f"{stats.ran + stats.reused} finished points are safe{where}; "
                          f"rerun with --resume") from None
-    except BaseException:
-        for fut in pending:
-            fut.cancel()
-        raise
     finally:
+        for fut in pending:  # none left unless the sweep stopped early
+            fut.cancel()
         close()
         stats.wall_time = time.perf_counter() - t0
     return results, stats

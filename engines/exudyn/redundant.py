@@ -110,20 +110,6 @@ class RedundantStepper(_Common):
             qd[self.ltg[i]] = (v[i, 0], v[i, 1], w[i])
         return q, qd
 
-    def _switch(self, H):
-        """Make the free system (H empty) or the held system with the joints of H active current."""
-        H = tuple(sorted(H))
-        if H and self._held_sys is None:
-            raise EngineError(f"{self.engine}: no wall joints to hold a point")
-        if H:
-            mbs = self._held_sys[1]
-            for k in range(len(self._walls)):
-                if self._flags[k] != (k in H):
-                    mbs.SetObjectParameter(self._walls[k], "activeConnector", k in H)
-                    self._flags[k] = k in H
-        self.model, self.mbs, self.sd, self.solver, self.ss = self._held_sys if H else self._free
-        self.held = H
-
     def set_state(self, x, t):
         self._switch(())
         q, qd = self._coordinates(np.asarray(x, float))

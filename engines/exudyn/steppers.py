@@ -68,6 +68,24 @@ class _Common(Stepper):
 
     held: tuple = ()
 
+    def _switch(self, H):
+        """Make the free system (H empty) or the held system with the joints of H active current.
+
+        A subclass keeps ``_free`` and ``_held_sys`` (None: no wall joints) as (model, mbs,
+        systemData, solver, simulation settings), ``_walls`` (the held system's wall joints)
+        and ``_flags`` (which of them are active)."""
+        H = tuple(sorted(H))
+        if H and self._held_sys is None:
+            raise EngineError(f"{self.engine}: this stepper has no wall joints to hold a point")
+        if H:
+            mbs = self._held_sys[1]
+            for k in range(len(self._walls)):
+                if self._flags[k] != (k in H):
+                    mbs.SetObjectParameter(self._walls[k], "activeConnector", k in H)
+                    self._flags[k] = k in H
+        self.model, self.mbs, self.sd, self.solver, self.ss = self._held_sys if H else self._free
+        self.held = H
+
     def _init_common(self, model, scaling, h: float, engine: str):
         self.model, self.mbs = model, model.mbs
         self.sd = model.mbs.systemData
@@ -316,20 +334,6 @@ class TreeStepper(_Common):
     @property
     def can_hold(self) -> bool:
         return self._held_sys is not None
-
-    def _switch(self, H):
-        """Make the free system (H empty) or the held system with the joints of H active current."""
-        H = tuple(sorted(H))
-        if H and self._held_sys is None:
-            raise EngineError(f"{self.engine}: this stepper has no wall joints to hold a point")
-        if H:
-            hm = self._held_sys[0]
-            for k in range(3):
-                if self._flags[k] != (k in H):
-                    hm.mbs.SetObjectParameter(hm.walls[k], "activeConnector", k in H)
-                    self._flags[k] = k in H
-        self.model, self.mbs, self.sd, self.solver, self.ss = self._held_sys if H else self._free
-        self.held = H
 
     def set_state(self, x, t):
         self._switch(())
