@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 
+from .laws import ErrorLaw
 from .protocol import (
     PROBE_QUANTITIES,
     Capabilities,
@@ -28,7 +29,7 @@ from .protocol import (
     spectrum_method,
 )
 
-__all__ = ["Capabilities", "Engine", "Flow", "RawRun", "RestartFlow", "TangentFlow", "TangentStep",
+__all__ = ["ErrorLaw", "Capabilities", "Engine", "Flow", "RawRun", "RestartFlow", "TangentFlow", "TangentStep",
            "PerturbationTangent", "output_grid", "spectrum_method", "ENGINES", "get_engine",
            "engine_names", "make_engine", "available_engines", "unavailable_reason", "model_probes", "PROBES", "ModelProbe", "PROBE_QUANTITIES"]
 

@@ -40,6 +40,7 @@ import numpy as np
 from mbxval.reference.results import EngineError, Result, RunStopped, SimulationError, Span, Status
 from mbxval.reference.scenario import Scenario
 
+from .laws import ErrorLaw
 from .plumbing import reporting
 
 __all__ = ["Capabilities", "Engine", "RawRun", "output_grid", "Flow", "RestartFlow",
@@ -225,6 +226,21 @@ class Engine(abc.ABC):
     def _variational_tangent(self, x0: np.ndarray, t0: float) -> TangentFlow:
         raise EngineError(f"engine {self.name} has no variational equations; "
                           "use method='perturbation'")
+
+    def error_law(self) -> ErrorLaw:
+        """The law this engine's error follows at its options on its scenario (:mod:`.laws`):
+        the setting it is dominated by, its value, its order and how to run at another value.
+        Every engine declares one; its tolerances derive from it
+        (:mod:`mbxval.comparisons.analysis.derivation`)."""
+        raise EngineError(f"engine {self.name}: declares no error law, so its tolerances cannot be "
+                          "derived (see mbxval.engines.laws)")
+
+    def contact_duration(self, effective_mass: float = 1.0) -> float | None:
+        """How long one contact of a compliant wall lasts at these options for a point of
+        ``effective_mass`` 1/(∇h M⁻¹ ∇hᵀ) (non-dimensional; the comparisons leave the samples
+        within it out and merge slower impacts into rests); None for a rigid wall (and for a
+        scenario without a wall)."""
+        return None
 
     # -- shared bookkeeping --------------------------------------------------
     def simulate(self, *, t_end: float | None = None, dt_out: float | None = None,

@@ -63,6 +63,10 @@ class PairComparison:
     verdict: str = ""
     #: the profile's stated finding for this engine and what was measured of it
     finding: dict | None = None
+    #: the horizon the tolerances' laws were measured to (inf: the whole run)
+    t_valid: float = float("inf")
+    #: how the tolerances were obtained (:class:`~.derivation.DerivedTolerances`), or None
+    derivation: object = None
 
     @property
     def chaotic(self) -> bool:
@@ -94,6 +98,8 @@ class PairComparison:
             "spectrum": self.spectrum,
             "status": {"reference": self.status[0], "engine": self.status[1]},
             "tolerances": self.tolerances.to_dict(),
+            "t_valid": self.t_valid if self.t_valid != float("inf") else None,
+            "derivation": None if self.derivation is None else self.derivation.to_dict(),
             "passed": self.passed, "reasons": list(self.reasons),
             "verdict": self.verdict or ("PASS" if self.passed else "FAIL"),
             "finding": self.finding,
@@ -105,13 +111,15 @@ class PairComparison:
 
 def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
                  lambda1: float | None = None, lambda1_source: str = "unknown",
-                 growth: tuple | None = None, spectra: tuple | None = None) -> PairComparison:
+                 growth: tuple | None = None, spectra: tuple | None = None,
+                 t_valid: float = float("inf")) -> PairComparison:
     """Compare ``other`` with ``ref`` for ``scenario`` under ``tol``.
 
     lambda1: the largest exponent for the horizon (None: the whole run is
     compared pointwise); growth: the finite-time growth curve that refines it
     (see :func:`predictability_horizon`).  spectra: (reference, engine) spectra (anything
-    :func:`as_spectrum` takes) or None.
+    :func:`as_spectrum` takes) or None.  t_valid: the time the tolerances' error laws
+    were measured up to (:mod:`.derivation`): the pointwise comparison stops there at the latest.
     """
     params = scenario.params
     t0, period = scenario.t0, scenario.period
@@ -138,6 +146,7 @@ def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
     horizon = predictability_horizon(lambda1, delta0, tol.state_tol, t_init, t_end,
                                      safety=tol.horizon_safety, lambda_chaos=tol.lambda_chaos,
                                      growth=growth)
+    horizon = min(horizon, max(float(t_valid), t_init))
     match = match_impacts(ref.impacts, other.impacts, window=tol.match_window, params=params,
                           speed_floor=tol.impact_speed_floor, time_tol=tol.impact_time_tol,
                           t_stop=horizon)
@@ -160,8 +169,11 @@ def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
     if ref.contacts or other.contacts:
         t_stop = min(horizon, t_end)
         contact = contact_mismatch(ref, other, t_stop)
+        # forces are compared away from either run's force jumps (another point's impact) by
+        # more than the two runs' largest impact-time difference: what the runs measure, so
+        # the metric is the same whatever the tolerances (the calibration's are open)
         cmatch = match_contacts(ref.contacts, other.contacts, window=tol.match_window, t_stop=t_stop,
-                                event_window=max(tol.impact_time_tol, tol.impact_exclusion))
+                                event_window=max(match.max_time_error, tol.impact_exclusion, 1e-12))
         if contact > tol.contact_time_tol:
             reasons.append(f"persistent-contact phases differ for {contact:.3g} > contact_time_tol "
                            f"{tol.contact_time_tol:.3g}")
@@ -200,5 +212,5 @@ def compare_pair(ref: Result, other: Result, scenario, tol: Tolerances, *,
                        int(np.sum(ref.impact_times <= horizon + 1e-12)) if len(ref.impacts) else 0,
                        sum(1 for p, _ in match.pairs if ref.impacts[p].t <= horizon + 1e-12)),
         contact_mismatch=contact, contacts=cmatch, statistics=statistics, spectrum=spectrum, tolerances=tol, error=err,
-        first_state_exceedance=first_exceed, status=status)
+        first_state_exceedance=first_exceed, status=status, t_valid=float(t_valid))
 

@@ -129,8 +129,8 @@ def bench_solve_ivp(ctx) -> dict:
     # accuracy over a short window (before chaos amplifies differences) against a tight run
     t_acc = ctx["t_accuracy"]
     grid = np.linspace(0.0, t_acc, 301)
-    tight = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(integrator="dopri5", rtol=1e-13,
-                                                                   atol=1e-15))
+    from mbxval.engines.reference import CONVERGED
+    tight = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(**CONVERGED))
     ref = tight.advance(t_acc, t_out=grid).x
     errors = {}
     ivp = solve(sc.params, sc.x0, 0.0, t_acc, grid, rtol=rtol, atol=atol)

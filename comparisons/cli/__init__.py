@@ -40,6 +40,8 @@ COMMANDS = {
     "check": "mbxval.comparisons.cli.check",
     "report": "mbxval.comparisons.cli.report",
     "workprecision": "mbxval.comparisons.cli.workprecision",
+    "calibrate": "mbxval.comparisons.cli.calibrate",
+    "tolerances": "mbxval.comparisons.cli.tolerances",
 }
 
 

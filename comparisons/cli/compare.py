@@ -1,7 +1,8 @@
 """Run one scenario on several engines and compare each engine with the reference.
 
   mbxval compare SCENARIO [--engines a,b,c] [--json] [--out DIR] [--set KEY=VALUE]
-                 [--spectra] [--lambda1 L] [--tol KEY=VALUE] [--perturb ENGINE:KEY=VALUE]
+                 [--option ENGINE:KEY=VALUE] [--spectra] [--lambda1 L] [--tol KEY=VALUE]
+                 [--perturb ENGINE:KEY=VALUE]
 
 The engines run in parallel processes (a progress bar on stderr).  Each engine is
 compared with the reference (`--reference`, default "reference") on the
@@ -11,10 +12,13 @@ positive; by default λ1 is the reference's finite-time exponent along this
 very run, `--lambda1 L` gives it, `--lambda1 none` compares the whole run),
 the impact sequences matched by constraint and time, the attractor statistics
 beyond the horizon, and with --spectra the Lyapunov spectra (the scenario's
-[lyapunov] window) in combined error bars.  The tolerances are those of a check
-profile (--profile, default ci: comparisons/runs/profiles/ci.toml, with its overrides for
-engines declaring e.g. a penalty wall), changed by --tol; see mbxval.comparisons.analysis
-for their definitions.
+[lyapunov] window) in combined error bars.  The tolerances are derived from the two
+engines' error laws at the options used and the calibration of this case (the same for
+every command; `mbxval tolerances SCENARIO --engine E` prints each with its derivation;
+a case or engine setting the committed calibration lacks is calibrated first, which takes
+a few extra runs per engine).  --tol KEY=VALUE sets one by hand instead (shown as such);
+--profile (default ci) gives the method's parameters and the engines' options, --option
+ENGINE:KEY=VALUE adds to them.
 
 --perturb ENGINE:KEY=VALUE gives that engine a modified scenario (same keys
 as --set, e.g. `--perturb pinocchio:wall.restitution=0.9` or
@@ -33,6 +37,7 @@ from ._common import (
     engine_list,
     exit_code,
     name_list,
+    parse_options,
     parse_perturbations,
     positive_float,
     positive_int,
@@ -84,10 +89,12 @@ def add_arguments(parser):
                         help="largest Lyapunov exponent for the predictability horizon (default auto: "
                              "the reference's finite-time exponent along the run; none: no horizon)")
     parser.add_argument("--profile", default="ci",
-                        help="take the tolerances and capability overrides of this check profile "
+                        help="take the method parameters and engine options of this check profile "
                              "(default: ci; see `mbxval check --help`)")
+    parser.add_argument("--option", action="append", default=[], metavar="ENGINE:KEY=VALUE",
+                        help="an engine option, on top of the profile's (e.g. drake:stiffness=1e8)")
     parser.add_argument("--tol", action="append", default=[], metavar="KEY=VALUE",
-                        help=f"a tolerance, on top of the profile's ({', '.join(Tolerances.keys())})")
+                        help=f"set a tolerance by hand instead of deriving it ({', '.join(Tolerances.keys())})")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario, e.g. pinocchio:wall.restitution=0.9")
     parser.add_argument("--workers", type=positive_int, help="parallel processes (default: CPU count)")
@@ -102,22 +109,37 @@ def run(args) -> int:
     engines = engine_list(args.engines, "--engines")
     engine_list([args.reference], "--reference")
     profile = load_profile(args.profile)
-    tol = profile.tolerances.updated(parse_tolerance_args(args.tol), where="--tol")
+    by_hand = {k: (v, "--tol on the command line") for k, v in parse_tolerance_args(args.tol).items()}
+    Tolerances().updated({k: v for k, (v, _) in by_hand.items()}, where="--tol")
     lambda1 = parse_lambda1(args.lambda1)
     perturb = parse_perturbations(args.perturb)
+    options = engine_option_args(args.option, profile.options)
     if args.out is None:
-        return _run(args, scenario, engines, profile, tol, lambda1, perturb)
+        return _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb)
     check_output_dir(args.out, "--out")  # before any work
     new_run_dir("compare", scenario.name, args.out, overwrite=args.overwrite)
     with claim_folder(args.out):
-        return _run(args, scenario, engines, profile, tol, lambda1, perturb)
+        return _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb)
 
 
-def _run(args, scenario, engines, profile, tol, lambda1, perturb) -> int:
+def engine_option_args(items, base: dict | None = None) -> dict:
+    """``["ENGINE:KEY=VALUE", ...]`` on top of ``base`` -> {engine: {key: value}} (names checked)."""
+    from mbxval.engines import ENGINES
+    out = {e: dict(o) for e, o in (base or {}).items()}
+    for item in items or ():
+        engine, sep, assignment = str(item).partition(":")
+        if not sep or engine not in ENGINES:
+            raise ValueError(f"--option {item!r}: expected ENGINE:KEY=VALUE with a known engine "
+                             f"({', '.join(ENGINES)})")
+        out.setdefault(engine, {}).update(parse_options([assignment], "--option"))
+    return out
+
+
+def _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb) -> int:
     from ..runs.compare import format_pair, run_scenario, save_outcome
     from ..runs.store import new_run_dir, provenance
-    outcome = run_scenario(scenario, engines, reference=args.reference, tolerances=tol,
-                           overrides=profile.overrides, perturb=perturb,
+    outcome = run_scenario(scenario, engines, reference=args.reference, tolerances=profile.tolerances,
+                           by_hand=by_hand, sets=args.set, engine_options=options, perturb=perturb,
                            spectra=args.spectra, lambda1=lambda1, workers=args.workers,
                            timeout=args.timeout or profile.timeout)
     summary = outcome.to_dict()

@@ -59,8 +59,8 @@ def report_checks(profile, names, *, engines=None, sets=(), spectra=None):
                                  "and no such file")
             specs.append(CheckSpec(name=Path(n).stem, scenario=n, overrides=[], engines=available_engines(),
                                    reference="reference", tolerances=profile.tolerances,
-                                   override=profile.overrides, lambda1="auto", spectra=False, spectrum={},
-                                   options={}, timeout=timeout, table1=None))
+                                   lambda1="auto", spectra=False, spectrum={},
+                                   options=dict(profile.options), timeout=timeout, table1=None))
     else:
         specs = list(profile.checks)
     out = []

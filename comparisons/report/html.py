@@ -187,6 +187,38 @@ def _img(b64: str | None, alt: str) -> str:
     return f'<img alt="{_e(alt)}" src="data:image/png;base64,{b64}">'
 
 
+#: the derived tolerances the report explains (the method's parameters are listed once, below)
+_DERIVED = ("state_tol", "impact_time_tol", "contact_time_tol", "contact_force_tol", "match_window",
+            "impact_exclusion", "impact_speed_floor")
+
+
+def _derivation_details(pairs) -> str:
+    """Every pair's derived tolerances with their derivation (law, constant, source, floor)."""
+    rows = []
+    for p in pairs:
+        der = (p.get("derivation") or {}).get("derivations") or {}
+        for key in _DERIVED:
+            d = der.get(key)
+            if not d:
+                continue
+            terms = "; ".join(
+                f"{t['role']} {t['engine']} {t['line']}: C = {_fmt(t['constant'])} from {t['points']} points "
+                f"(fitted order {_fmt(t['fitted_order'])}, declared {_fmt(t['order'])})"
+                for t in d.get("terms", []) if t.get("constant") is not None)
+            rows.append([_e(p["engine"]), _e(key), _fmt(d["value"]), _e(d["kind"]),
+                         _e(d["text"]) + (f"<br><span class='small'>{_e(terms)}</span>" if terms else "")])
+    if not rows:
+        return ""
+    t_valid = [p.get("t_valid") for p in pairs if p.get("t_valid") is not None]
+    note = (f" The state tolerances' laws were measured up to t = {_fmt(min(t_valid), '.4g')}: the pointwise "
+            "comparison stops there at the latest." if t_valid else "")
+    return ("<details><summary>how each tolerance was derived</summary><p class='small'>"
+            "tolerance = SAFETY × (engine's law + reference's law at the options used) + FLOOR_SAFETY × the "
+            "case's arithmetic floor; constants measured by <code>mbxval calibrate</code> on this case "
+            "(mbxval.comparisons.analysis.derivation)." + _e(note) + "</p>"
+            + _table(["engine", "tolerance", "value", "kind", "derivation"], rows, num=(2,)) + "</details>")
+
+
 def _scenario_section(rec, figures: dict) -> str:
     c, o = rec["check"], rec["outcome"]
     sc = o.scenario
@@ -221,6 +253,7 @@ def _scenario_section(rec, figures: dict) -> str:
                          "missed", "spurious", "max |Δt| impact", "contact phases", "statistics", "spectrum σ",
                          "reasons"],
                         rows, num=(2, 3, 4, 5, 6, 7, 8, 11)))
+    parts.append(_derivation_details(pairs))
     runs = o.to_dict()["runs"]
     parts.append(_table(["engine", "version", "status", "impacts", "contact phases", "samples", "wall [s]",
                          "perturbed"],

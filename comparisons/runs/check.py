@@ -16,14 +16,17 @@ __all__ = ["run_profile", "check_cases", "junit_xml"]
 
 
 def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, workers: int | None = None,
-                progress: bool = True) -> list[dict]:
-    """Run the profile's checks (all engine runs of all checks share one process pool).
+                progress: bool = True, calibration=None) -> list[dict]:
+    """Run the profile's checks (all engine runs of all checks share one process pool), at the
+    tolerances derived from the calibration (default: the committed one; what it lacks for these
+    checks is measured first).
 
     Returns one record per check: {"check": CheckSpec, "outcome": ScenarioOutcome}.
     """
     from mbxval.reference import load_scenario
 
-    from .compare import perturbation_applies, plan_scenario
+    from .calibrate import entries_of_pairs
+    from .compare import calibrated, perturbation_applies, plan_scenario
     from .jobs import run_jobs
     checks = [c for c in profile.checks if not only or c.name in only]
     if only:
@@ -32,20 +35,26 @@ def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, wor
             raise ValueError(f"only: {missing[0]!r} is no check of profile {profile.name} "
                              f"({', '.join(c.name for c in profile.checks)})")
     perturb = perturb or {}
+    scenarios = [load_scenario(c.scenario, c.overrides) for c in checks]
+    for engine, assignments in perturb.items():  # bad input before any work
+        for a in assignments:
+            if not any(engine in c.engines and perturbation_applies(a, sc) for c, sc in zip(checks, scenarios)):
+                raise ValueError(f"perturbation {engine}:{a}: applies to no check of profile {profile.name} "
+                                 f"(the engine is not run, or the key belongs to the other kind of model)")
+    entries = [e for c, sc in zip(checks, scenarios)
+               for e in entries_of_pairs(sc, c.overrides, c.engines, c.reference, c.options,
+                                         lambda1="none" if c.lambda1 is None else c.lambda1)]
+    calibration = calibrated(calibration, entries, workers=workers or profile.workers, progress=progress,
+                             timeout=profile.timeout)
     plans = []
-    for c in checks:
-        sc = load_scenario(c.scenario, c.overrides)
-        plans.append(plan_scenario(sc, c.engines, reference=c.reference, tolerances=c.tolerances,
-                                   overrides=c.override, perturb=perturb, strict_perturb=False,
+    for c, sc in zip(checks, scenarios):
+        plans.append(plan_scenario(sc, c.engines, reference=c.reference, calibration=calibration,
+                                   sets=c.overrides, tolerances=c.tolerances, by_hand=c.by_hand,
+                                   perturb=perturb, strict_perturb=False,
                                    spectra=c.spectra, spectrum_options=c.spectrum,
                                    spectrum_perturbation=c.spectrum_perturbation, lambda1=c.lambda1,
                                    engine_options=c.options, timeout=c.timeout, label=c.name,
                                    expect=c.expect))
-    for engine, assignments in perturb.items():
-        for a in assignments:
-            if not any(engine in p.engines and perturbation_applies(a, p.scenario) for p in plans):
-                raise ValueError(f"perturbation {engine}:{a}: applies to no check of profile {profile.name} "
-                                 f"(the engine is not run, or the key belongs to the other kind of model)")
     jobs = [j for p in plans for j in p.jobs]
     start = time.perf_counter()
     outcomes = run_jobs(jobs, workers=workers or profile.workers, progress=progress or None,

@@ -2,10 +2,12 @@
 
 :func:`plan_scenario` turns a scenario, the engines and the comparison settings
 into :class:`~.jobs.Job` s (one run per engine, spectra where asked, the
-reference's finite-time exponent for the predictability horizon);
-:func:`run_scenario` runs them (:func:`~.jobs.run_jobs`) and
-:func:`assemble` compares every engine with the reference
-(:func:`mbxval.comparisons.analysis.compare.compare_pair`) into a
+reference's finite-time exponent for the predictability horizon) and derives
+every pair's tolerances from the two engines' error laws and the calibration
+(:func:`mbxval.comparisons.analysis.derivation.derive`); :func:`run_scenario`
+first measures what the calibration lacks (:mod:`.calibrate`), runs the jobs
+(:func:`~.jobs.run_jobs`) and :func:`assemble` compares every engine with the
+reference (:func:`mbxval.comparisons.analysis.compare.compare_pair`) into a
 :class:`ScenarioOutcome`.  :func:`perturb_scenario` gives one engine a modified
 scenario: a deliberate fault, to see a comparison catch it.
 """
@@ -15,16 +17,17 @@ import math
 import time
 from dataclasses import dataclass, field
 
+from ..analysis.calibration import Calibration, case_key
 from ..analysis.compare import PairComparison, compare_pair
+from ..analysis.derivation import DerivedTolerances, Side, derive
 from ..analysis.expectations import apply_expectation
 from ..analysis.lyapunov import Spectrum
 from ..analysis.tolerances import Tolerances
 from .jobs import Job, run_jobs
-from .profiles import tolerances_for
 from .store import save_run
 
 __all__ = ["perturbation_applies", "perturb_scenario", "ScenarioOutcome", "Plan", "plan_scenario",
-           "run_scenario", "assemble", "save_outcome", "format_pair"]
+           "run_scenario", "assemble", "save_outcome", "format_pair", "derive_pairs", "calibrated"]
 
 #: first key segments that only a physical / only a non-dimensional scenario has
 _PHYSICAL_KEYS = {"rods", "gravity", "joint_damping", "forcing", "wall"}
@@ -129,8 +132,7 @@ class Plan:
     engines: list
     jobs: list
     reference: str
-    tolerances: Tolerances
-    overrides: list | None
+    derived: dict
     lambda1: float | None
     perturbed: dict
     scenarios_run: dict
@@ -139,19 +141,69 @@ class Plan:
 
     def assemble(self, outcomes: dict, wall: float = float("nan")) -> ScenarioOutcome:
         return assemble(self.scenario, self.engines, self.jobs, outcomes, expect=self.expect,
-                        reference=self.reference,
-                        tolerances=self.tolerances, overrides=self.overrides, lambda1=self.lambda1,
+                        reference=self.reference, derived=self.derived, lambda1=self.lambda1,
                         perturbed=self.perturbed, scenarios_run=self.scenarios_run, wall=wall)
 
 
-def plan_scenario(scenario, engines, *, reference: str = "reference",
-                  tolerances: Tolerances | None = None, overrides: list | None = None,
+def _sides(scenario, engines, engine_options: dict) -> dict:
+    """Every engine built here (cheap: no run) for its error law and contact duration; a bad
+    option is bad input before any work."""
+    from mbxval.engines import make_engine
+    return {name: Side.of(make_engine(name, scenario, **engine_options.get(name, {}))) for name in engines}
+
+
+def derive_pairs(scenario, engines, *, reference: str = "reference", sets=(), calibration: Calibration,
+                 tolerances: Tolerances | None = None, by_hand: dict | None = None,
+                 engine_options: dict | None = None) -> dict:
+    """{engine: :class:`~mbxval.comparisons.analysis.derivation.DerivedTolerances`} of every engine
+    against ``reference`` on ``scenario`` with its ``sets`` (the one derivation every command uses)."""
+    engines = [reference] + [e for e in dict.fromkeys(engines) if e != reference]
+    sides = _sides(scenario, engines, engine_options or {})
+    case = case_key(scenario.name, sets)
+    return {name: derive(case, sides[name], sides[reference], calibration, base=tolerances, by_hand=by_hand)
+            for name in engines if name != reference}
+
+
+def calibrated(calibration: Calibration | None, entries, *, workers=None, progress=True,
+               timeout=None) -> Calibration:
+    """``calibration`` (default: the committed one) with what ``entries`` need and it lacks measured
+    now (:func:`.calibrate.calibrate`; a notice on stderr says what)."""
+    import sys
+
+    from ..analysis.calibration import load_calibration
+    from .calibrate import calibrate, missing_entries
+    cal = calibration if calibration is not None else load_calibration()
+    missing = missing_entries(entries, cal)
+    if missing:
+        names = sorted({f"{e.engine} on {e.case}" for e in missing})
+        if progress:
+            print(f"mbxval: calibrating {len(names)} error law(s) the calibration {cal.path} lacks: "
+                  + "; ".join(names[:4]) + (" ..." if len(names) > 4 else ""), file=sys.stderr)
+        local = Calibration(data={"format": cal.data.get("format", 1), "cases": {}}, path="(measured now)")
+        for e in missing:
+            known = cal.cases.get(e.case)
+            if known is not None and known.get("digest") == e.digest and e.case not in local.cases:
+                # the same scenario: keep the committed facts and floor of the case
+                local.cases[e.case] = {k: v for k, v in known.items() if k != "engines"}
+        calibrate(missing, workers=workers, progress=progress, timeout=timeout, calibration=local)
+        stale = {e.case for e in missing if cal.cases.get(e.case, {}).get("digest") not in (None, e.digest)}
+        merged = Calibration(data={**cal.data, "cases": {k: dict(v) for k, v in cal.cases.items()
+                                                         if k not in stale}},
+                             path=f"{cal.path} + measured now")
+        merged.merge(local)
+        cal = merged
+    return cal
+
+
+def plan_scenario(scenario, engines, *, reference: str = "reference", calibration: Calibration,
+                  sets=(), tolerances: Tolerances | None = None, by_hand: dict | None = None,
                   perturb: dict | None = None, strict_perturb: bool = True, spectra=False,
                   spectrum_options: dict | None = None, spectrum_perturbation: dict | None = None,
                   lambda1: float | str | None = "auto",
                   engine_options: dict | None = None, timeout: float | None = None,
                   label: str | None = None, expect: dict | None = None) -> Plan:
-    """The jobs comparing ``engines`` with ``reference`` on ``scenario`` (see :func:`run_scenario`)."""
+    """The jobs comparing ``engines`` with ``reference`` on ``scenario`` and every pair's derived
+    tolerances (see :func:`run_scenario`); ``calibration`` must hold their laws on the case."""
     tolerances = tolerances or Tolerances()
     engines = [reference] + [e for e in dict.fromkeys(engines) if e != reference]
     label = label or scenario.name
@@ -192,17 +244,22 @@ def plan_scenario(scenario, engines, *, reference: str = "reference",
         lambda1 = None
     elif lambda1 is not None and not isinstance(lambda1, (int, float)):
         raise ValueError(f"lambda1: expected a number, 'auto' or none, got {lambda1!r}")
-    return Plan(scenario=scenario, engines=engines, jobs=jobs, reference=reference, tolerances=tolerances,
-                overrides=overrides, lambda1=lambda1, perturbed=perturbed, scenarios_run=sc_for, label=label,
+    derived = derive_pairs(scenario, engines, reference=reference, sets=sets, calibration=calibration,
+                           tolerances=tolerances, by_hand=by_hand, engine_options=engine_options)
+    return Plan(scenario=scenario, engines=engines, jobs=jobs, reference=reference, derived=derived,
+                lambda1=lambda1, perturbed=perturbed, scenarios_run=sc_for, label=label,
                 expect=dict(expect or {}))
 
 
 def run_scenario(scenario, engines, *, workers: int | None = None, progress=True,
-                 **kwargs) -> ScenarioOutcome:
+                 calibration: Calibration | None = None, sets=(), **kwargs) -> ScenarioOutcome:
     """Run ``scenario`` on ``engines`` (the reference first) and compare each with the reference.
 
-    Keyword arguments of :func:`plan_scenario`: reference; tolerances;
-    overrides (capability-matched tolerance changes, :func:`tolerances_for`);
+    calibration: the error laws' constants (default: the committed calibration; what it lacks
+    for these engines on this case is measured first, :func:`calibrated`); sets: the
+    ``--set`` changes ``scenario`` was made with (part of the case's key).
+    Keyword arguments of :func:`plan_scenario`: reference; tolerances (the method's
+    parameters; the accuracy tolerances are derived); by_hand ({tolerance: (value, why)});
     perturb ({engine: [KEY=VALUE, ...]} scenario changes for that engine
     only, :func:`perturb_scenario`); spectra (True or a list of engines: also
     compute those engines' Lyapunov spectra, by the method their capabilities
@@ -214,14 +271,24 @@ def run_scenario(scenario, engines, *, workers: int | None = None, progress=True
     (wall-clock limit [s] per engine run, in worker processes); label.
     workers: processes (1: this process); progress: a progress bar on stderr.
     """
-    plan = plan_scenario(scenario, engines, **kwargs)
+    from .calibrate import entries_of_pairs
+    reference = kwargs.get("reference", "reference")
+    for name, assignments in (kwargs.get("perturb") or {}).items():  # bad input before any work
+        perturb_scenario(scenario, assignments, strict=kwargs.get("strict_perturb", True))
+    lam = kwargs.get("lambda1", "auto")
+    entries = entries_of_pairs(scenario, sets, [e for e in engines if e != reference], reference,
+                               kwargs.get("engine_options") or {},
+                               lambda1="none" if lam is None else lam)
+    calibration = calibrated(calibration, entries, workers=workers, progress=progress,
+                             timeout=kwargs.get("timeout"))
+    plan = plan_scenario(scenario, engines, calibration=calibration, sets=sets, **kwargs)
     start = time.perf_counter()
     outcomes = run_jobs(plan.jobs, workers=workers, progress=progress or None,
                         desc=f"compare {plan.label}")
     return plan.assemble(outcomes, wall=time.perf_counter() - start)
 
 
-def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, tolerances, overrides,
+def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, derived: dict,
              lambda1, perturbed, scenarios_run, wall) -> ScenarioOutcome:
     """Turn finished jobs into a :class:`ScenarioOutcome` (the comparisons run here)."""
     results, run_errors, spectra, spectrum_errors, timings = {}, {}, {}, {}, {"total": wall}
@@ -262,10 +329,11 @@ def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, toler
         if name not in results:
             pairs.append(_failed_pair(name, reference, f"{name} failed: {run_errors.get(name)}"))
             continue
-        tol = tolerances_for(name, tolerances, overrides)
+        d: DerivedTolerances = derived[name]
         sp = (spectra.get(reference), spectra.get(name)) if any_spectra else None
-        pair = compare_pair(ref, results[name], scenario, tol, lambda1=lambda1, lambda1_source=source,
-                            growth=growth, spectra=sp)
+        pair = compare_pair(ref, results[name], scenario, d.tolerances, lambda1=lambda1, lambda1_source=source,
+                            growth=growth, spectra=sp, t_valid=d.t_valid)
+        pair.derivation = d
         if any_spectra and pair.spectrum is None:
             missing = {k: v for k, v in spectrum_errors.items() if k in (reference, name)}
             # an engine without any spectrum method is not a failure of the comparison

@@ -26,7 +26,8 @@ __all__ = ["Job", "run_jobs"]
 
 @dataclass
 class Job:
-    """One engine run: ``kind`` 'simulate' (-> Result), 'spectrum' or 'lambda1' (-> Spectrum).
+    """One engine run: ``kind`` 'simulate' (-> Result), 'spectrum' or 'lambda1' (-> Spectrum), or a
+    calibration measurement ('calibrate-point', 'calibrate-floor', 'calibrate-case' -> dict).
 
     'lambda1' is the finite-time spectrum along the scenario's own run
     (t_transient = t0, t_end = the run's end): the growth rate that sets
@@ -40,6 +41,8 @@ class Job:
     kind: str = "simulate"
     spectrum_options: dict = field(default_factory=dict)
     timeout: float | None = None
+    #: what a 'calibrate-*' job measures (see :mod:`.calibrate`)
+    payload: dict = field(default_factory=dict)
 
 
 def _execute(job: Job) -> dict:
@@ -50,6 +53,12 @@ def _execute(job: Job) -> dict:
         from mbxval.reference import load_scenario
 
         from ..analysis.lyapunov import lyapunov_spectrum
+        if job.kind.startswith("calibrate-"):
+            from . import calibrate
+            fn = {"calibrate-point": lambda p: calibrate.point_record(p["entry"], p["value"]),
+                  "calibrate-floor": lambda p: calibrate.floor_record(p["entry"]),
+                  "calibrate-case": lambda p: calibrate.case_record(p["entry"])}[job.kind]
+            return {"key": job.key, "ok": True, "value": fn(job.payload), "wall": time.perf_counter() - start}
         sc = load_scenario(job.scenario_data)
         engine = make_engine(job.engine, sc, **job.options)
         if job.kind == "simulate":

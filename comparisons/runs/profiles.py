@@ -1,11 +1,14 @@
-"""Check profiles: which scenarios run on which engines, with which tolerances.
+"""Check profiles: which scenarios run on which engines, at which settings.
 
 The built-in profiles are ``profiles/*.toml`` beside this module: ``ci`` (the
 CI gate, about two minutes on two cores), ``full`` (long chaotic runs,
 statistics beyond the predictability horizon, Lyapunov spectra) and ``paper``
 (the scenarios of the committed verification report).  A profile file of
-one's own works the same way.  Tolerances follow what an engine *declares*
-(:class:`~mbxval.engines.Capabilities`), never its name.
+one's own works the same way.  A profile names checks and engine settings;
+it holds no accuracy tolerance: those are derived from the engines' error laws
+(:mod:`mbxval.comparisons.analysis.derivation`), the same for every command.
+What a profile still sets by hand (``by_hand``) carries its reason, which the
+report prints.
 
 The file format, every key documented, is :data:`PROFILE_FORMAT` (printed by
 `mbxval check --help`).
@@ -19,7 +22,7 @@ from pathlib import Path
 from ..analysis.tolerances import Tolerances
 
 __all__ = ["PROFILE_DIR", "PROFILE_FORMAT", "Profile", "CheckSpec", "load_profile", "select_engines",
-           "capabilities_match", "tolerances_for"]
+           "capabilities_match", "method_tolerances", "parse_by_hand"]
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 
@@ -29,15 +32,14 @@ PROFILE_FORMAT = """Profile file (TOML), every key documented::
     workers = 2                    # optional: processes (default: the CPU count)
     timeout = 120                  # optional: wall-clock limit per engine run [s]
 
-    [tolerances]                   # defaults of every check: the fields of
-    state_tol = 1e-6               # mbxval.comparisons.analysis.tolerances.Tolerances
+    [tolerances]                   # optional: the comparison method's parameters (horizon_safety,
+    alpha = 0.01                   # initial_periods, lambda_chaos, delta_floor, alpha,
+                                   # min_section_points, energy_batches, spectrum_sigma,
+                                   # spectrum_floor); the accuracy tolerances and the matching
+                                   # windows are derived (`mbxval tolerances`), never set here
 
     [options]                      # optional: engine options of every check (a check's own
     drake = { stiffness = 1e8 }    # options table adds to them)
-
-    [[override]]                   # tolerance changes for engines that declare a capability
-    when = { contact = "penalty" } # capability = value (tuple capabilities: contains it)
-    tolerances = { state_tol = 0.05 }
 
     [[check]]
     name = "smooth"                # unique; the testcases are CHECK/ENGINE
@@ -45,10 +47,12 @@ PROFILE_FORMAT = """Profile file (TOML), every key documented::
     set = ["run.t_end=20"]         # optional: --set overrides of the scenario
     engines = ["pinocchio"]        # engines compared with the reference, or "all"
     when = { persistent_contact = true }   # optional: keep only engines declaring these
-                                   # capabilities (same matching as [[override]].when)
+                                   # capabilities (a tuple capability: contains one of them)
     reference = "reference"        # optional
-    tolerances = { ... }           # optional: this check's tolerance changes
-    override = [ { when = {...}, tolerances = {...} } ]   # optional, after the profile's
+    tolerances = { ... }           # optional: this check's method parameters
+    by_hand = { contact_time_tol = { value = 1e-6, why = "..." } }   # optional: a tolerance
+                                   # set by hand instead of derived, with the reason the
+                                   # report prints (a requirement, not a measured law)
     lambda1 = 0.06                 # optional: largest exponent for the horizon, or "auto"
                                    # (default: the reference's finite-time exponent along
                                    # the run) or "none" (no horizon: the whole run pointwise)
@@ -69,8 +73,8 @@ PROFILE_FORMAT = """Profile file (TOML), every key documented::
                                    # (a key of mbxval.comparisons.analysis.table1.PAPER_TABLE1)
 """
 
-_PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "override", "options", "check"}
-_CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "override", "expect",
+_PROFILE_KEYS = {"description", "workers", "timeout", "tolerances", "options", "check"}
+_CHECK_KEYS = {"name", "scenario", "set", "engines", "when", "reference", "tolerances", "by_hand", "expect",
                "lambda1", "spectra", "spectrum", "spectrum_perturbation", "options", "timeout", "table1"}
 
 
@@ -84,7 +88,6 @@ class CheckSpec:
     engines: list
     reference: str
     tolerances: Tolerances
-    override: list
     lambda1: float | None
     spectra: object
     spectrum: dict
@@ -94,11 +97,13 @@ class CheckSpec:
     spectrum_perturbation: dict = field(default_factory=dict)
     #: engine -> Expectation (a known limitation or an expected divergence)
     expect: dict = field(default_factory=dict)
+    #: tolerance -> (value, why): set by hand instead of derived
+    by_hand: dict = field(default_factory=dict)
 
 
 @dataclass
 class Profile:
-    """A profile: its checks plus the profile-wide tolerances and overrides (what `compare` uses)."""
+    """A profile: its checks plus the profile-wide method parameters and options (what `compare` uses)."""
 
     name: str
     description: str
@@ -106,8 +111,8 @@ class Profile:
     checks: list = field(default_factory=list)
     path: Path | None = None
     tolerances: Tolerances = field(default_factory=Tolerances)
-    overrides: list = field(default_factory=list)
     timeout: float | None = None
+    options: dict = field(default_factory=dict)
 
 
 def _profile_path(profile: str) -> Path:
@@ -131,22 +136,36 @@ def _unknown(where: str, table: dict, allowed: set):
         raise ValueError(f"{where}.{extra[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
-def _overrides(where: str, items) -> list:
-    if not isinstance(items, list):
-        raise ValueError(f"{where}: expected a list of {{when, tolerances}} tables")
-    import dataclasses
+def method_tolerances(table, where: str = "tolerances") -> Tolerances:
+    """The comparison method's parameters of ``table`` on the defaults; an accuracy tolerance or a
+    matching window is refused (they are derived: :mod:`mbxval.comparisons.analysis.derivation`)."""
+    from ..analysis.derivation import ACCURACY_FIELDS
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: expected a table of tolerances")
+    for key in table:
+        if key in ACCURACY_FIELDS or key in ("match_window", "impact_exclusion", "impact_speed_floor"):
+            raise ValueError(f"{where}.{key}: derived from the engines' error laws (see `mbxval tolerances`), "
+                             "not set in a profile; a requirement set by hand goes in the check's "
+                             "by_hand table with its reason")
+    return Tolerances().updated(table, where=where)
 
-    from mbxval.engines import Capabilities
-    caps = [f.name for f in dataclasses.fields(Capabilities)]
-    for k, ov in enumerate(items):
-        _unknown(f"{where}[{k}]", ov, {"when", "tolerances"})
-        if not isinstance(ov.get("when", {}), dict) or not ov.get("when"):
-            raise ValueError(f"{where}[{k}].when: expected a table of capability = value")
-        for key in ov["when"]:
-            if key not in caps:
-                raise ValueError(f"{where}[{k}].when.{key}: not a capability (known: {', '.join(caps)})")
-        Tolerances().updated(ov.get("tolerances", {}), where=f"{where}[{k}].tolerances")
-    return items
+
+def parse_by_hand(table, where: str = "by_hand") -> dict:
+    """``{tolerance: {value, why}}`` -> {tolerance: (value, why)}, validated (the reason is required)."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: expected a table of {{value, why}} tables")
+    out = {}
+    for key, spec in table.items():
+        if key not in Tolerances.keys():
+            raise ValueError(f"{where}.{key}: unknown tolerance (known: {', '.join(Tolerances.keys())})")
+        _unknown(f"{where}.{key}", spec, {"value", "why"})
+        why = spec.get("why")
+        if not isinstance(why, str) or not why.strip():
+            raise ValueError(f"{where}.{key}.why: state why it is set by hand (the report prints it)")
+        value = spec.get("value")
+        Tolerances().updated({key: value}, where=f"{where}.{key}")
+        out[key] = (float(value), why.strip())
+    return out
 
 
 def _timeout(where: str, v):
@@ -175,8 +194,7 @@ def load_profile(profile: str) -> Profile:
     _unknown("options", base_options, set(ENGINES))
     for engine, opts in base_options.items():
         _unknown(f"options.{engine}", opts, set(opts))  # a table
-    base = Tolerances().updated(data.get("tolerances", {}), where="tolerances")
-    overrides = _overrides("override", data.get("override", []))
+    base = method_tolerances(data.get("tolerances", {}), where="tolerances")
     timeout = _timeout("timeout", data.get("timeout"))
     workers = data.get("workers")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -185,7 +203,7 @@ def load_profile(profile: str) -> Profile:
     if not isinstance(checks, list) or not checks:
         raise ValueError("check: a profile needs at least one [[check]]")
     out = Profile(name=path.stem, description=str(data.get("description", "")), workers=workers, path=path,
-                  tolerances=base, overrides=overrides, timeout=timeout)
+                  tolerances=base, timeout=timeout, options=base_options)
     seen = set()
     for i, c in enumerate(checks):
         where = f"check[{i}]"
@@ -251,12 +269,17 @@ def load_profile(profile: str) -> Profile:
             raise ValueError(f"{where}.spectra: expected true, false or a list of engines")
         out.checks.append(CheckSpec(
             name=name, scenario=scen, overrides=sets, engines=engines, reference=reference,
-            tolerances=base.updated(c.get("tolerances", {}), where=f"{where}.tolerances"),
-            override=overrides + _overrides(f"{where}.override", c.get("override", [])),
+            tolerances=_check_tolerances(base, c.get("tolerances", {}), f"{where}.tolerances"),
+            by_hand=parse_by_hand(c.get("by_hand", {}), f"{where}.by_hand"),
             lambda1=lam, spectra=spectra, spectrum=spectrum, spectrum_perturbation=sp_pert, options=options,
             timeout=_timeout(f"{where}.timeout", c.get("timeout", timeout)), table1=table1,
             expect=expect))
     return out
+
+
+def _check_tolerances(base: Tolerances, table, where: str) -> Tolerances:
+    method_tolerances(table, where)  # refuses the derived ones
+    return base.updated(table, where=where)
 
 
 def _expectations(where: str, table, engines) -> dict:
@@ -306,29 +329,3 @@ def capabilities_match(caps, when: dict, where: str) -> bool:
         if not any(w in values for w in wants):
             return False
     return True
-
-
-def tolerances_for(engine: str, base: Tolerances, overrides: list | None) -> Tolerances:
-    """``base`` with every matching override applied, in order.
-
-    overrides: ``[{"when": {capability: value}, "tolerances": {key: value}}]``;
-    an override matches when each named capability of the engine (see
-    :class:`~mbxval.engines.Capabilities`) equals the value or, for a tuple
-    capability such as ``contact`` or ``integrators``, contains it (a list of
-    values: any of them).  Tolerances follow what an engine declares (a
-    penalty wall has finite contact durations, a second-order integrator has
-    larger truncation errors), never its name.
-    """
-    if not overrides:
-        return base
-    from mbxval.engines import get_engine
-    try:
-        caps = get_engine(engine).capabilities
-    except ImportError:
-        return base
-    tol = base
-    for k, ov in enumerate(overrides):
-        where = f"override[{k}]"
-        if capabilities_match(caps, ov.get("when", {}), where):
-            tol = tol.updated(ov.get("tolerances"), where=f"{where}.tolerances")
-    return tol

@@ -2,7 +2,8 @@
 (one dict per configuration, :func:`._workprecision.assemble`).
 
 * :func:`fit_orders`: the slope of log error against log axis value per line (the observed
-  convergence order, with its standard error and 95% interval) on the points above ten
+  convergence order, with its standard error and 95% interval, by the project's one fit,
+  :func:`mbxval.comparisons.analysis.calibration.fit_order`) on the points above ten
   times the yardstick's floor (and, for a fixed step h, ten times the round-off n ε of its
   n = t_s/h steps) and below 0.2, compared with the line's theoretical order where it has
   one (:func:`_verdict`: the verdict and, where the interval excludes the theory, what the
@@ -19,6 +20,7 @@ import math
 
 import numpy as np
 
+from ..analysis.calibration import fit_order
 from ._workprecision_matrix import LINES, PLANS
 
 __all__ = ["EPSILONS", "PENALTY_SLOPE_TOL", "fit_order", "fit_orders", "pareto_front", "spectrum_front",
@@ -34,22 +36,6 @@ STEP_AXES = ("h", "timestep", "time_step")
 EPS_MACH = float(np.finfo(float).eps)
 #: the issue's acceptance of the compliant walls' slope: k^(-1/2) within this (absolute)
 PENALTY_SLOPE_TOL = 0.05
-
-
-def fit_order(xs, ys) -> dict:
-    """Least-squares slope of log(ys) against log(xs) with its standard error and 95% interval
-    (``order_stderr`` and ``order_ci95`` are nan for two points)."""
-    from scipy import stats
-    lx, ly = np.log(np.asarray(xs, float)), np.log(np.asarray(ys, float))
-    if lx.size < 2 or np.ptp(lx) == 0:
-        return {"order": math.nan, "order_stderr": math.nan, "order_ci95": math.nan, "points": int(lx.size)}
-    if lx.size == 2:
-        return {"order": float((ly[1] - ly[0]) / (lx[1] - lx[0])), "order_stderr": math.nan,
-                "order_ci95": math.nan, "points": 2}
-    fit = stats.linregress(lx, ly)
-    ci = float(stats.t.ppf(0.975, lx.size - 2) * fit.stderr)
-    return {"order": float(fit.slope), "order_stderr": float(fit.stderr), "order_ci95": ci,
-            "points": int(lx.size)}
 
 
 def _lower_bound(row: dict, floor_bound: float) -> float:

@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
+
 __all__ = ["Line", "Plan", "LINES", "PLANS", "SCENARIO_GROUPS", "Configuration", "configurations",
            "YARDSTICK", "CHECK", "HUGE_TOL"]
 
@@ -27,8 +29,8 @@ HUGE_TOL = 1e10
 #: the converged reference (the yardstick every error is measured against) and the run that
 #: shows it converged: the same integrator one decade looser; their difference is the
 #: yardstick's own error floor (reported per scenario and metric)
-YARDSTICK = {"integrator": "dopri5", "rtol": 1e-13, "atol": 1e-15}
-CHECK = {"integrator": "dopri5", "rtol": 1e-12, "atol": 1e-14}
+YARDSTICK = CONVERGED
+CHECK = CONVERGED_CHECK
 
 
 @dataclass(frozen=True)
@@ -228,6 +230,9 @@ LINES: tuple[Line, ...] = (
            fixed={"integrator": integ, "contact_time": T}, hyperchaotic=_n(20) if (
                integ == "rk4" and T == 3e-3) else (), spectrum=_n(10) if (integ == "rk4" and T == 1e-2) else ())
       for integ in ("rk4", "euler", "implicit", "implicitfast") for T in _MJ_T),
+    # how the forcing reaches MuJoCo: a zero-order hold of the control limits RK4 to order 1
+    Line("mujoco", "rk4 forcing=hold", "timestep", _h(250, 500, 1000, 2000, 4000),
+         fixed={"integrator": "rk4", "forcing": "hold"}, scenarios=("smooth",), expected=1.0),
     Line("mujoco", "rk4 20 steps/contact", "contact_time", (3e-2, 1e-2, 3e-3, 1e-3, 3e-4),
          quick=(1e-2, 3e-3), fixed={"integrator": "rk4", "steps_per_contact": 20},
          scenarios=("impacting",), expected=1.0, order_scenario="paper-q07885-blue", cost="step"),
@@ -239,6 +244,10 @@ LINES: tuple[Line, ...] = (
     Line("drake", "runge_kutta5 k=1e6", "accuracy", (1e-4, 1e-6, 1e-8, 1e-10),
          fixed={"integrator": "runge_kutta5", "stiffness": 1e6}, cost="tol5",
          per_scenario={"unequal-rods-collapse": ((1e-4, 1e-6), ())}),
+    # Drake's other error-controlled schemes, on smooth flight (error ∝ accuracy)
+    *(Line("drake", f"{integ} k=1e6", "accuracy", (1e-4, 1e-6, 1e-8), fixed={"integrator": integ, "stiffness": 1e6},
+           scenarios=("smooth",), cost="tol3")
+      for integ in ("bogacki_shampine3", "radau3", "implicit_euler")),
     Line("drake", "runge_kutta3 accuracy=1e-8", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10),
          quick=(1e4, 1e6, 1e8), fixed={"integrator": "runge_kutta3", "accuracy": 1e-8},
          scenarios=("paper-q07885-blue",), expected=-0.5, order_scenario="paper-q07885-blue",

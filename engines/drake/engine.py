@@ -20,7 +20,7 @@ d_phys = d / (α1 l1) [s/m]); by default the dissipation is matched to e at ever
 (see :mod:`.contact`).  The model (mass matrix, bias and gravity terms, kinematics) is
 checked against the reference by :mod:`.probe` (``mbxval crosscheck``).
 
-Measured against the rigid reference (``python -m mbxval.engines.drake.measure``; k
+Measured against the rigid reference (``mbxval workprecision`` and ``mbxval calibrate``; k
 non-dimensional, errors in non-dimensional states and times):
 
 * ``drake``, first impact (after free flight): time error 0.036 x accuracy (3.6e-8 at 1e-6),
@@ -44,6 +44,7 @@ from mbxval.reference.geometry import ABSOLUTE, RELATIVE
 from mbxval.reference.results import EngineError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
+from ..laws import ErrorLaw, stiffness_law, tolerance_law
 from ..plumbing import Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import DRAKE_IMPORT_ERROR, build_chain, quiet_drake
@@ -125,6 +126,12 @@ class _DrakeEngine(Engine):
         y = np.asarray(y, float)
         return np.concatenate((ABSOLUTE @ y[:3], (ABSOLUTE @ y[3:]) / self.alpha))
 
+    def contact_duration(self, effective_mass: float = 1.0) -> float | None:
+        """π sqrt(m*/k): the undamped half-period of the point contact (non-dimensional)."""
+        if not self.scenario.params.has_wall:
+            return None
+        return math.pi * math.sqrt(effective_mass / self.options["stiffness"])
+
     def _stats(self, raw: RawRun) -> RawRun:
         raw.stats.update({"integrator": self.integrator, "stiffness": self.options["stiffness"],
                           "stiffness_physical": self.stiffness_physical,
@@ -178,6 +185,14 @@ class DrakeEngine(_DrakeEngine):
         integ.set_target_accuracy(o["accuracy"])
         self.simulator.get_mutable_context().SetAccuracy(100.0 * o["event_tol"] / self.alpha)
 
+    def error_law(self) -> ErrorLaw:
+        """With a wall: k^(-1/2) (the Hunt–Crossley contact lasts π sqrt(m*/k)), at an accuracy
+        that resolves it; without one: Drake's error control, ∝ accuracy."""
+        o = self.options
+        if self.scenario.params.has_wall:
+            return stiffness_law("hunt-crossley", o["stiffness"])
+        return tolerance_law(o["integrator"], o["accuracy"], None, option="accuracy", setting="accuracy")
+
     def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
         raw = ContinuousRun(self, x0, t0, grid, t_end).execute()
         raw.stats["accuracy"] = self.options["accuracy"]
@@ -228,6 +243,12 @@ class DrakeDiscreteEngine(_DrakeEngine):
                                  discrete_approximation=o["discrete_approximation"])
         with quiet_drake():
             self.context = self.chain.diagram.CreateDefaultContext()
+
+    def error_law(self) -> ErrorLaw:
+        """The plant's time step Δt: Drake's discrete update is first order in it."""
+        return ErrorLaw(line="discrete", setting="dt", value=self.time_step, order=1.0,
+                        option="time_step", theory="Drake's discrete (semi-implicit) update: global "
+                        "error O(dt)")
 
     def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
         raw = DiscreteRun(self, x0, t0, grid, t_end).execute()

@@ -24,10 +24,11 @@ the reference model: gaps, contact normals, mass matrices and right-hand sides a
 * :class:`ExudynPenaltyEngine` ``exudyn-penalty`` -- the tree with a compliant wall (stiffness
   k, restitution-matched loading/unloading law): DOPRI5 for free flight and impacts,
   Exudyn's generalized-α for resting contact (:mod:`.penalty`); converges to the rigid result
-  like k^(-1/2) (:func:`penalty_convergence`, :mod:`.convergence`).
+  like k^(-1/2) (its error law, :meth:`ExudynPenaltyEngine.error_law`, measured by
+  ``mbxval calibrate`` and ``mbxval workprecision``).
 
-Module functions: :func:`penalty_convergence` and :func:`fit_order` (engine costs are
-measured by ``mbxval bench``; the model probes of ``mbxval crosscheck`` are in :mod:`.probe`).
+Engine costs are measured by ``mbxval bench``; the model probes of ``mbxval crosscheck`` are in
+:mod:`.probe`.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ import numpy as np
 from mbxval.reference.results import EngineError, SimulationError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
+from ..laws import ErrorLaw, step_law, stiffness_law, tolerance_law
 from ..plumbing import EngineOptionError, Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import build_redundant, build_tree
@@ -47,8 +49,7 @@ from .penalty import run_penalty
 from .redundant import RedundantStepper
 from .steppers import TreeStepper
 
-__all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine",
-           "penalty_convergence", "fit_order"]
+__all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine"]
 
 DEFAULT_STIFFNESS = 1e6  # non-dimensional, see ExudynPenaltyEngine
 
@@ -179,6 +180,15 @@ class ExudynMinimalEngine(_ExudynEngine):
                                    newton_rtol=self.options["newton_rtol"])
         self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
 
+    def error_law(self) -> ErrorLaw:
+        """RK44 on the lattice step h = 2π/(ω1 N): h⁴; DOPRI5: proportional to rtol (atol scaled
+        with it; its steps bounded by the lattice step)."""
+        o = self.options
+        if self.integrator == "rk4":
+            return step_law("rk4", self.scenario.period, o["steps_per_period"], 4.0,
+                            "Exudyn's RK44 on the lattice step: global error O(h^4)")
+        return tolerance_law("dopri5", o["rtol"], o["atol"])
+
 
 class ExudynRedundantEngine(_ExudynEngine):
     """Exudyn ObjectRigidBody2D + ObjectJointRevolute2D (redundant coordinates), implicit trapezoidal rule, rigid wall.
@@ -217,6 +227,11 @@ class ExudynRedundantEngine(_ExudynEngine):
                                         project=self.options["project"], engine=self.name,
                                         held_model=self.held_model)
         self.stepper.drift_tol = 0.1 * self.options["gap_tol"]
+
+    def error_law(self) -> ErrorLaw:
+        """Exudyn's TrapezoidalIndex2 (Newmark β = 1/4, γ = 1/2) on h = 2π/(ω1 N): h²."""
+        return step_law("trapezoidal", self.scenario.period, self.options["steps_per_period"], 2.0,
+                        "the trapezoidal rule (Newmark 1/4, 1/2) on index-2 joints: global error O(h^2)")
 
 
 class ExudynPenaltyEngine(_ExudynEngine):
@@ -302,67 +317,18 @@ class ExudynPenaltyEngine(_ExudynEngine):
     def impact_map(self, x, constraint, t=0.0):
         raise EngineError(f"{self.name}: a compliant wall has no impact map")
 
+    def error_law(self) -> ErrorLaw:
+        """With a wall: k^(-1/2) (the contact time π/2 sqrt(m*/k) (1 + 1/e)); DOPRI5 (at the
+        scenario's rtol) resolves the contacts far below it.  Without one: DOPRI5, ∝ rtol."""
+        if self.has_wall:
+            return stiffness_law("penalty", self.stiffness)
+        o = self.options
+        return tolerance_law("dopri5", o["rtol"], o["atol"])
 
-# ------------------------------------------------------------------- penalty convergence --
-
-def _rigid_engine(scenario):
-    """The reference engine when it is available, else exudyn-minimal."""
-    try:
-        from mbxval.engines import make_engine
-        return make_engine("reference", scenario)
-    except Exception:  # noqa: BLE001 - not installed, not built, no compiler: use ours
-        return ExudynMinimalEngine(scenario)
-
-
-def penalty_convergence(scenario: Scenario, stiffnesses, *, rigid: Engine | None = None,
-                        t_after: float | None = None) -> list[dict]:
-    """First-impact time error and post-impact state error of exudyn-penalty vs the rigid limit.
-
-    The rigid run (``rigid``, default: the reference engine if importable, else
-    exudyn-minimal) gives the first impact time t1 (constraint i).  Each penalty run (one per
-    non-dimensional stiffness k) gives its first contact on the same constraint; its "impact
-    time" is the time of maximum penetration.  The states are compared at t_c = t1 +
-    ``t_after`` (default: half way to the rigid run's second impact, at most 1), after every
-    penalty contact has ended.  Both errors are O(contact time) = O(k^(-1/2)).
-
-    Returns one dict per stiffness: stiffness (non-dimensional), stiffness_physical [N/m],
-    constraint, t_rigid, impact_time, impact_time_error, t_compare, state_error (max-norm of
-    x at t_c), max_penetration (in l1).  :func:`fit_order` of either error against the
-    stiffness gives the observed order (measured -0.500 on the paper's rods, k = 1e4..1e7).
-    """
-    ks = [float(k) for k in stiffnesses]
-    if len(ks) < 1 or any(not math.isfinite(k) or k <= 0 for k in ks):
-        raise EngineError(f"penalty_convergence: stiffnesses must be positive numbers, got {stiffnesses!r}")
-    if not scenario.params.has_wall:
-        raise EngineError(f"penalty_convergence: scenario {scenario.name!r} has no wall")
-    rigid = rigid or _rigid_engine(scenario)
-    res = rigid.simulate(dt_out=0.0)
-    if not res.impacts:
-        raise EngineError(f"penalty_convergence: no impact in scenario {scenario.name!r} up to "
-                          f"t = {scenario.run.t_end}; give a longer run.t_end")
-    first = res.impacts[0]
-    t1, con = first.t, first.constraint
-    if t_after is None:
-        nxt = res.impacts[1].t if len(res.impacts) > 1 else t1 + 2.0
-        t_after = min(0.5 * (nxt - t1), 1.0)
-    t_c = t1 + t_after
-    x_rigid = rigid.simulate(t_end=t_c, dt_out=0.0).x_final
-    out = []
-    for k in ks:
-        pen = ExudynPenaltyEngine(scenario, stiffness=k)
-        r = pen.simulate(t_end=t_c, dt_out=0.0)
-        mine = [i for i in r.impacts if i.constraint == con]
-        if not mine or r.stats.get("open_contacts", 0):
-            raise EngineError(f"penalty_convergence: k = {k:g}: the first contact on constraint {con} "
-                              f"has not ended by t = {t_c:.6g}; use larger stiffnesses or t_after")
-        out.append({"stiffness": k, "stiffness_physical": pen.stiffness_physical, "constraint": con,
-                    "t_rigid": t1, "impact_time": mine[0].t, "impact_time_error": abs(mine[0].t - t1),
-                    "t_compare": t_c, "state_error": float(np.max(np.abs(r.x_final - x_rigid))),
-                    "max_penetration": r.stats.get("max_penetration", float("nan"))})
-    return out
-
-
-def fit_order(xs, ys) -> float:
-    """Least-squares slope of log(ys) against log(xs) (the observed convergence order)."""
-    lx, ly = np.log(np.asarray(xs, float)), np.log(np.asarray(ys, float))
-    return float(np.polyfit(lx, ly, 1)[0])
+    def contact_duration(self, effective_mass: float = 1.0) -> float | None:
+        """T_c = π/2 sqrt(m*/k) (1 + 1/e): a quarter period loading at stiffness k, a quarter
+        unloading at e² k (non-dimensional; m* the point's effective mass 1/(∇h M⁻¹ ∇hᵀ))."""
+        if not self.has_wall:
+            return None
+        e = max(self.physical.restitution, 1e-3)
+        return 0.5 * math.pi * math.sqrt(effective_mass / self.stiffness) * (1.0 + 1.0 / e)

@@ -37,7 +37,7 @@ Output samples and the final state off the step grid are partial steps from the
 last grid state (the trajectory itself stays on its grid, so a :meth:`flow` advanced
 span by span is the same trajectory as one run).
 
-Measured (``python -m mbxval.engines.mujoco.study``; RK4, 20 steps per contact):
+Measured (``mbxval workprecision``, ``mbxval calibrate``; RK4, 20 steps per contact):
 the first impact time agrees with the rigid reference to ~1e-12 (free flight); after
 a contact, impact times on the red orbit (``impacting-periodic``) are off by 0.78 T
 and states (away from impacts) by 8.2 T; the restitution is e + c T (c = 1.07 there,
@@ -61,6 +61,7 @@ from mbxval.reference.geometry import ABSOLUTE, RELATIVE
 from mbxval.reference.params import scaling
 from mbxval.reference.results import ContactPhase, EngineError, Impact, SimulationError, Span, Status
 
+from ..laws import ErrorLaw, contact_time_law
 from ..plumbing import Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import INTEGRATORS, ContactSettings, MuJoCoChain
@@ -133,7 +134,7 @@ class MuJoCoEngine(Engine):
         contact_time: nominal contact duration T (non-dimensional, default 3e-3): the wall
             is the unit-mass spring-damper of :func:`.contact.soft_wall` with restitution e
             lasting T.  steps_per_contact (20), restitution_rule ('no-tension' or 'linear').
-            Measured (``python -m mbxval.engines.mujoco.study``): impact times after the first
+            Measured (``mbxval workprecision``): impact times after the first
             contact are off by ~0.78 T on the red orbit and the restitution is e + O(T), so the
             default (h = T/20 = 1.5e-4) gives ~2.4e-3 at ~950x the reference's cost.
         solref, solimp: MuJoCo's contact parameters directly (SI units; 2 and 5 numbers),
@@ -200,6 +201,28 @@ class MuJoCoEngine(Engine):
     def contact_time(self) -> float:
         """The wall's nominal contact duration T, non-dimensional (nan without a wall)."""
         return self.wall.duration * self.alpha if self.wall is not None else math.nan
+
+    def error_law(self) -> ErrorLaw:
+        """With a wall: the contact duration T (the timestep T/steps_per_contact follows it, or a
+        given timestep scales with it); without one: the timestep, h⁴ for RK4, h for the Euler
+        family (MuJoCo's semi-implicit Euler, implicit, implicitfast)."""
+        o = self.options
+        if self.has_wall:
+            if o.get("solref") is not None:
+                raise EngineError("mujoco: a contact given by solref has no contact-time law: "
+                                  "give contact_time instead")
+            coupled = (("timestep", o["timestep"]),) if o["timestep"] is not None else ()
+            law = contact_time_law("soft", self.contact_time)
+            return ErrorLaw(**{**law.__dict__, "coupled": coupled})
+        order = 4.0 if o["integrator"] == "rk4" else 1.0
+        return ErrorLaw(line=o["integrator"], setting="h", value=self.timestep, order=order,
+                        option="timestep", theory=f"MuJoCo's {o['integrator']} on a fixed step: "
+                        f"global error O(h^{order:g})")
+
+    def contact_duration(self, effective_mass: float = 1.0) -> float | None:
+        """T: the soft wall's contact lasts its nominal duration whatever the effective mass
+        (MuJoCo scales the spring-damper by the constraint's own inertia)."""
+        return self.contact_time if self.has_wall else None
 
     # -- coordinate maps (non-dimensional absolute <-> physical relative) ---------
     def to_internal(self, x):

@@ -9,6 +9,7 @@ Contact (several points at once: held sets, simultaneous impacts) follows the ru
 """
 from __future__ import annotations
 
+from ..laws import ErrorLaw, tolerance_law
 from ..plumbing import parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .chain import T_ABS, T_REL, TRANSVERSE_INERTIA, PinocchioChain, pin, require_pinocchio
@@ -58,6 +59,12 @@ class PinocchioEngine(Engine):
     def version(cls) -> str:
         require_pinocchio()
         return str(pin.__version__)
+
+    def error_law(self) -> ErrorLaw:
+        """scipy's error-controlled schemes (DOP853, RK45, Radau): proportional to rtol (atol
+        scaled with it); impacts located to event_tol."""
+        o = self.options
+        return tolerance_law(o["integrator"], o["rtol"], o["atol"])
 
     # -- coordinate maps (non-dimensional absolute <-> physical relative) -----
     def to_internal(self, x):

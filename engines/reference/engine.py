@@ -15,13 +15,31 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from mbxval.reference.driver.compiled import BUILDS
 from mbxval.reference.driver.flow import INTEGRATORS, Flow, IntegratorOptions
 from mbxval.reference.results import SimulationError
 
+from ..laws import ErrorLaw, step_law, tolerance_law
 from ..plumbing import Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun, TangentStep
 
-__all__ = ["ReferenceEngine", "OWN_OPTIONS", "ReferenceTangentStep"]
+__all__ = ["ReferenceEngine", "OWN_OPTIONS", "ReferenceTangentStep", "CONVERGED", "CONVERGED_CHECK",
+           "ARITHMETIC_VARIANTS"]
+
+#: the reference converged: the yardstick every error law is measured against (DOPRI5 at
+#: rtol 1e-13), and the run a decade looser that shows it converged (their difference is the
+#: yardstick's own error floor)
+CONVERGED = {"integrator": "dopri5", "rtol": 1e-13, "atol": 1e-15}
+CONVERGED_CHECK = {"integrator": "dopri5", "rtol": 1e-12, "atol": 1e-14}
+#: the reference's arithmetic variants: (name, options, initial-state shift in ulps, factor on
+#: event_tol).  A run's spread over them is its arithmetic floor: the contracted build fuses
+#: every a*b + c it can (another machine's round-off at every operation), the shifted start is
+#: round-off in x0, and events located a hundred times more precisely show the run's own
+#: event-location error (its events are found only to event_tol); the orbit amplifies each
+#: as it would another CPU's, compiler's or libm's round-off, or another engine's event locator
+ARITHMETIC_VARIANTS = (("contracted build", {"build": "contracted"}, 0, 1.0),
+                       ("x0 shifted by 1 ulp", {}, 1, 1.0),
+                       ("events located to event_tol/100", {}, 0, 0.01))
 
 #: the reference engine's options beyond the common ones (DOPRI5 steps, non-dimensional time)
 OWN_OPTIONS = {
@@ -29,6 +47,9 @@ OWN_OPTIONS = {
                  "period)"),
     "hmax": Option("positive", None, "DOPRI5: largest step (default: a 16th of the forcing "
                    "period)"),
+    "build": Option("choice", "default", "the compiled code's build: 'default' (-O3 "
+                    "-march=native, or $MBXVAL_CFLAGS) or 'portable' (-O2 -ffp-contract=off: "
+                    "another machine's round-off, for arithmetic floors)", choices=BUILDS),
 }
 
 
@@ -59,6 +80,19 @@ class ReferenceEngine(Engine):
     @classmethod
     def version(cls) -> str:
         return f"mbxval reference (CasADi {ca.__version__})"
+
+    def error_law(self) -> ErrorLaw:
+        """RK4: h⁴ (h = 2π/(ω1 N)); DOPRI5 with h0 = hmax and tolerances that accept every step:
+        a fixed step, h⁵; DOPRI5 error-controlled: proportional to rtol (atol scaled with it)."""
+        o, sc = self.integrator_options, self.scenario
+        if o.integrator == "rk4":
+            return step_law("rk4", sc.period, o.steps_per_period, 4.0,
+                            "classical Runge-Kutta: global error O(h^4); events located to event_tol")
+        if o.h0 is not None and o.h0 == o.hmax and o.rtol >= 1.0:
+            return ErrorLaw(line="dopri5-fixed", setting="h", value=o.h0, order=5.0, option="h0",
+                            theory="Dormand-Prince 5(4) on a fixed step (every step accepted): O(h^5)",
+                            coupled=(("hmax", o.hmax),))
+        return tolerance_law("dopri5", o.rtol, o.atol)
 
     def flow(self, x0=None, t0: float | None = None, *, variational: bool = False) -> Flow:
         """A :class:`Flow` of this scenario (default: its initial state and time); it keeps its

@@ -76,7 +76,7 @@ from ..results import EngineError, Status
 
 __all__ = ["functions", "generate_source", "cache_dir", "find_compiler", "build_library",
            "library", "CompilerNotFound", "MbxOptions", "MbxState", "NZ", "EV_SIZE",
-           "DriverCode", "Why", "return_codes", "CFLAGS", "forces"]
+           "DriverCode", "Why", "return_codes", "CFLAGS", "PORTABLE_CFLAGS", "CONTRACTED_CFLAGS", "BUILDS", "forces"]
 
 #: length of the driver's state vector z = (x (6), Phi (36, column-major), divergence integral)
 NZ = NX + NX * NX + 1
@@ -86,6 +86,19 @@ EV_SIZE = 13
 # (they are exported, so with plain -fPIC every call would go through the PLT)
 CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-semantic-interposition", "-shared",
           "-fPIC", "-std=c99")
+#: the portable build: no CPU-specific instructions and no fused multiply-adds
+#: (-ffp-contract=off; CI's second pass of the tight tests builds the default like this)
+PORTABLE_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-math-errno", "-fno-semantic-interposition",
+                   "-shared", "-fPIC", "-std=c99")
+#: the contracted build: every a*b + c the compiler can fuse becomes one fused multiply-add
+#: (where the CPU has them), so its round-off differs from the default build's at every
+#: operation, as another machine's (another libm, BLAS kernel or compiler) does; the spread
+#: of a run between the two is one measurement of its arithmetic floor
+CONTRACTED_CFLAGS = ("-O3", "-march=native", "-ffp-contract=fast", "-fno-math-errno",
+                     "-fno-semantic-interposition", "-shared", "-fPIC", "-std=c99")
+#: the builds of the reference's C code: 'default' (:data:`CFLAGS`, or $MBXVAL_CFLAGS),
+#: 'portable' (:data:`PORTABLE_CFLAGS`) and 'contracted' (:data:`CONTRACTED_CFLAGS`)
+BUILDS = ("default", "portable", "contracted")
 _E_INDEX = NONDIM_FIELDS.index("e")
 _ABI = 8  # bump when the structs below change
 
@@ -318,7 +331,12 @@ def find_compiler() -> str:
         + (f"CC={env!r}" if env else "gcc, cc") + "): install gcc or set CC")
 
 
-def _cflags() -> tuple[str, ...]:
+def _cflags(build: str = "default") -> tuple[str, ...]:
+    """The compiler flags of ``build`` (one of :data:`BUILDS`)."""
+    if build not in BUILDS:
+        raise ValueError(f"build: expected one of {', '.join(BUILDS)}, got {build!r}")
+    if build != "default":
+        return PORTABLE_CFLAGS if build == "portable" else CONTRACTED_CFLAGS
     env = os.environ.get("MBXVAL_CFLAGS")
     return tuple(env.split()) if env else CFLAGS
 
@@ -338,18 +356,18 @@ def _cpu_fingerprint() -> str:
     return info
 
 
-def build_library(*, force: bool = False, verbose: bool = False) -> Path:
+def build_library(build: str = "default", *, force: bool = False, verbose: bool = False) -> Path:
     """Generate, compile (if not cached) and return the path of the shared library.
 
     Flags: :data:`CFLAGS` (``-O3 -march=native ...``; override with the
-    environment variable MBXVAL_CFLAGS).  The cache key hashes the generated
+    environment variable MBXVAL_CFLAGS), or :data:`PORTABLE_CFLAGS` for ``build="portable"``.  The cache key hashes the generated
     source, the compiler, the flags and the CPU (because of -march=native).
     The library is written to a temporary name and moved into place with
     ``os.replace``, so concurrent builds are harmless.
     """
     src = generate_source()
     cc = find_compiler()
-    flags = _cflags()
+    flags = _cflags(build)
     key = hashlib.sha256("\0".join([src, cc, " ".join(flags), _cpu_fingerprint()]).encode()
                          ).hexdigest()[:20]
     d = cache_dir()
@@ -433,10 +451,11 @@ _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
-@functools.lru_cache(maxsize=1)
-def library() -> ctypes.CDLL:
-    """The loaded shared library (built on first use), with argument types set."""
-    lib = ctypes.CDLL(str(build_library(verbose=True)))
+@functools.lru_cache(maxsize=len(BUILDS))
+def library(build: str = "default") -> ctypes.CDLL:
+    """The loaded shared library of ``build`` (:data:`BUILDS`; built on first use), with argument
+    types set."""
+    lib = ctypes.CDLL(str(build_library(build, verbose=True)))
     if lib.mbx_abi() != _ABI:
         raise EngineError("reference engine: stale compiled library (ABI mismatch); "
                           f"delete {cache_dir()}")

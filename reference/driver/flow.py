@@ -138,6 +138,9 @@ class IntegratorOptions:
     wall_clock_limit: seconds of wall time one span may take; past it the span
         stops with Status.TIME_LIMIT (checked every :data:`PAUSE_EVALS`
         right-hand-side evaluations).
+    build: the compiled code's build, 'default' or 'portable' (no CPU-specific
+        instructions, no fused multiply-adds: the other arithmetic of a run's floor,
+        :data:`~mbxval.reference.driver.compiled.BUILDS`).
     """
 
     integrator: str = "rk4"
@@ -153,6 +156,7 @@ class IntegratorOptions:
     wall_clock_limit: float = 3600.0
     hmax: float | None = None
     h0: float | None = None
+    build: str = "default"
 
     def __post_init__(self):
         def bad(name, what):
@@ -176,6 +180,9 @@ class IntegratorOptions:
                 raise bad(name, "must be a positive number (or None)")
         if not isinstance(self.persistent_contact, bool):
             raise bad("persistent_contact", "expected true or false")
+        from .compiled import BUILDS
+        if self.build not in BUILDS:
+            raise bad("build", f"expected one of {', '.join(BUILDS)}")
 
     def replace(self, **changes) -> IntegratorOptions:
         return dataclasses.replace(self, **changes)
@@ -237,7 +244,7 @@ class Flow:
         self._span_collapsed = 0
         self._max_held = 0
         from .compiled import library
-        self._lib = library()
+        self._lib = library(o.build)
         self._check_start()
 
     # -- state -------------------------------------------------------------

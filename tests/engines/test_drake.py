@@ -3,7 +3,7 @@ accuracy and the discrete plant's order on the smooth scenario, impact times and
 effective restitution of the compliant wall, resting contact, restarts and spectra.
 
 Tolerances are derived (see each test); the numbers they rest on are measured by
-``python -m mbxval.engines.drake.measure``.
+``mbxval workprecision``.
 """
 from __future__ import annotations
 

@@ -18,13 +18,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from mbxval.comparisons.analysis.calibration import fit_order
 from mbxval.engines import get_engine, make_engine
 from mbxval.engines.exudyn.engines import (
     ExudynMinimalEngine,
     ExudynPenaltyEngine,
     ExudynRedundantEngine,
-    fit_order,
-    penalty_convergence,
 )
 from mbxval.engines.plumbing import EngineOptionError
 from mbxval.reference.model import model
@@ -364,14 +363,35 @@ def test_no_silent_penetration_with_tiny_step_budget():
 
 # ------------------------------------------------------------------------- penalty --
 
+def penalty_convergence(sc, stiffnesses, rigid):
+    """First-impact time error and post-impact state error of exudyn-penalty against ``rigid``:
+    the penalty run's time of maximum penetration on the rigid run's first impact constraint, and
+    the states half way to the rigid run's second impact (at most one unit after), both O(k^(-1/2))."""
+    res = rigid.simulate(dt_out=0.0)
+    first = res.impacts[0]
+    nxt = res.impacts[1].t if len(res.impacts) > 1 else first.t + 2.0
+    t_c = first.t + min(0.5 * (nxt - first.t), 1.0)
+    x_rigid = rigid.simulate(t_end=t_c, dt_out=0.0).x_final
+    out = []
+    for k in stiffnesses:
+        r = ExudynPenaltyEngine(sc, stiffness=k).simulate(t_end=t_c, dt_out=0.0)
+        mine = [i for i in r.impacts if i.constraint == first.constraint]
+        assert mine and not r.stats.get("open_contacts", 0), f"k = {k:g}: the first contact has not ended"
+        out.append({"stiffness": k, "constraint": first.constraint, "impact_time_error": abs(mine[0].t - first.t),
+                    "state_error": float(np.max(np.abs(r.x_final - x_rigid)))})
+    return out
+
+
 def test_penalty_converges_like_k_to_the_minus_half():
     """First contact: time of maximum penetration and the state one time unit later, against
-    the rigid impact; slope of log(error) vs log(k) is -1/2 within 0.05 (measured -0.5005)."""
+    the rigid impact; the slope of log(error) vs log(k) is the law's -1/2 (the contact time
+    π/2 sqrt(m*/k) (1 + 1/e)), to 0.05: the next term of the error, O(1/k), moves the slope of a
+    fit over k = 1e4 .. 1e7 by at most 10^-2 / 10^-1.5 ≈ 0.03 (a relative term k^(-1/2) at k = 1e4)."""
     sc = impacting(3.0)
     res = penalty_convergence(sc, [1e4, 1e5, 1e6, 1e7], rigid=ExudynMinimalEngine(sc))
     ks = [r["stiffness"] for r in res]
-    assert abs(fit_order(ks, [r["impact_time_error"] for r in res]) + 0.5) < 0.05
-    assert abs(fit_order(ks, [r["state_error"] for r in res]) + 0.5) < 0.05
+    assert abs(fit_order(ks, [r["impact_time_error"] for r in res])["order"] + 0.5) < 0.05
+    assert abs(fit_order(ks, [r["state_error"] for r in res])["order"] + 0.5) < 0.05
     assert res[-1]["impact_time_error"] < 1e-3 and res[-1]["state_error"] < 1e-3
     assert all(r["constraint"] == 3 for r in res)
 

@@ -29,8 +29,11 @@ import math
 import numpy as np
 import pytest
 
+from mbxval.comparisons.analysis.calibration import fit_order
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
-from mbxval.engines.exudyn.engines import ExudynMinimalEngine, ExudynPenaltyEngine, fit_order
+from mbxval.engines.exudyn.engines import ExudynMinimalEngine, ExudynPenaltyEngine
 from mbxval.engines.plumbing import GAP_TOL
 from mbxval.reference.model import model
 from mbxval.reference.results import Status
@@ -71,6 +74,14 @@ def yardstick():
 
 
 @pytest.fixture(scope="module")
+def floors():
+    """The reference's arithmetic floor on each scenario (its spread over its arithmetic variants:
+    contracted build, x0 + 1 ulp, events located to event_tol/100; measured here, on this machine)."""
+    return {name: arithmetic_spread(scenario(name), t_end=t_end(name), dt_out=DT_OUT) for name in SCENARIOS
+            if YARDSTICK[name] == "reference"}
+
+
+@pytest.fixture(scope="module")
 def minimal():
     return {name: run(name, "exudyn-minimal") for name in SCENARIOS}
 
@@ -84,21 +95,24 @@ def phase_errors(result, reference):
 # ------------------------------------------------------------------ exudyn-minimal --
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick):
+def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick, floors):
     r, ref = minimal[name], yardstick[name]
     assert r.status is Status.SUCCESS and r.t_final == pytest.approx(t_end(name))
     errors = phase_errors(r, ref)
     assert len(errors) >= 2 or name == "unequal-rods-collapse"
     assert max(abs(e) for pair in errors for e in pair) < CONTACT_TIME_TOL, errors
     assert np.max(np.abs(r.x_final - ref.x_final)) < MINIMAL_STATE_TOL
-    # the impacts before the first phase are the reference's (same lattice RK4): the collapse
-    # ends with the same entering impact
+    # the impacts before the first phase are the reference's (same lattice RK4, the same
+    # truncation error): they differ only by the two event locators and round-off, amplified
+    # through the collapse -- what the reference's arithmetic floor measures (its own
+    # event-location error among its variants), times the derivation's FLOOR_SAFETY
     if YARDSTICK[name] == "reference":
+        tol = FLOOR_SAFETY * floors[name]["impacts"]
         first = ref.contacts[0].t_start
-        a = [i for i in r.impacts if i.t <= first + 1e-9]
-        b = [i for i in ref.impacts if i.t <= first + 1e-9]
+        a = [i for i in r.impacts if i.t <= first + tol]
+        b = [i for i in ref.impacts if i.t <= first + tol]
         assert [i.constraint for i in a] == [i.constraint for i in b]
-        assert max(abs(i.t - j.t) for i, j in zip(a, b)) < 1e-9
+        assert max(abs(i.t - j.t) for i, j in zip(a, b)) <= tol, (tol, floors[name])
 
 
 def test_minimal_held_phases_are_second_order():
@@ -211,7 +225,10 @@ def test_persistent_contact_false_stops_like_the_reference():
     ref = make_engine("reference", sc, persistent_contact=False).simulate(dt_out=0.0)
     assert r.status is Status.IMPACT_ACCUMULATION and ref.status is Status.IMPACT_ACCUMULATION
     assert "v_stick" in r.message and "constraint 3" in r.message
-    assert r.t_final == pytest.approx(ref.t_final, abs=1e-9) and not r.contacts
+    # the same lattice RK4 up to the stop: the stop times differ by the event locators and
+    # round-off amplified through ~120 impacts, the reference's arithmetic floor of the run
+    floor = arithmetic_spread(sc, {"persistent_contact": False}, dt_out=0.0)["t_final"]
+    assert r.t_final == pytest.approx(ref.t_final, abs=FLOOR_SAFETY * floor) and not r.contacts
     r = make_engine("exudyn-redundant", scenario("two-point-contact"), persistent_contact=False).simulate()
     assert r.status is Status.IMPACT_ACCUMULATION and r.t_final == 0.0
     assert "rests on the wall" in r.message and "persistent contact is disabled" in r.message
@@ -385,8 +402,8 @@ def test_penalty_converges_to_the_rigid_contact_phase(yardstick):
         starts.append(abs(phase.t_start - ref.contacts[0].t_start))
         ends.append(abs(phase.t_end - ref.contacts[0].t_end))
         finals.append(np.max(np.abs(r.x_final - ref.x_final)))
-    assert -0.6 < fit_order(ks, starts) < -0.4, starts
-    assert -0.65 < fit_order(ks, finals) < -0.4, finals
+    assert -0.6 < fit_order(ks, starts)["order"] < -0.4, starts
+    assert -0.65 < fit_order(ks, finals)["order"] < -0.4, finals
     assert max(ends) < 2e-4, ends
 
 

@@ -30,7 +30,9 @@ import math
 import numpy as np
 import pytest
 
+from mbxval.comparisons.analysis.calibration import fit_order as _fit_order
 from mbxval.engines import make_engine, model_probes
+from mbxval.engines.reference import CONVERGED
 from mbxval.reference import load_scenario, model, paper_parameters, realize
 from mbxval.reference.params import to_nondim
 from mbxval.reference.results import Status
@@ -42,12 +44,12 @@ FIRST_IMPACT_TOL = 1e-6
 
 
 def rigid(sc):
-    """The reference engine at DOPRI5, rtol 1e-13 (accurate to ~1e-13 on these runs)."""
-    return make_engine("reference", sc, integrator="dopri5", rtol=1e-13, atol=1e-14)
+    """The converged reference (the yardstick, DOPRI5 at rtol 1e-13: accurate to ~1e-13 here)."""
+    return make_engine("reference", sc, **CONVERGED)
 
 
 def fit_order(hs, errs) -> float:
-    return float(np.polyfit(np.log(hs), np.log(errs), 1)[0])
+    return _fit_order(hs, errs)["order"]
 
 
 # ------------------------------------------------------------------------------ the model --

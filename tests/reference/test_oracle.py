@@ -25,6 +25,14 @@ Event times: the compiled driver locates them to event_tol, set to 1e-14 here (a
 the time tolerances; scipy's brentq on DOP853's dense output is exact to a few ulp).  The
 maxima are taken over every sample, every impact time and every contact start/end time
 separately (states, impact times, contact times).
+
+Those self-estimates sit at round-off where the orbit amplifies it (an accumulation of
+impacts): there the difference of two runs says nothing of the error.  So every tolerance
+also carries the arithmetic floor: the compiled run's spread over its arithmetic variants
+(:func:`mbxval.comparisons.runs.calibrate.arithmetic_spread`: its contracted build, x0 moved
+by one ulp, events located to event_tol/100; measured here, on this machine), once for each
+solver (the oracle's round-off is amplified by the same orbit), times the derivation's
+FLOOR_SAFETY (:mod:`mbxval.comparisons.analysis.derivation`).
 """
 from __future__ import annotations
 
@@ -33,6 +41,8 @@ import math
 import numpy as np
 import pytest
 
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
 from mbxval.reference import Status, load_scenario, paper_parameters
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
@@ -82,13 +92,23 @@ def differences(a, b) -> dict:
             "forces": float(max(forces, default=0.0))}
 
 
-def derived_tolerance(own_compiled: dict, compiled_factor: float, own_oracle: dict) -> dict:
-    """Bound on |compiled - oracle| from each solver's self-estimate (module docstring)."""
+def derived_tolerance(own_compiled: dict, compiled_factor: float, own_oracle: dict, floor: dict) -> dict:
+    """Bound on |compiled - oracle| from each solver's self-estimate and the run's arithmetic
+    floor (module docstring)."""
     tol = {k: compiled_factor * own_compiled[k] + ADAPTIVE_FACTOR * own_oracle[k]
-           for k in own_compiled}
+           + FLOOR_SAFETY * 2.0 * floor[k] for k in own_compiled}
     tol["impacts"] += EVENT_TOL
     tol["contacts"] += EVENT_TOL
     return tol
+
+
+def floor_of(params, x0, t_end, grid, **options) -> dict:
+    """The compiled run's arithmetic floor per quantity of :func:`differences`."""
+    sc = scenario_from_params(params, x0, run={"t_end": t_end}, name="floor")
+    options = {"event_tol": EVENT_TOL, **options}
+    dt = float(grid[1] - grid[0]) if len(grid) > 1 else 0.0
+    s = arithmetic_spread(sc, options, t_end=t_end, dt_out=dt)
+    return {"x": s["x"], "impacts": s["impacts"], "contacts": s["contacts"], "forces": s["forces"]}
 
 
 def assert_agree(params, x0, t_end, grid, *, integrator="dopri5", **rules):
@@ -97,14 +117,17 @@ def assert_agree(params, x0, t_end, grid, *, integrator="dopri5", **rules):
         c1 = compiled(params, x0, t_end, grid, integrator="rk4", steps_per_period=N, **rules)
         c2 = compiled(params, x0, t_end, grid, integrator="rk4", steps_per_period=4 * N, **rules)
         factor = RK4_FACTOR
+        opts = {"integrator": "rk4", "steps_per_period": N}
     else:
         c1 = compiled(params, x0, t_end, grid, integrator="dopri5", rtol=TAU, atol=TAU / 100, **rules)
         c2 = compiled(params, x0, t_end, grid, integrator="dopri5", rtol=TAU / 100,
                       atol=TAU / 1e4, **rules)
         factor = ADAPTIVE_FACTOR
+        opts = {"integrator": "dopri5", "rtol": TAU, "atol": TAU / 100}
     o1 = oracle(params, x0, t_end, grid, TAU, **rules)
     o2 = oracle(params, x0, t_end, grid, TAU / 100, **rules)
-    tol = derived_tolerance(differences(c1, c2), factor, differences(o1, o2))
+    floor = floor_of(params, x0, t_end, grid, **opts, **rules)
+    tol = derived_tolerance(differences(c1, c2), factor, differences(o1, o2), floor)
     diff = differences(c1, o1)
     print(f"compiled ({integrator}) vs oracle: {diff}; derived tolerance {tol}")
     for k in diff:
@@ -148,7 +171,9 @@ def test_compiled_agrees_with_oracle_through_two_point_contact():
     c, o, diff, tol = assert_agree(sc.params, sc.x0, 12.0, grid)
     assert [ph.constraint for ph in c[2]] == [2, 3, 3] and len(c[1]) == 23
     assert c[2][0].t_start == c[2][1].t_start == 0.0 < c[2][0].t_end < c[2][1].t_end
-    assert tol["contacts"] < 1e-9 and tol["forces"] < 1e-8          # a sharp check
+    # a sharp check: far below what an integrator setting moves (RK4 at 1000 steps per period
+    # is 4e-6 off the converged contact start of unequal-rods, the ci gate's persistent-contact case)
+    assert tol["contacts"] < 1e-7 and tol["forces"] < 1e-6
 
 
 def test_compiled_agrees_with_oracle_through_a_plastic_two_point_landing():

@@ -14,8 +14,7 @@ description = "test profile"
 timeout = 120
 
 [tolerances]
-state_tol = 1e-5
-impact_time_tol = 1e-5
+alpha = 0.01
 
 [[check]]
 name = "walls"
@@ -89,11 +88,13 @@ def test_a_perturbation_that_applies_nowhere_is_an_error(profile, capsys):
     (lambda s: s.replace('description = "test profile"', 'colour = "red"'), r"profile.colour: unknown key"),
     (lambda s: s.replace('engines = ["pinocchio"]\nlambda1', 'engines = ["pinochio"]\nlambda1'),
      r"check\[1\].engines: unknown engine 'pinochio'"),
-    (lambda s: s.replace("state_tol = 1e-5", "state_tol = -1"), r"tolerances.state_tol: must be positive"),
+    (lambda s: s.replace("alpha = 0.01", "alpha = -1"), r"tolerances.alpha: must be positive"),
+    (lambda s: s.replace("alpha = 0.01", "state_tol = 1e-5"), r"tolerances.state_tol: derived from the engines' error laws"),
+    (lambda s: s + 'by_hand = { state_tol = { value = 1e-5 } }\n', r"check\[1\].by_hand.state_tol.why: state why"),
     (lambda s: s.replace('scenario = "smooth"', 'scenario = "smoth"'), r"check\[1\].scenario: 'smoth' is not"),
     (lambda s: s.replace('name = "free"', 'name = "walls"'), r"check\[1\].name: 'walls' is repeated"),
     (lambda s: s.replace('lambda1 = "none"', 'lambda1 = "big"'), r"check\[1\].lambda1: expected a number"),
-    (lambda s: s + '\n[[override]]\nwhen = {colour = "red"}\n', r"override\[0\].when.colour: not a capability"),
+    (lambda s: s + '\n[[override]]\nwhen = {colour = "red"}\n', r"profile.override: unknown key"),
 ])
 def test_profile_errors_name_the_key(tmp_path, edit, match):
     p = tmp_path / "bad.toml"
@@ -111,6 +112,8 @@ def test_builtin_profiles_are_valid_and_documented():
             assert set(c.engines) <= set(ENGINES)
         text = (PROFILE_DIR / f"{name}.toml").read_text()
         assert text.lstrip().startswith("#"), f"{name}.toml starts with its documentation"
+        # tolerances are derived, never set in a built-in profile (a by_hand entry needs its reason)
+        assert not any(c.by_hand for c in prof.checks), f"{name}: a tolerance set by hand"
     with pytest.raises(ValueError, match="not a built-in profile"):
         load_profile("nightly")
 

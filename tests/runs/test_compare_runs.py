@@ -6,27 +6,13 @@ import numpy as np
 import pytest
 from constructed_results import impact, result  # tests/, on pytest's pythonpath
 
-from mbxval.comparisons.analysis import Tolerances
 from mbxval.comparisons.cli import main
 from mbxval.comparisons.cli._common import parse_perturbations
 from mbxval.comparisons.runs.compare import perturb_scenario, run_scenario
 from mbxval.comparisons.runs.jobs import Job, run_jobs
-from mbxval.comparisons.runs.profiles import tolerances_for
 from mbxval.comparisons.runs.store import load_result, load_run, save_result
 from mbxval.reference import load_scenario
 from mbxval.reference.results import ContactPhase, Status
-
-
-def test_tolerance_overrides_follow_capabilities_not_names():
-    ov = [{"when": {"contact": "penalty"}, "tolerances": {"state_tol": 0.05}},
-          {"when": {"persistent_contact": True}, "tolerances": {"impact_time_tol": 1e-3}}]
-    base = Tolerances()
-    assert tolerances_for("exudyn-penalty", base, ov).state_tol == 0.05
-    assert tolerances_for("pinocchio", base, ov).state_tol == base.state_tol
-    assert tolerances_for("pinocchio", base, ov).impact_time_tol == 1e-3   # declares persistent contact
-    with pytest.raises(ValueError, match=r"override\[0\].when.colour: not a capability"):
-        tolerances_for("pinocchio", base, [{"when": {"colour": "red"}, "tolerances": {}}])
-
 
 # ------------------------------------------------------------- perturbation --
 
@@ -65,14 +51,15 @@ def test_result_round_trip_through_json_and_npz(tmp_path):
 
 def test_real_engines_agree_and_a_perturbed_one_is_caught():
     sc = load_scenario("unequal-rods", ["run.t_end=4"])              # 4 s: a few impacts, e = 0.8
-    tol = Tolerances(state_tol=1e-5, impact_time_tol=1e-5)
-    good = run_scenario(sc, ["pinocchio"], tolerances=tol, workers=1, progress=False)
+    sets = ["run.t_end=4"]
+    good = run_scenario(sc, ["pinocchio"], sets=sets, workers=1, progress=False)
     d = good.to_dict()
     pair = d["pairs"][0]
     assert d["passed"] and pair["passed"], pair["reasons"]
     assert pair["impacts_matched"] == pair["impacts_reference"] == pair["impacts_reference_in_horizon"] > 0
-    assert pair["max_impact_time_error"] < 1e-5 and pair["max_state_error"] < 1e-5
-    bad = run_scenario(sc, ["pinocchio"], tolerances=tol, workers=1, progress=False,
+    der = pair["derivation"]["derivations"]
+    assert der["state_tol"]["kind"] == der["impact_time_tol"]["kind"] == "law"   # derived, not set
+    bad = run_scenario(sc, ["pinocchio"], sets=sets, workers=1, progress=False,
                        perturb={"pinocchio": ["wall.restitution=0.9"]})
     pair = bad.to_dict()["pairs"][0]
     assert not pair["passed"] and pair["max_state_error"] > 1e-2
