@@ -146,6 +146,23 @@ class Worker:
             return ""
         return text[-600:]
 
+    def log_offset(self) -> int:
+        """How much the worker has printed so far (see :meth:`log_since`)."""
+        try:
+            self._log.seek(0, 2)
+            return self._log.tell()
+        except Exception:
+            return 0
+
+    def log_since(self, offset: int, limit: int = 300) -> str:
+        """The last line the worker (Siconos) printed after ``offset``, at most ``limit`` characters."""
+        try:
+            self._log.seek(offset)
+            lines = self._log.read().decode(errors="replace").strip().splitlines()
+        except Exception:
+            return ""
+        return lines[-1][-limit:] if lines else ""
+
     def _died(self):
         proc = self.proc
         try:

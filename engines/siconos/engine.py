@@ -124,7 +124,15 @@ class _SiconosEngine(Engine):
                 return stop.message
             return None
 
-        return self.worker.call(request, progress)
+        if self.worker.proc is None:
+            self.worker.start()
+        offset = self.worker.log_offset()
+        out = self.worker.call(request, progress)
+        if out["status"] in ("ENGINE_FAILURE", "IMPACT_ACCUMULATION") and "Siconos raised" in out["message"]:
+            said = self.worker.log_since(offset)
+            if said:
+                out["message"] += f"; Siconos printed: {said}"
+        return out
 
     def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
         if t_end <= t0:  # nothing to integrate
@@ -193,6 +201,9 @@ class SiconosEventDrivenEngine(_SiconosEngine):
     own_options = {
         "refresh_mass": Option("bool", True, "refresh Siconos' inverse mass at each impact"),
         "max_lsodar_steps": Option("count", 1000000, "LSODAR's step limit per call", minimum=1),
+        "tolerance_ed": Option("bool", True, "set Siconos' event tolerance (TOL_ED, the gap below "
+                               "which it calls a state a penetration) to gap_tol instead of its "
+                               "default 2.2e-12 m"),
     }
     capabilities = Capabilities(contact=("rigid",), integrators=("lsodar",), spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
@@ -207,7 +218,8 @@ class SiconosEventDrivenEngine(_SiconosEngine):
         ticks = np.unique(np.concatenate(([tau0], taus[(taus > tau0 + eps) & (taus < tau1 - eps)], [tau1])))
         req.update(segments=segments(ticks) if tau1 > tau0 else [], rtol=o["rtol"], atol=o["atol"],
                    max_steps=o["max_lsodar_steps"], refresh_mass=o["refresh_mass"],
-                   include_start=bool(len(taus) and taus[0] <= tau0 + eps))
+                   include_start=bool(len(taus) and taus[0] <= tau0 + eps),
+                   tolerance_ed=o["gap_tol"] * self.l1 if o["tolerance_ed"] else None)
         return req
 
 

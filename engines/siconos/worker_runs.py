@@ -196,6 +196,8 @@ def run_event_driven(req: dict, progress) -> dict:
             impact_lcp, acc_lcp = sk.LCP(), sk.LCP()
             sim.insertNonSmoothProblem(impact_lcp, sk.SICONOS_OSNSP_ED_IMPACT)
             sim.insertNonSmoothProblem(acc_lcp, sk.SICONOS_OSNSP_ED_SMOOTH_ACC)
+            if req.get("tolerance_ed"):
+                sim.setToleranceED(float(req["tolerance_ed"]))
             sim.initialize()
             osi.setTol(1, float(req["rtol"]), float(req["atol"]))
             osi.setMaxNstep(int(req["max_steps"]))
