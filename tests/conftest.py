@@ -1,8 +1,9 @@
 """Shared fixtures and markers.
 
 Markers: ``slow`` (more than a few seconds; `-m "not slow"` skips them), and one per optional
-engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake`` -- on tests that need it;
-such a test is skipped, with the reason, when its library is not installed.
+engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake``, ``siconos`` -- on tests that
+need it; such a test is skipped, with the reason, when its library is not installed (Siconos:
+when the system Python cannot import it, with the install command).
 """
 from __future__ import annotations
 
@@ -17,16 +18,29 @@ ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "muj
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: takes more than a few seconds")
-    for name in ENGINE_LIBRARIES:
+    for name in (*ENGINE_LIBRARIES, "siconos"):
         config.addinivalue_line("markers", f"{name}: needs the {name} engine library")
 
 
+def _siconos_missing() -> str | None:
+    """Why Siconos cannot be used here (it lives under the system Python, not in this one)."""
+    from mbxval.engines.siconos.client import siconos_version
+    try:
+        siconos_version()
+    except ImportError as exc:
+        return str(exc)
+    return None
+
+
 def pytest_collection_modifyitems(config, items):
-    missing = {m: importlib.util.find_spec(mod) is None for m, mod in ENGINE_LIBRARIES.items()}
+    missing = {m: (f"the {m} library is not installed" if importlib.util.find_spec(mod) is None else None)
+               for m, mod in ENGINE_LIBRARIES.items()}
+    if any("siconos" in item.keywords for item in items):
+        missing["siconos"] = _siconos_missing()
     for item in items:
-        for marker, absent in missing.items():
-            if absent and marker in item.keywords:
-                item.add_marker(pytest.mark.skip(reason=f"the {marker} library is not installed"))
+        for marker, why in missing.items():
+            if why and marker in item.keywords:
+                item.add_marker(pytest.mark.skip(reason=why))
 
 
 @pytest.fixture(scope="session")

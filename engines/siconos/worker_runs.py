@@ -105,8 +105,8 @@ class Record:
     def stop(self, status: str, message: str):
         self.status, self.message = status, message
 
-    def result(self, model: Model, tau: float) -> dict:
-        q, v = model.state()
+    def result(self, model: Model, tau: float, state=None) -> dict:
+        q, v = model.state() if state is None else state
         return {"samples": self.samples, "impacts": self.impacts, "phases": self.phases,
                 "tau_final": float(tau), "q": q, "v": v, "status": self.status,
                 "message": self.message, "stats": self.stats}
@@ -204,19 +204,22 @@ def run_event_driven(req: dict, progress) -> dict:
         except Exception as exc:
             raise SiconosFailure(_failure(exc, "while building the event-driven simulation")) from None
         em = sim.eventsManager()
-        stop = _ed_segment(req, model, sim, osi, em, rec, guards)
+        stop = _ed_segment(req, model, sim, osi, em, rec, guards, tau_b)
         if stop is not None:
             tau = stop
             break
         tau = tau_b
-        q, v = model.state()
-    return rec.result(model, tau)
+        # the state at the segment's last tick, as sampled at its time event
+        last = rec.samples[-1]
+        q, v = last[1:4], last[4:7]
+    return rec.result(model, tau, None if rec.status != "SUCCESS" else (q, v))
 
 
-def _ed_segment(req, model, sim, osi, em, rec, guards):
+def _ed_segment(req, model, sim, osi, em, rec, guards, tau_end):
     """One segment; returns the time reached if the run stopped early, else None."""
     gap_tol = req["gap_tol"]
     tau = em.startingTime()
+    tau_end = float(tau_end)
     while sim.hasNextEvent():
         try:
             sim.advanceToEvent()
@@ -261,6 +264,9 @@ def _ed_segment(req, model, sim, osi, em, rec, guards):
         elif kind == sk.TD_EVENT:
             q_now, v_now = model.state()
             rec.samples.append([tau] + q_now + v_now)
+            if tau >= tau_end - 1e-12 * max(1.0, abs(tau_end)):
+                # the segment's last tick: Siconos would go on to one tick beyond T
+                return None
         message = guards.tick(tau)
         if message is not None:
             rec.stop("TIME_LIMIT", message)
