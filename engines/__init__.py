@@ -72,10 +72,14 @@ def get_engine(name: str) -> type[Engine]:
 
 
 def unavailable_reason(name: str) -> str | None:
-    """None if engine ``name`` can be used here, else why not (its library is missing)."""
+    """None if engine ``name`` can be used here, else why not (its library is missing).
+
+    An engine whose library lives outside this Python (Siconos, under the system Python) is
+    importable here but unavailable when its ``version()`` cannot find the library."""
+    from mbxval.reference.results import EngineError
     try:
-        get_engine(name)
-    except ImportError as exc:
+        get_engine(name).version()
+    except (ImportError, EngineError) as exc:
         return f"{type(exc).__name__}: {exc}"
     return None
 

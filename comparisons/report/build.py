@@ -118,8 +118,11 @@ def _summary(profile, data, prov) -> dict:
         engines += [e for e in o.engines if e not in engines]
     cross = data["crosscheck"]
     passed = bool(scenarios) and all(s["passed"] for s in scenarios) and (cross is None or bool(cross.get("passed")))
+    from mbxval.engines import ENGINES, unavailable_reason
+    skipped = {e: why for e in ENGINES for why in [unavailable_reason(e)] if why}
     return {"passed": passed, "profile": profile.name, "description": profile.description,
-            "engines": engines, "scenarios": scenarios, "crosscheck": cross, "errata": data["errata"],
+            "engines": engines, "engines_unavailable": skipped,
+            "scenarios": scenarios, "crosscheck": cross, "errata": data["errata"],
             "table1_floquet": data.get("table1_floquet"),
             "workprecision": _workprecision_summary(data.get("workprecision")),
             "provenance": prov}

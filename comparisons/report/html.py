@@ -361,6 +361,11 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
     body.append(_workprecision_section(data.get("workprecision")))
     body.append(_crosscheck_section(cross))
     body.append(_errata_section(data["errata"]))
+    skipped = summary.get("engines_unavailable") or {}
+    if skipped:  # registered engines whose library is missing here: skipped, never dropped silently
+        body.append("<h2 id='unavailable'>Engines not run here</h2>"
+                    + _table(["engine", "why (and how to install)"],
+                             [[_e(k), _e(v)] for k, v in skipped.items()]))
     body.append(_provenance_section(summary["provenance"], profile))
     return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
             "<meta name='viewport' content='width=device-width, initial-scale=1'>"
