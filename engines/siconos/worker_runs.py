@@ -17,6 +17,7 @@ per wall point with ``NewtonImpactNSL(e)``) is rebuilt for every run from the st
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import siconos
@@ -157,11 +158,14 @@ def dispatch(req: dict, progress):
     if op == "ping":
         return "pong"
     if op == "run":
-        if req["scheme"] == "event-driven":
-            return run_event_driven(req, progress)
-        if req["scheme"] == "moreau-jean":
-            return run_moreau_jean(req, progress)
-        raise ValueError(f"scheme {req['scheme']!r}: unknown")
+        runs = {"event-driven": run_event_driven, "moreau-jean": run_moreau_jean}
+        if req["scheme"] not in runs:
+            raise ValueError(f"scheme {req['scheme']!r}: unknown")
+        cpu = time.process_time()
+        out = runs[req["scheme"]](req, progress)
+        # the worker's CPU time: what the run cost (the parent only waits on the pipe)
+        out["stats"]["worker_cpu_time"] = time.process_time() - cpu
+        return out
     if op == "probe":
         return probe(req)
     if op == "crash":  # for the tests of a worker that dies
