@@ -26,6 +26,7 @@ import math
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -224,6 +225,27 @@ def test_worker_ends_with_its_engine(blue):
     while proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     assert proc.poll() is not None
+
+
+def test_worker_ends_when_its_parent_dies(tmp_path):
+    """The worker's watchdog: a parent killed without cleanup leaves no worker behind."""
+    script = ("import os, sys\n"
+              "from mbxval.engines import make_engine\n"
+              "from mbxval.reference import load_scenario\n"
+              "eng = make_engine('siconos-moreau-jean', load_scenario('paper-q07885-blue'))\n"
+              "eng.advance(eng.scenario.x0, 0.0, 0.01)\n"
+              "print(eng.worker.pid, flush=True)\n"
+              "os._exit(0)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    pid = int(out.stdout.strip().splitlines()[-1])
+    deadline = time.time() + 5
+    while time.time() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    pytest.fail(f"the worker {pid} outlived its parent")
 
 
 def test_probe_computes_through_siconos(blue):
