@@ -35,12 +35,14 @@ def _siconos_missing() -> str | None:
 def pytest_collection_modifyitems(config, items):
     missing = {m: (f"the {m} library is not installed" if importlib.util.find_spec(mod) is None else None)
                for m, mod in ENGINE_LIBRARIES.items()}
-    if any("siconos" in item.keywords for item in items):
-        missing["siconos"] = _siconos_missing()
+    siconos = [item for item in items if item.get_closest_marker("siconos") is not None]
+    why_siconos = _siconos_missing() if siconos else None
     for item in items:
         for marker, why in missing.items():
             if why and marker in item.keywords:
                 item.add_marker(pytest.mark.skip(reason=why))
+    for item in siconos if why_siconos else ():
+        item.add_marker(pytest.mark.skip(reason=why_siconos))
 
 
 @pytest.fixture(scope="session")

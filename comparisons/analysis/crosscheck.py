@@ -278,7 +278,9 @@ def check_probe(probe, physical, set_name: str, rods: str, states, *, engine: st
 def _family_probes(family: str, make: Callable, physical, notes: list):
     """(probes, why, missing): the family's probes of ``physical``, or why they cannot be
     built (missing: an ImportError, the same on every set).  A registered probe module
-    that does not exist yet adds a note and gives no probes."""
+    that does not exist yet, or a family whose library lives outside this Python and is not
+    installed (an ImportError named after the family, e.g. Siconos under the system Python),
+    adds a note and gives no probes."""
     from mbxval.engines import PROBES
     try:
         return list(make(physical)), None, False
@@ -286,6 +288,9 @@ def _family_probes(family: str, make: Callable, physical, notes: list):
         module = PROBES.get(family, "").split(":")[0]
         if module and getattr(exc, "name", None) == module:
             notes.append(f"{family}: skipped ({module} does not exist yet)")
+            return [], None, True
+        if getattr(exc, "name", None) == family:  # a library outside this Python, not installed
+            notes.append(f"{family}: skipped ({exc})")
             return [], None, True
         return None, f"{type(exc).__name__}: {exc}", True
     except Exception as exc:  # a broken library, a probe failing to build

@@ -26,6 +26,13 @@ KEYS = {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states
         "worst_state", "engine", "quantity"}
 #: probe label -> number of quantities it offers
 QUANTITIES = {"pinocchio": 11, "exudyn KinematicTree": 8, "exudyn redundant": 2, "lagrangian": 5, "mujoco": 11, "drake": 12}
+try:  # Siconos lives under the system Python: where it is missing its probe is a note
+    from mbxval.engines.siconos.client import siconos_version
+    siconos_version()
+    QUANTITIES["siconos"] = 10
+    SICONOS = True
+except ImportError:
+    SICONOS = False
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +43,8 @@ def result():
 def test_crosscheck_passes_on_every_probe_and_set(result):
     checks = result["checks"]
     assert result["passed"], [c for c in checks if not c["passed"]]
-    assert not result["notes"]
+    # no notes, but for Siconos where it is missing (skipped with the reason, never dropped)
+    assert [n.split(":")[0] for n in result["notes"]] == ([] if SICONOS else ["siconos"])
     sets = {name for name, _, _ in parameter_sets()}
     for label, n in QUANTITIES.items():
         mine = [c for c in checks if c["name"].startswith(f"{label}:")]
@@ -44,7 +52,7 @@ def test_crosscheck_passes_on_every_probe_and_set(result):
         assert {c["set"] for c in mine} == sets and {c["rods"] for c in mine} == {"identical", "unequal"}
         assert len({(c["set"], c["quantity"]) for c in mine}) == len(mine)
     assert len(checks) == sum(QUANTITIES.values()) * len(sets)
-    assert {c["engine"] for c in checks} == set(PROBES) | {"lagrangian"}
+    assert {c["engine"] for c in checks} == (set(PROBES) - (set() if SICONOS else {"siconos"})) | {"lagrangian"}
     for c in checks:
         assert set(c) == KEYS
         assert c["quantity"] in PROBE_QUANTITIES and c["rods"] in ("identical", "unequal")
