@@ -43,6 +43,8 @@ ENGINES = {
     "mujoco": "mbxval.engines.mujoco:MuJoCoEngine",
     "drake": "mbxval.engines.drake:DrakeEngine",
     "drake-discrete": "mbxval.engines.drake:DrakeDiscreteEngine",
+    "siconos-event-driven": "mbxval.engines.siconos:SiconosEventDrivenEngine",
+    "siconos-moreau-jean": "mbxval.engines.siconos:SiconosMoreauJeanEngine",
 }
 
 #: engine family -> "module:function" returning its model probes for a PhysicalParams
@@ -52,6 +54,7 @@ PROBES = {
     "exudyn": "mbxval.engines.exudyn.probe:probes",
     "mujoco": "mbxval.engines.mujoco.probe:probes",
     "drake": "mbxval.engines.drake.probe:probes",
+    "siconos": "mbxval.engines.siconos.probe:probes",
 }
 
 
@@ -70,10 +73,14 @@ def get_engine(name: str) -> type[Engine]:
 
 
 def unavailable_reason(name: str) -> str | None:
-    """None if engine ``name`` can be used here, else why not (its library is missing)."""
+    """None if engine ``name`` can be used here, else why not (its library is missing).
+
+    An engine whose library lives outside this Python (Siconos, under the system Python) is
+    importable here but unavailable when its ``version()`` cannot find the library."""
+    from mbxval.reference.results import EngineError
     try:
-        get_engine(name)
-    except ImportError as exc:
+        get_engine(name).version()
+    except (ImportError, EngineError) as exc:
         return f"{type(exc).__name__}: {exc}"
     return None
 
