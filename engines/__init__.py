@@ -42,6 +42,8 @@ ENGINES = {
     "mujoco": "mbxval.engines.mujoco:MuJoCoEngine",
     "drake": "mbxval.engines.drake:DrakeEngine",
     "drake-discrete": "mbxval.engines.drake:DrakeDiscreteEngine",
+    "pybullet": "mbxval.engines.pybullet:PyBulletEngine",
+    "pybullet-corrected": "mbxval.engines.pybullet:PyBulletCorrectedEngine",
 }
 
 #: engine family -> "module:function" returning its model probes for a PhysicalParams
@@ -51,6 +53,7 @@ PROBES = {
     "exudyn": "mbxval.engines.exudyn.probe:probes",
     "mujoco": "mbxval.engines.mujoco.probe:probes",
     "drake": "mbxval.engines.drake.probe:probes",
+    "pybullet": "mbxval.engines.pybullet.probe:probes",
 }
 
 

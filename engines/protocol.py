@@ -53,8 +53,10 @@ class Capabilities:
 
     contact: wall models, from {'rigid', 'penalty', 'soft'} ('rigid': event-driven
         generalised Newton rule, Eq. 22-23; 'penalty': a compliant wall with a
-        restitution-matched force law; 'soft': the engine's own compliant contact, with
-        its model named too: 'spring-damper' (MuJoCo's solref), 'hunt-crossley' (Drake));
+        restitution-matched force law; 'soft': the engine's own contact, with its model
+        named too: 'spring-damper' (MuJoCo's solref), 'hunt-crossley' (Drake),
+        'velocity-lcp' (PyBullet: a velocity-level complementarity problem per time step,
+        with a restitution target and error reduction));
     integrators: names accepted by the ``integrator`` option; spectra:
         {'variational', 'perturbation'}; restart: can :meth:`Engine.advance` from an
         arbitrary state (what the perturbation spectrum needs); persistent_contact:

@@ -1,0 +1,171 @@
+"""PyBullet engines: the URDF chain (:mod:`.build`) stepped by PyBullet, its own contact solver.
+
+Both adapters build the chain once, from the scenario's PHYSICAL parameters, in a PyBullet
+``DIRECT`` client of their own; PyBullet steps in physical time τ with relative joint
+angles, and the adapter hands back non-dimensional absolute angles (t = α1 τ, Eq. 16-17).
+Restarts set the joint states and the forcing's clock, so :meth:`~mbxval.engines.protocol.Engine.advance`
+and the perturbation spectrum work.  The loop is :mod:`.loop`; the model is checked against
+the reference by :mod:`.probe` (``mbxval crosscheck``).
+
+* :class:`PyBulletEngine` ``pybullet`` -- PyBullet's contact and solver defaults: contact
+  ERP 0.2, restitution velocity threshold 0.2 m/s, predictive contacts (the solver acts on
+  points within the contact breaking threshold before they touch); what a robotics user
+  gets from ``loadURDF`` and a plane.
+* :class:`PyBulletCorrectedEngine` ``pybullet-corrected`` -- the settings that make PyBullet's
+  step a first-order scheme for Newton's impact law: contact ERP 0 (no push-out velocity),
+  restitution threshold 0, predictive contacts off (``contactProcessingThreshold`` 0:
+  the solver acts on touching points only).
+
+Measured (``python -m mbxval.engines.pybullet.measure``; non-dimensional errors against the
+converged reference, Δt the non-dimensional step):
+
+* smooth flight (no wall, both engines alike): semi-implicit Euler, first order, state
+  error ≈ 0.99 Δt after 5 time units of the smooth scenario;
+* ``pybullet``: with predictive contacts a point approaching at speed v is given the
+  restitution target e v - d/Δτ at a distance 0 < d < (1 + e) v Δτ, before it touches: the
+  rebound loses d/Δτ, and the following steps repeat it, so the wall is nearly plastic
+  whatever e (blue orbit: e_eff ≈ 0.01 at e = 1, the tip then sticks to the wall) and does
+  not converge in Δt -- a known artifact of PyBullet's predictive contacts (bullet3 issue
+  3094).  Without them, its error reduction pushes each penetration (0 to v Δτ deep) out at
+  0.2 depth/Δτ: e_eff = e + 0.2 U, U ∈ [0, 1) the step's phase (1.03-1.12 on the blue
+  orbit), again whatever Δt;
+* ``pybullet-corrected``: e_eff → e and impact times first order in Δt (see the module's
+  measurement for the constants).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mbxval.reference.geometry import ABSOLUTE, RELATIVE
+from mbxval.reference.results import EngineError
+from mbxval.reference.scenario import Scenario, ScenarioError
+
+from ..plumbing import Option, parse_options
+from ..protocol import Capabilities, Engine, RawRun
+from .build import IMPORT_ERROR, ContactSettings, PyBulletChain, pybullet
+from .loop import StepRun
+
+__all__ = ["PyBulletEngine", "PyBulletCorrectedEngine", "INTEGRATORS", "CONTACT_MODEL"]
+
+#: PyBullet's one scheme (Bullet's btMultiBody: velocities, then positions with the new velocities)
+INTEGRATORS = ("semi-implicit-euler",)
+#: PyBullet's contact model: a velocity-level complementarity problem per step (projected
+#: Gauss-Seidel) with a Newton restitution target and Baumgarte error reduction
+CONTACT_MODEL = "velocity-lcp"
+
+_OPTIONS = {
+    "time_step": Option("positive", None, "PyBullet's fixed time step (non-dimensional; default "
+                        "2π/(ω1 steps_per_period)); PyBullet's is time_step / α1 [s]"),
+    "contact_erp": Option("nonnegative", None, "contactERP: a penetration d is pushed out at erp d / Δτ "
+                          "(PyBullet's default 0.2)"),
+    "restitution_threshold": Option("nonnegative", None, "restitutionVelocityThreshold, non-dimensional "
+                                    "(units of l1 α1): slower approaches get no restitution "
+                                    "(PyBullet's default 0.2 m/s)"),
+    "predictive_contacts": Option("bool", None, "False: contactProcessingThreshold 0, the solver acts "
+                                  "on touching points only (PyBullet's default: predictive contacts)"),
+    "solver_iterations": Option("count", None, "numSolverIterations (PyBullet's default 50)", minimum=1),
+    "solver_residual": Option("nonnegative", None, "solverResidualThreshold (PyBullet's default 1e-7)"),
+}
+
+
+def _require_pybullet(name):
+    if pybullet is None:
+        raise EngineError(f"engine {name}: the `pybullet` package is not available ({IMPORT_ERROR}; "
+                          "pip install pybullet)")
+
+
+class PyBulletEngine(Engine):
+    """PyBullet (URDF chain, stepSimulation, its velocity-level contact solver) at its defaults.
+
+    Options (non-dimensional unless stated; besides the common ones of
+    :mod:`mbxval.engines.plumbing` -- ``steps_per_period``, ``gap_tol``,
+    ``max_events_per_step``, ``max_rattle_impacts``, ``wall_clock_limit`` are used;
+    ``rtol``/``atol``, ``event_tol``, ``v_stick``, ``persistent_contact`` do not apply to a
+    fixed-step time-stepping engine):
+        time_step: PyBullet's fixed step Δt (default 2π/(ω1 steps_per_period)).
+        contact_erp, restitution_threshold, predictive_contacts, solver_iterations, solver_residual: PyBullet's contact and solver settings
+            (unset: this engine's defaults -- PyBullet's own for ``pybullet``, the corrected
+            ones for ``pybullet-corrected``).
+    """
+
+    name = "pybullet"
+    capabilities = Capabilities(contact=("soft", CONTACT_MODEL), integrators=INTEGRATORS,
+                                spectra=("perturbation",), restart=True, persistent_contact=False,
+                                multi_contact=True, coordinates="minimal", time="physical")
+    #: this engine's settings where an option is unset (None: PyBullet's default)
+    settings_defaults: dict = {}
+
+    def __init__(self, scenario: Scenario, **options):
+        _require_pybullet(self.name)
+        o = parse_options(self.name, options, scenario.run, _OPTIONS, integrators=INTEGRATORS)
+        for key, value in self.settings_defaults.items():
+            if o[key] is None:
+                o[key] = value
+        super().__init__(scenario, **o)
+        try:
+            self.physical = scenario.physical
+            self.scaling = scenario.scaling
+        except ScenarioError as exc:
+            raise EngineError(f"{self.name}: {exc}") from None
+        sc = self.scaling
+        self.alpha = sc.alpha1
+        dt = o["time_step"]
+        if dt is None:
+            dt = 2.0 * math.pi / (scenario.params.omega1 * o["steps_per_period"])
+        self.time_step = float(dt)
+        speed = sc.l1 * self.alpha  # m/s per unit of l1 α1
+        self.settings = ContactSettings(
+            contact_erp=o["contact_erp"],
+            restitution_threshold=None if o["restitution_threshold"] is None else o["restitution_threshold"] * speed,
+            predictive=o["predictive_contacts"],
+            solver_iterations=o["solver_iterations"], solver_residual=o["solver_residual"])
+        self.chain = PyBulletChain(self.physical, time_step=self.time_step / self.alpha, settings=self.settings)
+
+    @classmethod
+    def version(cls) -> str:
+        _require_pybullet(cls.name)
+        from importlib.metadata import version
+        return version("pybullet")
+
+    def close(self):
+        """Disconnect the engine's PyBullet client (also done when the engine is collected)."""
+        self.chain.close()
+
+    # -- coordinate maps (non-dimensional absolute <-> physical relative) -----
+    def to_internal(self, x) -> np.ndarray:
+        """x = (ψ, dψ/dt) (6,) -> y = (θ, dθ/dτ) (6,)."""
+        x = np.asarray(x, float)
+        return np.concatenate((RELATIVE @ x[:3], self.alpha * (RELATIVE @ x[3:])))
+
+    def to_external(self, y) -> np.ndarray:
+        """y = (θ, dθ/dτ) (6,) -> x = (ψ, dψ/dt) (6,)."""
+        y = np.asarray(y, float)
+        return np.concatenate((ABSOLUTE @ y[:3], (ABSOLUTE @ y[3:]) / self.alpha))
+
+    def restitution_of(self, i, psi, dpsi_minus, dpsi_plus) -> float:
+        """-ḣ⁺/ḣ⁻ of point i (0, 1, 2) with PyBullet's Jacobian at ψ (nan for a grazing approach)."""
+        row = self.chain.point_jacobians(RELATIVE @ np.asarray(psi, float))[i, 1, :] @ RELATIVE
+        hm, hp = float(row @ dpsi_minus), float(row @ dpsi_plus)
+        return -hp / hm if hm < 0.0 else math.nan
+
+    def settings_dict(self) -> dict:
+        """The PyBullet settings of this engine (None: PyBullet's default), as the stats report them."""
+        o = self.options
+        return {"integrator": INTEGRATORS[0], "time_step": self.time_step,
+                **{k: o[k] for k in ("contact_erp", "restitution_threshold", "predictive_contacts",
+                                     "solver_iterations", "solver_residual")}}
+
+    def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
+        raw = StepRun(self, x0, t0, grid, t_end).execute()
+        raw.stats.update(self.settings_dict())
+        return raw
+
+
+class PyBulletCorrectedEngine(PyBulletEngine):
+    """PyBullet with the settings that make its impacts Newton's rule: no error reduction, no
+    restitution threshold, no predictive contacts (options as for ``pybullet``)."""
+
+    name = "pybullet-corrected"
+    settings_defaults = {"contact_erp": 0.0, "restitution_threshold": 0.0, "predictive_contacts": False}
