@@ -36,7 +36,7 @@ Restitution: Bullet combines the two bodies' coefficients as a product, so the l
 
 Contact settings (:class:`ContactSettings`): every field None keeps PyBullet's default
 (contact ERP 0.2, restitution velocity threshold 0.2 m/s, predictive contacts within the
-contact breaking threshold, 50 solver iterations, residual 1e-7).
+contact breaking threshold, contact slop 1e-5 m, 50 solver iterations, residual 1e-7).
 PyBullet's C-level messages go to the process's file descriptors (URDF warnings to stdout,
 its build time at import to stderr); :func:`quiet` silences them around the calls that print,
 so ``--json`` output on stdout stays clean.
@@ -121,20 +121,22 @@ class ContactSettings:
         a push-out velocity erp × depth / Δτ); restitution_threshold: ``restitutionVelocityThreshold``
         [m/s], approach speeds below it get no restitution; predictive: False sets the
         bodies' ``contactProcessingThreshold`` to 0 (the solver then only acts on touching
-        points), True keeps PyBullet's predictive (speculative) contacts; solver_iterations: ``numSolverIterations``; solver_residual:
-        ``solverResidualThreshold``.
+        points), True keeps PyBullet's predictive (speculative) contacts; contact_slop:
+        ``contactSlop`` [m], added to every contact distance; solver_iterations:
+        ``numSolverIterations``; solver_residual: ``solverResidualThreshold``.
     """
 
     contact_erp: float | None = None
     restitution_threshold: float | None = None
     predictive: bool | None = None
+    contact_slop: float | None = None
     solver_iterations: int | None = None
     solver_residual: float | None = None
 
     def engine_parameters(self) -> dict:
         """The ``setPhysicsEngineParameter`` keywords of the settings given."""
         names = {"contact_erp": "contactERP", "restitution_threshold": "restitutionVelocityThreshold",
-                 "solver_iterations": "numSolverIterations",
+                 "contact_slop": "contactSlop", "solver_iterations": "numSolverIterations",
                  "solver_residual": "solverResidualThreshold"}
         return {pb: getattr(self, f) for f, pb in names.items() if getattr(self, f) is not None}
 

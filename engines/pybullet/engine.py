@@ -9,12 +9,14 @@ the reference by :mod:`.probe` (``mbxval crosscheck``).
 
 * :class:`PyBulletEngine` ``pybullet`` -- PyBullet's contact and solver defaults: contact
   ERP 0.2, restitution velocity threshold 0.2 m/s, predictive contacts (the solver acts on
-  points within the contact breaking threshold before they touch); what a robotics user
-  gets from ``loadURDF`` and a plane.
+  points within the contact breaking threshold before they touch), contact slop 1e-5 m;
+  what a robotics user gets from ``loadURDF`` and a plane.
 * :class:`PyBulletCorrectedEngine` ``pybullet-corrected`` -- the settings that make PyBullet's
   step a first-order scheme for Newton's impact law: contact ERP 0 (no push-out velocity),
   restitution threshold 0, predictive contacts off (``contactProcessingThreshold`` 0:
-  the solver acts on touching points only).
+  the solver acts on touching points only), contact slop 0 (with PyBullet's 1e-5 m a
+  penetration shallower than the slop is treated as a predictive contact: its rebound
+  loses (slop - depth)/Δτ, e_eff 0.67 instead of 0.9 on a slow impact of the collapse).
 
 Measured (``python -m mbxval.engines.pybullet.measure``; non-dimensional errors against the
 converged reference, Δt the non-dimensional step):
@@ -65,6 +67,9 @@ _OPTIONS = {
                                     "(PyBullet's default 0.2 m/s)"),
     "predictive_contacts": Option("bool", None, "False: contactProcessingThreshold 0, the solver acts "
                                   "on touching points only (PyBullet's default: predictive contacts)"),
+    "contact_slop": Option("nonnegative", None, "contactSlop, units of l1: a penetration shallower than the "
+                           "slop counts as not touching yet, its rebound target loses (slop - depth) / Δτ "
+                           "(PyBullet's default 1e-5 m)"),
     "solver_iterations": Option("count", None, "numSolverIterations (PyBullet's default 50)", minimum=1),
     "solver_residual": Option("nonnegative", None, "solverResidualThreshold (PyBullet's default 1e-7)"),
 }
@@ -85,7 +90,7 @@ class PyBulletEngine(Engine):
     ``rtol``/``atol``, ``event_tol``, ``v_stick``, ``persistent_contact`` do not apply to a
     fixed-step time-stepping engine):
         time_step: PyBullet's fixed step Δt (default 2π/(ω1 steps_per_period)).
-        contact_erp, restitution_threshold, predictive_contacts, solver_iterations, solver_residual: PyBullet's contact and solver settings
+        contact_erp, restitution_threshold, predictive_contacts, contact_slop, solver_iterations, solver_residual: PyBullet's contact and solver settings
             (unset: this engine's defaults -- PyBullet's own for ``pybullet``, the corrected
             ones for ``pybullet-corrected``).
     """
@@ -120,6 +125,7 @@ class PyBulletEngine(Engine):
             contact_erp=o["contact_erp"],
             restitution_threshold=None if o["restitution_threshold"] is None else o["restitution_threshold"] * speed,
             predictive=o["predictive_contacts"],
+            contact_slop=None if o["contact_slop"] is None else o["contact_slop"] * sc.l1,
             solver_iterations=o["solver_iterations"], solver_residual=o["solver_residual"])
         self.chain = PyBulletChain(self.physical, time_step=self.time_step / self.alpha, settings=self.settings)
 
@@ -155,7 +161,7 @@ class PyBulletEngine(Engine):
         o = self.options
         return {"integrator": INTEGRATORS[0], "time_step": self.time_step,
                 **{k: o[k] for k in ("contact_erp", "restitution_threshold", "predictive_contacts",
-                                     "solver_iterations", "solver_residual")}}
+                                     "contact_slop", "solver_iterations", "solver_residual")}}
 
     def _simulate_impl(self, x0, t0, grid, t_end) -> RawRun:
         raw = StepRun(self, x0, t0, grid, t_end).execute()
@@ -165,7 +171,8 @@ class PyBulletEngine(Engine):
 
 class PyBulletCorrectedEngine(PyBulletEngine):
     """PyBullet with the settings that make its impacts Newton's rule: no error reduction, no
-    restitution threshold, no predictive contacts (options as for ``pybullet``)."""
+    restitution threshold, no predictive contacts, no contact slop (options as for ``pybullet``)."""
 
     name = "pybullet-corrected"
-    settings_defaults = {"contact_erp": 0.0, "restitution_threshold": 0.0, "predictive_contacts": False}
+    settings_defaults = {"contact_erp": 0.0, "restitution_threshold": 0.0, "predictive_contacts": False,
+                         "contact_slop": 0.0}

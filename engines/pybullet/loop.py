@@ -16,8 +16,8 @@ q_{n+1} = q_n + Δτ v_{n+1}.  Nothing in the loop changes that step: the loop o
 **Records.**  After each step, ``getContactPoints`` of the chain and the wall gives, per point,
 the contact distance d_n at q_n and the normal force of the step (impulse / Δτ).  A point's
 *contact* is a run of steps in which its force is positive, flights of at most
-:data:`GAP_STEPS` steps without force included (a point resting on a wall with restitution
-leaves it for a step or two between impulses);
+:func:`gap_steps` (e) steps without force included (a point resting on a wall with
+restitution rattles: it leaves it for 2 e / (1 - e) steps or so between impulses);
 
 * each contact that starts in the run is an :class:`Impact`: ``t`` the onset, the zero of the
   gap's linear model through PyBullet's distances -- between q_{n-1} and q_n where d_{n-1} > 0 ≥ d_n
@@ -29,9 +29,12 @@ leaves it for a step or two between impulses);
   step with the corrected settings, several with predictive contacts, the contact's end if
   it never does), so -ḣ⁺/ḣ⁻ (stats ``restitution``, with PyBullet's Jacobian at the onset)
   is the restitution PyBullet produced;
-* a contact lasting more than :data:`PHASE_STEPS` steps is also a :class:`ContactPhase` [onset,
+* a contact lasting more than max(PHASE_STEPS, 2 gap_steps(e)) steps is also a :class:`ContactPhase` [onset,
   end of its last impulse step] with the normal force of every step (units of M1/l1; zero in
-  the flights within it, so the impulse ∫ f dτ is the wall's);
+  the flights within it, so the impulse ∫ f dτ is the wall's); once a flight has ended on the
+  wall again the point rests, and its later flights stay within the contact until the free
+  motion stops pressing it into the wall (:meth:`StepRun.lifts_off`: the rattle's flights
+  grow without bound as the pressing fades, so no length decides the lift-off);
 * a run that starts with a point deeper than ``gap_tol`` in the wall goes on with that contact
   (no Impact: the run before it had it); at a gap in [-gap_tol, 0] moving in, an onset at t0.
 
@@ -52,20 +55,51 @@ from mbxval.reference.results import ContactPhase, Impact, SimulationError, Stat
 from ..plumbing import RattleGuard, Stop, WallClock
 from ..protocol import RawRun
 
-__all__ = ["StepRun", "GAP_STEPS", "PHASE_STEPS", "MAX_DEPTH"]
+__all__ = ["StepRun", "GAP_STEPS", "PHASE_STEPS", "MAX_GAP_STEPS", "MAX_DEPTH", "gap_steps"]
 
-#: flights of at most this many steps without force stay within one contact: a point at rest on a
-#: wall with restitution e leaves it at e a Δτ (a: the gap's deceleration) and is back within
-#: 2 e Δτ <= 2 steps; the extra step covers the step on which it lands
-GAP_STEPS = 3
-#: a contact longer than this many steps is a contact phase: an impact with the corrected
-#: settings takes one step (a few with PyBullet's predictive contacts and error reduction)
-PHASE_STEPS = 10
+#: flights of at most this many steps without force stay within one contact (the least; see
+#: :func:`gap_steps`), and a contact longer than PHASE_STEPS steps (at least) is a contact phase:
+#: an impact with the corrected settings takes one step (a few with PyBullet's predictive contacts)
+GAP_STEPS, PHASE_STEPS = 3, 10
+#: the most steps of flight :func:`gap_steps` merges (e <= 0.96)
+MAX_GAP_STEPS = 100
 #: a run may start inside the wall, but not deeper than this (units of l1)
 MAX_DEPTH = 0.1
-#: a contact phase keeps at most this many force samples (every k-th step); the stats at most
-#: this many impacts' restitutions
+#: a contact phase keeps at most this many force samples (means over blocks of steps); the stats
+#: at most this many impacts' restitutions
 MAX_FORCE_SAMPLES = MAX_IMPACT_STATS = 4000
+
+
+def gap_steps(e: float) -> int:
+    """Flights of at most this many steps stay within one contact, for restitution e.
+
+    A point at rest on the wall (pressed at a gap acceleration a < 0) rattles in PyBullet's
+    step with restitution: an impulse step sends it off at e u (u its approach speed), it is
+    back after about 2 e u / (|a| Δτ) steps, arriving at e u plus one to two steps' gain
+    (the landing's phase in its step, and the impulse step's own v* = v + a Δτ): the rattle is
+    stationary at u = c |a| Δτ / (1 - e), 1 <= c <= 2, with flights of 2 c e / (1 - e) steps;
+    flights up to 4 e / (1 - e) steps, plus the landing step and one, are merged (38 at e = 0.9;
+    measured on unequal-rods-collapse's rest: 20 to 37).  As Δτ → 0 the rattle's amplitude
+    ~ u Δτ vanishes: it is PyBullet's resting contact.  At e = 1 there is no rest (each bounce
+    gains |a| Δτ), and above e = 0.96 the merged flights would exceed MAX_GAP_STEPS: there a
+    resting point is a rattle of impacts.
+    """
+    if e >= 1.0:
+        return GAP_STEPS
+    return int(min(MAX_GAP_STEPS, max(GAP_STEPS, math.ceil(4.0 * e / (1.0 - e)) + 2)))
+
+
+def _block_means(t, f, most: int):
+    """At most ``most`` samples of a force sampled every step: means over blocks of consecutive
+    steps (times and forces), which keep its impulse -- a rattling point's force is nonzero on
+    single steps, so every k-th sample would alias it."""
+    t, f = np.asarray(t, float), np.asarray(f, float)
+    if t.size <= most:
+        return t.tolist(), f.tolist()
+    stride = math.ceil(t.size / most)
+    starts = np.arange(0, t.size, stride)
+    counts = np.diff(np.r_[starts, t.size])
+    return (np.add.reduceat(t, starts) / counts).tolist(), (np.add.reduceat(f, starts) / counts).tolist()
 
 
 @dataclass
@@ -78,6 +112,10 @@ class _Contact:
     onset: tuple | None
     last: int  # index of its last step with force
     t_last: float  # the end of that step
+    #: a flight within it has ended on the wall again: the point rests (rattles) on the wall
+    resting: bool = False
+    #: PyBullet's distances [m] of the point at the starts of the steps of the flight in progress
+    flight: list = field(default_factory=list)
     force_t: list = field(default_factory=list)
     force: list = field(default_factory=list)
 
@@ -102,6 +140,8 @@ class StepRun:
         self.l1 = ph.length[0]
         self.force_unit = eng.scaling.M1 / self.l1  # N per unit of M1/l1
         self.gap_tol = o["gap_tol"] * self.l1
+        self.gap_steps = gap_steps(ph.restitution)
+        self.phase_steps = max(PHASE_STEPS, 2 * self.gap_steps)
         self.open: list[_Contact | None] = [None, None, None]
         self.impacts, self.contacts, self.e_eff = [], [], []
         self.d_prev = np.full(3, math.inf)
@@ -206,16 +246,35 @@ class StepRun:
                     x_on = self.interpolate(tau_a - h, self.x_prev, tau_a, x_a, t_on / a) if before else \
                         self.interpolate(tau_a, x_a, tau_a + h, x_b, t_on / a)
                     c = self.start(i, n, t_on, x_on, x_a, speed)
+                elif c.last < n - 1:  # a flight ended on the wall again
+                    c.resting = True
                 c.last, c.t_last = n, a * (tau_a + h)
+                c.flight.clear()
                 self.sample(c, a * tau_a, force[i])
             elif c is not None:
                 if c.onset is not None and c.last == n - 1 and self.separating(i, dist):
                     self.end_impulse(i, c, x_a)  # a run of impulse steps ended and the point moves away
-                if n - c.last > GAP_STEPS:
+                c.flight.append(dist[i])
+                if self.lifts_off(c, n):
                     self.close(i, x_a)
                 else:
                     self.sample(c, a * tau_a, 0.0)
         self.d_prev = dist
+
+    def lifts_off(self, c, n) -> bool:
+        """Whether the flight in progress ends point i's contact: after gap_steps(e) steps for an
+        impact; for a resting (rattling) point once the free motion stops pressing it into the
+        wall -- the gap's acceleration in the flight, PyBullet's distances' second difference
+        (exact for its semi-implicit Euler step, whose positions move by Δτ v_{k+1}), is
+        non-negative (the reference's lift-off condition: its multiplier reaching 0) while the
+        point moves away (a rattle bounce on its way down when the pressing ends is the last
+        of the rest) -- or the point is out of PyBullet's contact range."""
+        if not c.resting:
+            return n - c.last > self.gap_steps
+        d = c.flight[-3:]
+        if not all(math.isfinite(v) for v in d):
+            return True
+        return len(d) == 3 and d[2] - 2.0 * d[1] + d[0] >= 0.0 and d[2] > d[1]
 
     def separating(self, i, dist) -> bool:
         """Whether point i's gap grew over the last step (PyBullet's distances at its two ends)."""
@@ -270,14 +329,14 @@ class StepRun:
             self.end_impulse(i, c, x)
         self.open[i] = None
         steps = (c.t_last - c.t_on) / (self.alpha * self.h)
-        if steps > PHASE_STEPS:
+        if steps > self.phase_steps:
             k = len(c.force_t)
             while k and c.force_t[k - 1] >= c.t_last:  # the flight after its last impulse is not in it
                 k -= 1
-            stride = max(1, math.ceil(k / MAX_FORCE_SAMPLES))
+            ft, fv = _block_means(c.force_t[:k], c.force[:k], MAX_FORCE_SAMPLES)
             self.stats["contact_phases"] += 1
             self.contacts.append(ContactPhase(t_start=c.t_on, t_end=c.t_last, constraint=i + 1,
-                                              force_t=tuple(c.force_t[:k:stride]), force=tuple(c.force[:k:stride])))
+                                              force_t=tuple(ft), force=tuple(fv)))
         if at_end:
             self.stats["open_contacts"] += 1
 
