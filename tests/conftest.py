@@ -1,7 +1,7 @@
 """Shared fixtures and markers.
 
 Markers: ``slow`` (more than a few seconds; `-m "not slow"` skips them), and one per optional
-engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake`` -- on tests that need it;
+engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake``, ``pybullet`` -- on tests that need it;
 such a test is skipped, with the reason, when its library is not installed.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 #: marker -> importable module of the engine library it needs
 ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "mujoco",
-                    "drake": "pydrake"}
+                    "drake": "pydrake", "pybullet": "pybullet"}
 
 
 def pytest_configure(config):

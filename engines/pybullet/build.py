@@ -35,8 +35,9 @@ Restitution: Bullet combines the two bodies' coefficients as a product, so the l
 1 and the wall e.
 
 Contact settings (:class:`ContactSettings`): every field None keeps PyBullet's default
-(contact ERP 0.2, restitution velocity threshold 0.2 m/s, predictive contacts within the
-contact breaking threshold, contact slop 1e-5 m, 50 solver iterations, residual 1e-7).
+(contact ERP acting as 0.08 on a multibody, measured; restitution velocity threshold 0.2 m/s,
+predictive contacts within the contact breaking threshold, contact slop 1e-5 m, 50 solver
+iterations, residual 1e-7).
 PyBullet's C-level messages go to the process's file descriptors (URDF warnings to stdout,
 its build time at import to stderr); :func:`quiet` silences them around the calls that print,
 so ``--json`` output on stdout stays clean.

@@ -8,9 +8,10 @@ and the perturbation spectrum work.  The loop is :mod:`.loop`; the model is chec
 the reference by :mod:`.probe` (``mbxval crosscheck``).
 
 * :class:`PyBulletEngine` ``pybullet`` -- PyBullet's contact and solver defaults: contact
-  ERP 0.2, restitution velocity threshold 0.2 m/s, predictive contacts (the solver acts on
-  points within the contact breaking threshold before they touch), contact slop 1e-5 m;
-  what a robotics user gets from ``loadURDF`` and a plane.
+  ERP (it acts as 0.08 on a multibody: measured, ``contactERP=0.08`` reproduces it),
+  restitution velocity threshold 0.2 m/s, predictive contacts (the solver acts on points
+  within the contact breaking threshold before they touch), contact slop 1e-5 m; what a
+  robotics user gets from ``loadURDF`` and a plane.
 * :class:`PyBulletCorrectedEngine` ``pybullet-corrected`` -- the settings that make PyBullet's
   step a first-order scheme for Newton's impact law: contact ERP 0 (no push-out velocity),
   restitution threshold 0, predictive contacts off (``contactProcessingThreshold`` 0:
@@ -18,21 +19,24 @@ the reference by :mod:`.probe` (``mbxval crosscheck``).
   penetration shallower than the slop is treated as a predictive contact: its rebound
   loses (slop - depth)/Δτ, e_eff 0.67 instead of 0.9 on a slow impact of the collapse).
 
+PyBullet's velocity target for a contact at distance d (the step's start, plus the slop) and
+approach speed v is e v - d/Δτ for d > 0 and e v + ERP |d|/Δτ for d <= 0 (see :mod:`.loop`).
 Measured (``python -m mbxval.engines.pybullet.measure``; non-dimensional errors against the
-converged reference, Δt the non-dimensional step):
+converged reference, Δt the non-dimensional step; the findings and their stand-alone
+reproducer are in ``reports/engine-findings-pybullet.md``):
 
 * smooth flight (no wall, both engines alike): semi-implicit Euler, first order, state
-  error ≈ 0.99 Δt after 5 time units of the smooth scenario;
-* ``pybullet``: with predictive contacts a point approaching at speed v is given the
-  restitution target e v - d/Δτ at a distance 0 < d < (1 + e) v Δτ, before it touches: the
-  rebound loses d/Δτ, and the following steps repeat it, so the wall is nearly plastic
-  whatever e (blue orbit: e_eff ≈ 0.01 at e = 1, the tip then sticks to the wall) and does
-  not converge in Δt -- a known artifact of PyBullet's predictive contacts (bullet3 issue
-  3094).  Without them, its error reduction pushes each penetration (0 to v Δτ deep) out at
-  0.2 depth/Δτ: e_eff = e + 0.2 U, U ∈ [0, 1) the step's phase (1.03-1.12 on the blue
-  orbit), again whatever Δt;
-* ``pybullet-corrected``: e_eff → e and impact times first order in Δt (see the module's
-  measurement for the constants).
+  error 0.99 Δt after 5 time units of the smooth scenario;
+* ``pybullet``: a predictive contact first processed at 0 < d < e v Δτ rebounds at
+  e - d/(v Δτ); at the steps these scenarios need (v Δτ far below the breaking threshold) the
+  predictive rule repeats step after step and the wall is plastic (blue orbit, e = 1: the tip
+  sticks to the wall at its second impact and the orbit is lost; unequal-rods-collapse: the
+  tip rests from its first impact), whatever Δt -- the artifact of bullet3 issue 3094.
+  Without predictive contacts the error reduction pushes each penetration (0 to v Δτ deep)
+  out: e_eff = e + 0.08 s, s ∈ [0, 1) the step's phase (1.02-1.08 on the blue orbit), again
+  whatever Δt;
+* ``pybullet-corrected``: e_eff = e (1 + Δt a/ḣ⁻) (a the gap's acceleration), impact times
+  and states first order in Δt.
 """
 from __future__ import annotations
 
@@ -61,7 +65,7 @@ _OPTIONS = {
     "time_step": Option("positive", None, "PyBullet's fixed time step (non-dimensional; default "
                         "2π/(ω1 steps_per_period)); PyBullet's is time_step / α1 [s]"),
     "contact_erp": Option("nonnegative", None, "contactERP: a penetration d is pushed out at erp d / Δτ "
-                          "(PyBullet's default 0.2)"),
+                          "(PyBullet's default acts as 0.08 on a multibody)"),
     "restitution_threshold": Option("nonnegative", None, "restitutionVelocityThreshold, non-dimensional "
                                     "(units of l1 α1): slower approaches get no restitution "
                                     "(PyBullet's default 0.2 m/s)"),
