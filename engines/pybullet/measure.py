@@ -27,9 +27,11 @@ import time
 
 import numpy as np
 
-__all__ = ["fit_order", "smooth_order", "impact_errors", "main", "ENGINES"]
+__all__ = ["fit_order", "smooth_order", "impact_errors", "main", "ENGINES", "CONFIGS"]
 
 ENGINES = ("pybullet", "pybullet-corrected")
+#: what :func:`main` measures: the two engines and the defaults without predictive contacts
+CONFIGS = (("pybullet", {}), ("pybullet", {"predictive_contacts": False}), ("pybullet-corrected", {}))
 
 
 def fit_order(xs, ys) -> dict:
@@ -49,15 +51,16 @@ def _truth(scenario, t_end, **kw):
     return make_engine("reference", scenario, integrator="dopri5", rtol=1e-13, atol=1e-14).simulate(t_end=t_end, **kw)
 
 
-def smooth_order(engine: str = "pybullet-corrected", dts=(4e-3, 2e-3, 1e-3, 5e-4), t_end: float = 5.0) -> dict:
+def smooth_order(engine: str = "pybullet-corrected", dts=(4e-3, 2e-3, 1e-3, 5e-4), t_end: float = 5.0,
+                 options: dict | None = None) -> dict:
     """Final-state error of the smooth scenario per Δt, its order and C = error / Δt."""
     from mbxval.engines import make_engine
     from mbxval.reference import load_scenario
     sc = load_scenario("smooth")
     ref = _truth(sc, t_end, dt_out=0.0)
-    errs = [float(np.abs(make_engine(engine, sc, time_step=dt).simulate(t_end=t_end, dt_out=0.0).x_final
+    errs = [float(np.abs(make_engine(engine, sc, time_step=dt, **(options or {})).simulate(t_end=t_end, dt_out=0.0).x_final
                          - ref.x_final).max()) for dt in dts]
-    return {"engine": engine, "scenario": "smooth", "t_end": t_end, "time_steps": list(dts), "errors": errs,
+    return {"engine": engine, "options": dict(options or {}), "scenario": "smooth", "t_end": t_end, "time_steps": list(dts), "errors": errs,
             "constants": [e / dt for e, dt in zip(errs, dts)], **fit_order(dts, errs)}
 
 
@@ -80,7 +83,8 @@ def _impulse(phase, t0, t1):
 
 
 def impact_errors(engine: str, scenario: str = "paper-q07885-blue", dts=(4e-3, 2e-3, 1e-3, 5e-4), *,
-                  t_end: float = 25.0, t_state: float | None = None, n: int = 10, window: float = 0.05) -> dict:
+                  t_end: float = 25.0, t_state: float | None = None, n: int = 10, window: float = 0.05,
+                  options: dict | None = None) -> dict:
     """Impact-time, state, restitution and contact-phase errors of ``engine`` per Δt (module docstring)."""
     from mbxval.engines import make_engine
     from mbxval.reference import load_scenario
@@ -96,7 +100,7 @@ def impact_errors(engine: str, scenario: str = "paper-q07885-blue", dts=(4e-3, 2
     ref_impacts = list(ref.impacts[:n])
     rows = []
     for dt in dts:
-        eng = make_engine(engine, sc, time_step=dt)
+        eng = make_engine(engine, sc, time_step=dt, **(options or {}))
         cpu = time.process_time()
         res = eng.run(sc.x0, t0, np.array([t_state, t_end]), t_end)
         cpu = time.process_time() - cpu
@@ -123,7 +127,7 @@ def impact_errors(engine: str, scenario: str = "paper-q07885-blue", dts=(4e-3, 2
                      "state_error": float(np.abs(res.x[0] - ref_state).max()) if res.status.ok else math.nan,
                      "restitution": e_eff, "contact_phases": len(res.contacts), "phases": phases,
                      "cpu_per_time_unit": cpu / (t_end - t0)})
-    out = {"engine": engine, "scenario": scenario, "t_end": t_end - t0, "t_state": t_state - t0, "n_impacts": n,
+    out = {"engine": engine, "options": dict(options or {}), "scenario": scenario, "t_end": t_end - t0, "t_state": t_state - t0, "n_impacts": n,
            "reference_impacts": [r.t for r in ref_impacts],
            "reference_phases": [(c.constraint, c.t_start, c.t_end) for c in ref_phases], "rows": rows}
     for key in ("first_impact_error", "max_impact_error", "state_error"):
@@ -138,28 +142,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mbxval.engines.pybullet.measure", description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="three time steps instead of five")
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
-    ap.add_argument("--engines", default=",".join(ENGINES), help="comma-separated (default: both)")
     args = ap.parse_args(argv)
-    engines = [e.strip() for e in args.engines.split(",") if e.strip()]
-    unknown = [e for e in engines if e not in ENGINES]
-    if unknown:
-        print(f"--engines: unknown engine {unknown[0]!r} (known: {', '.join(ENGINES)})", file=sys.stderr)
-        return 2
     dts = (4e-3, 1e-3, 2.5e-4) if args.quick else (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
-    out = {"smooth": [smooth_order(e, dts) for e in engines],
-           "blue": [impact_errors(e, "paper-q07885-blue", dts, t_end=25.0) for e in engines],
-           "collapse": [impact_errors(e, "unequal-rods-collapse", dts, t_end=12.0) for e in engines]}
+    out = {"smooth": [smooth_order(e, dts, options=o) for e, o in CONFIGS[::2]],
+           "blue": [impact_errors(e, "paper-q07885-blue", dts, t_end=25.0, options=o) for e, o in CONFIGS],
+           "collapse": [impact_errors(e, "unequal-rods-collapse", dts, t_end=12.0, options=o) for e, o in CONFIGS]}
     if args.json:
         json.dump(out, sys.stdout, indent=1, default=float)
         print()
         return 0
     for s in out["smooth"]:
-        print(f"{s['engine']} smooth: errors {', '.join(f'{e:.3g}' for e in s['errors'])} at Δt "
+        print(f"{s['engine']} {s['options'] or ''} smooth: errors {', '.join(f'{e:.3g}' for e in s['errors'])} at Δt "
               f"{', '.join(f'{d:g}' for d in s['time_steps'])}: order {s['order']:.4f} ± {s['ci95']:.2g}, "
               f"C = {', '.join(f'{c:.3f}' for c in s['constants'])}")
     for key in ("blue", "collapse"):
         for m in out[key]:
-            print(f"{m['engine']} {m['scenario']} (first {m['n_impacts']} impacts, state at {m['t_state']:g}):")
+            print(f"{m['engine']} {m['options'] or ''} {m['scenario']} (first {m['n_impacts']} impacts, state at {m['t_state']:g}):")
             for r in m["rows"]:
                 e = r["restitution"]
                 print(f"  Δt {r['time_step']:g}: first impact {r['first_impact_error']:+.3g}, max {r['max_impact_error']:.3g}"

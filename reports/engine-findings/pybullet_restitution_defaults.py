@@ -153,16 +153,39 @@ def first_contact(dt: float, setting: str, e: float = 1.0) -> dict:
         p.disconnect(client)
 
 
+def still_holds(rows) -> list[str]:
+    """What of the finding a run no longer shows (empty: reproduced): (a) at PyBullet's defaults
+    the two shorter steps are nearly plastic (e_eff < e/2, the one-step rule leaving the tip
+    approaching); (b) without predictive contacts the default error reduction pushes out on
+    top of the restitution (e_eff above the corrected settings' at every step)."""
+    by = {(r["setting"], r["time_step"]): r for r in rows}
+    steps = sorted({r["time_step"] for r in rows})
+    gone = []
+    for dt in steps[:2]:
+        r = by["defaults", dt]
+        if not (r["e_eff"] < 0.5 * r["e"] and r["one_step_rule"] <= 0.0):
+            gone.append(f"defaults at dt = {dt:.3g} s restitute e_eff = {r['e_eff']:.4f}")
+    for dt in steps:
+        r, c = by["no-predictive", dt], by["corrected", dt]
+        if not r["e_eff"] > c["e_eff"] + 1e-6:
+            gone.append(f"no push-out of the default error reduction at dt = {dt:.3g} s "
+                        f"(e_eff {r['e_eff']:.4f}, corrected {c['e_eff']:.4f})")
+    return gone
+
+
 def main(argv=None) -> int:
+    """Exit 0 while the finding is reproduced, 10 when it is not (a fixed PyBullet)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     args = ap.parse_args(argv)
     rows = [first_contact(dt, s) for s in SETTINGS for dt in TIME_STEPS]
+    gone = still_holds(rows)
     if args.json:
         from importlib.metadata import version
-        json.dump({"pybullet": version("pybullet"), "rows": rows}, sys.stdout, indent=1)
+        json.dump({"pybullet": version("pybullet"), "rows": rows, "reproduced": not gone, "not_shown": gone},
+                  sys.stdout, indent=1)
         print()
-        return 0
+        return 10 if gone else 0
     print(f"{'setting':<15}{'dt [s]':>10}{'e_eff':>9}{'one-step rule':>15}{'plastic bound':>15}{'|v-| [m/s]':>12}"
           f"{'d [m]':>12}")
     for r in rows:
@@ -171,7 +194,8 @@ def main(argv=None) -> int:
               f"{'  (stays on the plane)' if r['stuck'] else ''}")
     print("e = 1.  defaults: nearly plastic at short steps; no-predictive: the error reduction adds up to 0.08; "
           "corrected: e to first order")
-    return 0
+    print("finding reproduced" if not gone else "finding NOT reproduced: " + "; ".join(gone))
+    return 10 if gone else 0
 
 
 if __name__ == "__main__":

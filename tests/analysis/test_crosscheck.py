@@ -25,7 +25,8 @@ from mbxval.engines import PROBE_QUANTITIES, PROBES, model_probes
 KEYS = {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states", "rods", "set",
         "worst_state", "engine", "quantity"}
 #: probe label -> number of quantities it offers
-QUANTITIES = {"pinocchio": 11, "exudyn KinematicTree": 8, "exudyn redundant": 2, "lagrangian": 5, "mujoco": 11, "drake": 12}
+QUANTITIES = {"pinocchio": 11, "exudyn KinematicTree": 8, "exudyn redundant": 2, "lagrangian": 5, "mujoco": 11, "drake": 12,
+              "pybullet": 11}
 
 
 @pytest.fixture(scope="module")

@@ -15,12 +15,14 @@ once (the one-step rule) and the plastic bound e Δτ |θ̈|/|θ̇⁻| (see its 
 
 The finding holds while (a) at PyBullet's defaults the two shorter steps are nearly plastic
 (e_eff < e/2, the one-step rule leaving the tip approaching) and (b) without predictive contacts
-the default error reduction adds a push-out, e_eff > e + Δτ |θ̈|/|θ̇| (the corrected settings'
-first-order term); when a PyBullet release fixes it, the test fails saying so.
+the default error reduction adds a push-out (e_eff above the corrected settings' at every step);
+the reproducer decides that (``still_holds``, exit 0 / 10) and the test fails, saying so, when a
+PyBullet release no longer shows it.
 """
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -35,8 +37,10 @@ SCRIPT = Path(__file__).resolve().parents[2] / "reports" / "engine-findings" / "
 @pytest.fixture(scope="module")
 def reproduced():
     out = subprocess.run([sys.executable, str(SCRIPT), "--json"], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    return json.loads(out.stdout)
+    assert out.returncode in (0, 10), out.stderr
+    d = json.loads(out.stdout)
+    assert (out.returncode == 0) == d["reproduced"]
+    return d
 
 
 def test_reproducer_agrees_with_pybullets_velocity_target(reproduced):
@@ -50,21 +54,44 @@ def test_reproducer_agrees_with_pybullets_velocity_target(reproduced):
 
 
 def test_the_finding_still_holds(reproduced):
-    version = reproduced["pybullet"]
-    rows = {(r["setting"], r["time_step"]): r for r in reproduced["rows"]}
-    steps = sorted({r["time_step"] for r in reproduced["rows"]})
-    fixed = []
-    for dt in steps[:2]:
-        r = rows["defaults", dt]
-        if not (r["e_eff"] < 0.5 * r["e"] and r["one_step_rule"] <= 0.0):
-            fixed.append(f"defaults at dt = {dt:.3g} s restitute e_eff = {r['e_eff']:.4f} (predictive contacts)")
-    for dt in steps:
-        r, c = rows["no-predictive", dt], rows["corrected", dt]
-        if not r["e_eff"] > c["e_eff"] + 1e-6:
-            fixed.append(f"no push-out from the default error reduction at dt = {dt:.3g} s "
-                         f"(e_eff {r['e_eff']:.4f}, corrected {c['e_eff']:.4f})")
-    assert not fixed, (f"PyBullet {version} no longer shows the finding of reports/engine-findings-pybullet.md: "
-                       + "; ".join(fixed) + " -- update the finding (and the pybullet engine's docstring)")
-    for dt in steps:  # the corrected settings converge: e_eff - e is the first-order term
-        c = rows["corrected", dt]
-        assert abs(c["e_eff"] - c["one_step_rule"]) <= 2 * c["rule_error_bound"]
+    assert reproduced["reproduced"], (
+        f"PyBullet {reproduced['pybullet']} no longer shows the finding P1/P2 of "
+        f"reports/engine-findings-pybullet.md: {'; '.join(reproduced['not_shown'])} -- update the finding "
+        "(and the pybullet engine's docstring)")
+    for r in reproduced["rows"]:  # the corrected settings: e_eff - e is the first-order term only
+        if r["setting"] == "corrected":
+            assert abs(r["e_eff"] - r["one_step_rule"]) <= 2 * r["rule_error_bound"], r
+
+
+def test_api_pitfalls_still_hold():
+    """P4: changeDynamics drops a link's arguments given with a body-level one; calculateJacobian
+    measures localPosition from the link frame, not the centre of mass (the adapter relies on
+    both workarounds: engines/pybullet/build.py)."""
+    script = SCRIPT.parent / "pybullet_api_pitfalls.py"
+    out = subprocess.run([sys.executable, str(script), "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode in (0, 10), out.stderr
+    d = json.loads(out.stdout)
+    assert out.returncode == 0 and all(d["shown"].values()), (
+        f"PyBullet {d['pybullet']} no longer shows P4 of reports/engine-findings-pybullet.md: {d['shown']} -- "
+        "update the finding and engines/pybullet/build.py (its workaround may now be unnecessary)")
+
+
+def test_contact_slop_takes_restitution_on_shallow_penetrations():
+    """P3: PyBullet adds its contact slop (1e-5 m) to the contact distance, so a penetration shallower
+    than the slop gets the predictive target e v - (slop - p)/Δτ.  unequal-rods-collapse (e = 0.9),
+    Δt = 2.5e-4 (τ step 7.2e-5 s), the first 4.2 time units: with the slop an impact whose
+    penetration p falls below it loses (slop - p)/(v Δτ) of its rebound, up to slop/(v Δτ) ~ 0.05
+    to 0.5 at these impacts' v Δτ (2e-5 to 2e-4 m); without it every impact restitutes
+    e (1 + Δt a/ḣ) (the first-order term: the impulse acts on v* = v + Δτ a), 2e-3 at most here.
+    The threshold 0.01 on |e_eff - e| (and 0.05 below e for the slop's loss) lies between the two."""
+    from mbxval.engines import make_engine
+    from mbxval.reference import load_scenario
+    sc = load_scenario("unequal-rods-collapse")
+    t_end = sc.t0 + 4.2
+    runs = {slop: make_engine("pybullet-corrected", sc, time_step=2.5e-4, **kw).run(sc.x0, sc.t0, [t_end], t_end)
+            for slop, kw in (("none", {}), ("pybullet", {"contact_slop": 1e-5 / sc.physical.length[0]}))}
+    clean = [e for e in runs["none"].stats["restitution"] if math.isfinite(e)]
+    assert all(abs(e - 0.9) < 0.01 for e in clean), clean
+    slopped = [e for e in runs["pybullet"].stats["restitution"] if math.isfinite(e)]
+    assert min(slopped) < 0.9 - 0.05, (
+        f"contact slop no longer takes restitution ({slopped}): update P3 of reports/engine-findings-pybullet.md")
