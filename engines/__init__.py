@@ -45,6 +45,8 @@ ENGINES = {
     "drake-discrete": "mbxval.engines.drake:DrakeDiscreteEngine",
     "siconos-event-driven": "mbxval.engines.siconos:SiconosEventDrivenEngine",
     "siconos-moreau-jean": "mbxval.engines.siconos:SiconosMoreauJeanEngine",
+    "pybullet": "mbxval.engines.pybullet:PyBulletEngine",
+    "pybullet-corrected": "mbxval.engines.pybullet:PyBulletCorrectedEngine",
 }
 
 #: engine family -> "module:function" returning its model probes for a PhysicalParams
@@ -55,6 +57,7 @@ PROBES = {
     "mujoco": "mbxval.engines.mujoco.probe:probes",
     "drake": "mbxval.engines.drake.probe:probes",
     "siconos": "mbxval.engines.siconos.probe:probes",
+    "pybullet": "mbxval.engines.pybullet.probe:probes",
 }
 
 

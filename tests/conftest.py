@@ -1,7 +1,7 @@
 """Shared fixtures and markers.
 
 Markers: ``slow`` (more than a few seconds; `-m "not slow"` skips them), and one per optional
-engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake``, ``siconos`` -- on tests that
+engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake``, ``pybullet``, ``siconos`` -- on tests that
 need it; such a test is skipped, with the reason, when its library is not installed (Siconos:
 when the system Python cannot import it, with the install command).
 """
@@ -13,7 +13,7 @@ import pytest
 
 #: marker -> importable module of the engine library it needs
 ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "mujoco",
-                    "drake": "pydrake"}
+                    "drake": "pydrake", "pybullet": "pybullet"}
 
 
 def pytest_configure(config):
@@ -51,10 +51,6 @@ def report_profile_text() -> str:
     for the tests of `mbxval report`."""
     return """
 description = "test profile"
-
-[tolerances]
-state_tol = 1e-5
-impact_time_tol = 1e-5
 
 [[check]]
 name = "walls"

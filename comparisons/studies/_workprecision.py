@@ -175,7 +175,7 @@ def _work(engine: str, options: dict, scenario) -> float:
         h = options.get("timestep") or min(scenario.period / n, options.get("contact_time", 3e-3)
                                            / options.get("steps_per_contact", 20))
         return h0 / h
-    if engine == "drake-discrete":
+    if engine in ("drake-discrete", "pybullet", "pybullet-corrected"):
         dt = options.get("time_step") or scenario.period / n
         return (scenario.period / run.steps_per_period) / dt
     if engine == "drake":
@@ -267,7 +267,9 @@ def _row(c: Configuration, record: dict, period: float) -> dict:
 
 def _default_integrator(engine: str) -> str:
     return {"exudyn-penalty": "dopri5", "exudyn-redundant": "trapezoidal", "drake-discrete": "discrete",
-            "mujoco": "rk4", "drake": "runge_kutta3", "pinocchio": "dop853"}.get(engine, "")
+            "mujoco": "rk4", "drake": "runge_kutta3", "pinocchio": "dop853", "siconos-event-driven": "lsodar",
+            "siconos-moreau-jean": "moreau-jean", "pybullet": "semi-implicit-euler",
+            "pybullet-corrected": "semi-implicit-euler"}.get(engine, "")
 
 
 def _spectrum_sigma(ref: dict, rec: dict) -> float:

@@ -255,6 +255,16 @@ LINES: tuple[Line, ...] = (
     Line("drake", "runge_kutta3 accuracy=1e-5", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8),
          quick=(1e4, 1e6), fixed={"integrator": "runge_kutta3", "accuracy": 1e-5},
          scenarios=("unequal-rods-collapse",), cost="sqrtk"),
+    # ---- Siconos (event-driven LSODAR over rtol; Moreau-Jean time-stepping over the step) ----
+    Line("siconos-event-driven", "lsodar", "rtol", _DECADES[:7], quick=(1e-6, 1e-9),
+         fixed={"integrator": "lsodar"}, cost="tol5"),
+    Line("siconos-moreau-jean", "moreau-jean", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
+         quick=_n(500, 1000, 2000), fixed={"integrator": "moreau-jean"}, expected=1.0),
+    # ---- PyBullet (semi-implicit Euler, velocity-level contact: defaults and corrected) ------
+    Line("pybullet-corrected", "corrected", "time_step", _h(250, 500, 1000, 2000, 4000, 8000),
+         quick=_h(500, 1000, 2000), expected=1.0),
+    Line("pybullet", "defaults", "time_step", _h(500, 1000, 2000, 4000), quick=_h(1000,),
+         scenarios=("impacting",)),
     Line("drake-discrete", "k=1e6", "time_step", _h(250, 500, 1000, 2000, 4000, 8000),
          quick=_h(500, 1000, 2000), fixed={"stiffness": 1e6}, expected=1.0, hyperchaotic=_h(2000)),
     Line("drake-discrete", "k=1e4", "time_step", _h(500, 1000, 2000, 4000, 8000, 16000),

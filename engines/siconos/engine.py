@@ -38,6 +38,7 @@ import numpy as np
 from mbxval.reference.params import scaling
 from mbxval.reference.results import ContactPhase, Impact, SimulationError, Status
 
+from ..laws import ErrorLaw, step_law, tolerance_law
 from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .client import Worker, siconos_version
@@ -209,6 +210,10 @@ class SiconosEventDrivenEngine(_SiconosEngine):
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")
 
+    def error_law(self) -> ErrorLaw:
+        """LSODAR's error control with events located by its root finder: ∝ rtol (atol scaled)."""
+        return tolerance_law("lsodar", self.options["rtol"], self.options["atol"])
+
     def _run_request(self, x0, t0, grid, t_end) -> dict:
         o = self.options
         req = self._request(x0, t0, t_end)
@@ -254,6 +259,11 @@ class SiconosMoreauJeanEngine(_SiconosEngine):
         super().__init__(scenario, **options)
         if self.options["theta"] > 1.0:
             raise EngineOptionError(f"{self.name}: option theta: must lie in (0, 1], got {self.options['theta']!r}")
+
+    def error_law(self) -> ErrorLaw:
+        """Moreau–Jean time-stepping, impacts resolved at the step: first order in h = 2π/(ω1 N)."""
+        return step_law("moreau-jean", self.scenario.period, self.options["steps_per_period"], 1.0,
+                        "Moreau-Jean's theta-method with velocity-level impacts: global error O(h)")
 
     def _run_request(self, x0, t0, grid, t_end) -> dict:
         o = self.options
