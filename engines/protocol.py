@@ -63,7 +63,9 @@ class Capabilities:
         arbitrary state (what the perturbation spectrum needs); persistent_contact:
         holds a resting point on the wall as a constraint instead of rattling;
         multi_contact: holds or hits several points at once; coordinates: 'minimal'
-        or 'redundant'; time: the clock the engine integrates in.
+        or 'redundant'; time: the clock the engine integrates in; impacts: 'located' (an
+        event-driven engine finds each impact's instant to its event_tol) or 'stepped' (a
+        time-stepping engine resolves an impact only within its step).
     """
 
     contact: tuple[str, ...] = ("rigid",)
@@ -74,13 +76,14 @@ class Capabilities:
     multi_contact: bool = False
     coordinates: str = "minimal"
     time: str = "physical"
+    impacts: str = "located"
 
     def to_dict(self) -> dict:
         return {"contact": list(self.contact), "integrators": list(self.integrators),
                 "spectra": list(self.spectra), "restart": self.restart,
                 "persistent_contact": self.persistent_contact,
                 "multi_contact": self.multi_contact,
-                "coordinates": self.coordinates, "time": self.time}
+                "coordinates": self.coordinates, "time": self.time, "impacts": self.impacts}
 
 
 def spectrum_method(caps: Capabilities) -> str | None:

@@ -137,7 +137,7 @@ def missing_entries(entries, calibration: Calibration) -> list[Entry]:
 
 # ------------------------------------------------------------------ in a worker --
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=32)
 def _yardstick(data_json: str, lambda1: str):
     """(scenario, yardstick result, lambda1, growth, facts) of a case (cached per process)."""
     from mbxval.engines import make_engine
@@ -401,9 +401,10 @@ def calibrate(entries, *, workers: int | None = None, progress=True, timeout: fl
             meta[k] = ("point", e, law, v)
     if not jobs:
         return cal
-    # the longest runs first (a pool finishes sooner), finer settings before coarser ones
-    span = {k: float(e.scenario_data.get("run", {}).get("t_end", 0.0)) for k, (_, e, _, _) in meta.items()}
-    jobs.sort(key=lambda j: -span[j.key])
+    # the longest runs first (a pool finishes sooner), a case's jobs together (each worker
+    # computes a case's yardstick once)
+    span = {k: (-float(e.scenario_data.get("run", {}).get("t_end", 0.0)), e.case) for k, (_, e, _, _) in meta.items()}
+    jobs.sort(key=lambda j: span[j.key])
     out = run_jobs(jobs, workers=workers, progress=progress, desc="calibrate")
     failures = []
     for k, (kind, e, law, v) in meta.items():

@@ -221,7 +221,7 @@ class DrakeDiscreteEngine(_DrakeEngine):
     capabilities = Capabilities(contact=("soft", "hunt-crossley"), integrators=("discrete",),
                                 spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
-                                coordinates="minimal", time="physical")
+                                coordinates="minimal", time="physical", impacts="stepped")
     _integrators = ("discrete",)
     _own = {
         "time_step": Option("positive", None, "the plant's time step (non-dimensional; default "

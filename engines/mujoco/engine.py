@@ -150,7 +150,7 @@ class MuJoCoEngine(Engine):
     capabilities = Capabilities(contact=("soft", "spring-damper"), integrators=tuple(INTEGRATORS),
                                 spectra=("perturbation",), restart=True, persistent_contact=False,
                                 multi_contact=True,
-                                coordinates="minimal", time="physical")
+                                coordinates="minimal", time="physical", impacts="stepped")
 
     def __init__(self, scenario, **options):
         _require_mujoco()

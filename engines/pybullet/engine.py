@@ -103,7 +103,7 @@ class PyBulletEngine(Engine):
     name = "pybullet"
     capabilities = Capabilities(contact=("soft", CONTACT_MODEL), integrators=INTEGRATORS,
                                 spectra=("perturbation",), restart=True, persistent_contact=False,
-                                multi_contact=True, coordinates="minimal", time="physical")
+                                multi_contact=True, coordinates="minimal", time="physical", impacts="stepped")
     #: this engine's settings where an option is unset (None: PyBullet's default)
     settings_defaults: dict = {}
 

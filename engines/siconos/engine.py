@@ -253,12 +253,17 @@ class SiconosMoreauJeanEngine(_SiconosEngine):
     }
     capabilities = Capabilities(contact=("rigid",), integrators=("moreau-jean",), spectra=("perturbation",),
                                 restart=True, persistent_contact=True, multi_contact=True,
-                                coordinates="minimal", time="physical")
+                                coordinates="minimal", time="physical", impacts="stepped")
 
     def __init__(self, scenario, **options):
         super().__init__(scenario, **options)
         if self.options["theta"] > 1.0:
             raise EngineOptionError(f"{self.name}: option theta: must lie in (0, 1], got {self.options['theta']!r}")
+
+    def contact_duration(self, effective_mass: float = 1.0) -> float | None:
+        """h: an impact is resolved within one step (the velocity jump shows across a step), and
+        impacts slower than v_rest = max(v_stick, h) are resting steps."""
+        return self.step_nd if self.scenario.params.has_wall else None
 
     def error_law(self) -> ErrorLaw:
         """Moreau–Jean time-stepping, impacts resolved at the step: first order in h = 2π/(ω1 N)."""
