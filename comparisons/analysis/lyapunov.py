@@ -401,7 +401,7 @@ def lyapunov_spectrum(engine, *, method: str | None = None, t_transient: float |
     n_periods = max(1, int(round((t_end - t_transient) / period)))
     flow = engine.tangent(sc.x0 if x0 is None else x0, t0, method=method, eps=eps, scheme=scheme)
     bar = tqdm(total=n_periods, desc=f"lyapunov {engine.name} ({flow.method})", unit="period",
-               disable=not progress, leave=False)
+               disable=None if progress else True, leave=False)
     try:
         while flow.t < t_transient:
             try:

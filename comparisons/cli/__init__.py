@@ -56,7 +56,7 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message):
         if message.startswith("argument "):  # "argument --points: ..." -> "--points: ..."
             message = message[len("argument "):]
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {shorten(message)} (see {self.prog} --help)\n")
 
 
 def _available():
@@ -64,14 +64,23 @@ def _available():
         yield name, importlib.import_module(module)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--debug", action="store_true",
+def _debug_flag(parser, default):
+    parser.add_argument("--debug", action="store_true", default=default,
                         help="show the traceback of an internal error")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    # --debug before the command (mbxval --debug simulate ...) or after it: the subcommand's
+    # copy has no default of its own, so it never resets the one given before the command
+    common = argparse.ArgumentParser(add_help=False)
+    _debug_flag(common, argparse.SUPPRESS)
     parser = _Parser(
-        prog="mbxval", parents=[common], epilog=EPILOG,
+        prog="mbxval", epilog=EPILOG,
         description="Cross-validation harness for multibody engines on the impacting triple "
                     "pendulum of Awrejcewicz, Kudra & Lamarque (DETC2001/VIB-21451).")
+    _debug_flag(parser, False)
+    parser.add_argument("--version", action="store_true",
+                        help="print the version of mbxval and of every engine's library, and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, mod in _available():
         doc = (mod.__doc__ or name).strip()
@@ -82,8 +91,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: longest message printed whole; a longer one keeps its head (the flag or field it names) and
+#: its tail (the advice), so a huge value given on the command line is not echoed back whole
+MAX_MESSAGE = 400
+
+
+def shorten(text: str, limit: int = MAX_MESSAGE) -> str:
+    """``text`` on one line, at most about ``limit`` characters (the middle left out)."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    head, tail = (2 * limit) // 3, limit // 4
+    return f"{text[:head]} ... ({len(text) - head - tail} characters left out) ... {text[-tail:]}"
+
+
 def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
+    return shorten(str(exc)) or type(exc).__name__
+
+
+def versions_text() -> str:
+    """mbxval's version and every engine's library version (``mbxval --version``)."""
+    from importlib import metadata
+
+    from mbxval.engines import ENGINES, get_engine
+    try:
+        own = metadata.version("mbxval")
+    except metadata.PackageNotFoundError:
+        own = "unknown (not installed)"
+    lines = [f"mbxval {own}"]
+    for name in ENGINES:
+        try:
+            version = get_engine(name).describe()["version"]
+        except ImportError as exc:
+            version = f"unavailable ({type(exc).__name__}: {exc})"
+        lines.append(f"  {name:<17} {shorten(version, 200)}")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -95,6 +137,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or an argparse error (2, already printed)
         return int(exc.code or 0)
+    if args.version:
+        print(versions_text())
+        return EXIT_OK
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_BAD_INPUT

@@ -210,11 +210,12 @@ def add_sweep_arguments(parser, study: str):
                    metavar="PATH",
                    help="results store (JSON lines, one per finished point); {scenario} and "
                         "{hash} (of the settings) are filled in (default: %(default)s)")
-    g.add_argument("--resume", action="store_true",
-                   help="reuse the finished points of the store (same settings)")
-    g.add_argument("--overwrite", action="store_true",
-                   help="start an existing store afresh (the old one is kept as PATH.old); "
-                        "without --resume or --overwrite an existing store is an error")
+    reuse = g.add_mutually_exclusive_group()  # reuse the store, or start it afresh: not both
+    reuse.add_argument("--resume", action="store_true",
+                       help="reuse the finished points of the store (same settings)")
+    reuse.add_argument("--overwrite", action="store_true",
+                       help="start an existing store afresh (the old one is kept as PATH.old); "
+                            "without --resume or --overwrite an existing store is an error")
     g.add_argument("--allow-long", action="store_true",
                    help="run even when the sweep is estimated to take longer than "
                         f"{SWEEP_TIME_LIMIT / 3600:g} h")

@@ -63,7 +63,7 @@ def run(args) -> int:
                    f"{cost:.3g} s per time unit, measured over the first two forcing periods",
                    "shorten --t-end (run.t_end) or allow more with --option wall_clock_limit=SECONDS")
     with tqdm(total=span, desc=f"{engine.name} {sc.name}", unit="t", delay=2.0, leave=False,
-              disable=args.quiet, bar_format="{l_bar}{bar}| t = {n:.4g} / {total:.4g} [{elapsed}<{remaining}]"
+              disable=True if args.quiet else None, bar_format="{l_bar}{bar}| t = {n:.4g} / {total:.4g} [{elapsed}<{remaining}]"
               ) as bar:
         def progress(t):
             bar.update(max(0.0, min(t - sc.t0, span) - bar.n))

@@ -121,7 +121,7 @@ def run_jobs(jobs: list[Job], *, workers: int | None = None, progress=None,
     n = min(len(jobs), workers or os.cpu_count() or 1)
     bar = None
     if progress is True:
-        bar = tqdm(total=len(jobs), desc=desc, unit="run", leave=False)
+        bar = tqdm(total=len(jobs), desc=desc, unit="run", leave=False, disable=None)
 
         def progress(done, total, res):
             bar.update()

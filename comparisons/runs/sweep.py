@@ -250,14 +250,15 @@ class Store:
 
 def progress_bar(total: int | None, *, desc: str = "sweep", unit: str = "points",
                  enabled: bool = True) -> tqdm:
-    """A tqdm bar on stderr for a sweep of ``total`` tasks (None: unknown); off unless ``enabled``.
+    """A tqdm bar on stderr for a sweep of ``total`` tasks (None: unknown); off unless ``enabled``,
+    and off when stderr is not a terminal (no carriage-return updates in a log file).
 
     :func:`run_chains` updates it once per finished task and shows how many came
     from the store; close it (or use it as a context manager) when the sweep ends.
     """
     fmt = ("{l_bar}{bar}| {n_fmt}/{total_fmt} {unit} [{elapsed}<{remaining}, {rate_fmt}{postfix}]"
            if total else "{desc}: {n_fmt} {unit} [{elapsed}, {rate_fmt}{postfix}]")
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not enabled,
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None if enabled else True,
                 bar_format=fmt, dynamic_ncols=True)
 
 

@@ -42,6 +42,8 @@ class SweepOptions:
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
             raise ValueError(f"workers: must be at least 1, got {self.workers}")
+        if self.resume and self.overwrite:
+            raise ValueError("resume, overwrite: reuse the store or start it afresh, not both")
 
 
 def open_store(run: SweepOptions, *, study: str, config: dict,
