@@ -214,7 +214,8 @@ def add_sweep_arguments(parser, study: str):
     reuse.add_argument("--resume", action="store_true",
                        help="reuse the finished points of the store (same settings)")
     reuse.add_argument("--overwrite", action="store_true",
-                       help="start an existing store afresh (the old one is kept as PATH.old); "
+                       help="start an existing store afresh (the old one is kept as PATH.old, or "
+                            "PATH.old.N when a backup is there: none is ever replaced); "
                             "without --resume or --overwrite an existing store is an error")
     g.add_argument("--allow-long", action="store_true",
                    help="run even when the sweep is estimated to take longer than "

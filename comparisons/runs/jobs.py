@@ -3,7 +3,8 @@
 A :class:`Job` is one engine run ('simulate' -> Result) or one spectrum
 ('spectrum', 'lambda1' -> Spectrum) of a scenario; :func:`run_jobs` runs a
 list of them, each in the first free worker process (started with ``spawn``,
-so it begins clean), killing a worker whose job exceeds its ``timeout``.  A job
+so it begins clean, and ending when this process ends: :mod:`.workers`), killing a worker
+whose job exceeds its ``timeout``.  A job
 never raises: a failure comes back as text with its ``kind``: 'stopped' (a run
 that ended early with a named status, or its wall-clock limit), 'input' (bad
 options or scenario) or 'crash' (anything else: an engine library or mbxval
@@ -12,7 +13,6 @@ never as a failed comparison.
 """
 from __future__ import annotations
 
-import multiprocessing
 import multiprocessing.connection as mpc
 import os
 import time
@@ -20,6 +20,8 @@ import traceback
 from dataclasses import dataclass, field
 
 from tqdm.auto import tqdm
+
+from .workers import worker_context
 
 __all__ = ["Job", "run_jobs"]
 
@@ -66,8 +68,12 @@ def _execute(job: Job) -> dict:
                 "wall": time.perf_counter() - start}
 
 
-def _worker_main(conn):
-    """A worker process: run jobs received on ``conn`` until it closes."""
+def _worker_main(conn, parent: int | None = None):
+    """A worker process: run jobs received on ``conn`` until it closes; it ends with its parent
+    (process ``parent``)."""
+    if parent is not None:
+        from .workers import die_with_parent
+        die_with_parent(parent)
     while True:
         try:
             job = conn.recv()
@@ -81,7 +87,7 @@ def _worker_main(conn):
 class _Worker:
     def __init__(self, ctx):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
         self.job, self.started = None, 0.0
@@ -141,7 +147,7 @@ def _run_jobs(jobs, n, out, progress):
             if progress:
                 progress(len(out), len(jobs), out[job.key])
         return out
-    ctx = multiprocessing.get_context("spawn")
+    ctx = worker_context()
     pending = list(jobs)
     pool = [_Worker(ctx) for _ in range(n)]
 

@@ -46,6 +46,8 @@ import numpy as np
 
 from mbxval.reference.results import ContactPhase, Impact, Result, Status
 
+from .locks import acquire_lock, release_lock
+
 __all__ = ["results_root", "new_run_dir", "provenance", "save_result", "load_result", "save_run",
            "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock",
            "release_lock", "claim_folder"]
@@ -79,35 +81,6 @@ def write_json(path, obj) -> None:
     with open(path, "w") as fh:
         json.dump(jsonable(obj), fh, indent=2)
         fh.write("\n")
-
-
-def acquire_lock(path: Path, what: str, flag: str):
-    """An exclusive lock beside ``path`` (``PATH.lock``), held by this process until
-    :func:`release_lock`; a ValueError naming ``what`` if another process holds it."""
-    import fcntl
-    lock_path = path.with_name(path.name + ".lock")
-    fh = open(lock_path, "a+")
-    try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.seek(0)
-        holder = fh.read().strip() or "another process"
-        fh.close()
-        raise ValueError(f"{what}: in use by {holder}; wait for it or use another {flag}") from None
-    fh.seek(0)
-    fh.truncate()
-    fh.write(f"mbxval process {os.getpid()}")
-    fh.flush()
-    return fh
-
-
-def release_lock(fh):
-    if fh is not None and not fh.closed:
-        try:
-            os.unlink(fh.name)
-        except OSError:
-            pass
-        fh.close()
 
 
 @contextlib.contextmanager

@@ -1,4 +1,4 @@
-"""Parallel sweeps over study points: executors, a resumable JSONL results store, a progress bar.
+"""Parallel sweeps over study points: executors, the results store (:mod:`.sweep_store`), a progress bar.
 
 A sweep is a set of *chains*.  A chain is a sequence of tasks in which each
 task may start from the previous task's record (continuation in a
@@ -12,7 +12,8 @@ Executors (:func:`open_executor`):
 
 * ``workers=1``: in this process, one task after another (what the serial
   benchmark and the tests that count engine runs use);
-* ``workers=N`` (default: all cores): a local :class:`ProcessPoolExecutor`;
+* ``workers=N`` (default: all cores): a local :class:`ProcessPoolExecutor` of spawned
+  workers that end when this process ends (:mod:`.workers`);
 * ``scheduler="tcp://host:8786"``: an existing Dask distributed cluster
   (``pip install mbxval[dask]``; the workers need mbxval installed); a
   ``distributed.Client`` (e.g. on a ``LocalCluster``) can be passed as is.
@@ -26,37 +27,25 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
-import hashlib
-import json
 import os
 import sys
 import time
-import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
-from .store import acquire_lock, jsonable, release_lock
+from .sweep_store import Store, StoreError, StoreLost, StoreWarning, config_hash, store_path
+from .workers import die_with_parent, worker_context
 
 __all__ = ["Chain", "ListChain", "Store", "progress_bar", "open_executor", "run_chains", "run_map",
-           "run_stages", "independent", "config_hash", "SweepStats", "StoreError", "SweepError", "StoreWarning", "store_path"]
-
-
-class StoreError(ValueError):
-    """A results store cannot be used (other settings, malformed); the message says why."""
+           "run_stages", "independent", "config_hash", "SweepStats", "StoreError", "SweepError", "StoreWarning",
+           "StoreLost", "store_path"]
 
 
 class SweepError(RuntimeError):
     """A sweep could not finish (a worker died); finished points are in the store."""
-
-
-def config_hash(config: dict) -> str:
-    """A short stable hash of a JSON-able settings dict (what a store is valid for)."""
-    text = json.dumps(jsonable(config), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 # ------------------------------------------------------------------ chains --
@@ -110,140 +99,6 @@ class ListChain(Chain):
 
     def __len__(self):
         return len(self.items)
-
-
-# ------------------------------------------------------------------- store --
-
-class StoreWarning(UserWarning):
-    """Something about a store the user should know but that stops nothing (a cut-short line)."""
-
-
-class Store:
-    """An append-only JSON-lines results store, one line per finished task.
-
-    Line 1 is a header ``{"store": "mbxval-sweep", "study", "config_hash",
-    "config"}``; every further line is ``{"key": ..., "record": {...}}``,
-    written when the task finishes (flushed and fsync'ed), so an interrupted
-    sweep loses no finished point.
-
-    Opening, by what is on disk:
-
-    * no file (or an empty one): a new store;
-    * an existing store and ``resume``: its records are checked line by line
-      before any work (a line that is not a record is a :class:`StoreError` naming
-      file and line; settings other than this run's too) and exposed in
-      :attr:`done`; a last line cut short by a crash mid-write is dropped with a
-      :class:`StoreWarning` (that task runs again);
-    * an existing store and ``overwrite``: it is moved aside to ``PATH.old`` and a
-      new one started;
-    * an existing store and neither: a :class:`StoreError` (finished work is never
-      emptied silently).
-
-    While open, the store holds an exclusive lock (``PATH.lock``): a second process
-    writing to the same store is refused.  ``validate(record)`` (optional) returns an
-    error text for a record that cannot be used, checked at opening.
-    """
-
-    def __init__(self, path, *, study: str, config: dict, resume: bool = False,
-                 overwrite: bool = False, validate=None):
-        self.path = Path(path)
-        self.study = study
-        self.config = jsonable(config)
-        self.hash = config_hash(config)
-        self.done: dict[str, dict] = {}
-        self._validate = validate
-        if self.path.is_dir():
-            raise StoreError(f"store {self.path}: is a folder; a file name is needed")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._lock = acquire_lock(self.path, f"store {self.path}", "--store")
-        try:
-            existing = self.path.exists() and self.path.stat().st_size > 0
-            if existing and resume:
-                self._load()
-                self._fh = open(self.path, "a", encoding="utf-8")
-                return
-            if existing and not overwrite:
-                raise StoreError(
-                    f"store {self.path}: exists and holds {self._count_lines()} finished points; "
-                    "pass --resume to reuse them, --overwrite to start afresh (the old store is "
-                    "kept as .old), or another --store")
-            if existing:
-                os.replace(self.path, self.path.with_name(self.path.name + ".old"))
-            self._fh = open(self.path, "w", encoding="utf-8")
-            self._write({"store": "mbxval-sweep", "study": study, "config_hash": self.hash,
-                         "config": self.config})
-        except BaseException:
-            release_lock(self._lock)
-            raise
-
-    def _count_lines(self) -> int:
-        with open(self.path, "rb") as fh:
-            return max(sum(1 for line in fh if line.strip()) - 1, 0)
-
-    def _load(self):
-        with open(self.path, "rb") as fh:
-            data = fh.read()
-        lines = data.split(b"\n")
-        where = f"store {self.path}"
-        try:
-            header = json.loads(lines[0])
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            raise StoreError(f"{where}:1: not a store header (is this an mbxval store?)") from None
-        if not isinstance(header, dict) or header.get("store") != "mbxval-sweep":
-            raise StoreError(f"{where}:1: not an mbxval results store")
-        if header.get("study") != self.study or header.get("config_hash") != self.hash:
-            raise StoreError(
-                f"{where}: holds a {header.get('study')} sweep with settings "
-                f"{header.get('config_hash')}, this run is a {self.study} sweep with settings "
-                f"{self.hash}; use the same settings, --overwrite, or another --store")
-        good = len(lines[0]) + 1  # bytes of complete, valid lines
-        for n, line in enumerate(lines[1:], start=2):
-            if not line.strip():
-                good += len(line) + 1
-                continue
-            try:
-                row = json.loads(line)
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                if all(not rest.strip() for rest in lines[n:]) and not data.endswith(b"\n"):
-                    warnings.warn(f"{where}:{n}: the last line was cut short (an interrupted "
-                                  "write); that point runs again", StoreWarning, stacklevel=3)
-                    break
-                raise StoreError(f"{where}:{n}: not a JSON line (damaged store; fix or remove "
-                                 "that line, or --overwrite)") from None
-            if not (isinstance(row, dict) and isinstance(row.get("key"), str)
-                    and isinstance(row.get("record"), dict)):
-                raise StoreError(f"{where}:{n}: not a {{key, record}} line (damaged store)")
-            problem = self._validate(row["record"]) if self._validate else None
-            if problem:
-                raise StoreError(f"{where}:{n}: record {row['key']!r} {problem} (damaged store)")
-            self.done[row["key"]] = row["record"]
-            good += len(line) + 1
-        if good < len(data) or not data.endswith(b"\n"):
-            with open(self.path, "rb+") as fh:  # drop the partial line before appending
-                fh.truncate(min(good, len(data)))
-                if not data[:good].endswith(b"\n"):
-                    fh.seek(0, os.SEEK_END)
-                    fh.write(b"\n")
-
-    def _write(self, obj):
-        self._fh.write(json.dumps(jsonable(obj), separators=(",", ":")) + "\n")
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-
-    def add(self, key: str, record: dict):
-        self._write({"key": key, "record": record})
-        self.done[key] = record
-
-    def close(self):
-        if not self._fh.closed:
-            self._fh.close()
-        release_lock(self._lock)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 # ---------------------------------------------------------------- progress --
@@ -326,7 +181,9 @@ def open_executor(*, workers: int | None = None, scheduler=None):
     n = workers or os.cpu_count() or 1
     if n == 1:
         return _InProcess(), "serial (this process)", 1, lambda: None
-    ex = cf.ProcessPoolExecutor(max_workers=n)
+    # spawned workers that die with this process (see .workers): none outlives a killed sweep
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=worker_context(), initializer=die_with_parent,
+                                initargs=(os.getpid(),))
     return ex, f"local processes ({n})", n, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
 
@@ -462,14 +319,3 @@ class _Single(Chain):
 
     def __len__(self):
         return 1
-
-
-# -------------------------------------------------------------- arguments --
-
-def store_path(template: str | None, *, scenario: str, config: dict) -> Path | None:
-    """The store path from a ``--store`` template ({scenario}, {hash}); None if empty."""
-    if not template:
-        return None
-    # a name is never a path: only letters, digits, '-' and '_' (no separators, no dots)
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in str(scenario)) or "scenario"
-    return Path(template.replace("{scenario}", safe).replace("{hash}", config_hash(config)))

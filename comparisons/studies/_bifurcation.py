@@ -30,6 +30,7 @@ from ._execution import SweepOptions, execute, open_store
 from ._records import BifurcationPoint, Seed, Transition, Window, states
 from ._recurrence import KnownAttractor, RecurrenceSettings, known_attractors
 from ._sections import exponents, make_study_engine, run_section
+from ._store_schemas import validator
 from ._transitions import find_transitions, find_windows, section_jump, signature
 
 __all__ = ["BifurcationSettings", "BifurcationResult", "PointTask", "bifurcation_point", "discover_seeds",
@@ -439,7 +440,7 @@ def refine_transitions(result: BifurcationResult, scenario: Scenario, *, tol: fl
         cfg = {"refine_of": result.config_hash, "tol": tol, "transient": s.transient}
         store = sweep.Store(p[:-6] + "-refine.jsonl" if p.endswith(".jsonl") else p + ".refine",
                             study="bifurcation-refine", config=cfg, resume=run.resume,
-                            overwrite=run.overwrite)
+                            overwrite=run.overwrite, validate=validator("bifurcation-refine"))
     execute(_point_record, chains=chains, run=run, store=store, title="refine",
             unit="bisections", total=None)
     return [dataclasses.replace(tr, value=0.5 * (c.a + c.b), between=tuple(sorted([c.a, c.b])))

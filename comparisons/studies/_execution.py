@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..runs import sweep
+from ._store_schemas import validator
 
 __all__ = ["SweepOptions", "open_store", "execute"]
 
@@ -53,7 +54,8 @@ def open_store(run: SweepOptions, *, study: str, config: dict,
                             config=config)
     if path is None:
         return None
-    return sweep.Store(path, study=study, config=config, resume=run.resume, overwrite=run.overwrite)
+    return sweep.Store(path, study=study, config=config, resume=run.resume, overwrite=run.overwrite,
+                       validate=validator(study))
 
 
 def execute(fn: Callable, *, chains: list | None = None, items: list | None = None,

@@ -43,11 +43,21 @@ def _wait_for_records(proc, store: Path, n: int, timeout: float = 120.0) -> int:
 
 
 def _children(pid: int) -> list[int]:
+    """The worker processes of ``pid`` (spawned: ``spawn_main`` on their command line; the
+    resource tracker that ``spawn`` starts beside them is not a worker)."""
     kids = []
     for task in Path(f"/proc/{pid}/task").iterdir():
         text = (task / "children").read_text().split()
         kids += [int(k) for k in text]
-    return kids
+    return [k for k in kids if _is_worker(k)]
+
+
+def _is_worker(pid: int) -> bool:
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+    except OSError:
+        return False
+    return b"spawn_main" in cmd and b"resource_tracker" not in cmd
 
 
 def _resume(store: Path, workers: str) -> dict:

@@ -9,8 +9,10 @@ executor, another engine), never from the code under test.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -197,11 +199,24 @@ def test_studies_run_on_another_engine_through_the_protocol():
         assert np.abs(np.asarray(_sections(pin)[key]) - sec).max() < 1e-6
 
 
-def test_progress_goes_to_stderr(capsys):
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_goes_to_stderr_on_a_terminal_only(capsys, monkeypatch):
     sc = load_scenario(GREEN_07885)
-    studies.bifurcation(sc, lo=0.7884, hi=0.7885, points=2, seeds=[sc.x0], directions=("down",),
-                        settings=studies.BifurcationSettings(**SHORT),
-                        run=studies.SweepOptions(workers=1, progress=True))
-    err = capsys.readouterr()
-    assert "bifurcation:" in err.err and "2/2 points" in err.err and "points/s" in err.err
-    assert "bifurcation:" not in err.out
+
+    def sweep():
+        studies.bifurcation(sc, lo=0.7884, hi=0.7885, points=2, seeds=[sc.x0], directions=("down",),
+                            settings=studies.BifurcationSettings(**SHORT),
+                            run=studies.SweepOptions(workers=1, progress=True))
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    sweep()
+    err = terminal.getvalue()
+    assert "bifurcation:" in err and "2/2 points" in err and "points/s" in err
+    assert "bifurcation:" not in capsys.readouterr().out
+    monkeypatch.undo()
+    sweep()  # stderr is not a terminal (pytest's capture): no bar, no carriage returns
+    assert "bifurcation:" not in capsys.readouterr().err
