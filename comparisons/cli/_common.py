@@ -10,17 +10,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import tomllib
-from pathlib import Path
 
+from ..runs.outputs import check_output_dir, check_output_file, check_results_root
 from ..runs.store import jsonable
 
 __all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float",
            "finite_float", "name_list", "add_scenario_argument", "scenario_from_args",
            "dump_json", "parse_options", "parse_perturbations", "add_sweep_arguments",
-           "check_output_dir", "check_output_file", "engine_list", "exit_code",
+           "check_output_dir", "check_output_file", "check_results_root", "check_figure", "engine_list",
+           "exit_code",
            "check_sweep_budget", "SWEEP_TIME_LIMIT"]
 
 
@@ -224,45 +224,21 @@ def add_sweep_arguments(parser, study: str):
 
 
 def check_sweep_outputs(args) -> None:
-    """A sweep's store (its {scenario}, {hash} placeholders filled) and its figure (PNG), if
-    asked for, must be writable files: checked before any work."""
+    """A sweep's store (its {scenario}, {hash} placeholders filled) and its figures, if asked
+    for, checked by creating them before any work."""
     if args.store:
         check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
-    if getattr(args, "figure", None):
-        check_output_file(args.figure + ".png", "--figure")
+    check_figure(args, ("", "-zoom") if getattr(args, "zoom", None) else ("",))
 
 
-def _writable_dir(path: Path, flag: str) -> None:
-    """The nearest existing ancestor of ``path`` must be a writable directory."""
-    probe = path
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if not probe.is_dir():
-        raise ValueError(f"{flag} {path}: {probe} is a file, not a folder")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(f"{flag} {path}: {probe} is not writable")
-
-
-def check_output_dir(path, flag: str) -> Path:
-    """A folder to write into: checked before any computation (exists as a folder, or can be made)."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"{flag} {path}: is a file; a folder is needed")
-    _writable_dir(path, flag)
-    return path
-
-
-def check_output_file(path, flag: str) -> Path:
-    """A file to write: checked before any computation (not a folder; its folder can be made)."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{flag} {path}: is a folder; a file name is needed")
-    if path.exists() and not os.access(path, os.W_OK):
-        raise ValueError(f"{flag} {path}: is not writable")
-    _writable_dir(path.parent, flag)
-    return path
+def check_figure(args, suffixes=("",)) -> None:
+    """The files of ``--figure STEM`` (STEM{suffix}.png and .svg for each suffix), if given,
+    checked by creating them before any work."""
+    stem = getattr(args, "figure", None)
+    if stem:
+        for suffix in suffixes:
+            for ext in (".png", ".svg"):
+                check_output_file(stem + suffix + ext, "--figure")
 
 
 def exit_code(crashes, passed: bool) -> int:

@@ -28,7 +28,15 @@ import time
 from pathlib import Path
 
 from ..runs.profiles import PROFILE_FORMAT
-from ._common import check_output_dir, check_output_file, dump_json, exit_code, parse_perturbations, positive_int
+from ._common import (
+    check_output_dir,
+    check_output_file,
+    check_results_root,
+    dump_json,
+    exit_code,
+    parse_perturbations,
+    positive_int,
+)
 
 __all__ = ["add_arguments", "run"]
 
@@ -67,6 +75,8 @@ def run(args) -> int:
             check_output_dir(args.out, "--out")
             new_run_dir("check", profile.name, args.out, overwrite=args.overwrite)
             stack.enter_context(claim_folder(args.out))
+        else:
+            check_results_root("check")
         return _run(args, profile, perturb)
 
 

@@ -29,6 +29,7 @@ from ..analysis.tolerances import Tolerances
 from ._common import (
     add_scenario_argument,
     check_output_dir,
+    check_results_root,
     dump_json,
     engine_list,
     exit_code,
@@ -106,6 +107,7 @@ def run(args) -> int:
     lambda1 = parse_lambda1(args.lambda1)
     perturb = parse_perturbations(args.perturb)
     if args.out is None:
+        check_results_root("compare")  # before any work
         return _run(args, scenario, engines, profile, tol, lambda1, perturb)
     check_output_dir(args.out, "--out")  # before any work
     new_run_dir("compare", scenario.name, args.out, overwrite=args.overwrite)

@@ -28,7 +28,7 @@ import json
 
 from ._common import (
     add_scenario_argument,
-    check_output_file,
+    check_figure,
     dump_json,
     nonnegative_int,
     positive_float,
@@ -106,8 +106,7 @@ def run(args) -> int:
              f"--directions: expected up and/or down, got {args.directions!r}")
     _require(not args.sweep_seeds or args.sweep, "--sweep-seeds: needs --sweep FILE")
     _require(not args.measure or args.table, "--measure: needs --table")
-    if args.figure:
-        check_output_file(args.figure + ".png", "--figure")
+    check_figure(args)
     sweeps = []
     for path in args.sweep:
         try:

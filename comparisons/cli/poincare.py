@@ -10,7 +10,7 @@ scenario's [lyapunov] times or --t-transient/--t-end.
 """
 from __future__ import annotations
 
-from ._common import add_scenario_argument, check_output_file, dump_json, finite_float, scenario_from_args
+from ._common import add_scenario_argument, check_figure, dump_json, finite_float, scenario_from_args
 
 
 def add_arguments(p):
@@ -87,8 +87,7 @@ def run(args) -> int:
 
     sc = scenario_from_args(args)
     _require(args.engine in ENGINES, f"--engine {args.engine!r}: unknown (known: {', '.join(ENGINES)})")
-    if args.figure:
-        check_output_file(args.figure + ".png", "--figure")
+    check_figure(args, ("",) if args.fig8 else ("-section", "-trajectory"))
     if args.fig8:
         return _fig8(args, sc)
     t_tr = 2000.0 if args.t_transient is None else args.t_transient

@@ -27,7 +27,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import check_output_dir, dump_json, engine_list, exit_code, name_list, parse_perturbations, positive_int
+from ._common import (
+    check_output_dir,
+    check_results_root,
+    dump_json,
+    engine_list,
+    exit_code,
+    name_list,
+    parse_perturbations,
+    positive_int,
+)
 
 __all__ = ["add_arguments", "run"]
 
@@ -64,6 +73,7 @@ def run(args) -> int:
     checks = report_checks(profile, args.scenarios, engines=engines, sets=args.set, spectra=args.spectra)
     out = Path(args.out) if args.out else Path("reports") / profile.name
     check_output_dir(out, "--out")
+    check_results_root("report")  # the engines' raw runs go there
     data = build_report(profile, checks, perturb=parse_perturbations(args.perturb), workers=args.workers,
                         crosscheck=not args.no_crosscheck, crosscheck_states=args.crosscheck_states)
     results = new_run_dir("report", out.name)

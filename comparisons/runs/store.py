@@ -96,21 +96,26 @@ def claim_folder(path, flag: str = "--out"):
 
 
 def results_root() -> Path:
-    return Path(os.environ.get("MBXVAL_RESULTS", "results"))
+    """``$MBXVAL_RESULTS``, else ``./results`` (validated: see :func:`.outputs.results_root`)."""
+    from .outputs import results_root as root
+    return root()
 
 
 def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *,
                 overwrite: bool = False) -> Path:
     """The folder a command writes to (created): ``out`` if given, else a fresh stamped one.
 
-    An ``out`` that already holds a run (a ``summary.json``) is refused unless
-    ``overwrite``: two runs into one folder would mix their files.
+    An ``out`` that already holds files (an earlier run's: ``summary.json``, ``check.json``,
+    ``junit.xml``, ... or anything else) is refused unless ``overwrite``: two runs into one
+    folder would mix their files, and the second would replace the first's.
     """
     if out is not None:
         path = Path(out)
-        if (path / "summary.json").exists() and not overwrite:
-            raise ValueError(f"--out {path}: already holds a run (summary.json); choose another "
-                             "folder or pass --overwrite")
+        held = sorted(p.name for p in path.iterdir() if p.name != ".mbxval.lock") if path.is_dir() else []
+        if held and not overwrite:
+            shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
+            raise ValueError(f"--out {path}: already holds files ({shown}), e.g. an earlier run's; "
+                             "choose another folder or pass --overwrite")
     else:
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         path = results_root() / command / f"{_safe(name)}-{stamp}"
