@@ -68,6 +68,8 @@ def run(args) -> int:
         if name not in known:
             raise ValueError(f"--only {name}: no such check in profile {profile.name} "
                              f"({', '.join(known)})")
+    from ..runs.preflight import preflight_checks
+    preflight_checks([c for c in profile.checks if not args.only or c.name in args.only], perturb)
     if args.junit:
         check_output_file(args.junit, "--junit")
     with contextlib.ExitStack() as stack:

@@ -106,6 +106,7 @@ def run(args) -> int:
     tol = profile.tolerances.updated(parse_tolerance_args(args.tol), where="--tol")
     lambda1 = parse_lambda1(args.lambda1)
     perturb = parse_perturbations(args.perturb)
+    _preflight(scenario, engines, args.reference, perturb)
     if args.out is None:
         check_results_root("compare")  # before any work
         return _run(args, scenario, engines, profile, tol, lambda1, perturb)
@@ -113,6 +114,18 @@ def run(args) -> int:
     new_run_dir("compare", scenario.name, args.out, overwrite=args.overwrite)
     with claim_folder(args.out):
         return _run(args, scenario, engines, profile, tol, lambda1, perturb)
+
+
+def _preflight(scenario, engines, reference, perturb) -> None:
+    """Before any run: something to compare, perturbations of engines that run, every engine
+    buildable on its (perturbed) scenario."""
+    from ..runs.compare import perturb_scenario
+    from ..runs.preflight import check_engines, check_perturbations, require_comparison
+    require_comparison(engines, reference, "--engines")
+    check_perturbations(perturb, engines, reference)
+    for name in dict.fromkeys([reference, *engines]):
+        target = perturb_scenario(scenario, perturb[name]) if name in perturb else scenario
+        check_engines(target or scenario, [name], None, f"engine {name}")
 
 
 def _run(args, scenario, engines, profile, tol, lambda1, perturb) -> int:

@@ -71,10 +71,13 @@ def run(args) -> int:
     profile = load_profile(args.profile)
     engines = engine_list(args.engines, "--engines") if args.engines else None
     checks = report_checks(profile, args.scenarios, engines=engines, sets=args.set, spectra=args.spectra)
+    perturb = parse_perturbations(args.perturb)
+    from ..runs.preflight import preflight_checks
+    preflight_checks(checks, perturb)
     out = Path(args.out) if args.out else Path("reports") / profile.name
     check_output_dir(out, "--out")
     check_results_root("report")  # the engines' raw runs go there
-    data = build_report(profile, checks, perturb=parse_perturbations(args.perturb), workers=args.workers,
+    data = build_report(profile, checks, perturb=perturb, workers=args.workers,
                         crosscheck=not args.no_crosscheck, crosscheck_states=args.crosscheck_states)
     results = new_run_dir("report", out.name)
     summary = write_report(out, profile, data, results_dir=results)

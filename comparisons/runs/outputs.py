@@ -70,6 +70,7 @@ def _why(exc: OSError) -> str:
 
 def _make_dirs(path: Path, flag: str, shown: Path) -> list[Path]:
     """Create ``path`` and its missing parents; returns those created (deepest last)."""
+    path = Path(os.path.abspath(path))  # 'new/..' names a folder to make only once
     missing = []
     probe = path
     while not probe.exists():

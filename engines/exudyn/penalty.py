@@ -28,7 +28,8 @@ Two solvers on the same system, switched by phase:
   T_c = T (1 + 1/e).  A resting point sits on the law's discontinuity (zero normal velocity:
   the force may lie anywhere in [e² k δ, k δ]), where DOPRI5's steps collapse and a Newton
   iteration would cycle; its branch is therefore frozen at unloading (e² k:
-  ``model.penalty_modes``) while it rests -- a linear spring that neither dissipates nor
+  ``model.penalty_modes``; at e = 0, a plastic wall whose unloading branch has no force, at
+  loading, k) while it rests -- a linear spring that neither dissipates nor
   pumps energy, in rest steps and DOPRI5 calls (of T/2) alike.  The stiff mode, period ~T,
   is damped out by the implicit steps (spectral radius < 1; in place of the law's
   hysteresis, which a frozen branch lacks), so the point follows the quasi-static
@@ -160,6 +161,11 @@ class _PenaltyRun:
         self.s = stepper
         self.engine, self.has_wall = engine, has_wall
         self.kp, self.e = float(stiffness_physical), float(restitution)
+        # the branch a resting point is frozen on: unloading e² k, a spring that neither
+        # dissipates nor pumps; at e = 0 (a plastic wall) unloading has no force at all, so the
+        # point would sink through the wall: it rests on the loading branch k instead, the
+        # other end of the interval [e² k δ, k δ] its force may take, as non-dissipating
+        self.rest_branch = UNLOADING if self.e > 0.0 else LOADING
         self.k_nd = self.kp * stepper.l1**2 / stepper.M1  # non-dimensional stiffness
         self.event_tol = event_tol
         self.wall_clock_limit = wall_clock_limit
@@ -224,11 +230,38 @@ class _PenaltyRun:
     def start_rest(self, i, t):
         c = self.open[i]
         c.resting = True
-        self.set_mode(i, UNLOADING)
+        if self.e == 0.0 and self.modes[i].Evaluate() != LOADING:
+            self.onto_rest(i)
+        self.set_mode(i, self.rest_branch)
         self.last_force[i] = None
         self.last_force2[i] = None
         if not c.impact_recorded:
             self.record_impact(i, c, c.dpsi_max if c.dpsi_max is not None else self.s.state()[3:])
+
+    def onto_rest(self, i):
+        """e = 0: put resting point i at the loading branch's quasi-static penetration with zero
+        normal rate, as the rigid limit of a plastic impact puts it on the wall at rest.
+
+        It comes to rest deep in the wall (the impact's penetration, O(k^-1/2)) with no unloading
+        force to hold it; switching on the loading spring k there would throw it out with the
+        impact's whole energy.  So the point is moved to the penetration N/k that holds it
+        (N = m* |ḧ_free|, from its free gap acceleration) by mass-weighted Newton steps and its
+        normal rate set to 0 -- changes of the order of that penetration, like
+        :meth:`leave_rest`'s."""
+        s = self.s
+        a_free = s.free_gap_acceleration(i)
+        target = s.effective_mass(i) * max(-a_free, 0.0) * s.a1**2 / self.kp  # units of l1
+        M = s.mass_matrix()
+        for _ in range(3):
+            W = s._normals([i])
+            miss = s.gap_values()[[i]] + target
+            if abs(miss[0]) < 1e-14:
+                break
+            q = np.array(s.sd.GetODE2Coordinates())
+            s.sd.SetODE2Coordinates(list(q + s._wall_projection(M, W, miss * s.l1)))
+        W = s._normals([i])
+        qd = np.array(s.sd.GetODE2Coordinates_t())
+        s.sd.SetODE2Coordinates_t(list(qd + s._wall_projection(M, W, W @ qd)))
 
     def close(self, i, t, x):
         """Point i leaves the wall at t with state x."""

@@ -46,13 +46,23 @@ from dataclasses import dataclass
 
 from scipy.optimize import brentq
 
-__all__ = ["RULES", "IMPEDANCE", "restitution_of", "damping_ratio_for", "duration_factor", "SoftWall",
+__all__ = ["RULES", "IMPEDANCE", "PLASTIC", "restitution_of", "damping_ratio_for", "duration_factor", "SoftWall",
            "soft_wall", "from_solref"]
 
 #: how e is mapped to the damping ratio (see the module docstring)
 RULES = ("no-tension", "linear")
 #: the flat impedance d of the wall's contacts (MuJoCo's mjMAXIMP)
 IMPEDANCE = 0.9999
+
+
+#: why e = 0 has no mapping (derived): MuJoCo's contact never pulls, so it ends where the
+#: spring-damper force b r' + k r returns to zero, the point still moving out; underdamped that
+#: leaves e >= exp(-2), overdamped (roots s1 > s2 of s² + b s + k) e = ρ^(1 + |s1|/Ω) with
+#: ρ = s1/s2 and Ω = (s1 - s2)/2 -- positive for every finite damping, 0 only as ζ -> ∞
+PLASTIC = ("restitution: e = 0 (a plastic wall) has no soft-contact mapping: MuJoCo's contact never "
+           "pulls, so it releases the point while it still moves out, with e >= exp(-2) = 0.135 up to "
+           "critical damping and e > 0 at any finite damping; run e = 0 on a rigid-wall engine "
+           "(reference, pinocchio, exudyn-minimal) or on exudyn-penalty")
 
 
 def restitution_of(zeta: float, rule: str = "no-tension") -> float:
@@ -70,6 +80,8 @@ def restitution_of(zeta: float, rule: str = "no-tension") -> float:
 def damping_ratio_for(e: float, rule: str = "no-tension") -> float:
     """ζ with :func:`restitution_of`(ζ, rule) = e, for e in (0, 1] (closed form for 'linear';
     e > e⁻² for 'no-tension')."""
+    if e == 0.0:
+        raise ValueError(PLASTIC)
     if not 0.0 < e <= 1.0:
         raise ValueError(f"restitution: a soft contact maps e in (0, 1], got {e!r}")
     if rule == "no-tension" and e <= math.exp(-2.0):

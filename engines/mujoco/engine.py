@@ -61,7 +61,7 @@ from mbxval.reference.geometry import ABSOLUTE, RELATIVE
 from mbxval.reference.params import scaling
 from mbxval.reference.results import ContactPhase, EngineError, Impact, SimulationError, Span, Status
 
-from ..plumbing import Option, Stop, WallClock, parse_options
+from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import INTEGRATORS, ContactSettings, MuJoCoChain
 from .contact import IMPEDANCE, RULES, from_solref, soft_wall
@@ -178,8 +178,8 @@ class MuJoCoEngine(Engine):
                     self.wall = soft_wall(ph.restitution, o["contact_time"] / self.alpha, o["restitution_rule"])
                     if solimp is not None:
                         self.wall = from_solref(self.wall.solref, o["solimp"])
-            except ValueError as exc:
-                raise EngineError(f"mujoco: {exc}") from None
+            except ValueError as exc:  # a restitution no soft wall returns, a bad solref: bad input
+                raise EngineOptionError(f"mujoco: {exc}") from None
             contact = ContactSettings(self.wall.solref, self.wall.solimp, o["diagexact"])
         period = 2.0 * math.pi / scenario.params.omega1
         h = o["timestep"]

@@ -23,6 +23,12 @@ def files(tmp_path_factory):
     (d / "afile").write_text("hi")
     (d / "prevrun").mkdir()
     (d / "prevrun" / "summary.json").write_text("{}")
+    (d / "noengines.toml").write_text('[[check]]\nname = "a"\nscenario = "smooth"\nengines = []\n')
+    (d / "onlyref.toml").write_text('[[check]]\nname = "a"\nscenario = "smooth"\nengines = ["reference"]\n')
+    (d / "badoption.toml").write_text('[[check]]\nname = "a"\nscenario = "smooth"\nengines = ["mujoco"]\n'
+                                      'options = { mujoco = { timestep = -1 } }\n')
+    (d / "plastic.toml").write_text('[[check]]\nname = "p"\nscenario = "impacting-periodic"\n'
+                                    'set = ["nondimensional.e=0"]\nengines = ["mujoco"]\n')
     return d
 
 
@@ -113,6 +119,17 @@ CASES = [
  (["workprecision","--workers","0"], 2, "--workers"), (["workprecision","--out","{B}/afile"], 2, "--out"),
  (["workprecision","--store","{B}/adir"], 2, "--store"), (["workprecision","--resume","--overwrite"], 2, "--resume"),
  (["engines","--bogus"], 2, "--bogus"),
+ (["compare","smooth","--engines","reference"], 2, "nothing to compare"),
+ (["compare","smooth","--engines","pinocchio","--perturb","mujoco:nondimensional.e=0.5"], 2, "--perturb mujoco"),
+ (["compare","impacting-periodic","--engines","mujoco","--set","nondimensional.e=0"], 2, "e = 0"),
+ (["check","--profile","{B}/noengines.toml"], 2, "nothing to compare"),
+ (["check","--profile","{B}/onlyref.toml"], 2, "nothing to compare"),
+ (["check","--profile","{B}/badoption.toml"], 2, "timestep"),
+ (["check","--profile","{B}/plastic.toml"], 2, "e = 0"),
+ (["report","--profile","{B}/onlyref.toml","--no-crosscheck"], 2, "nothing to compare"),
+ (["report","--profile","{B}/badoption.toml","--no-crosscheck"], 2, "timestep"),
+ (["basins","paper-q07885-green","--resume","--overwrite"], 2, "--resume"),
+ (["bifurcation","paper-q07885-green","--range","0.78:0.79","--resume","--overwrite"], 2, "--resume"),
 ]
 
 
