@@ -30,8 +30,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from mbxval.reference.results import Status
+from mbxval.reference.scenario import RTOL_MIN
 
-__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "parse_options", "Stop",
+__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "parse_options", "check_rk4_step", "Stop",
            "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting"]
 
 #: a gap below -GAP_TOL (units of l1) is a penetration: an initial state that penetrates is an
@@ -47,7 +48,8 @@ class EngineOptionError(ValueError):
 class Option:
     """One engine option: its kind, default and meaning.
 
-    kind: 'positive' (finite number > 0), 'nonnegative', 'count' (integer >= minimum),
+    kind: 'positive' (finite number > 0), 'tolerance' (a relative tolerance: at least
+    :data:`~mbxval.reference.scenario.RTOL_MIN`), 'nonnegative', 'count' (integer >= minimum),
     'bool', 'choice' (one of ``choices``), 'number' (any finite number);
     default: a value, or ``"run"`` to take the scenario's ``[run]`` field of that name.
     """
@@ -63,7 +65,8 @@ class Option:
 COMMON_OPTIONS = {
     "integrator": Option("choice", "run", "the integrator (see the engine's capabilities)"),
     "steps_per_period": Option("count", "run", "fixed steps per forcing period 2π/ω1", minimum=4),
-    "rtol": Option("positive", "run", "relative tolerance of adaptive integrators"),
+    "rtol": Option("tolerance", "run", "relative tolerance of adaptive integrators (at least "
+                   "100 ε = 2.2e-14)"),
     "atol": Option("positive", "run", "absolute tolerance (non-dimensional states)"),
     "event_tol": Option("positive", "run", "precision of event times (non-dimensional)"),
     "v_stick": Option("positive", 1e-6, "rattling rule: an impact slower than this (|ḣ⁻|, "
@@ -102,8 +105,11 @@ def _check(engine: str, name: str, spec: Option, value):
         if v != int(v) or v < spec.minimum:
             raise EngineOptionError(f"{where}: expected an integer >= {spec.minimum}, got {value!r}")
         return int(v)
-    if spec.kind == "positive" and v <= 0:
+    if spec.kind in ("positive", "tolerance") and v <= 0:
         raise EngineOptionError(f"{where}: must be positive, got {value!r}")
+    if spec.kind == "tolerance" and v < RTOL_MIN:
+        raise EngineOptionError(f"{where}: {v:g} is below 100 ε = {RTOL_MIN:.2g} (double precision): "
+                                "no integrator can meet it; give at least that")
     if spec.kind == "nonnegative" and v < 0:
         raise EngineOptionError(f"{where}: must be non-negative, got {value!r}")
     return v
@@ -140,6 +146,26 @@ def parse_options(engine: str, options: dict, run, own: dict | None = None, *,
                 default = integrators[0]
         out[name] = default
     return out
+
+
+def check_rk4_step(engine: str, scenario, steps_per_period: int) -> None:
+    """Refuse (:class:`EngineOptionError`) a fixed RK4 step T/N (T = 2π/ω1) beyond RK4's
+    stability limit on the pendulum's linearisation at rest
+    (:func:`mbxval.reference.params.rk4_step_limit`): such a step blows up, or, longer than the
+    motion's own time scales (very slow forcing), returns a 'successful' run of nonsense."""
+    import math
+
+    from mbxval.reference.params import rk4_step_limit
+    period = scenario.period
+    h = period / steps_per_period
+    limit = rk4_step_limit(scenario.params)
+    if h > limit:
+        need = math.ceil(period / limit)
+        raise EngineOptionError(
+            f"{engine}: option steps_per_period (run.steps_per_period): {steps_per_period} steps per "
+            f"forcing period 2π/ω1 = {period:.4g} give a fixed RK4 step of {h:.4g}, above RK4's "
+            f"stability limit {limit:.3g} on this pendulum's fastest mode; give at least {need:.4g} "
+            "steps per period, or integrator = dopri5")
 
 
 class Stop(Exception):

@@ -39,6 +39,9 @@ __all__ = [
     "realize",
     "identical_rods",
     "paper_parameters",
+    "linear_eigenvalues",
+    "rk4_step_limit",
+    "MAX_MAGNITUDE",
 ]
 
 
@@ -56,11 +59,30 @@ def _finite(name: str, value) -> float:
     return v
 
 
+#: every non-zero magnitude of a parameter set (SI for a physical chain) lies within
+#: [1/MAX_MAGNITUDE, MAX_MAGNITUDE]: Eq. 12-18 multiply up to six of them (M1 B1 under the
+#: square root of c_i = c̄_i / sqrt(M1 B1)), and (1e50)^6 = 1e300 stays within double range
+MAX_MAGNITUDE = 1e50
+
+
+def _magnitude(name: str, v: float) -> float:
+    """``v`` if it is 0 or its magnitude lies within [1/MAX_MAGNITUDE, MAX_MAGNITUDE]."""
+    if v != 0.0 and not 1.0 / MAX_MAGNITUDE <= abs(v) <= MAX_MAGNITUDE:
+        raise ParameterError(f"{name}: {v:g} is outside 1e-50 .. 1e50 in magnitude: the model's "
+                             "products of up to six parameters (Eq. 12-18) would leave double precision")
+    return v
+
+
+def _bounded(name: str, value) -> float:
+    """A finite number of bounded magnitude (see :data:`MAX_MAGNITUDE`), 0 allowed."""
+    return _magnitude(name, _finite(name, value))
+
+
 def _positive(name: str, value) -> float:
     v = _finite(name, value)
     if v <= 0.0:
         raise ParameterError(f"{name}: must be positive, got {v}")
-    return v
+    return _magnitude(name, v)
 
 
 def _restitution(name: str, value) -> float:
@@ -88,14 +110,14 @@ def _frequency(name: str, value, unit: str = "") -> float:
         raise ParameterError(f"{name}: the forcing frequency must be positive (the forcing period "
                              f"2π/ω sets the integration step and the Poincaré section), got "
                              f"{v:g}{' ' + unit if unit else ''}")
-    return v
+    return _magnitude(name, v)
 
 
 def _nonnegative(name: str, value) -> float:
     v = _finite(name, value)
     if v < 0.0:
         raise ParameterError(f"{name}: must be non-negative, got {v}")
-    return v
+    return _magnitude(name, v)
 
 
 @dataclass(frozen=True)
@@ -136,7 +158,7 @@ class PhysicalParams:
         s(self, "inertia", _triple("inertia", self.inertia, _positive, per_rod=True))
         s(self, "gravity", _positive("gravity", self.gravity))
         s(self, "joint_damping", _triple("joint_damping", self.joint_damping, _nonnegative))
-        s(self, "forcing_amplitude", _finite("forcing.amplitude", self.forcing_amplitude))
+        s(self, "forcing_amplitude", _bounded("forcing.amplitude", self.forcing_amplitude))
         s(self, "forcing_frequency", _frequency("forcing.frequency", self.forcing_frequency, "rad/s"))
         for i, (e, length) in enumerate(zip(self.com, self.length)):
             if e > length:
@@ -190,7 +212,7 @@ class NondimParams:
         for name in ("beta2", "beta3", "mu2", "mu3", "lambda2", "lambda3"):
             s(self, name, _positive(name, getattr(self, name)))
         for name in ("nu12", "nu13", "nu23", "q1"):
-            s(self, name, _finite(name, getattr(self, name)))
+            s(self, name, _bounded(name, getattr(self, name)))
         s(self, "omega1", _frequency("omega1", self.omega1))
         for name in ("c1", "c2", "c3"):
             s(self, name, _nonnegative(name, getattr(self, name)))
@@ -224,6 +246,43 @@ class NondimParams:
     @property
     def has_wall(self) -> bool:
         return math.isfinite(self.eta)
+
+
+def linear_eigenvalues(p: NondimParams) -> np.ndarray:
+    """Eigenvalues (6,) of the equations of motion linearised at the hanging rest state ψ = 0:
+    M(0) ψ'' + C ψ' + K ψ = 0 with K = diag(1, μ2, μ3) (the gravity terms, erratum E2) and C the
+    joint dampers of Eq. 6."""
+    M = _mass_matrix_signs(p, (1, 1, 1))
+    K = np.diag([1.0, p.mu2, p.mu3])
+    C = np.array([[p.c1 + p.c2, -p.c2, 0.0], [-p.c2, p.c2 + p.c3, -p.c3], [0.0, -p.c3, p.c3]])
+    Mi = np.linalg.inv(M)
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Mi @ K, -Mi @ C]])
+    return np.linalg.eigvals(A)
+
+
+def rk4_step_limit(p: NondimParams) -> float:
+    """The largest fixed RK4 step (non-dimensional time) that is stable on the linearisation at
+    rest: every eigenvalue λ of :func:`linear_eigenvalues` has |R(h λ)| <= 1 with RK4's
+    stability function R(z) = 1 + z + z²/2 + z³/6 + z⁴/24 (on an undamped mode h |λ| <= 2√2).
+    A longer step makes the fixed-step integration blow up (or, longer than the motion's own
+    time scales, return nonsense); the paper's rods: h <= 0.83, i.e. 8 steps per period."""
+    lam = linear_eigenvalues(p)
+    lam = lam[np.abs(lam) > 0]
+    if lam.size == 0:
+        return math.inf
+
+    def stable(h):
+        z = h * lam
+        return bool(np.all(np.abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24) <= 1.0 + 1e-12))
+    lo, hi = 0.0, 2.0 * math.sqrt(2.0) / float(np.abs(lam).max())
+    while stable(hi):  # heavily damped modes: the real-axis bound 2.785 / |λ| is larger
+        lo, hi = hi, 2.0 * hi
+        if hi > 1e300:
+            return math.inf
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
 
 
 def _mass_matrix_signs(p: NondimParams, sg) -> np.ndarray:

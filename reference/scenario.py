@@ -39,7 +39,7 @@ from .params import NONDIM_FIELDS, NondimParams, ParameterError, PhysicalParams,
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "scenario_toml",
            "scenario_from_params",
-           "BUILTIN_DIR", "RunOptions", "LyapunovOptions"]
+           "BUILTIN_DIR", "RunOptions", "LyapunovOptions", "RTOL_MIN", "MAX_TIME", "MAX_ANGLE", "MAX_RATE"]
 
 BUILTIN_DIR = Path(__file__).with_name("scenarios")
 INTEGRATORS = ("rk4", "dopri5")
@@ -47,6 +47,21 @@ INTEGRATORS = ("rk4", "dopri5")
 
 class ScenarioError(ValueError):
     """A scenario is malformed or infeasible; the message names the field."""
+
+
+#: the smallest relative tolerance an integrator can meet: 100 ε (ε = 2.2e-16, double
+#: precision); below it error control chases round-off and the steps shrink without end
+RTOL_MIN = 100.0 * float(np.finfo(float).eps)
+#: times (non-dimensional) within ±MAX_TIME: there a double still resolves 1.2e-7, 5e-5 of the
+#: default step 2π/1000; farther out steps and impact times lose their digits (and t + h
+#: overflows or stops moving long before 1e308)
+MAX_TIME = 1e9
+#: angles within ±MAX_ANGLE rad: there a double resolves 1.2e-10 rad, under the penetration
+#: tolerance 1e-9 (an angle of 1e300 rad has no digits left for its motion)
+MAX_ANGLE = 1e6
+#: rates within ±MAX_RATE (non-dimensional): a million radians per unit time, far beyond any
+#: step a scenario's integrator takes
+MAX_RATE = 1e6
 
 
 @dataclass(frozen=True)
@@ -173,6 +188,17 @@ def _num(where: str, v, *, allow_inf=False) -> float:
     return v
 
 
+def _time(where: str, given: float, time_scale: float) -> float:
+    """A time given in the scenario's units, non-dimensional, within ±:data:`MAX_TIME`."""
+    t = given * time_scale
+    if not abs(t) <= MAX_TIME:
+        bound = f"±{MAX_TIME:g}" if time_scale == 1.0 else \
+            f"±{MAX_TIME / time_scale:g} s (±{MAX_TIME:g} non-dimensional)"
+        raise ScenarioError(f"{where}: {given:g}{' s' if time_scale != 1.0 else ''} is beyond {bound}, "
+                            "where a double no longer resolves the integration steps and impact times")
+    return t
+
+
 def _vec3(where: str, v) -> list[float]:
     if not isinstance(v, (list, tuple)) or len(v) != 3:
         raise ScenarioError(f"{where}: expected a list of 3 numbers, got {v!r}")
@@ -266,7 +292,13 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     psi0 = _vec3("initial.psi", init["psi"])
     dpsi0 = _vec3("initial.dpsi", init.get("dpsi", [0.0, 0.0, 0.0]))
     x0 = np.array(psi0 + [v / time_scale for v in dpsi0])
-    t0 = _num("initial.t0", init.get("t0", 0.0)) * time_scale
+    for i, v in enumerate(x0):
+        bound, field, unit = ((MAX_ANGLE, f"initial.psi[{i}]", "rad") if i < 3 else
+                              (MAX_RATE, f"initial.dpsi[{i - 3}]", "per unit of non-dimensional time"))
+        if abs(v) > bound:
+            raise ScenarioError(f"{field}: {v:g} is beyond ±{bound:g} {unit}: a double has no digits "
+                                "left there for the motion (see mbxval.reference.scenario.MAX_ANGLE)")
+    t0 = _time("initial.t0", _num("initial.t0", init.get("t0", 0.0)), time_scale)
     _check_feasible(nd, x0, "initial")
 
     # times are checked as given (seconds in a physical scenario), then converted
@@ -287,6 +319,11 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
             val = _num(f"run.{k}", v)
             if k in ("rtol", "atol", "event_tol") and val <= 0:
                 raise ScenarioError(f"run.{k}: must be positive, got {v!r}")
+            if k == "rtol" and val < RTOL_MIN:
+                raise ScenarioError(f"run.rtol: {val:g} is below 100 ε = {RTOL_MIN:.2g} (double precision): "
+                                    "no integrator can meet it; give at least that")
+            if k in ("t_end", "dt_out"):
+                _time(f"run.{k}", val, time_scale)
             if k == "dt_out" and val < 0:
                 raise ScenarioError(f"run.dt_out: must be non-negative (0: only the final state), "
                                     f"got {v!r}{unit}")
@@ -301,7 +338,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         raise ScenarioError(f"run.t_end: must exceed initial.t0 = {t0_given:g}{unit}, got "
                             f"{run.t_end / time_scale:g}{unit} (the default; set run.t_end)")
     ly_in = data.get("lyapunov", {})
-    ly_kw = {k: _num(f"lyapunov.{k}", v) * time_scale for k, v in ly_in.items()}
+    ly_kw = {k: _time(f"lyapunov.{k}", _num(f"lyapunov.{k}", v), time_scale) for k, v in ly_in.items()}
     ly = LyapunovOptions(**ly_kw)
     if ly.t_transient < t0:
         raise ScenarioError(f"lyapunov.t_transient: must be at least initial.t0 = {t0_given:g}{unit}, "

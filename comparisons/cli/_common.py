@@ -16,7 +16,8 @@ import tomllib
 from ..runs.outputs import check_output_dir, check_output_file, check_results_root
 from ..runs.store import jsonable
 
-__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float",
+__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "tolerance",
+           "optional_tolerance", "TOL_MIN",
            "finite_float", "name_list", "add_scenario_argument", "scenario_from_args",
            "dump_json", "parse_options", "parse_perturbations", "add_sweep_arguments",
            "check_output_dir", "check_output_file", "check_results_root", "check_figure", "engine_list",
@@ -53,6 +54,27 @@ def nonnegative_float(text: str) -> float:
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be non-negative, got {text!r}")
     return v
+
+
+#: the smallest tolerance a flag takes: 100 ε (double precision; below it nothing is resolved)
+TOL_MIN = 100.0 * 2.220446049250313e-16
+
+
+def tolerance(text: str) -> float:
+    """argparse type: a tolerance, finite and at least :data:`TOL_MIN`."""
+    v = _number(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    if v < TOL_MIN:
+        raise argparse.ArgumentTypeError(f"{v:g} is below 100 ε = {TOL_MIN:.2g} (double precision), "
+                                         "which no computation resolves")
+    return v
+
+
+def optional_tolerance(text: str) -> float:
+    """argparse type: 0 (off) or a :func:`tolerance`."""
+    v = _number(text)
+    return 0.0 if v == 0 else tolerance(text)
 
 
 def _integer(text: str) -> int:

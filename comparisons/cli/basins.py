@@ -26,6 +26,7 @@ from ._common import (
     check_sweep_outputs,
     dump_json,
     scenario_from_args,
+    tolerance,
 )
 
 
@@ -57,7 +58,7 @@ def add_arguments(p):
     p.add_argument("--chunk", type=int, default=20, help="periods between checks (default 20)")
     p.add_argument("--window", type=int, default=100,
                    help="periods over which the impact rate is measured (default 100)")
-    p.add_argument("--tol", type=float, default=1e-6, help="period-detection tolerance")
+    p.add_argument("--tol", type=tolerance, default=1e-6, help="period-detection tolerance")
     p.add_argument("--exponent-periods", type=int, default=200,
                    help="periods for the exponents of each non-periodic attractor (0: off)")
     p.add_argument("--no-recurrence", dest="recurrence", action="store_false",
@@ -117,6 +118,24 @@ def _base(text: str | None) -> list[float] | None:
     return base
 
 
+def _state_bounds(grid, ranges, base) -> None:
+    """Grid axes and base state within the scenario's bounds on angles and rates."""
+    import math
+
+    from mbxval.reference.scenario import MAX_ANGLE, MAX_RATE
+
+    from ..studies import STATE_NAMES
+    for name, (lo, hi) in zip(grid, ranges):
+        bound = MAX_ANGLE if STATE_NAMES.index(name) < 3 else MAX_RATE
+        _require(math.isfinite(lo) and math.isfinite(hi) and max(abs(lo), abs(hi)) <= bound,
+                 f"--range {lo:g}:{hi:g}: {name} must stay within ±{bound:g} (see "
+                 "mbxval.reference.scenario.MAX_ANGLE)")
+    for i, v in enumerate(base or ()):
+        bound = MAX_ANGLE if i < 3 else MAX_RATE
+        _require(math.isfinite(v) and abs(v) <= bound,
+                 f"--base: {STATE_NAMES[i]} = {v:g} must be finite, within ±{bound:g}")
+
+
 def _check(args) -> None:
     """The flags, checked before anything runs (the library names its parameters instead)."""
     from mbxval.engines import ENGINES
@@ -141,6 +160,7 @@ def run(args) -> int:
     _check(args)
     grid, resolution = _grid(args), _resolution(args.resolution)
     ranges, base = _ranges(args.range), _base(args.base)
+    _state_bounds(grid, ranges, base)
     cells = resolution[0] * resolution[1]
     check_sweep_budget(args, sc, tasks=cells, periods_per_task=min(12, args.min_periods),
                        bytes_per_task=2048, what=f"the {resolution[0]}x{resolution[1]} grid",

@@ -27,7 +27,9 @@ from ._common import (
     check_sweep_budget,
     check_sweep_outputs,
     dump_json,
+    optional_tolerance,
     scenario_from_args,
+    tolerance,
 )
 
 
@@ -66,9 +68,9 @@ def add_arguments(p):
                         "once its cycle is confirmed)")
     p.add_argument("--exponents", type=int, default=0, metavar="PERIODS",
                    help="two largest exponents over PERIODS periods per point (default: off)")
-    p.add_argument("--refine", type=float, default=0.0, metavar="TOL",
+    p.add_argument("--refine", type=optional_tolerance, default=0.0, metavar="TOL",
                    help="bisect every transition to width TOL (default: off)")
-    p.add_argument("--tol", type=float, default=1e-6, help="period-detection tolerance")
+    p.add_argument("--tol", type=tolerance, default=1e-6, help="period-detection tolerance")
     p.add_argument("--no-recurrence", dest="recurrence", action="store_false",
                    help="the current rules only: no point stops early on the previous "
                         "point's cycle (slower; for comparison)")

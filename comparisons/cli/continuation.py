@@ -34,6 +34,7 @@ from ._common import (
     positive_float,
     positive_int,
     scenario_from_args,
+    tolerance,
 )
 from .bifurcation import _range
 
@@ -62,9 +63,9 @@ def add_arguments(p):
                    help="largest state change per step (default 0.02)")
     p.add_argument("--max-points", type=positive_int, default=300, metavar="N",
                    help="points per branch and direction at most (default 300)")
-    p.add_argument("--tol", type=positive_float, default=1e-8,
+    p.add_argument("--tol", type=tolerance, default=1e-8,
                    help="parameter precision of located bifurcations (default 1e-8)")
-    p.add_argument("--rtol", type=positive_float, default=1e-12,
+    p.add_argument("--rtol", type=tolerance, default=1e-12,
                    help="DOPRI5 relative tolerance of every period map (default 1e-12)")
     p.add_argument("--max-period", type=positive_int, default=8, metavar="K",
                    help="switch branches at period doublings up to this period (default 8)")

@@ -387,9 +387,9 @@ class _Bisect(sweep.Chain):
     jump: bool = False
 
     def _task(self):
-        if abs(self.b - self.a) <= self.tol:
-            return None
         mid = 0.5 * (self.a + self.b)
+        if abs(self.b - self.a) <= self.tol or not min(self.a, self.b) < mid < max(self.a, self.b):
+            return None  # at the width asked for, or at the resolution of a double
         pt = dataclasses.replace(self.task, value=float(mid), branch=self.name, index=0)
         return (f"refine/{self.name}/{mid:.12g}",
                 (pt, list(self.rec_a.carry), _reference(self.rec_a.to_dict())))

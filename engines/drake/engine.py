@@ -160,7 +160,7 @@ class DrakeEngine(_DrakeEngine):
                                 coordinates="minimal", time="physical")
     _integrators = INTEGRATORS
     _own = {
-        "accuracy": Option("positive", 1e-6, "target accuracy of Drake's error control"),
+        "accuracy": Option("tolerance", 1e-6, "target accuracy of Drake's error control"),
         "max_step": Option("positive", 0.1, "largest integration step (non-dimensional)"),
     }
 

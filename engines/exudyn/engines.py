@@ -39,7 +39,7 @@ import numpy as np
 from mbxval.reference.results import EngineError, SimulationError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
-from ..plumbing import EngineOptionError, Option, parse_options
+from ..plumbing import EngineOptionError, Option, check_rk4_step, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import build_redundant, build_tree
 from .events import EventOptions, run_event_driven
@@ -91,6 +91,8 @@ class _ExudynEngine(Engine):
         self.has_wall = scenario.params.has_wall
         self.integrator = opts["integrator"]
         self.event_tol = opts["event_tol"]
+        if self.integrator == "rk4":
+            check_rk4_step(self.name, scenario, opts["steps_per_period"])
 
     @classmethod
     def version(cls) -> str:
@@ -166,7 +168,7 @@ class ExudynMinimalEngine(_ExudynEngine):
                                 coordinates="minimal", time="physical")
     _own = {"contact_substeps": Option("count", 16, "implicit steps per lattice step while points are held",
                                        minimum=1),
-            "newton_rtol": Option("positive", 1e-12, "Newton tolerance of the held phases' implicit steps")}
+            "newton_rtol": Option("tolerance", 1e-12, "Newton tolerance of the held phases' implicit steps")}
 
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
@@ -204,7 +206,7 @@ class ExudynRedundantEngine(_ExudynEngine):
     capabilities = Capabilities(contact=("rigid",), integrators=("trapezoidal",), spectra=("perturbation",),
                                 restart=True, persistent_contact=True, multi_contact=True,
                                 coordinates="redundant", time="physical")
-    _own = {"newton_rtol": Option("positive", 1e-10, "Newton tolerance of the implicit steps"),
+    _own = {"newton_rtol": Option("tolerance", 1e-10, "Newton tolerance of the implicit steps"),
             "project": Option("bool", True, "put the centres of mass back on the joints after each step")}
 
     def __init__(self, scenario: Scenario, **options):

@@ -18,7 +18,7 @@ import numpy as np
 from mbxval.reference.driver.flow import INTEGRATORS, Flow, IntegratorOptions
 from mbxval.reference.results import SimulationError
 
-from ..plumbing import Option, parse_options
+from ..plumbing import Option, check_rk4_step, parse_options
 from ..protocol import Capabilities, Engine, RawRun, TangentStep
 
 __all__ = ["ReferenceEngine", "OWN_OPTIONS", "ReferenceTangentStep"]
@@ -54,6 +54,8 @@ class ReferenceEngine(Engine):
         super().__init__(scenario, **options)
         parsed = parse_options(self.name, options, scenario.run, OWN_OPTIONS,
                                integrators=INTEGRATORS)
+        if parsed["integrator"] == "rk4":
+            check_rk4_step(self.name, scenario, parsed["steps_per_period"])
         self.integrator_options = IntegratorOptions(**parsed)
 
     @classmethod
