@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from mbxval.reference import clock
 from mbxval.reference.results import Status
 from mbxval.reference.scenario import RTOL_MIN
 
@@ -248,7 +249,8 @@ def reporting(callback: Callable[[float], None] | None):
 
 class WallClock:
     """A run's wall-clock limit: :meth:`check` raises :class:`Stop` (Status.TIME_LIMIT) once
-    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``.
+    ``limit`` seconds have passed -- or the command's deadline (:mod:`mbxval.reference.clock`),
+    whichever comes first -- naming the engine, the time reached and ``cause()``.
 
     Engines call :meth:`check` once per step; it also reports the time reached to the
     progress callback of :func:`reporting`, if any (at most ten times a second).
@@ -258,6 +260,11 @@ class WallClock:
 
     def __init__(self, engine: str, limit: float, cause: Callable[[], str] | None = None):
         self.engine, self.limit = engine, float(limit)
+        # the command's deadline (mbxval.reference.clock), when it comes first
+        self.deadline = None
+        left = clock.remaining()
+        if left < self.limit:
+            self.limit, self.deadline = max(left, 0.0), clock.current()
         self.cause = cause
         self.start = time.perf_counter()
         self._progress = _PROGRESS.get()
@@ -290,6 +297,6 @@ class WallClock:
                 self._progress(t)
         if self.elapsed > self.limit:
             why = f": {self.cause()}" if self.cause is not None else ""
-            raise Stop(Status.TIME_LIMIT,
-                       f"{self.engine}: wall-clock limit of {self.limit:g} s reached at t = {t:.6g} "
-                       f"of {t_end:.6g}{why}")
+            d = self.deadline
+            limit = f"{d.what} of {d.limit:g} s" if d is not None else f"wall-clock limit of {self.limit:g} s"
+            raise Stop(Status.TIME_LIMIT, f"{self.engine}: {limit} reached at t = {t:.6g} of {t_end:.6g}{why}")

@@ -37,6 +37,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
+from mbxval.reference import clock
 from mbxval.reference.results import EngineError, Result, RunStopped, SimulationError, Span, Status
 from mbxval.reference.scenario import Scenario
 
@@ -249,6 +250,7 @@ class Engine(abc.ABC):
         if not (math.isfinite(t0) and math.isfinite(t_end)) or t_end < t0:
             raise SimulationError(f"{self.name}: need finite t0 <= t_end, got {t0}, {t_end}")
         grid = np.asarray(grid, dtype=float).ravel()
+        clock.check(f"before {self.name} ran")
         start = time.perf_counter()
         try:
             with reporting(progress):
@@ -258,6 +260,8 @@ class Engine(abc.ABC):
         except Exception as exc:  # an engine failing mid-run
             raise EngineError(f"engine {self.name} failed on scenario {sc.name!r}: "
                               f"{type(exc).__name__}: {exc}") from exc
+        if raw.status is Status.TIME_LIMIT and clock.expired():  # the command's time is up
+            raise clock.WallClockExpired(raw.message, clock.current(), float(raw.t_final))
         wall = time.perf_counter() - start
         stats = dict(raw.stats)
         stats.setdefault("impacts", len(raw.impacts))

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mbxval.reference import clock
+
 __all__ = ["run_crosscheck", "check_probe", "parameter_sets", "random_states", "reference_values",
            "probe_families", "LagrangianProbe", "lagrangian_probes", "CheckRecord", "TOLERANCES",
            "tolerance", "REFERENCES", "format_table"]
@@ -305,6 +307,7 @@ def run_crosscheck(n_states: int = 200, seed: int = 0, *, progress=None) -> dict
     rng = np.random.default_rng(seed)
     sets = []
     for set_name, rods, ph in parameter_sets():
+        clock.check("in the crosscheck's reference values")
         ph = _with_wall(ph)
         omega = to_nondim(ph).omega1
         states = random_states(rng, int(n_states), 2.0 * math.pi / omega if omega else 2.0 * math.pi)
@@ -321,6 +324,7 @@ def run_crosscheck(n_states: int = 200, seed: int = 0, *, progress=None) -> dict
             if missing:
                 break  # the same on every set
             for probe in probes or ():
+                clock.check(f"in the crosscheck of {family} on {set_name}")
                 records += check_probe(probe, ph, set_name, rods, states, engine=family, references=refs)
     return {"checks": [r.to_dict() for r in records],
             "passed": bool(records) and all(r.passed for r in records),

@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
+from mbxval.reference import clock
 from mbxval.reference.geometry import LN2
 from mbxval.reference.results import RunStopped, SimulationError
 
@@ -415,6 +416,7 @@ def lyapunov_spectrum(engine, *, method: str | None = None, t_transient: float |
         mismatched = 0
         with np.errstate(divide="ignore"):
             for k in range(n_periods):
+                clock.check(f"at period {k + 1} of {n_periods} of the spectrum", flow.t)
                 try:
                     step = flow.advance(start + (k + 1) * period, q)
                 except SimulationError as exc:

@@ -131,6 +131,7 @@ def versions_text() -> str:
 def main(argv=None) -> int:
     """Run ``mbxval`` with ``argv``; returns the exit code (see the module docstring)."""
     from mbxval.reference import EngineError, SimulationError
+    from mbxval.reference.clock import WallClockExpired
     from mbxval.reference.results import RunStopped
     parser = build_parser()
     try:
@@ -148,6 +149,9 @@ def main(argv=None) -> int:
         return int(args._run(args) or 0)
     except RunStopped as exc:
         print(f"{name}: {exc.status.name}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except WallClockExpired as exc:  # the command's wall-clock limit: a run stopped early
+        print(f"{name}: TIME_LIMIT: {shorten(exc.message)}", file=sys.stderr)
         return EXIT_FAILED
     except (ValueError, SimulationError) as exc:   # scenario, parameter, option, flag, state
         print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)

@@ -22,7 +22,7 @@ __all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_flo
            "dump_json", "parse_options", "parse_perturbations", "add_sweep_arguments",
            "check_output_dir", "check_output_file", "check_results_root", "check_figure", "engine_list",
            "exit_code",
-           "check_sweep_budget", "SWEEP_TIME_LIMIT"]
+           "SWEEP_TIME_LIMIT"]
 
 
 def _number(text: str) -> float:
@@ -198,26 +198,6 @@ def parse_perturbations(specs) -> dict[str, list[str]]:
 
 #: a sweep estimated to take longer than this (wall seconds) needs --allow-long
 SWEEP_TIME_LIMIT = 6 * 3600.0
-
-
-def check_sweep_budget(args, scenario, *, tasks: int, periods_per_task: float,
-                       bytes_per_task: float, what: str, advice: str) -> None:
-    """Refuse a sweep that would not fit in memory, or (unless --allow-long) take more than
-    :data:`SWEEP_TIME_LIMIT`; the time is estimated from a two-period run of the engine."""
-    import os as _os
-
-    from mbxval.engines import make_engine
-
-    from ..runs.limits import check_memory, check_time, measure_cost
-    check_memory(tasks * bytes_per_task, f"{what} ({tasks:.3g} tasks)", advice)
-    if args.allow_long:
-        return
-    engine = make_engine(args.engine, scenario)
-    cost = measure_cost(engine) * scenario.period
-    workers = args.workers or _os.cpu_count() or 1
-    check_time(tasks * periods_per_task * cost / workers, SWEEP_TIME_LIMIT, what,
-               f"{periods_per_task:g} periods per task at least, {cost:.3g} s per period on "
-               f"{args.engine}, {workers} workers", advice + ", or pass --allow-long")
 
 
 def add_sweep_arguments(parser, study: str):

@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import math
 
+from . import _budget
 from ._common import (
+    SWEEP_TIME_LIMIT,
     add_scenario_argument,
     add_sweep_arguments,
-    check_sweep_budget,
     check_sweep_outputs,
     dump_json,
     scenario_from_args,
@@ -161,20 +162,19 @@ def run(args) -> int:
     grid, resolution = _grid(args), _resolution(args.resolution)
     ranges, base = _ranges(args.range), _base(args.base)
     _state_bounds(grid, ranges, base)
-    cells = resolution[0] * resolution[1]
-    check_sweep_budget(args, sc, tasks=cells, periods_per_task=min(12, args.min_periods),
-                       bytes_per_task=2048, what=f"the {resolution[0]}x{resolution[1]} grid",
-                       advice="lower --resolution")
     settings = studies.BasinSettings(
         min_periods=args.min_periods, settle_periods=args.settle_periods,
         max_periods=args.max_periods, chunk=args.chunk, window=args.window,
         exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol),
         recurrence=args.recurrence)
+    _budget.basins(args, sc, resolution=resolution, settings=settings)
     sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
                                  store=args.store, resume=args.resume,
                                  overwrite=args.overwrite, progress=not args.quiet)
-    res = studies.basins(sc, grid=grid, resolution=resolution, ranges=ranges, base=base,
-                         engine=args.engine, settings=settings, run=sweep)
+    with _budget.command_deadline(None if args.allow_long else SWEEP_TIME_LIMIT,
+                                  "the sweep's wall-clock limit"):
+        res = studies.basins(sc, grid=grid, resolution=resolution, ranges=ranges, base=base,
+                             engine=args.engine, settings=settings, run=sweep)
     out = res.to_dict()
     figures = []
     if args.figure:

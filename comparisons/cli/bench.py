@@ -26,11 +26,14 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from ..bench.reference import run_sections
+    from . import _budget
     if args.engines:
         engine_list(args.engines, "--engines")
-    results = run_sections(quick=args.quick, t_run=args.t_run, t_lyapunov=args.t_lyapunov,
-                           skip_lyapunov=args.skip_lyapunov, studies=args.studies,
-                           engines=args.engines, quiet=args.quiet)
+    _budget.bench(args)
+    with _budget.command_deadline(_budget.RUN_LIMIT):
+        results = run_sections(quick=args.quick, t_run=args.t_run, t_lyapunov=args.t_lyapunov,
+                               skip_lyapunov=args.skip_lyapunov, studies=args.studies,
+                               engines=args.engines, quiet=args.quiet)
     if args.json:
         dump_json(results)
     else:

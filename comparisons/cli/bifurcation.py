@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import math
 
+from . import _budget
 from ._common import (
+    SWEEP_TIME_LIMIT,
     add_scenario_argument,
     add_sweep_arguments,
-    check_sweep_budget,
     check_sweep_outputs,
     dump_json,
     optional_tolerance,
@@ -134,11 +135,8 @@ def run(args) -> int:
                  f"--seed-scenario {name}: its x0 penetrates the wall (Eq. 36)")
         seeds.append(x0)
     n_dirs = len(dirs)
-    check_sweep_budget(args, sc, tasks=args.points * max(args.branches, len(seeds), 1) * n_dirs,
-                       periods_per_task=args.transient + min(args.periods, 20),
-                       bytes_per_task=(args.periods + 1) * 6 * 8 * 4 + 4096,
-                       what=f"the bifurcation sweep ({args.points} values)",
-                       advice="use fewer --points or --branches")
+    _budget.bifurcation(args, sc, chains=max(args.branches, len(seeds), 1) * n_dirs, points=args.points,
+                        seeds_to_find=max(0, args.branches - max(len(seeds), 1)))
     settings = studies.BifurcationSettings(
         transient=args.transient, first_transient=args.first_transient, periods=args.periods,
         exponent_periods=args.exponents, refine=args.refine,
@@ -146,9 +144,11 @@ def run(args) -> int:
     sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
                                  store=args.store, resume=args.resume,
                                  overwrite=args.overwrite, progress=not args.quiet)
-    res = studies.bifurcation(sc, param=args.param, lo=lo, hi=hi, points=args.points,
-                              branches=max(args.branches, len(seeds)), seeds=seeds,
-                              directions=dirs, engine=args.engine, settings=settings, run=sweep)
+    with _budget.command_deadline(None if args.allow_long else SWEEP_TIME_LIMIT,
+                                  "the sweep's wall-clock limit"):
+        res = studies.bifurcation(sc, param=args.param, lo=lo, hi=hi, points=args.points,
+                                  branches=max(args.branches, len(seeds)), seeds=seeds,
+                                  directions=dirs, engine=args.engine, settings=settings, run=sweep)
     out = res.to_dict()
     figures = []
     if args.figure:

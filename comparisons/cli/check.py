@@ -60,7 +60,7 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from ..runs.profiles import load_profile
-    from ..runs.store import claim_folder, new_run_dir
+    from ..runs.store import claim_folder, new_run_dir, refuse_reuse
     profile = load_profile(args.profile)
     perturb = parse_perturbations(args.perturb)
     known = [c.name for c in profile.checks]
@@ -68,26 +68,33 @@ def run(args) -> int:
         if name not in known:
             raise ValueError(f"--only {name}: no such check in profile {profile.name} "
                              f"({', '.join(known)})")
+    from ..runs.check import plan_jobs, plan_profile
     from ..runs.preflight import preflight_checks
+    from ._budget import comparison
     preflight_checks([c for c in profile.checks if not args.only or c.name in args.only], perturb)
-    if args.junit:
+    checks, plans = plan_profile(profile, perturb=perturb, only=args.only)
+    if args.junit:  # outputs checked before any work
         check_output_file(args.junit, "--junit")
+    if args.out is not None:
+        check_output_dir(args.out, "--out")
+        refuse_reuse(args.out, args.overwrite)
+    else:
+        check_results_root("check")
+    jobs, scenarios = plan_jobs(plans)
+    comparison(jobs, scenarios, default_timeout=profile.timeout, what=f"check {profile.name}")
     with contextlib.ExitStack() as stack:
         if args.out is not None:
-            check_output_dir(args.out, "--out")
             new_run_dir("check", profile.name, args.out, overwrite=args.overwrite)
             stack.enter_context(claim_folder(args.out))
-        else:
-            check_results_root("check")
-        return _run(args, profile, perturb)
+        return _run(args, profile, perturb, checks, plans)
 
 
-def _run(args, profile, perturb) -> int:
-    from ..runs.check import check_cases, junit_xml, run_profile
+def _run(args, profile, perturb, checks, plans) -> int:
+    from ..runs.check import check_cases, junit_xml, run_plans
     from ..runs.compare import save_outcome
     from ..runs.store import new_run_dir, provenance, write_json
     start = time.perf_counter()
-    records = run_profile(profile, perturb=perturb, only=args.only, workers=args.workers)
+    records = run_plans(profile, checks, plans, workers=args.workers)
     wall = time.perf_counter() - start
     cases = check_cases(records)
     crashes = [c for rec in records for c in rec["outcome"].crashes]

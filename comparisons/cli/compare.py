@@ -98,7 +98,7 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from ..runs.profiles import load_profile
-    from ..runs.store import claim_folder, new_run_dir
+    from ..runs.store import claim_folder, new_run_dir, refuse_reuse
     scenario = scenario_from_args(args)
     engines = engine_list(args.engines, "--engines")
     engine_list([args.reference], "--reference")
@@ -107,10 +107,14 @@ def run(args) -> int:
     lambda1 = parse_lambda1(args.lambda1)
     perturb = parse_perturbations(args.perturb)
     _preflight(scenario, engines, args.reference, perturb)
+    if args.out is None:  # outputs checked before any work
+        check_results_root("compare")
+    else:
+        check_output_dir(args.out, "--out")
+        refuse_reuse(args.out, args.overwrite)
+    _budget(args, scenario, engines, profile, tol, lambda1, perturb)
     if args.out is None:
-        check_results_root("compare")  # before any work
         return _run(args, scenario, engines, profile, tol, lambda1, perturb)
-    check_output_dir(args.out, "--out")  # before any work
     new_run_dir("compare", scenario.name, args.out, overwrite=args.overwrite)
     with claim_folder(args.out):
         return _run(args, scenario, engines, profile, tol, lambda1, perturb)
@@ -126,6 +130,19 @@ def _preflight(scenario, engines, reference, perturb) -> None:
     for name in dict.fromkeys([reference, *engines]):
         target = perturb_scenario(scenario, perturb[name]) if name in perturb else scenario
         check_engines(target or scenario, [name], None, f"engine {name}")
+
+
+def _budget(args, scenario, engines, profile, tol, lambda1, perturb) -> None:
+    """Every planned run within its timeout (at the reference's cost at least), the output grids
+    in memory: before any run."""
+    from ..runs.check import plan_jobs
+    from ..runs.compare import plan_scenario
+    from ._budget import comparison
+    plan = plan_scenario(scenario, engines, reference=args.reference, tolerances=tol,
+                         overrides=profile.overrides, perturb=perturb, spectra=args.spectra,
+                         lambda1=lambda1, timeout=args.timeout or profile.timeout)
+    jobs, scenarios = plan_jobs([plan])
+    comparison(jobs, scenarios, default_timeout=args.timeout or profile.timeout, what="compare")
 
 
 def _run(args, scenario, engines, profile, tol, lambda1, perturb) -> int:

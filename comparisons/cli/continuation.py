@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 
+from . import _budget
 from ._common import (
     add_scenario_argument,
     check_figure,
@@ -107,6 +108,8 @@ def run(args) -> int:
              f"--directions: expected up and/or down, got {args.directions!r}")
     _require(not args.sweep_seeds or args.sweep, "--sweep-seeds: needs --sweep FILE")
     _require(not args.measure or args.table, "--measure: needs --table")
+    _require(not args.table or args.param == "q1", f"--table: Section 5's transitions are in q1, not "
+             f"{args.param}")
     check_figure(args)
     sweeps = []
     for path in args.sweep:
@@ -124,33 +127,31 @@ def run(args) -> int:
         orbit=orbit, step=args.step, max_state_step=args.max_state_step,
         max_points=args.max_points, locate_tol=args.tol, transient=args.transient,
         switch_period_doubling=not args.no_switch, max_period=args.max_period)
-    seeds = [] if args.no_scenario_seed else [
-        studies.scenario_seed(sc, param=args.param, period=args.period,
-                              transient=args.transient, settings=orbit,
-                              max_period=args.max_period)]
+    starts = [] if args.no_scenario_seed else [(None, None)]
     for name in args.seed_scenario:
         x0 = load_scenario(name).x0
         _require(not (sc.params.has_wall and (gaps(sc.params, x0) < 0).any()),
                  f"--seed-scenario {name}: its x0 penetrates the wall (Eq. 36)")
-        seeds.append(studies.scenario_seed(sc, param=args.param, x0=x0, label=name,
-                                           period=args.period, transient=args.transient,
-                                           settings=orbit, max_period=args.max_period))
-    if args.sweep_seeds:
-        for sw in sweeps:
-            seeds += studies.sweep_seeds(sw, lo=lo, hi=hi)
-    _require(bool(seeds), "--no-scenario-seed: no other seed (give --seed-scenario or "
+        starts.append((name, x0))
+    found = [s for sw in sweeps for s in studies.sweep_seeds(sw, lo=lo, hi=hi)] if args.sweep_seeds else []
+    _require(bool(starts or found), "--no-scenario-seed: no other seed (give --seed-scenario or "
              "--sweep-seeds)")
-    res = studies.continuation(sc, param=args.param, lo=lo, hi=hi, seeds=seeds,
-                               directions=dirs, settings=settings)
+    _budget.continuation(args, sc, seeds=len(starts) + len(found), scenario_seeds=len(starts),
+                         directions=len(dirs), settings=settings)
+    with _budget.command_deadline(_budget.RUN_LIMIT):
+        seeds = [studies.scenario_seed(sc, param=args.param, x0=x0, label=name, period=args.period,
+                                       transient=args.transient, settings=orbit, max_period=args.max_period)
+                 for name, x0 in starts] + found
+        res = studies.continuation(sc, param=args.param, lo=lo, hi=hi, seeds=seeds,
+                                   directions=dirs, settings=settings)
+        rows = None
+        if args.table:
+            rows = studies.transition_table(res)
+            if args.measure:
+                measured = studies.measure_transitions(res, sc.params, rows)
+                rows = studies.transition_table(res, measured=measured)
     out = res.to_dict()
-    rows = None
-    if args.table:
-        _require(args.param == "q1", f"--table: Section 5's transitions are in q1, not "
-                 f"{args.param}")
-        rows = studies.transition_table(res)
-        if args.measure:
-            measured = studies.measure_transitions(res, sc.params, rows)
-            rows = studies.transition_table(res, measured=measured)
+    if rows is not None:
         out["table"] = rows
     if args.figure:
         from ..report.continuation_figures import continuation_figure

@@ -5,24 +5,25 @@ from __future__ import annotations
 
 import sys
 
-from ._common import dump_json
+from ._common import dump_json, positive_int
 
 __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--states", type=int, default=200, metavar="N",
+    parser.add_argument("--states", type=positive_int, default=200, metavar="N",
                         help="random states per parameter set (default 200)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 
 def run(args) -> int:
     from ..analysis.crosscheck import format_table, run_crosscheck
-    if args.states < 1:
-        raise ValueError(f"--states: must be a positive integer, got {args.states}")
-    result = run_crosscheck(args.states, args.seed,
-                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    from . import _budget
+    _budget.crosscheck(args, args.states)
+    with _budget.command_deadline(_budget.RUN_LIMIT):
+        result = run_crosscheck(args.states, args.seed,
+                                progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     if args.json:
         dump_json(result)
     else:

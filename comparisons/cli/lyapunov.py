@@ -62,8 +62,14 @@ def run(args) -> int:
     if args.method and args.method not in engine.capabilities.spectra:
         raise ValueError(f"--method {args.method}: engine {engine.name} offers "
                          f"{', '.join(engine.capabilities.spectra) or 'no spectrum'}")
-    spec = lyapunov_spectrum(engine, method=args.method, stop_stderr=args.stop_stderr,
-                             blocks=args.blocks, progress=not args.quiet)
+    from mbxval.engines import spectrum_method
+
+    from . import _budget
+    method = args.method or spectrum_method(engine.capabilities)
+    _budget.lyapunov(args, sc, engine, sc.lyapunov.t_transient, sc.lyapunov.t_end, method)
+    with _budget.command_deadline(engine.options.get("wall_clock_limit")):
+        spec = lyapunov_spectrum(engine, method=args.method, stop_stderr=args.stop_stderr,
+                                 blocks=args.blocks, progress=not args.quiet)
     if args.json:
         d = spec.to_dict(history=args.history)
         d.update(engine=engine.name, scenario=sc.name)

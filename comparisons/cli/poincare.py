@@ -52,8 +52,11 @@ def _fig8(args, sc) -> int:
     t_end = sc.lyapunov.t_end if args.t_end is None else args.t_end
     _require(sc.t0 <= t_tr < t_end, f"--t-transient/--t-end: need t0 <= start < end, got "
              f"{sc.t0}, {t_tr}, {t_end}")
-    res = studies.exponent_vs_step(sc, engine=args.engine, steps_per_period=steps,
-                                   t_transient=args.t_transient, t_end=args.t_end)
+    from . import _budget
+    _budget.fig8(args, sc, args.engine, steps, t_tr, t_end)
+    with _budget.command_deadline(_budget.RUN_LIMIT):
+        res = studies.exponent_vs_step(sc, engine=args.engine, steps_per_period=steps,
+                                       t_transient=args.t_transient, t_end=args.t_end)
     out = res.to_dict()
     if args.figure:
         from ..report.study_figures import exponent_vs_step_figure
@@ -63,21 +66,6 @@ def _fig8(args, sc) -> int:
     else:
         print(studies.exponent_vs_step_summary(res))
     return 0
-
-
-def _check_budget(sc, engine: str, t_tr: float, t_end: float) -> None:
-    """Refuse a section that would not fit in memory or take longer than an hour (estimated)."""
-    from mbxval.engines import make_engine
-
-    from ..runs.limits import check_memory, check_time, measure_cost
-    n = (t_end - sc.t0) / sc.period
-    check_memory(n * 2 * 56, f"a section of {n:.3g} points", "shorten --t-end")
-    if t_end - sc.t0 > 50 * sc.period:
-        eng = make_engine(engine, sc)
-        cost = measure_cost(eng)
-        check_time(cost * (t_end - sc.t0), eng.options.get("wall_clock_limit") or 3600.0,
-                   f"{engine} over t = {t_end - sc.t0:.4g}",
-                   f"{cost:.3g} s per time unit over the first two forcing periods", "shorten --t-end")
 
 
 def run(args) -> int:
@@ -103,9 +91,11 @@ def run(args) -> int:
             traj = ()
         _require(len(traj) == 2 and sc.t0 <= traj[0] < traj[1],
                  f"--trajectory {args.trajectory!r}: expected A:B with t0 <= A < B")
-    _check_budget(sc, args.engine, t_tr, t_end)
-    res = studies.poincare(sc, engine=args.engine, t_transient=t_tr, t_end=t_end,
-                           trajectory=traj, exponent_periods=args.exponents)
+    from . import _budget
+    _budget.poincare(args, sc, args.engine, t_tr, t_end)
+    with _budget.command_deadline(_budget.RUN_LIMIT):
+        res = studies.poincare(sc, engine=args.engine, t_transient=t_tr, t_end=t_end,
+                               trajectory=traj, exponent_periods=args.exponents)
     out = res.to_dict()
     figures = []
     if args.figure:

@@ -72,11 +72,20 @@ def run(args) -> int:
     engines = engine_list(args.engines, "--engines") if args.engines else None
     checks = report_checks(profile, args.scenarios, engines=engines, sets=args.set, spectra=args.spectra)
     perturb = parse_perturbations(args.perturb)
+    import dataclasses
+
+    from ..runs.check import plan_jobs, plan_profile
     from ..runs.preflight import preflight_checks
+    from . import _budget
     preflight_checks(checks, perturb)
+    _, plans = plan_profile(dataclasses.replace(profile, checks=list(checks)), perturb=perturb)
     out = Path(args.out) if args.out else Path("reports") / profile.name
-    check_output_dir(out, "--out")
+    check_output_dir(out, "--out")  # outputs checked before any work
     check_results_root("report")  # the engines' raw runs go there
+    jobs, scenarios = plan_jobs(plans)
+    _budget.comparison(jobs, scenarios, default_timeout=profile.timeout, what=f"report {profile.name}")
+    if not args.no_crosscheck:
+        _budget.crosscheck(args, args.crosscheck_states, "the report's crosscheck", "--crosscheck-states")
     data = build_report(profile, checks, perturb=perturb, workers=args.workers,
                         crosscheck=not args.no_crosscheck, crosscheck_states=args.crosscheck_states)
     results = new_run_dir("report", out.name)

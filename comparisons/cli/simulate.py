@@ -46,25 +46,16 @@ def run(args) -> int:
 
     from mbxval.engines import make_engine
 
-    from ..runs.limits import BYTES_PER_SAMPLE, check_memory, check_time, measure_cost, sample_count
+    from . import _budget
     sc = scenario_from_args(args, {"--t-end": "run.t_end", "--dt-out": "run.dt_out"})
     engine_list([args.engine], "--engine")
     engine = make_engine(args.engine, sc, **parse_options(args.option))
     span = sc.run.t_end - sc.t0
-    n = sample_count(sc.t0, sc.run.t_end, sc.run.dt_out)
-    check_memory(n * BYTES_PER_SAMPLE, f"the output grid ({n:.3g} samples)",
-                 "raise --dt-out (run.dt_out) or shorten --t-end (run.t_end)")
-    limit = engine.options.get("wall_clock_limit") or 3600.0
-    if span > 20 * sc.period:
-        cost = measure_cost(engine)
-        unit = "s" if sc.units == "physical" else "time units"
-        check_time(cost * span, limit,
-                   f"{engine.name} over {span / sc.time_scale:.4g} {unit}",
-                   f"{cost:.3g} s per time unit, measured over the first two forcing periods",
-                   "shorten --t-end (run.t_end) or allow more with --option wall_clock_limit=SECONDS")
-    with tqdm(total=span, desc=f"{engine.name} {sc.name}", unit="t", delay=2.0, leave=False,
-              disable=True if args.quiet else None, bar_format="{l_bar}{bar}| t = {n:.4g} / {total:.4g} [{elapsed}<{remaining}]"
-              ) as bar:
+    _budget.simulate(args, sc, engine)
+    bar = tqdm(total=span, desc=f"{engine.name} {sc.name}", unit="t", delay=2.0, leave=False,
+               disable=True if args.quiet else None,
+               bar_format="{l_bar}{bar}| t = {n:.4g} / {total:.4g} [{elapsed}<{remaining}]")
+    with _budget.command_deadline(engine.options.get("wall_clock_limit")), bar:
         def progress(t):
             bar.update(max(0.0, min(t - sc.t0, span) - bar.n))
         res = engine.simulate(progress=progress)

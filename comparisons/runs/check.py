@@ -12,19 +12,15 @@ import xml.etree.ElementTree as ET
 
 from .profiles import Profile
 
-__all__ = ["run_profile", "check_cases", "junit_xml"]
+__all__ = ["run_profile", "plan_profile", "run_plans", "plan_jobs", "check_cases", "junit_xml"]
 
 
-def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, workers: int | None = None,
-                progress: bool = True) -> list[dict]:
-    """Run the profile's checks (all engine runs of all checks share one process pool).
-
-    Returns one record per check: {"check": CheckSpec, "outcome": ScenarioOutcome}.
-    """
+def plan_profile(profile: Profile, *, perturb: dict | None = None, only=None) -> tuple[list, list]:
+    """``(checks, plans)``: the profile's checks (``only``: those named) and the
+    :class:`~.compare.Plan` of each, every perturbation checked to apply somewhere."""
     from mbxval.reference import load_scenario
 
     from .compare import perturbation_applies, plan_scenario
-    from .jobs import run_jobs
     checks = [c for c in profile.checks if not only or c.name in only]
     if only:
         missing = sorted(set(only) - {c.name for c in checks})
@@ -46,12 +42,34 @@ def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, wor
             if not any(engine in p.engines and perturbation_applies(a, p.scenario) for p in plans):
                 raise ValueError(f"perturbation {engine}:{a}: applies to no check of profile {profile.name} "
                                  f"(the engine is not run, or the key belongs to the other kind of model)")
+    return checks, plans
+
+
+def run_plans(profile: Profile, checks, plans, *, workers: int | None = None, progress: bool = True) -> list[dict]:
+    """Run the jobs of ``plans`` (one process pool for all) and assemble one record per check."""
+    from .jobs import run_jobs
     jobs = [j for p in plans for j in p.jobs]
     start = time.perf_counter()
     outcomes = run_jobs(jobs, workers=workers or profile.workers, progress=progress or None,
                         desc=f"check {profile.name}: {len(checks)} checks")
     wall = time.perf_counter() - start
     return [{"check": c, "outcome": p.assemble(outcomes, wall=wall)} for c, p in zip(checks, plans)]
+
+
+def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, workers: int | None = None,
+                progress: bool = True) -> list[dict]:
+    """Run the profile's checks (all engine runs of all checks share one process pool).
+
+    Returns one record per check: {"check": CheckSpec, "outcome": ScenarioOutcome}.
+    """
+    checks, plans = plan_profile(profile, perturb=perturb, only=only)
+    return run_plans(profile, checks, plans, workers=workers, progress=progress)
+
+
+def plan_jobs(plans) -> tuple[list, dict]:
+    """Every job of ``plans`` and the scenario each runs ({job key: Scenario})."""
+    jobs = [j for p in plans for j in p.jobs]
+    return jobs, {j.key: p.scenarios_run[j.engine] for p in plans for j in p.jobs}
 
 
 def check_cases(records) -> list[dict]:

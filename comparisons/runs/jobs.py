@@ -68,6 +68,24 @@ def _execute(job: Job) -> dict:
                 "wall": time.perf_counter() - start}
 
 
+def _execute_within(job: Job) -> dict:
+    """:func:`_execute` in this process, within the job's ``timeout`` (a deadline on every run
+    it makes, :mod:`mbxval.reference.clock`): a job past it comes back 'stopped', as a worker
+    killed at its timeout does; an enclosing deadline that passes still ends everything."""
+    from mbxval.reference import clock
+    start = time.perf_counter()
+    what = f"the timeout of {job.key.replace('|', ' ')}"
+    with clock.deadline(job.timeout, what) as mine:
+        try:
+            return _execute(job)
+        except clock.WallClockExpired as exc:
+            if mine is None or exc.deadline is not mine or mine.what != what:
+                raise  # an enclosing deadline: the command's time is up
+            return {"key": job.key, "ok": False, "kind": "stopped", "detail": "",
+                    "error": f"{job.engine}: TIME_LIMIT: timed out after {job.timeout:g} s",
+                    "wall": time.perf_counter() - start}
+
+
 def _worker_main(conn, parent: int | None = None):
     """A worker process: run jobs received on ``conn`` until it closes; it ends with its parent
     (process ``parent``)."""
@@ -119,8 +137,8 @@ def run_jobs(jobs: list[Job], *, workers: int | None = None, progress=None,
     they begin clean instead of forking a parent that holds engine
     libraries), each job in the first free one; a job running longer than
     its ``timeout`` [s] has its worker killed (and replaced) and comes back as
-    a failure.  workers = 1: in this process, one after another, without
-    timeouts.  ``progress``: a tqdm bar (True), or a callable ``progress(done, total,
+    a failure.  workers = 1: in this process, one after another, each within its
+    ``timeout`` too (a deadline on its runs).  ``progress``: a tqdm bar (True), or a callable ``progress(done, total,
     outcome)`` called here as each job ends, or None.
     """
     out: dict[str, dict] = {}
@@ -143,7 +161,7 @@ def run_jobs(jobs: list[Job], *, workers: int | None = None, progress=None,
 def _run_jobs(jobs, n, out, progress):
     if n <= 1:
         for job in jobs:
-            out[job.key] = _execute(job)
+            out[job.key] = _execute_within(job)
             if progress:
                 progress(len(out), len(jobs), out[job.key])
         return out

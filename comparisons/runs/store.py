@@ -49,7 +49,7 @@ from mbxval.reference.results import ContactPhase, Impact, Result, Status
 from .locks import acquire_lock, release_lock
 
 __all__ = ["results_root", "new_run_dir", "provenance", "save_result", "load_result", "save_run",
-           "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock",
+           "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock", "refuse_reuse",
            "release_lock", "claim_folder"]
 
 #: distribution name -> label in the provenance
@@ -110,12 +110,7 @@ def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *
     folder would mix their files, and the second would replace the first's.
     """
     if out is not None:
-        path = Path(out)
-        held = sorted(p.name for p in path.iterdir() if p.name != ".mbxval.lock") if path.is_dir() else []
-        if held and not overwrite:
-            shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
-            raise ValueError(f"--out {path}: already holds files ({shown}), e.g. an earlier run's; "
-                             "choose another folder or pass --overwrite")
+        path = refuse_reuse(out, overwrite)
     else:
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         path = results_root() / command / f"{_safe(name)}-{stamp}"
@@ -124,6 +119,18 @@ def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *
             n += 1
             path = path.with_name(f"{_safe(name)}-{stamp}-{n}")
     path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def refuse_reuse(out, overwrite: bool = False) -> Path:
+    """``out``, unless it is a folder that already holds files (an earlier run's, or anything
+    else) and not ``overwrite``: a ValueError then (two runs would mix, the second replacing)."""
+    path = Path(out)
+    held = sorted(p.name for p in path.iterdir() if p.name != ".mbxval.lock") if path.is_dir() else []
+    if held and not overwrite:
+        shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
+        raise ValueError(f"--out {path}: already holds files ({shown}), e.g. an earlier run's; "
+                         "choose another folder or pass --overwrite")
     return path
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import math
 import os
 import sys
 import time
@@ -35,6 +36,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from tqdm.auto import tqdm
+
+from mbxval.reference import clock
 
 from .sweep_store import Store, StoreError, StoreLost, StoreWarning, config_hash, store_path
 from .workers import die_with_parent, worker_context
@@ -127,7 +130,7 @@ class _InProcess(cf.Executor):
         try:
             fut.set_result(fn(*args, **kwargs))
         except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
-            if isinstance(exc, KeyboardInterrupt):
+            if isinstance(exc, (KeyboardInterrupt, clock.WallClockExpired)):
                 raise
             fut.set_exception(exc)
         return fut
@@ -172,7 +175,7 @@ def open_executor(*, workers: int | None = None, scheduler=None):
         n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
         ex = client.get_executor(pure=False)
 
-        def close():
+        def close(abort: bool = False):
             if own:
                 client.close()
         return ex, f"dask {client.scheduler.address}", n, close
@@ -180,11 +183,17 @@ def open_executor(*, workers: int | None = None, scheduler=None):
         raise ValueError(f"--workers: must be at least 1, got {workers}")
     n = workers or os.cpu_count() or 1
     if n == 1:
-        return _InProcess(), "serial (this process)", 1, lambda: None
+        return _InProcess(), "serial (this process)", 1, lambda abort=False: None
     # spawned workers that die with this process (see .workers): none outlives a killed sweep
     ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=worker_context(), initializer=die_with_parent,
                                 initargs=(os.getpid(),))
-    return ex, f"local processes ({n})", n, lambda: ex.shutdown(wait=True, cancel_futures=True)
+
+    def close(abort: bool = False):
+        if abort:  # a sweep stopped early (its deadline): its running tasks end now
+            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                proc.kill()
+        ex.shutdown(wait=not abort, cancel_futures=True)
+    return ex, f"local processes ({n})", n, close
 
 
 def run_chains(fn: Callable, chains: Iterable[Chain], *, store: Store | None = None,
@@ -231,6 +240,7 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
     queued: collections.deque = collections.deque()
     t0 = time.perf_counter()
     running = None  # the key whose result is being collected (named if its worker died)
+    early = False  # stopped by the deadline: running tasks are killed, not waited for
 
     def finish(chain, key, record, reused):
         results[key] = record
@@ -273,7 +283,11 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
             while pending or queued:
                 while queued and len(pending) < limit:
                     feed(*queued.popleft())
-                finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+                left = clock.remaining()
+                finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED,
+                                      timeout=None if math.isinf(left) else max(left, 0.0))
+                if not finished:
+                    clock.check("while the sweep ran")
                 for fut in finished:
                     chain, key = pending.pop(fut)
                     running = key
@@ -288,10 +302,15 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
         raise SweepError(f"sweep: a worker process died (killed, or out of memory){during}; "
                          f"{stats.ran + stats.reused} finished points are safe{where}; "
                          f"rerun with --resume") from None
+    except clock.WallClockExpired as exc:
+        early = True
+        where = f" in {store.path}" if store is not None else ""
+        raise clock.WallClockExpired(f"{exc.message}; {stats.ran + stats.reused} finished points are "
+                                     f"safe{where}; rerun with --resume", exc.deadline) from None
     finally:
         for fut in pending:  # none left unless the sweep stopped early
             fut.cancel()
-        close()
+        close(abort=early)
         stats.wall_time = time.perf_counter() - t0
     return results, stats
 

@@ -83,6 +83,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import clock
 from ..geometry import POINT_NAMES
 from ..params import NondimParams
 from ..results import ContactPhase, Impact, SimulationError, Span, Status
@@ -359,6 +360,7 @@ class Flow:
         t1 = float(t1)
         if not math.isfinite(t1) or t1 < self.t:
             raise ValueError(f"t1: must be finite and >= the current time {self.t}, got {t1}")
+        clock.check(f"at t = {self.t:.6g} ({ENGINE})", self.t)  # and at the driver's pauses
         t_out = (np.zeros(0) if t_out is None else
                  np.ascontiguousarray(np.asarray(t_out, dtype=float).ravel()))
         if t_out.size and (np.any(np.diff(t_out) < 0) or t_out[0] < self.t - 1e-12
@@ -382,6 +384,8 @@ class Flow:
                           f_out[k0:n_done.value])
             if rc not in _RESUME:
                 break
+            if rc == DriverCode.PAUSED:  # the command's deadline (mbxval.reference.clock) ends it all
+                clock.check(f"at t = {self.t:.6g} of a span to {t1:.6g} ({ENGINE})", self.t)
             if rc == DriverCode.PAUSED and time.perf_counter() - start > self.options.wall_clock_limit:
                 timed_out = True
                 break
