@@ -5,11 +5,14 @@ results would not fit in memory, and :func:`check_time` one whose estimated
 wall time exceeds its limit; both raise a ``ValueError`` (bad input, exit 2)
 that says what the estimate is, how it was made and which setting to change.
 The time estimate comes from :func:`measure_cost`, a short run of the engine
-itself (two forcing periods), so it holds for any engine and setting.
+itself (two forcing periods, or what it reaches in :data:`PROBE_SECONDS`), so it
+holds for any engine and setting and is never long itself.  Each command's budget,
+with every knob it has, is in :mod:`mbxval.comparisons.cli._budget`.
 
 Limits: :data:`MEMORY_LIMIT` bytes (``$MBXVAL_MEMORY_LIMIT`` overrides it, in
 GiB) and the run's own wall-clock limit (the engines' ``wall_clock_limit``
-option, default one hour), which also ends a run that takes longer than
+option, default one hour), which also ends a run -- and, as a deadline
+(:mod:`mbxval.reference.clock`), a whole command -- that takes longer than
 estimated (Status.TIME_LIMIT).
 """
 from __future__ import annotations
