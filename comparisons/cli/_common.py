@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import tomllib
 
@@ -17,7 +18,7 @@ from ..runs.outputs import check_output_dir, check_output_file, check_results_ro
 from ..runs.store import jsonable
 
 __all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "tolerance",
-           "optional_tolerance", "TOL_MIN",
+           "optional_tolerance", "TOL_MIN", "workers", "seconds", "MAX_SECONDS",
            "finite_float", "name_list", "add_scenario_argument", "scenario_from_args",
            "dump_json", "parse_options", "parse_perturbations", "add_sweep_arguments",
            "check_output_dir", "check_output_file", "check_results_root", "check_figure", "engine_list",
@@ -97,6 +98,28 @@ def nonnegative_int(text: str) -> int:
     v = _integer(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return v
+
+
+def workers(text: str) -> int:
+    """argparse type: a number of worker processes, 1 to four per core (more only wait, and each
+    holds its own interpreter and engine libraries: a large number exhausts memory)."""
+    v = positive_int(text)
+    most = max(8, 4 * (os.cpu_count() or 1))
+    if v > most:
+        raise argparse.ArgumentTypeError(f"at most {most} (four per core), got {text!r}")
+    return v
+
+
+#: the longest time limit a flag takes: beyond it a limit is no limit (and overflows clocks)
+MAX_SECONDS = 1e9
+
+
+def seconds(text: str) -> float:
+    """argparse type: a time limit in seconds, > 0 and at most :data:`MAX_SECONDS`."""
+    v = positive_float(text)
+    if v > MAX_SECONDS:
+        raise argparse.ArgumentTypeError(f"at most {MAX_SECONDS:g} s, got {text!r}")
     return v
 
 
@@ -203,7 +226,7 @@ SWEEP_TIME_LIMIT = 6 * 3600.0
 def add_sweep_arguments(parser, study: str):
     """The options every sweep command shares: parallelism, store, progress."""
     g = parser.add_argument_group("parallel sweep")
-    g.add_argument("--workers", type=positive_int, default=None, metavar="N",
+    g.add_argument("--workers", type=workers, default=None, metavar="N",
                    help="local worker processes (default: all cores; 1 runs in this process)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on an existing Dask distributed cluster, e.g. tcp://host:8786 "

@@ -35,7 +35,7 @@ from ._common import (
     dump_json,
     exit_code,
     parse_perturbations,
-    positive_int,
+    workers,
 )
 
 __all__ = ["add_arguments", "run"]
@@ -52,7 +52,7 @@ def add_arguments(parser):
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario wherever KEY applies (tests the gate), "
                              "e.g. pinocchio:wall.restitution=0.9")
-    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: the "
+    parser.add_argument("--workers", type=workers, help="parallel processes (default: the "
                                                              "profile's, else the CPU count)")
     parser.add_argument("--overwrite", action="store_true",
                         help="write into an --out that already holds a run")

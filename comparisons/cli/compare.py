@@ -35,9 +35,9 @@ from ._common import (
     exit_code,
     name_list,
     parse_perturbations,
-    positive_float,
-    positive_int,
     scenario_from_args,
+    seconds,
+    workers,
 )
 
 __all__ = ["add_arguments", "run", "parse_lambda1", "parse_tolerance_args"]
@@ -91,8 +91,8 @@ def add_arguments(parser):
                         help=f"a tolerance, on top of the profile's ({', '.join(Tolerances.keys())})")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario, e.g. pinocchio:wall.restitution=0.9")
-    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: CPU count)")
-    parser.add_argument("--timeout", type=positive_float,
+    parser.add_argument("--workers", type=workers, help="parallel processes (default: CPU count)")
+    parser.add_argument("--timeout", type=seconds,
                         help="wall-clock limit per engine run [s] (default: the profile's)")
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import dump_json, positive_int
+from ._common import dump_json, nonnegative_int, positive_int
 
 __all__ = ["add_arguments", "run"]
 
@@ -14,7 +14,7 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--states", type=positive_int, default=200, metavar="N",
                         help="random states per parameter set (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
 
 
 def run(args) -> int:

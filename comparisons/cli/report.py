@@ -36,6 +36,7 @@ from ._common import (
     name_list,
     parse_perturbations,
     positive_int,
+    workers,
 )
 
 __all__ = ["add_arguments", "run"]
@@ -60,7 +61,7 @@ def add_arguments(parser):
                         help="random states per crosscheck (default 50)")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario (see `mbxval check --help`)")
-    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: the CPU count)")
+    parser.add_argument("--workers", type=workers, help="parallel processes (default: the CPU count)")
     parser.add_argument("--json", action="store_true", help="print summary.json")
 
 

@@ -180,7 +180,8 @@ def _run_jobs(jobs, n, out, progress):
                     w.submit(pending.pop(0))
             busy = [w for w in pool if w.job is not None]
             limits = [w.started + w.job.timeout - time.monotonic() for w in busy if w.job.timeout]
-            wait = max(0.0, min(limits)) if limits else None
+            # a wait of at most an hour at a time: a limit of 1e300 s is no reason to overflow
+            wait = min(max(0.0, min(limits)), 3600.0) if limits else None
             ready = mpc.wait([w.conn for w in busy], timeout=wait)
             for i, w in enumerate(pool):
                 if w.job is None:

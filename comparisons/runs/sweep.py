@@ -285,7 +285,7 @@ def run_stages(fn: Callable, next_stage: Callable[[dict], Iterable[Chain] | None
                     feed(*queued.popleft())
                 left = clock.remaining()
                 finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED,
-                                      timeout=None if math.isinf(left) else max(left, 0.0))
+                                      timeout=None if math.isinf(left) else min(max(left, 0.0), 3600.0))
                 if not finished:
                     clock.check("while the sweep ran")
                 for fut in finished:
