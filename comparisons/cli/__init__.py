@@ -128,6 +128,19 @@ def versions_text() -> str:
     return "\n".join(lines)
 
 
+def _check_environment() -> None:
+    """The environment's values, validated once before any command's work: the memory limit
+    and, when set, the compiled reference's cache folder (checked by creating it)."""
+    import os
+
+    from ..runs.limits import memory_limit
+    from ..runs.outputs import check_output_dir
+    memory_limit()
+    cache = os.environ.get("MBXVAL_CACHE")
+    if cache:
+        check_output_dir(os.path.expanduser(cache), "$MBXVAL_CACHE")
+
+
 def main(argv=None) -> int:
     """Run ``mbxval`` with ``argv``; returns the exit code (see the module docstring)."""
     from mbxval.reference import EngineError, SimulationError
@@ -146,6 +159,7 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     name = f"mbxval {args.command}"
     try:
+        _check_environment()
         return int(args._run(args) or 0)
     except RunStopped as exc:
         print(f"{name}: {exc.status.name}: {_one_line(exc)}", file=sys.stderr)

@@ -127,21 +127,22 @@ def poincare(args, sc, engine_name: str, t_transient: float, t_end: float) -> fl
 
 
 def fig8(args, sc, engine_name: str, steps, t_transient: float, t_end: float) -> float:
-    """poincare --fig8: a variational spectrum per --steps N (its cost measured at that N) and
-    one adaptive, over the window, within the run limit."""
+    """poincare --fig8: a variational spectrum per --steps N (RK4's cost measured once at the
+    scenario's N and scaled by N: a fixed step's cost is per step) and one adaptive, over the
+    window, within the run limit."""
     from mbxval.engines import make_engine
-    seconds, worst = 0.0, None
-    cases = [{"integrator": "rk4", "steps_per_period": int(n)} for n in steps] + [{"integrator": "dopri5"}]
-    for opts in cases:
-        eng = make_engine(engine_name, sc.with_run(**opts))
-        cost = measure_cost(eng)
-        part = cost * ((t_transient - sc.t0) + TANGENT_FACTOR * (t_end - t_transient))
-        seconds += part
-        worst = max(worst or (0.0, ""), (part, opts.get("steps_per_period", "adaptive")), key=lambda p: p[0])
-    check_time(seconds, RUN_LIMIT, f"Fig. 8 ({len(cases)} spectra over [{t_transient:g}, {t_end:g}])",
-               f"each measured on a short run; the dearest: --steps {worst[1]}, {format_seconds(worst[0])}",
-               "use fewer or smaller --steps, or shorten --t-end")
-    announce(args, "poincare", seconds, "Fig. 8, each spectrum measured on a short run")
+    n_ref = sc.run.steps_per_period
+    window = (t_transient - sc.t0) + TANGENT_FACTOR * (t_end - t_transient)
+    rk4 = measure_cost(make_engine(engine_name, sc.with_run(integrator="rk4", steps_per_period=n_ref)))
+    adaptive = measure_cost(make_engine(engine_name, sc.with_run(integrator="dopri5")))
+    parts = {f"--steps {n}": rk4 * n / n_ref * window for n in dict.fromkeys(int(n) for n in steps)}
+    parts["adaptive"] = adaptive * window
+    seconds = sum(parts.values())
+    dearest = max(parts, key=parts.get)
+    check_time(seconds, RUN_LIMIT, f"Fig. 8 ({len(parts)} spectra over [{t_transient:g}, {t_end:g}])",
+               f"RK4 at {per_time_unit(rk4)} for N = {n_ref}, scaled by N; the dearest: {dearest}, "
+               f"{format_seconds(parts[dearest])}", "use fewer or smaller --steps, or shorten --t-end")
+    announce(args, "poincare", seconds, "Fig. 8, RK4's cost scaled by its steps per period")
     return seconds
 
 

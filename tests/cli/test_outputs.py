@@ -117,3 +117,12 @@ def test_check_never_replaces_an_earlier_runs_files(no_work, tmp_path, name):
     code, err = _run(["check", "--out", str(out)])
     assert code == 2 and "already holds files" in err and name in err and "--overwrite" in err, err
     assert (out / name).read_text() == "earlier run"
+
+
+@pytest.mark.parametrize("var,value,words", [("MBXVAL_CACHE", "/proc/mbxval-cache", "$MBXVAL_CACHE"),
+                                             ("MBXVAL_MEMORY_LIMIT", "inf", "MBXVAL_MEMORY_LIMIT"),
+                                             ("MBXVAL_MEMORY_LIMIT", "-1", "MBXVAL_MEMORY_LIMIT")])
+def test_the_environment_is_validated_before_work(no_work, monkeypatch, var, value, words):
+    monkeypatch.setenv(var, value)
+    code, err = _run(["simulate", "smooth", "--t-end", "1"])
+    assert code == 2 and words in err and len(err.strip().splitlines()) == 1, err
