@@ -33,8 +33,15 @@ from mbxval.reference import clock
 from mbxval.reference.results import Status
 from mbxval.reference.scenario import RTOL_MIN
 
-__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "parse_options", "check_rk4_step", "Stop",
+__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "MAX_STIFFNESS", "STIFFNESS_BOUNDS", "parse_options", "check_rk4_step", "Stop",
            "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting"]
+
+#: the stiffest compliant wall (non-dimensional k): its contact lasts π/√k >= 3e-10 time units,
+#: still resolved by steps at the times a run reaches (a double spaces them 2e-11 apart at
+#: t = 1e5); stiffer, the integrators' steps underflow the clock and a run never ends
+MAX_STIFFNESS = 1e20
+STIFFNESS_BOUNDS = (0.0, MAX_STIFFNESS, "a wall stiffer than 1e20 makes contacts (π/√k) shorter than a "
+                    "double resolves at the run's times")
 
 #: a gap below -GAP_TOL (units of l1) is a penetration: an initial state that penetrates is an
 #: error, and no engine leaves a gap below it (the default of the ``gap_tol`` option)
@@ -60,6 +67,8 @@ class Option:
     doc: str = ""
     choices: tuple = ()
     minimum: int = 0
+    #: (lo, hi): a number's range, with why (for its message), e.g. (0, 1e20, "...")
+    bounds: tuple = ()
 
 
 #: options every engine understands (engines add their own, and may change a default)
@@ -76,7 +85,8 @@ COMMON_OPTIONS = {
     "persistent_contact": Option("bool", True, "hold resting points on the wall (False: stop "
                                  "with IMPACT_ACCUMULATION instead)"),
     "max_events_per_step": Option("count", 1000, "events allowed within one step 2π/(ω1 N) "
-                                  "before Status.MAX_EVENTS", minimum=1),
+                                  "before Status.MAX_EVENTS", minimum=1,
+                                  bounds=(1, 1e6, "the event buffers are sized by it")),
     "max_rattle_impacts": Option("count", 20000, "a run of this many consecutive impacts of one "
                                  "point, each slower and sooner than the last, stops the run "
                                  "(0: never)", minimum=0),
@@ -102,6 +112,9 @@ def _check(engine: str, name: str, spec: Option, value):
     v = float(value)
     if not math.isfinite(v):
         raise EngineOptionError(f"{where}: must be finite, got {value!r}")
+    if spec.bounds and not spec.bounds[0] <= v <= spec.bounds[1]:
+        lo, hi, why = spec.bounds
+        raise EngineOptionError(f"{where}: {v:g} is outside [{lo:g}, {hi:g}]: {why}")
     if spec.kind == "count":
         if v != int(v) or v < spec.minimum:
             raise EngineOptionError(f"{where}: expected an integer >= {spec.minimum}, got {value!r}")

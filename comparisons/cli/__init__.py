@@ -20,9 +20,11 @@ Exit codes (the same for every command; ``mbxval --help`` repeats them):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 import traceback
+import warnings
 
 #: subcommand -> module implementing it
 COMMANDS = {
@@ -128,6 +130,19 @@ def versions_text() -> str:
     return "\n".join(lines)
 
 
+@contextlib.contextmanager
+def _warnings(name: str, debug: bool):
+    """Warnings on stderr as one line each ('mbxval CMD: warning: ...'); the numerical libraries'
+    RuntimeWarnings (overflow in a run that then stops with a named status) only with --debug."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{name}: warning: {shorten(str(message))}", file=sys.stderr)
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        if not debug:
+            warnings.simplefilter("ignore", RuntimeWarning)
+        yield
+
+
 def _check_environment() -> None:
     """The environment's values, validated once before any command's work: the memory limit
     and, when set, the compiled reference's cache folder (checked by creating it)."""
@@ -159,8 +174,9 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     name = f"mbxval {args.command}"
     try:
-        _check_environment()
-        return int(args._run(args) or 0)
+        with _warnings(name, args.debug):
+            _check_environment()
+            return int(args._run(args) or 0)
     except RunStopped as exc:
         print(f"{name}: {exc.status.name}: {_one_line(exc)}", file=sys.stderr)
         return EXIT_FAILED

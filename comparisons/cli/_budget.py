@@ -108,16 +108,20 @@ def lyapunov(args, sc, engine, t_transient: float, t_end: float, method: str) ->
     return seconds
 
 
-def poincare(args, sc, engine_name: str, t_transient: float, t_end: float) -> float:
-    """poincare: a section point per period to t_end in memory, the run to t_end plus the
-    exponents' window (--exponents periods at the tangent map's cost) within the run limit."""
+def poincare(args, sc, engine_name: str, t_transient: float, t_end: float, trajectory=None) -> float:
+    """poincare: a section point per period to t_end and the phase trajectory (--trajectory A:B,
+    T/200 apart) in memory, the run to t_end, the trajectory's run to B and the exponents'
+    window (--exponents periods at the tangent map's cost) within the run limit."""
     from mbxval.engines import make_engine
     n = (t_end - sc.t0) / sc.period
-    check_memory(n * BYTES_PER_SAMPLE, f"a section of {n:.3g} points", "shorten --t-end")
+    w0, w1 = trajectory or (max(t_end - 50.0, t_transient), t_end)
+    n_traj = (w1 - w0 + sc.period) / (sc.period / 200.0)
+    check_memory((n + n_traj) * BYTES_PER_SAMPLE, f"a section of {n:.3g} points and a trajectory of "
+                 f"{n_traj:.3g} samples", "shorten --t-end or --trajectory")
     eng = make_engine(engine_name, sc)
     cost = measure_cost(eng)
     periods = getattr(args, "exponents", 0) or 0
-    seconds = cost * ((t_end - sc.t0) + TANGENT_FACTOR * periods * sc.period)
+    seconds = cost * ((t_end - sc.t0) + (w1 - sc.t0) + TANGENT_FACTOR * periods * sc.period)
     how = f"{per_time_unit(cost)} over the first two forcing periods"
     check_time(seconds, _limit(eng), f"{engine_name} over t = {t_end - sc.t0:.4g}"
                + (f" and {periods} periods of exponents" if periods else ""), how,

@@ -25,6 +25,8 @@ Exit status: 0 if every pair passed, 1 if one failed, 2 on bad input.
 """
 from __future__ import annotations
 
+import math
+
 from ..analysis.tolerances import Tolerances
 from ._common import (
     add_scenario_argument,
@@ -49,9 +51,12 @@ def parse_lambda1(text):
     if t in ("auto", "none"):
         return None if t == "none" else "auto"
     try:
-        return float(t)
+        v = float(t)
     except ValueError:
-        raise ValueError(f"--lambda1: expected a number, auto or none, got {text!r}") from None
+        v = math.nan
+    if not math.isfinite(v):
+        raise ValueError(f"--lambda1: expected a finite number, auto or none, got {text!r}")
+    return v
 
 
 def parse_tolerance_args(items) -> dict:

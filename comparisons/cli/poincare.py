@@ -92,7 +92,7 @@ def run(args) -> int:
         _require(len(traj) == 2 and sc.t0 <= traj[0] < traj[1],
                  f"--trajectory {args.trajectory!r}: expected A:B with t0 <= A < B")
     from . import _budget
-    _budget.poincare(args, sc, args.engine, t_tr, t_end)
+    _budget.poincare(args, sc, args.engine, t_tr, t_end, traj)
     with _budget.command_deadline(_budget.RUN_LIMIT):
         res = studies.poincare(sc, engine=args.engine, t_transient=t_tr, t_end=t_end,
                                trajectory=traj, exponent_periods=args.exponents)

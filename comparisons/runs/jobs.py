@@ -90,8 +90,8 @@ def _worker_main(conn, parent: int | None = None):
     """A worker process: run jobs received on ``conn`` until it closes; it ends with its parent
     (process ``parent``)."""
     if parent is not None:
-        from .workers import die_with_parent
-        die_with_parent(parent)
+        from .workers import worker_init
+        worker_init(parent)
     while True:
         try:
             job = conn.recv()

@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 from mbxval.reference import clock
 
 from .sweep_store import Store, StoreError, StoreLost, StoreWarning, config_hash, store_path
-from .workers import die_with_parent, worker_context
+from .workers import worker_context, worker_init
 
 __all__ = ["Chain", "ListChain", "Store", "progress_bar", "open_executor", "run_chains", "run_map",
            "run_stages", "independent", "config_hash", "SweepStats", "StoreError", "SweepError", "StoreWarning",
@@ -185,7 +185,7 @@ def open_executor(*, workers: int | None = None, scheduler=None):
     if n == 1:
         return _InProcess(), "serial (this process)", 1, lambda abort=False: None
     # spawned workers that die with this process (see .workers): none outlives a killed sweep
-    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=worker_context(), initializer=die_with_parent,
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=worker_context(), initializer=worker_init,
                                 initargs=(os.getpid(),))
 
     def close(abort: bool = False):

@@ -17,7 +17,7 @@ import signal
 import threading
 import time
 
-__all__ = ["die_with_parent", "worker_context", "PR_SET_PDEATHSIG"]
+__all__ = ["die_with_parent", "worker_init", "worker_context", "PR_SET_PDEATHSIG"]
 
 #: prctl option: the signal this process gets when its parent thread dies (linux/prctl.h)
 PR_SET_PDEATHSIG = 1
@@ -42,6 +42,15 @@ def _watchdog(parent: int, interval: float) -> None:
         time.sleep(interval)
         if os.getppid() != parent:
             os._exit(1)
+
+
+def worker_init(parent: int) -> None:
+    """A worker's start (the pools' initializer): :func:`die_with_parent`, and the numerical
+    libraries' RuntimeWarnings kept off the terminal it shares with the command (a run that
+    overflows ends with a named status; the command reports it)."""
+    import warnings
+    die_with_parent(parent)
+    warnings.simplefilter("ignore", RuntimeWarning)
 
 
 def die_with_parent(parent: int, *, interval: float = 1.0) -> str:

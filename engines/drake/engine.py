@@ -44,7 +44,7 @@ from mbxval.reference.geometry import ABSOLUTE, RELATIVE
 from mbxval.reference.results import EngineError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
-from ..plumbing import Option, parse_options
+from ..plumbing import STIFFNESS_BOUNDS, Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import DRAKE_IMPORT_ERROR, build_chain, quiet_drake
 from .loops import ContinuousRun, DiscreteRun, Watch
@@ -66,7 +66,7 @@ DEFAULT_STIFFNESS = 1e6
 
 _CONTACT_OPTIONS = {
     "stiffness": Option("positive", DEFAULT_STIFFNESS, "point-contact stiffness k, non-dimensional: "
-                        "k_phys = k M1 / l1² [N/m]"),
+                        "k_phys = k M1 / l1² [N/m]", bounds=STIFFNESS_BOUNDS),
     "dissipation": Option("nonnegative", None, "Hunt–Crossley dissipation d of every contact, "
                           "non-dimensional (d_phys = d / (α1 l1) [s/m]); unset: matched to e at "
                           "each impact's onset speed, d = α(e) / v0 (see engines/drake/contact.py)"),

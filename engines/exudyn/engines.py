@@ -39,7 +39,7 @@ import numpy as np
 from mbxval.reference.results import EngineError, SimulationError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
-from ..plumbing import EngineOptionError, Option, check_rk4_step, parse_options
+from ..plumbing import STIFFNESS_BOUNDS, EngineOptionError, Option, check_rk4_step, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import build_redundant, build_tree
 from .events import EventOptions, run_event_driven
@@ -256,7 +256,7 @@ class ExudynPenaltyEngine(_ExudynEngine):
     capabilities = Capabilities(contact=("penalty",), integrators=("dopri5",), spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")
-    _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)"),
+    _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)", bounds=STIFFNESS_BOUNDS),
             "stiffness_physical": Option("positive", None, "k in N/m"),
             "rest_after": Option("positive", 4.0, "a contact longer than this many nominal contact "
                                  "durations rests (and is a contact phase)"),
@@ -278,6 +278,10 @@ class ExudynPenaltyEngine(_ExudynEngine):
         else:
             self.stiffness = DEFAULT_STIFFNESS if k is None else k
             self.stiffness_physical = self.stiffness * sc.M1 / sc.l1**2
+        if not self.stiffness <= STIFFNESS_BOUNDS[1]:
+            raise EngineOptionError(f"{self.name}: option stiffness_physical: {k_phys:g} N/m is k = "
+                                    f"{self.stiffness:g} non-dimensional, above {STIFFNESS_BOUNDS[1]:g}: "
+                                    f"{STIFFNESS_BOUNDS[2]}")
         self.options.update(stiffness=self.stiffness, stiffness_physical=self.stiffness_physical)
         self.model = build_tree(self.physical, penalty=(self.stiffness_physical, self.physical.restitution))
         self.stepper = TreeStepper(self.model, sc, scenario.step, "dopri5", rtol=scenario.run.rtol,

@@ -95,7 +95,9 @@ _OWN = {
     "timestep": Option("positive", None, "MuJoCo's timestep, non-dimensional (default: the smaller of "
                        "2π/(ω1 steps_per_period) and contact_time/steps_per_contact)"),
     "contact_time": Option("positive", DEFAULT_CONTACT_TIME, "nominal duration T of one contact of the "
-                           "soft wall, non-dimensional (sets solref from e, see .contact)"),
+                           "soft wall, non-dimensional (sets solref from e, see .contact)",
+                           bounds=(3e-10, 1e50, "a contact shorter than 3e-10 (a wall stiffer than "
+                                   "1e20) is not resolved by a double at the run's times")),
     "steps_per_contact": Option("count", DEFAULT_STEPS_PER_CONTACT, "steps per contact duration when "
                                 "timestep is not given", minimum=1),
     "restitution_rule": Option("choice", "no-tension", "how e sets the damping ratio", choices=RULES),
