@@ -112,12 +112,10 @@ def _check(engine: str, name: str, spec: Option, value):
     v = float(value)
     if not math.isfinite(v):
         raise EngineOptionError(f"{where}: must be finite, got {value!r}")
-    if spec.bounds and not spec.bounds[0] <= v <= spec.bounds[1]:
-        lo, hi, why = spec.bounds
-        raise EngineOptionError(f"{where}: {v:g} is outside [{lo:g}, {hi:g}]: {why}")
     if spec.kind == "count":
         if v != int(v) or v < spec.minimum:
             raise EngineOptionError(f"{where}: expected an integer >= {spec.minimum}, got {value!r}")
+        _bounded(where, spec, v)
         return int(v)
     if spec.kind in ("positive", "tolerance") and v <= 0:
         raise EngineOptionError(f"{where}: must be positive, got {value!r}")
@@ -126,7 +124,14 @@ def _check(engine: str, name: str, spec: Option, value):
                                 "no integrator can meet it; give at least that")
     if spec.kind == "nonnegative" and v < 0:
         raise EngineOptionError(f"{where}: must be non-negative, got {value!r}")
+    _bounded(where, spec, v)
     return v
+
+
+def _bounded(where: str, spec: Option, v: float) -> None:
+    if spec.bounds and not spec.bounds[0] <= v <= spec.bounds[1]:
+        lo, hi, why = spec.bounds
+        raise EngineOptionError(f"{where}: {v:g} is outside [{lo:g}, {hi:g}]: {why}")
 
 
 def parse_options(engine: str, options: dict, run, own: dict | None = None, *,

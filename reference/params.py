@@ -23,6 +23,7 @@ Conventions (derived, see ``reports/errata.md``):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -260,6 +261,7 @@ def linear_eigenvalues(p: NondimParams) -> np.ndarray:
     return np.linalg.eigvals(A)
 
 
+@functools.lru_cache(maxsize=256)  # every engine built for a sweep's cell asks again
 def rk4_step_limit(p: NondimParams) -> float:
     """The largest fixed RK4 step (non-dimensional time) that is stable on the linearisation at
     rest: every eigenvalue λ of :func:`linear_eigenvalues` has |R(h λ)| <= 1 with RK4's

@@ -16,6 +16,9 @@ Exit codes (the same for every command; ``mbxval --help`` repeats them):
 * 3 -- an internal error (a crash of mbxval or of an engine library), in one line;
   ``--debug`` adds the traceback;
 * 130 -- interrupted (Ctrl-C); sweeps keep every finished point in their store.
+
+``mbxval --version`` prints mbxval's version and every engine library's; ``--debug`` (before
+or after the command) shows tracebacks and the numerical libraries' warnings.
 """
 from __future__ import annotations
 
