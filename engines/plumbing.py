@@ -29,10 +29,19 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from mbxval.reference import clock
 from mbxval.reference.results import Status
+from mbxval.reference.scenario import RTOL_MIN
 
-__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "parse_options", "Stop",
+__all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "MAX_STIFFNESS", "STIFFNESS_BOUNDS", "parse_options", "check_rk4_step", "Stop",
            "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting"]
+
+#: the stiffest compliant wall (non-dimensional k): its contact lasts π/√k >= 3e-10 time units,
+#: still resolved by steps at the times a run reaches (a double spaces them 2e-11 apart at
+#: t = 1e5); stiffer, the integrators' steps underflow the clock and a run never ends
+MAX_STIFFNESS = 1e20
+STIFFNESS_BOUNDS = (0.0, MAX_STIFFNESS, "a wall stiffer than 1e20 makes contacts (π/√k) shorter than a "
+                    "double resolves at the run's times")
 
 #: a gap below -GAP_TOL (units of l1) is a penetration: an initial state that penetrates is an
 #: error, and no engine leaves a gap below it (the default of the ``gap_tol`` option)
@@ -47,7 +56,8 @@ class EngineOptionError(ValueError):
 class Option:
     """One engine option: its kind, default and meaning.
 
-    kind: 'positive' (finite number > 0), 'nonnegative', 'count' (integer >= minimum),
+    kind: 'positive' (finite number > 0), 'tolerance' (a relative tolerance: at least
+    :data:`~mbxval.reference.scenario.RTOL_MIN`), 'nonnegative', 'count' (integer >= minimum),
     'bool', 'choice' (one of ``choices``), 'number' (any finite number);
     default: a value, or ``"run"`` to take the scenario's ``[run]`` field of that name.
     """
@@ -57,13 +67,16 @@ class Option:
     doc: str = ""
     choices: tuple = ()
     minimum: int = 0
+    #: (lo, hi): a number's range, with why (for its message), e.g. (0, 1e20, "...")
+    bounds: tuple = ()
 
 
 #: options every engine understands (engines add their own, and may change a default)
 COMMON_OPTIONS = {
     "integrator": Option("choice", "run", "the integrator (see the engine's capabilities)"),
     "steps_per_period": Option("count", "run", "fixed steps per forcing period 2π/ω1", minimum=4),
-    "rtol": Option("positive", "run", "relative tolerance of adaptive integrators"),
+    "rtol": Option("tolerance", "run", "relative tolerance of adaptive integrators (at least "
+                   "100 ε = 2.2e-14)"),
     "atol": Option("positive", "run", "absolute tolerance (non-dimensional states)"),
     "event_tol": Option("positive", "run", "precision of event times (non-dimensional)"),
     "v_stick": Option("positive", 1e-6, "rattling rule: an impact slower than this (|ḣ⁻|, "
@@ -72,7 +85,8 @@ COMMON_OPTIONS = {
     "persistent_contact": Option("bool", True, "hold resting points on the wall (False: stop "
                                  "with IMPACT_ACCUMULATION instead)"),
     "max_events_per_step": Option("count", 1000, "events allowed within one step 2π/(ω1 N) "
-                                  "before Status.MAX_EVENTS", minimum=1),
+                                  "before Status.MAX_EVENTS", minimum=1,
+                                  bounds=(1, 1e6, "the event buffers are sized by it")),
     "max_rattle_impacts": Option("count", 20000, "a run of this many consecutive impacts of one "
                                  "point, each slower and sooner than the last, stops the run "
                                  "(0: never)", minimum=0),
@@ -101,12 +115,23 @@ def _check(engine: str, name: str, spec: Option, value):
     if spec.kind == "count":
         if v != int(v) or v < spec.minimum:
             raise EngineOptionError(f"{where}: expected an integer >= {spec.minimum}, got {value!r}")
+        _bounded(where, spec, v)
         return int(v)
-    if spec.kind == "positive" and v <= 0:
+    if spec.kind in ("positive", "tolerance") and v <= 0:
         raise EngineOptionError(f"{where}: must be positive, got {value!r}")
+    if spec.kind == "tolerance" and v < RTOL_MIN:
+        raise EngineOptionError(f"{where}: {v:g} is below 100 ε = {RTOL_MIN:.2g} (double precision): "
+                                "no integrator can meet it; give at least that")
     if spec.kind == "nonnegative" and v < 0:
         raise EngineOptionError(f"{where}: must be non-negative, got {value!r}")
+    _bounded(where, spec, v)
     return v
+
+
+def _bounded(where: str, spec: Option, v: float) -> None:
+    if spec.bounds and not spec.bounds[0] <= v <= spec.bounds[1]:
+        lo, hi, why = spec.bounds
+        raise EngineOptionError(f"{where}: {v:g} is outside [{lo:g}, {hi:g}]: {why}")
 
 
 def parse_options(engine: str, options: dict, run, own: dict | None = None, *,
@@ -140,6 +165,26 @@ def parse_options(engine: str, options: dict, run, own: dict | None = None, *,
                 default = integrators[0]
         out[name] = default
     return out
+
+
+def check_rk4_step(engine: str, scenario, steps_per_period: int) -> None:
+    """Refuse (:class:`EngineOptionError`) a fixed RK4 step T/N (T = 2π/ω1) beyond RK4's
+    stability limit on the pendulum's linearisation at rest
+    (:func:`mbxval.reference.params.rk4_step_limit`): such a step blows up, or, longer than the
+    motion's own time scales (very slow forcing), returns a 'successful' run of nonsense."""
+    import math
+
+    from mbxval.reference.params import rk4_step_limit
+    period = scenario.period
+    h = period / steps_per_period
+    limit = rk4_step_limit(scenario.params)
+    if h > limit:
+        need = math.ceil(period / limit)
+        raise EngineOptionError(
+            f"{engine}: option steps_per_period (run.steps_per_period): {steps_per_period} steps per "
+            f"forcing period 2π/ω1 = {period:.4g} give a fixed RK4 step of {h:.4g}, above RK4's "
+            f"stability limit {limit:.3g} on this pendulum's fastest mode; give at least {need:.4g} "
+            "steps per period, or integrator = dopri5")
 
 
 class Stop(Exception):
@@ -222,7 +267,8 @@ def reporting(callback: Callable[[float], None] | None):
 
 class WallClock:
     """A run's wall-clock limit: :meth:`check` raises :class:`Stop` (Status.TIME_LIMIT) once
-    ``limit`` seconds have passed, naming the engine, the time reached and ``cause()``.
+    ``limit`` seconds have passed -- or the command's deadline (:mod:`mbxval.reference.clock`),
+    whichever comes first -- naming the engine, the time reached and ``cause()``.
 
     Engines call :meth:`check` once per step; it also reports the time reached to the
     progress callback of :func:`reporting`, if any (at most ten times a second).
@@ -232,6 +278,11 @@ class WallClock:
 
     def __init__(self, engine: str, limit: float, cause: Callable[[], str] | None = None):
         self.engine, self.limit = engine, float(limit)
+        # the command's deadline (mbxval.reference.clock), when it comes first
+        self.deadline = None
+        left = clock.remaining()
+        if left < self.limit:
+            self.limit, self.deadline = max(left, 0.0), clock.current()
         self.cause = cause
         self.start = time.perf_counter()
         self._progress = _PROGRESS.get()
@@ -264,6 +315,6 @@ class WallClock:
                 self._progress(t)
         if self.elapsed > self.limit:
             why = f": {self.cause()}" if self.cause is not None else ""
-            raise Stop(Status.TIME_LIMIT,
-                       f"{self.engine}: wall-clock limit of {self.limit:g} s reached at t = {t:.6g} "
-                       f"of {t_end:.6g}{why}")
+            d = self.deadline
+            limit = f"{d.what} of {d.limit:g} s" if d is not None else f"wall-clock limit of {self.limit:g} s"
+            raise Stop(Status.TIME_LIMIT, f"{self.engine}: {limit} reached at t = {t:.6g} of {t_end:.6g}{why}")

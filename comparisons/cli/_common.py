@@ -13,15 +13,17 @@ import math
 import os
 import sys
 import tomllib
-from pathlib import Path
 
+from ..runs.outputs import check_output_dir, check_output_file, check_results_root
 from ..runs.store import jsonable
 
-__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float",
+__all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "tolerance",
+           "optional_tolerance", "TOL_MIN", "workers", "seconds", "MAX_SECONDS",
            "finite_float", "name_list", "add_scenario_argument", "scenario_from_args",
            "dump_json", "parse_options", "parse_perturbations", "add_sweep_arguments",
-           "check_output_dir", "check_output_file", "engine_list", "exit_code",
-           "check_sweep_budget", "SWEEP_TIME_LIMIT"]
+           "check_output_dir", "check_output_file", "check_results_root", "check_figure", "engine_list",
+           "exit_code",
+           "SWEEP_TIME_LIMIT"]
 
 
 def _number(text: str) -> float:
@@ -55,6 +57,27 @@ def nonnegative_float(text: str) -> float:
     return v
 
 
+#: the smallest tolerance a flag takes: 100 ε (double precision; below it nothing is resolved)
+TOL_MIN = 100.0 * 2.220446049250313e-16
+
+
+def tolerance(text: str) -> float:
+    """argparse type: a tolerance, finite and at least :data:`TOL_MIN`."""
+    v = _number(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    if v < TOL_MIN:
+        raise argparse.ArgumentTypeError(f"{v:g} is below 100 ε = {TOL_MIN:.2g} (double precision), "
+                                         "which no computation resolves")
+    return v
+
+
+def optional_tolerance(text: str) -> float:
+    """argparse type: 0 (off) or a :func:`tolerance`."""
+    v = _number(text)
+    return 0.0 if v == 0 else tolerance(text)
+
+
 def _integer(text: str) -> int:
     try:
         return int(text)
@@ -75,6 +98,28 @@ def nonnegative_int(text: str) -> int:
     v = _integer(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return v
+
+
+def workers(text: str) -> int:
+    """argparse type: a number of worker processes, 1 to four per core (more only wait, and each
+    holds its own interpreter and engine libraries: a large number exhausts memory)."""
+    v = positive_int(text)
+    most = max(8, 4 * (os.cpu_count() or 1))
+    if v > most:
+        raise argparse.ArgumentTypeError(f"at most {most} (four per core), got {text!r}")
+    return v
+
+
+#: the longest time limit a flag takes: beyond it a limit is no limit (and overflows clocks)
+MAX_SECONDS = 1e9
+
+
+def seconds(text: str) -> float:
+    """argparse type: a time limit in seconds, > 0 and at most :data:`MAX_SECONDS`."""
+    v = positive_float(text)
+    if v > MAX_SECONDS:
+        raise argparse.ArgumentTypeError(f"at most {MAX_SECONDS:g} s, got {text!r}")
     return v
 
 
@@ -178,30 +223,10 @@ def parse_perturbations(specs) -> dict[str, list[str]]:
 SWEEP_TIME_LIMIT = 6 * 3600.0
 
 
-def check_sweep_budget(args, scenario, *, tasks: int, periods_per_task: float,
-                       bytes_per_task: float, what: str, advice: str) -> None:
-    """Refuse a sweep that would not fit in memory, or (unless --allow-long) take more than
-    :data:`SWEEP_TIME_LIMIT`; the time is estimated from a two-period run of the engine."""
-    import os as _os
-
-    from mbxval.engines import make_engine
-
-    from ..runs.limits import check_memory, check_time, measure_cost
-    check_memory(tasks * bytes_per_task, f"{what} ({tasks:.3g} tasks)", advice)
-    if args.allow_long:
-        return
-    engine = make_engine(args.engine, scenario)
-    cost = measure_cost(engine) * scenario.period
-    workers = args.workers or _os.cpu_count() or 1
-    check_time(tasks * periods_per_task * cost / workers, SWEEP_TIME_LIMIT, what,
-               f"{periods_per_task:g} periods per task at least, {cost:.3g} s per period on "
-               f"{args.engine}, {workers} workers", advice + ", or pass --allow-long")
-
-
 def add_sweep_arguments(parser, study: str):
     """The options every sweep command shares: parallelism, store, progress."""
     g = parser.add_argument_group("parallel sweep")
-    g.add_argument("--workers", type=positive_int, default=None, metavar="N",
+    g.add_argument("--workers", type=workers, default=None, metavar="N",
                    help="local worker processes (default: all cores; 1 runs in this process)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on an existing Dask distributed cluster, e.g. tcp://host:8786 "
@@ -210,11 +235,13 @@ def add_sweep_arguments(parser, study: str):
                    metavar="PATH",
                    help="results store (JSON lines, one per finished point); {scenario} and "
                         "{hash} (of the settings) are filled in (default: %(default)s)")
-    g.add_argument("--resume", action="store_true",
-                   help="reuse the finished points of the store (same settings)")
-    g.add_argument("--overwrite", action="store_true",
-                   help="start an existing store afresh (the old one is kept as PATH.old); "
-                        "without --resume or --overwrite an existing store is an error")
+    reuse = g.add_mutually_exclusive_group()  # reuse the store, or start it afresh: not both
+    reuse.add_argument("--resume", action="store_true",
+                       help="reuse the finished points of the store (same settings)")
+    reuse.add_argument("--overwrite", action="store_true",
+                       help="start an existing store afresh (the old one is kept as PATH.old, or "
+                            "PATH.old.N when a backup is there: none is ever replaced); "
+                            "without --resume or --overwrite an existing store is an error")
     g.add_argument("--allow-long", action="store_true",
                    help="run even when the sweep is estimated to take longer than "
                         f"{SWEEP_TIME_LIMIT / 3600:g} h")
@@ -222,45 +249,21 @@ def add_sweep_arguments(parser, study: str):
 
 
 def check_sweep_outputs(args) -> None:
-    """A sweep's store (its {scenario}, {hash} placeholders filled) and its figure (PNG), if
-    asked for, must be writable files: checked before any work."""
+    """A sweep's store (its {scenario}, {hash} placeholders filled) and its figures, if asked
+    for, checked by creating them before any work."""
     if args.store:
         check_output_file(args.store.replace("{scenario}", "x").replace("{hash}", "x"), "--store")
-    if getattr(args, "figure", None):
-        check_output_file(args.figure + ".png", "--figure")
+    check_figure(args, ("", "-zoom") if getattr(args, "zoom", None) else ("",))
 
 
-def _writable_dir(path: Path, flag: str) -> None:
-    """The nearest existing ancestor of ``path`` must be a writable directory."""
-    probe = path
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if not probe.is_dir():
-        raise ValueError(f"{flag} {path}: {probe} is a file, not a folder")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(f"{flag} {path}: {probe} is not writable")
-
-
-def check_output_dir(path, flag: str) -> Path:
-    """A folder to write into: checked before any computation (exists as a folder, or can be made)."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"{flag} {path}: is a file; a folder is needed")
-    _writable_dir(path, flag)
-    return path
-
-
-def check_output_file(path, flag: str) -> Path:
-    """A file to write: checked before any computation (not a folder; its folder can be made)."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{flag} {path}: is a folder; a file name is needed")
-    if path.exists() and not os.access(path, os.W_OK):
-        raise ValueError(f"{flag} {path}: is not writable")
-    _writable_dir(path.parent, flag)
-    return path
+def check_figure(args, suffixes=("",)) -> None:
+    """The files of ``--figure STEM`` (STEM{suffix}.png and .svg for each suffix), if given,
+    checked by creating them before any work."""
+    stem = getattr(args, "figure", None)
+    if stem:
+        for suffix in suffixes:
+            for ext in (".png", ".svg"):
+                check_output_file(stem + suffix + ext, "--figure")
 
 
 def exit_code(crashes, passed: bool) -> int:

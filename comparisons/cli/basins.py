@@ -19,13 +19,15 @@ from __future__ import annotations
 
 import math
 
+from . import _budget
 from ._common import (
+    SWEEP_TIME_LIMIT,
     add_scenario_argument,
     add_sweep_arguments,
-    check_sweep_budget,
     check_sweep_outputs,
     dump_json,
     scenario_from_args,
+    tolerance,
 )
 
 
@@ -57,7 +59,7 @@ def add_arguments(p):
     p.add_argument("--chunk", type=int, default=20, help="periods between checks (default 20)")
     p.add_argument("--window", type=int, default=100,
                    help="periods over which the impact rate is measured (default 100)")
-    p.add_argument("--tol", type=float, default=1e-6, help="period-detection tolerance")
+    p.add_argument("--tol", type=tolerance, default=1e-6, help="period-detection tolerance")
     p.add_argument("--exponent-periods", type=int, default=200,
                    help="periods for the exponents of each non-periodic attractor (0: off)")
     p.add_argument("--no-recurrence", dest="recurrence", action="store_false",
@@ -117,6 +119,24 @@ def _base(text: str | None) -> list[float] | None:
     return base
 
 
+def _state_bounds(grid, ranges, base) -> None:
+    """Grid axes and base state within the scenario's bounds on angles and rates."""
+    import math
+
+    from mbxval.reference.scenario import MAX_ANGLE, MAX_RATE
+
+    from ..studies import STATE_NAMES
+    for name, (lo, hi) in zip(grid, ranges):
+        bound = MAX_ANGLE if STATE_NAMES.index(name) < 3 else MAX_RATE
+        _require(math.isfinite(lo) and math.isfinite(hi) and max(abs(lo), abs(hi)) <= bound,
+                 f"--range {lo:g}:{hi:g}: {name} must stay within ±{bound:g} (see "
+                 "mbxval.reference.scenario.MAX_ANGLE)")
+    for i, v in enumerate(base or ()):
+        bound = MAX_ANGLE if i < 3 else MAX_RATE
+        _require(math.isfinite(v) and abs(v) <= bound,
+                 f"--base: {STATE_NAMES[i]} = {v:g} must be finite, within ±{bound:g}")
+
+
 def _check(args) -> None:
     """The flags, checked before anything runs (the library names its parameters instead)."""
     from mbxval.engines import ENGINES
@@ -141,20 +161,20 @@ def run(args) -> int:
     _check(args)
     grid, resolution = _grid(args), _resolution(args.resolution)
     ranges, base = _ranges(args.range), _base(args.base)
-    cells = resolution[0] * resolution[1]
-    check_sweep_budget(args, sc, tasks=cells, periods_per_task=min(12, args.min_periods),
-                       bytes_per_task=2048, what=f"the {resolution[0]}x{resolution[1]} grid",
-                       advice="lower --resolution")
+    _state_bounds(grid, ranges, base)
     settings = studies.BasinSettings(
         min_periods=args.min_periods, settle_periods=args.settle_periods,
         max_periods=args.max_periods, chunk=args.chunk, window=args.window,
         exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol),
         recurrence=args.recurrence)
+    _budget.basins(args, sc, resolution=resolution, settings=settings)
     sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
                                  store=args.store, resume=args.resume,
                                  overwrite=args.overwrite, progress=not args.quiet)
-    res = studies.basins(sc, grid=grid, resolution=resolution, ranges=ranges, base=base,
-                         engine=args.engine, settings=settings, run=sweep)
+    with _budget.command_deadline(None if args.allow_long else SWEEP_TIME_LIMIT,
+                                  "the sweep's wall-clock limit"):
+        res = studies.basins(sc, grid=grid, resolution=resolution, ranges=ranges, base=base,
+                             engine=args.engine, settings=settings, run=sweep)
     out = res.to_dict()
     figures = []
     if args.figure:

@@ -29,19 +29,22 @@ Exit status: 0 if every pair passed, 1 if one failed, 2 on bad input.
 """
 from __future__ import annotations
 
+import math
+
 from ..analysis.tolerances import Tolerances
 from ._common import (
     add_scenario_argument,
     check_output_dir,
+    check_results_root,
     dump_json,
     engine_list,
     exit_code,
     name_list,
     parse_options,
     parse_perturbations,
-    positive_float,
-    positive_int,
     scenario_from_args,
+    seconds,
+    workers,
 )
 
 __all__ = ["add_arguments", "run", "parse_lambda1", "parse_tolerance_args"]
@@ -53,9 +56,12 @@ def parse_lambda1(text):
     if t in ("auto", "none"):
         return None if t == "none" else "auto"
     try:
-        return float(t)
+        v = float(t)
     except ValueError:
-        raise ValueError(f"--lambda1: expected a number, auto or none, got {text!r}") from None
+        v = math.nan
+    if not math.isfinite(v):
+        raise ValueError(f"--lambda1: expected a finite number, auto or none, got {text!r}")
+    return v
 
 
 def parse_tolerance_args(items) -> dict:
@@ -97,14 +103,14 @@ def add_arguments(parser):
                         help=f"set a tolerance by hand instead of deriving it ({', '.join(Tolerances.keys())})")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario, e.g. pinocchio:wall.restitution=0.9")
-    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: CPU count)")
-    parser.add_argument("--timeout", type=positive_float,
+    parser.add_argument("--workers", type=workers, help="parallel processes (default: CPU count)")
+    parser.add_argument("--timeout", type=seconds,
                         help="wall-clock limit per engine run [s] (default: the profile's)")
 
 
 def run(args) -> int:
     from ..runs.profiles import load_profile
-    from ..runs.store import claim_folder, new_run_dir
+    from ..runs.store import claim_folder, new_run_dir, refuse_reuse
     scenario = scenario_from_args(args)
     engines = engine_list(args.engines, "--engines")
     engine_list([args.reference], "--reference")
@@ -114,9 +120,15 @@ def run(args) -> int:
     lambda1 = parse_lambda1(args.lambda1)
     perturb = parse_perturbations(args.perturb)
     options = engine_option_args(args.option, profile.options)
+    _preflight(scenario, engines, args.reference, perturb, options)
+    if args.out is None:  # outputs checked before any work
+        check_results_root("compare")
+    else:
+        check_output_dir(args.out, "--out")
+        refuse_reuse(args.out, args.overwrite)
+    _budget(args, scenario, engines, profile, by_hand, options, lambda1, perturb)
     if args.out is None:
         return _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb)
-    check_output_dir(args.out, "--out")  # before any work
     new_run_dir("compare", scenario.name, args.out, overwrite=args.overwrite)
     with claim_folder(args.out):
         return _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb)
@@ -133,6 +145,32 @@ def engine_option_args(items, base: dict | None = None) -> dict:
                              f"({', '.join(ENGINES)})")
         out.setdefault(engine, {}).update(parse_options([assignment], "--option"))
     return out
+
+
+def _preflight(scenario, engines, reference, perturb, options) -> None:
+    """Before any run: something to compare, perturbations of engines that run, every engine
+    buildable with its options on its (perturbed) scenario."""
+    from ..runs.compare import perturb_scenario
+    from ..runs.preflight import check_engines, check_perturbations, require_comparison
+    require_comparison(engines, reference, "--engines")
+    check_perturbations(perturb, engines, reference)
+    for name in dict.fromkeys([reference, *engines]):
+        target = perturb_scenario(scenario, perturb[name]) if name in perturb else scenario
+        check_engines(target or scenario, [name], {name: options.get(name, {})}, f"engine {name}")
+
+
+def _budget(args, scenario, engines, profile, by_hand, options, lambda1, perturb) -> None:
+    """Every planned run within its timeout (at the reference's cost at least), the output grids
+    in memory: before any run."""
+    from ..runs.check import plan_jobs
+    from ..runs.compare import plan_scenario
+    from ._budget import comparison
+    plan = plan_scenario(scenario, engines, reference=args.reference, sets=args.set,
+                         tolerances=profile.tolerances, by_hand=by_hand, engine_options=options,
+                         perturb=perturb, spectra=args.spectra, lambda1=lambda1,
+                         timeout=args.timeout or profile.timeout)
+    jobs, scenarios = plan_jobs([plan])
+    comparison(jobs, scenarios, default_timeout=args.timeout or profile.timeout, what="compare")
 
 
 def _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb) -> int:

@@ -27,7 +27,17 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import check_output_dir, dump_json, engine_list, exit_code, name_list, parse_perturbations, positive_int
+from ._common import (
+    check_output_dir,
+    check_results_root,
+    dump_json,
+    engine_list,
+    exit_code,
+    name_list,
+    parse_perturbations,
+    positive_int,
+    workers,
+)
 
 __all__ = ["add_arguments", "run"]
 
@@ -51,7 +61,7 @@ def add_arguments(parser):
                         help="random states per crosscheck (default 50)")
     parser.add_argument("--perturb", action="append", default=[], metavar="ENGINE:KEY=VALUE",
                         help="give ENGINE a modified scenario (see `mbxval check --help`)")
-    parser.add_argument("--workers", type=positive_int, help="parallel processes (default: the CPU count)")
+    parser.add_argument("--workers", type=workers, help="parallel processes (default: the CPU count)")
     parser.add_argument("--json", action="store_true", help="print summary.json")
 
 
@@ -62,9 +72,22 @@ def run(args) -> int:
     profile = load_profile(args.profile)
     engines = engine_list(args.engines, "--engines") if args.engines else None
     checks = report_checks(profile, args.scenarios, engines=engines, sets=args.set, spectra=args.spectra)
+    perturb = parse_perturbations(args.perturb)
+    import dataclasses
+
+    from ..runs.check import plan_jobs, plan_profile
+    from ..runs.preflight import preflight_checks
+    from . import _budget
+    preflight_checks(checks, perturb)
+    _, plans = plan_profile(dataclasses.replace(profile, checks=list(checks)), perturb=perturb)
     out = Path(args.out) if args.out else Path("reports") / profile.name
-    check_output_dir(out, "--out")
-    data = build_report(profile, checks, perturb=parse_perturbations(args.perturb), workers=args.workers,
+    check_output_dir(out, "--out")  # outputs checked before any work
+    check_results_root("report")  # the engines' raw runs go there
+    jobs, scenarios = plan_jobs(plans)
+    _budget.comparison(jobs, scenarios, default_timeout=profile.timeout, what=f"report {profile.name}")
+    if not args.no_crosscheck:
+        _budget.crosscheck(args, args.crosscheck_states, "the report's crosscheck", "--crosscheck-states")
+    data = build_report(profile, checks, perturb=perturb, workers=args.workers,
                         crosscheck=not args.no_crosscheck, crosscheck_states=args.crosscheck_states)
     results = new_run_dir("report", out.name)
     summary = write_report(out, profile, data, results_dir=results)

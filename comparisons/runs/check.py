@@ -12,22 +12,16 @@ import xml.etree.ElementTree as ET
 
 from .profiles import Profile
 
-__all__ = ["run_profile", "check_cases", "junit_xml"]
+__all__ = ["run_profile", "plan_profile", "run_plans", "plan_jobs", "check_cases", "junit_xml"]
 
 
-def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, workers: int | None = None,
-                progress: bool = True, calibration=None) -> list[dict]:
-    """Run the profile's checks (all engine runs of all checks share one process pool), at the
-    tolerances derived from the calibration (default: the committed one; what it lacks for these
-    checks is measured first).
-
-    Returns one record per check: {"check": CheckSpec, "outcome": ScenarioOutcome}.
-    """
+def plan_profile(profile: Profile, *, perturb: dict | None = None, only=None) -> tuple[list, list]:
+    """``(checks, plans)``: the profile's checks (``only``: those named) and the
+    :class:`~.compare.Plan` of each (tolerances not yet derived), every perturbation checked to
+    apply somewhere."""
     from mbxval.reference import load_scenario
 
-    from .calibrate import entries_of_pairs
-    from .compare import calibrated, perturbation_applies, plan_scenario
-    from .jobs import run_jobs
+    from .compare import perturbation_applies, plan_scenario
     checks = [c for c in profile.checks if not only or c.name in only]
     if only:
         missing = sorted(set(only) - {c.name for c in checks})
@@ -41,26 +35,51 @@ def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, wor
             if not any(engine in c.engines and perturbation_applies(a, sc) for c, sc in zip(checks, scenarios)):
                 raise ValueError(f"perturbation {engine}:{a}: applies to no check of profile {profile.name} "
                                  f"(the engine is not run, or the key belongs to the other kind of model)")
-    entries = [e for c, sc in zip(checks, scenarios)
-               for e in entries_of_pairs(sc, c.overrides, c.engines, c.reference, c.options,
-                                         lambda1="none" if c.lambda1 is None else c.lambda1)]
-    calibration = calibrated(calibration, entries, workers=workers or profile.workers, progress=progress,
-                             timeout=profile.timeout)
     plans = []
     for c, sc in zip(checks, scenarios):
-        plans.append(plan_scenario(sc, c.engines, reference=c.reference, calibration=calibration,
-                                   sets=c.overrides, tolerances=c.tolerances, by_hand=c.by_hand,
+        plans.append(plan_scenario(sc, c.engines, reference=c.reference, sets=c.overrides,
+                                   tolerances=c.tolerances, by_hand=c.by_hand,
                                    perturb=perturb, strict_perturb=False,
                                    spectra=c.spectra, spectrum_options=c.spectrum,
                                    spectrum_perturbation=c.spectrum_perturbation, lambda1=c.lambda1,
                                    engine_options=c.options, timeout=c.timeout, label=c.name,
                                    expect=c.expect))
+    return checks, plans
+
+
+def run_plans(profile: Profile, checks, plans, *, workers: int | None = None, progress: bool = True,
+              calibration=None) -> list[dict]:
+    """Derive every plan's tolerances from the calibration (default: the committed one; what it
+    lacks for these checks is measured first), run the jobs of ``plans`` (one process pool for
+    all) and assemble one record per check."""
+    from .compare import calibrated
+    from .jobs import run_jobs
+    cal = calibrated(calibration, [e for p in plans for e in p.entries()], workers=workers or profile.workers,
+                     progress=progress, timeout=profile.timeout)
+    for p in plans:
+        p.derive(cal)
     jobs = [j for p in plans for j in p.jobs]
     start = time.perf_counter()
     outcomes = run_jobs(jobs, workers=workers or profile.workers, progress=progress or None,
                         desc=f"check {profile.name}: {len(checks)} checks")
     wall = time.perf_counter() - start
     return [{"check": c, "outcome": p.assemble(outcomes, wall=wall)} for c, p in zip(checks, plans)]
+
+
+def run_profile(profile: Profile, *, perturb: dict | None = None, only=None, workers: int | None = None,
+                progress: bool = True, calibration=None) -> list[dict]:
+    """Run the profile's checks at their derived tolerances (see :func:`run_plans`).
+
+    Returns one record per check: {"check": CheckSpec, "outcome": ScenarioOutcome}.
+    """
+    checks, plans = plan_profile(profile, perturb=perturb, only=only)
+    return run_plans(profile, checks, plans, workers=workers, progress=progress, calibration=calibration)
+
+
+def plan_jobs(plans) -> tuple[list, dict]:
+    """Every job of ``plans`` and the scenario each runs ({job key: Scenario})."""
+    jobs = [j for p in plans for j in p.jobs]
+    return jobs, {j.key: p.scenarios_run[j.engine] for p in plans for j in p.jobs}
 
 
 def check_cases(records) -> list[dict]:

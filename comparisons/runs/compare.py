@@ -126,20 +126,42 @@ def _failed_pair(engine: str, reference: str, reason: str) -> dict:
 
 @dataclass
 class Plan:
-    """The jobs of one scenario's comparison and what :meth:`assemble` needs afterwards."""
+    """The jobs of one scenario's comparison and what :meth:`assemble` needs afterwards; the
+    pairs' tolerances are derived (:meth:`derive`) once the calibration holds their laws."""
 
     scenario: object
     engines: list
     jobs: list
     reference: str
-    derived: dict
     lambda1: float | None
     perturbed: dict
     scenarios_run: dict
     label: str
     expect: dict = field(default_factory=dict)
+    sets: tuple = ()
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    by_hand: dict = field(default_factory=dict)
+    engine_options: dict = field(default_factory=dict)
+    lambda1_mode: object = "auto"
+    derived: dict | None = None
+
+    def entries(self) -> list:
+        """The calibration entries the derivation needs (:mod:`.calibrate`)."""
+        from .calibrate import entries_of_pairs
+        return entries_of_pairs(self.scenario, self.sets, [e for e in self.engines if e != self.reference],
+                                self.reference, self.engine_options,
+                                lambda1="none" if self.lambda1_mode is None else self.lambda1_mode)
+
+    def derive(self, calibration: Calibration) -> Plan:
+        """Derive every pair's tolerances from ``calibration`` (which must hold their laws)."""
+        self.derived = derive_pairs(self.scenario, self.engines, reference=self.reference, sets=self.sets,
+                                    calibration=calibration, tolerances=self.tolerances,
+                                    by_hand=self.by_hand, engine_options=self.engine_options)
+        return self
 
     def assemble(self, outcomes: dict, wall: float = float("nan")) -> ScenarioOutcome:
+        if self.derived is None:
+            raise RuntimeError(f"plan {self.label}: assembled before its tolerances were derived")
         return assemble(self.scenario, self.engines, self.jobs, outcomes, expect=self.expect,
                         reference=self.reference, derived=self.derived, lambda1=self.lambda1,
                         perturbed=self.perturbed, scenarios_run=self.scenarios_run, wall=wall)
@@ -195,15 +217,16 @@ def calibrated(calibration: Calibration | None, entries, *, workers=None, progre
     return cal
 
 
-def plan_scenario(scenario, engines, *, reference: str = "reference", calibration: Calibration,
+def plan_scenario(scenario, engines, *, reference: str = "reference", calibration: Calibration | None = None,
                   sets=(), tolerances: Tolerances | None = None, by_hand: dict | None = None,
                   perturb: dict | None = None, strict_perturb: bool = True, spectra=False,
                   spectrum_options: dict | None = None, spectrum_perturbation: dict | None = None,
                   lambda1: float | str | None = "auto",
                   engine_options: dict | None = None, timeout: float | None = None,
                   label: str | None = None, expect: dict | None = None) -> Plan:
-    """The jobs comparing ``engines`` with ``reference`` on ``scenario`` and every pair's derived
-    tolerances (see :func:`run_scenario`); ``calibration`` must hold their laws on the case."""
+    """The jobs comparing ``engines`` with ``reference`` on ``scenario`` (see :func:`run_scenario`);
+    with ``calibration`` (which must hold their laws on the case) every pair's tolerances are
+    derived too, else later by :meth:`Plan.derive`."""
     tolerances = tolerances or Tolerances()
     engines = [reference] + [e for e in dict.fromkeys(engines) if e != reference]
     label = label or scenario.name
@@ -236,6 +259,7 @@ def plan_scenario(scenario, engines, *, reference: str = "reference", calibratio
             opts = {**sp_opts, **((spectrum_perturbation or {}) if method(name) == "perturbation" else {})}
             jobs.append(Job(f"{label}|spectrum|{name}", name, sc_for[name].data, engine_options.get(name, {}),
                             kind="spectrum", spectrum_options=opts, timeout=timeout))
+    lambda1_mode = lambda1
     if lambda1 == "auto":
         if method(reference) is not None:
             jobs.append(Job(f"{label}|lambda1|{reference}", reference, sc_for[reference].data,
@@ -244,11 +268,11 @@ def plan_scenario(scenario, engines, *, reference: str = "reference", calibratio
         lambda1 = None
     elif lambda1 is not None and not isinstance(lambda1, (int, float)):
         raise ValueError(f"lambda1: expected a number, 'auto' or none, got {lambda1!r}")
-    derived = derive_pairs(scenario, engines, reference=reference, sets=sets, calibration=calibration,
-                           tolerances=tolerances, by_hand=by_hand, engine_options=engine_options)
-    return Plan(scenario=scenario, engines=engines, jobs=jobs, reference=reference, derived=derived,
-                lambda1=lambda1, perturbed=perturbed, scenarios_run=sc_for, label=label,
-                expect=dict(expect or {}))
+    plan = Plan(scenario=scenario, engines=engines, jobs=jobs, reference=reference, lambda1=lambda1,
+                perturbed=perturbed, scenarios_run=sc_for, label=label, expect=dict(expect or {}),
+                sets=tuple(sets), tolerances=tolerances, by_hand=dict(by_hand or {}),
+                engine_options=engine_options, lambda1_mode=lambda1_mode)
+    return plan.derive(calibration) if calibration is not None else plan
 
 
 def run_scenario(scenario, engines, *, workers: int | None = None, progress=True,
@@ -271,17 +295,11 @@ def run_scenario(scenario, engines, *, workers: int | None = None, progress=True
     (wall-clock limit [s] per engine run, in worker processes); label.
     workers: processes (1: this process); progress: a progress bar on stderr.
     """
-    from .calibrate import entries_of_pairs
-    reference = kwargs.get("reference", "reference")
-    for name, assignments in (kwargs.get("perturb") or {}).items():  # bad input before any work
+    for assignments in (kwargs.get("perturb") or {}).values():  # bad input before any work
         perturb_scenario(scenario, assignments, strict=kwargs.get("strict_perturb", True))
-    lam = kwargs.get("lambda1", "auto")
-    entries = entries_of_pairs(scenario, sets, [e for e in engines if e != reference], reference,
-                               kwargs.get("engine_options") or {},
-                               lambda1="none" if lam is None else lam)
-    calibration = calibrated(calibration, entries, workers=workers, progress=progress,
-                             timeout=kwargs.get("timeout"))
-    plan = plan_scenario(scenario, engines, calibration=calibration, sets=sets, **kwargs)
+    plan = plan_scenario(scenario, engines, sets=sets, **kwargs)
+    plan.derive(calibrated(calibration, plan.entries(), workers=workers, progress=progress,
+                           timeout=kwargs.get("timeout")))
     start = time.perf_counter()
     outcomes = run_jobs(plan.jobs, workers=workers, progress=progress or None,
                         desc=f"compare {plan.label}")

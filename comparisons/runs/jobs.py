@@ -3,7 +3,8 @@
 A :class:`Job` is one engine run ('simulate' -> Result) or one spectrum
 ('spectrum', 'lambda1' -> Spectrum) of a scenario; :func:`run_jobs` runs a
 list of them, each in the first free worker process (started with ``spawn``,
-so it begins clean), killing a worker whose job exceeds its ``timeout``.  A job
+so it begins clean, and ending when this process ends: :mod:`.workers`), killing a worker
+whose job exceeds its ``timeout``.  A job
 never raises: a failure comes back as text with its ``kind``: 'stopped' (a run
 that ended early with a named status, or its wall-clock limit), 'input' (bad
 options or scenario) or 'crash' (anything else: an engine library or mbxval
@@ -12,7 +13,6 @@ never as a failed comparison.
 """
 from __future__ import annotations
 
-import multiprocessing
 import multiprocessing.connection as mpc
 import os
 import time
@@ -20,6 +20,8 @@ import traceback
 from dataclasses import dataclass, field
 
 from tqdm.auto import tqdm
+
+from .workers import worker_context
 
 __all__ = ["Job", "run_jobs"]
 
@@ -75,8 +77,30 @@ def _execute(job: Job) -> dict:
                 "wall": time.perf_counter() - start}
 
 
-def _worker_main(conn):
-    """A worker process: run jobs received on ``conn`` until it closes."""
+def _execute_within(job: Job) -> dict:
+    """:func:`_execute` in this process, within the job's ``timeout`` (a deadline on every run
+    it makes, :mod:`mbxval.reference.clock`): a job past it comes back 'stopped', as a worker
+    killed at its timeout does; an enclosing deadline that passes still ends everything."""
+    from mbxval.reference import clock
+    start = time.perf_counter()
+    what = f"the timeout of {job.key.replace('|', ' ')}"
+    with clock.deadline(job.timeout, what) as mine:
+        try:
+            return _execute(job)
+        except clock.WallClockExpired as exc:
+            if mine is None or exc.deadline is not mine or mine.what != what:
+                raise  # an enclosing deadline: the command's time is up
+            return {"key": job.key, "ok": False, "kind": "stopped", "detail": "",
+                    "error": f"{job.engine}: TIME_LIMIT: timed out after {job.timeout:g} s",
+                    "wall": time.perf_counter() - start}
+
+
+def _worker_main(conn, parent: int | None = None):
+    """A worker process: run jobs received on ``conn`` until it closes; it ends with its parent
+    (process ``parent``)."""
+    if parent is not None:
+        from .workers import worker_init
+        worker_init(parent)
     while True:
         try:
             job = conn.recv()
@@ -90,7 +114,7 @@ def _worker_main(conn):
 class _Worker:
     def __init__(self, ctx):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
         self.job, self.started = None, 0.0
@@ -122,15 +146,15 @@ def run_jobs(jobs: list[Job], *, workers: int | None = None, progress=None,
     they begin clean instead of forking a parent that holds engine
     libraries), each job in the first free one; a job running longer than
     its ``timeout`` [s] has its worker killed (and replaced) and comes back as
-    a failure.  workers = 1: in this process, one after another, without
-    timeouts.  ``progress``: a tqdm bar (True), or a callable ``progress(done, total,
+    a failure.  workers = 1: in this process, one after another, each within its
+    ``timeout`` too (a deadline on its runs).  ``progress``: a tqdm bar (True), or a callable ``progress(done, total,
     outcome)`` called here as each job ends, or None.
     """
     out: dict[str, dict] = {}
     n = min(len(jobs), workers or os.cpu_count() or 1)
     bar = None
     if progress is True:
-        bar = tqdm(total=len(jobs), desc=desc, unit="run", leave=False)
+        bar = tqdm(total=len(jobs), desc=desc, unit="run", leave=False, disable=None)
 
         def progress(done, total, res):
             bar.update()
@@ -146,11 +170,11 @@ def run_jobs(jobs: list[Job], *, workers: int | None = None, progress=None,
 def _run_jobs(jobs, n, out, progress):
     if n <= 1:
         for job in jobs:
-            out[job.key] = _execute(job)
+            out[job.key] = _execute_within(job)
             if progress:
                 progress(len(out), len(jobs), out[job.key])
         return out
-    ctx = multiprocessing.get_context("spawn")
+    ctx = worker_context()
     pending = list(jobs)
     pool = [_Worker(ctx) for _ in range(n)]
 
@@ -165,7 +189,8 @@ def _run_jobs(jobs, n, out, progress):
                     w.submit(pending.pop(0))
             busy = [w for w in pool if w.job is not None]
             limits = [w.started + w.job.timeout - time.monotonic() for w in busy if w.job.timeout]
-            wait = max(0.0, min(limits)) if limits else None
+            # a wait of at most an hour at a time: a limit of 1e300 s is no reason to overflow
+            wait = min(max(0.0, min(limits)), 3600.0) if limits else None
             ready = mpc.wait([w.conn for w in busy], timeout=wait)
             for i, w in enumerate(pool):
                 if w.job is None:

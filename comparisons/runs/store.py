@@ -46,8 +46,10 @@ import numpy as np
 
 from mbxval.reference.results import ContactPhase, Impact, Result, Status
 
+from .locks import acquire_lock, release_lock
+
 __all__ = ["results_root", "new_run_dir", "provenance", "save_result", "load_result", "save_run",
-           "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock",
+           "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock", "refuse_reuse",
            "release_lock", "claim_folder"]
 
 #: distribution name -> label in the provenance
@@ -81,35 +83,6 @@ def write_json(path, obj) -> None:
         fh.write("\n")
 
 
-def acquire_lock(path: Path, what: str, flag: str):
-    """An exclusive lock beside ``path`` (``PATH.lock``), held by this process until
-    :func:`release_lock`; a ValueError naming ``what`` if another process holds it."""
-    import fcntl
-    lock_path = path.with_name(path.name + ".lock")
-    fh = open(lock_path, "a+")
-    try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.seek(0)
-        holder = fh.read().strip() or "another process"
-        fh.close()
-        raise ValueError(f"{what}: in use by {holder}; wait for it or use another {flag}") from None
-    fh.seek(0)
-    fh.truncate()
-    fh.write(f"mbxval process {os.getpid()}")
-    fh.flush()
-    return fh
-
-
-def release_lock(fh):
-    if fh is not None and not fh.closed:
-        try:
-            os.unlink(fh.name)
-        except OSError:
-            pass
-        fh.close()
-
-
 @contextlib.contextmanager
 def claim_folder(path, flag: str = "--out"):
     """Hold ``path`` (created) for this process: a second command writing there is refused."""
@@ -123,21 +96,21 @@ def claim_folder(path, flag: str = "--out"):
 
 
 def results_root() -> Path:
-    return Path(os.environ.get("MBXVAL_RESULTS", "results"))
+    """``$MBXVAL_RESULTS``, else ``./results`` (validated: see :func:`.outputs.results_root`)."""
+    from .outputs import results_root as root
+    return root()
 
 
 def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *,
                 overwrite: bool = False) -> Path:
     """The folder a command writes to (created): ``out`` if given, else a fresh stamped one.
 
-    An ``out`` that already holds a run (a ``summary.json``) is refused unless
-    ``overwrite``: two runs into one folder would mix their files.
+    An ``out`` that already holds files (an earlier run's: ``summary.json``, ``check.json``,
+    ``junit.xml``, ... or anything else) is refused unless ``overwrite``: two runs into one
+    folder would mix their files, and the second would replace the first's.
     """
     if out is not None:
-        path = Path(out)
-        if (path / "summary.json").exists() and not overwrite:
-            raise ValueError(f"--out {path}: already holds a run (summary.json); choose another "
-                             "folder or pass --overwrite")
+        path = refuse_reuse(out, overwrite)
     else:
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         path = results_root() / command / f"{_safe(name)}-{stamp}"
@@ -146,6 +119,18 @@ def new_run_dir(command: str, name: str, out: str | os.PathLike | None = None, *
             n += 1
             path = path.with_name(f"{_safe(name)}-{stamp}-{n}")
     path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def refuse_reuse(out, overwrite: bool = False) -> Path:
+    """``out``, unless it is a folder that already holds files (an earlier run's, or anything
+    else) and not ``overwrite``: a ValueError then (two runs would mix, the second replacing)."""
+    path = Path(out)
+    held = sorted(p.name for p in path.iterdir() if p.name != ".mbxval.lock") if path.is_dir() else []
+    if held and not overwrite:
+        shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
+        raise ValueError(f"--out {path}: already holds files ({shown}), e.g. an earlier run's; "
+                         "choose another folder or pass --overwrite")
     return path
 
 

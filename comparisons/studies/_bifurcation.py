@@ -30,6 +30,7 @@ from ._execution import SweepOptions, execute, open_store
 from ._records import BifurcationPoint, Seed, Transition, Window, states
 from ._recurrence import KnownAttractor, RecurrenceSettings, known_attractors
 from ._sections import exponents, make_study_engine, run_section
+from ._store_schemas import validator
 from ._transitions import find_transitions, find_windows, section_jump, signature
 
 __all__ = ["BifurcationSettings", "BifurcationResult", "PointTask", "bifurcation_point", "discover_seeds",
@@ -386,9 +387,9 @@ class _Bisect(sweep.Chain):
     jump: bool = False
 
     def _task(self):
-        if abs(self.b - self.a) <= self.tol:
-            return None
         mid = 0.5 * (self.a + self.b)
+        if abs(self.b - self.a) <= self.tol or not min(self.a, self.b) < mid < max(self.a, self.b):
+            return None  # at the width asked for, or at the resolution of a double
         pt = dataclasses.replace(self.task, value=float(mid), branch=self.name, index=0)
         return (f"refine/{self.name}/{mid:.12g}",
                 (pt, list(self.rec_a.carry), _reference(self.rec_a.to_dict())))
@@ -439,7 +440,7 @@ def refine_transitions(result: BifurcationResult, scenario: Scenario, *, tol: fl
         cfg = {"refine_of": result.config_hash, "tol": tol, "transient": s.transient}
         store = sweep.Store(p[:-6] + "-refine.jsonl" if p.endswith(".jsonl") else p + ".refine",
                             study="bifurcation-refine", config=cfg, resume=run.resume,
-                            overwrite=run.overwrite)
+                            overwrite=run.overwrite, validate=validator("bifurcation-refine"))
     execute(_point_record, chains=chains, run=run, store=store, title="refine",
             unit="bisections", total=None)
     return [dataclasses.replace(tr, value=0.5 * (c.a + c.b), between=tuple(sorted([c.a, c.b])))

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..runs import sweep
+from ._store_schemas import validator
 
 __all__ = ["SweepOptions", "open_store", "execute"]
 
@@ -42,6 +43,8 @@ class SweepOptions:
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
             raise ValueError(f"workers: must be at least 1, got {self.workers}")
+        if self.resume and self.overwrite:
+            raise ValueError("resume, overwrite: reuse the store or start it afresh, not both")
 
 
 def open_store(run: SweepOptions, *, study: str, config: dict,
@@ -51,7 +54,8 @@ def open_store(run: SweepOptions, *, study: str, config: dict,
                             config=config)
     if path is None:
         return None
-    return sweep.Store(path, study=study, config=config, resume=run.resume, overwrite=run.overwrite)
+    return sweep.Store(path, study=study, config=config, resume=run.resume, overwrite=run.overwrite,
+                       validate=validator(study))
 
 
 def execute(fn: Callable, *, chains: list | None = None, items: list | None = None,

@@ -45,7 +45,7 @@ from mbxval.reference.results import EngineError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
 from ..laws import ErrorLaw, stiffness_law, tolerance_law
-from ..plumbing import Option, parse_options
+from ..plumbing import STIFFNESS_BOUNDS, Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import DRAKE_IMPORT_ERROR, build_chain, quiet_drake
 from .loops import ContinuousRun, DiscreteRun, Watch
@@ -67,7 +67,7 @@ DEFAULT_STIFFNESS = 1e6
 
 _CONTACT_OPTIONS = {
     "stiffness": Option("positive", DEFAULT_STIFFNESS, "point-contact stiffness k, non-dimensional: "
-                        "k_phys = k M1 / l1² [N/m]"),
+                        "k_phys = k M1 / l1² [N/m]", bounds=STIFFNESS_BOUNDS),
     "dissipation": Option("nonnegative", None, "Hunt–Crossley dissipation d of every contact, "
                           "non-dimensional (d_phys = d / (α1 l1) [s/m]); unset: matched to e at "
                           "each impact's onset speed, d = α(e) / v0 (see engines/drake/contact.py)"),
@@ -167,7 +167,7 @@ class DrakeEngine(_DrakeEngine):
                                 coordinates="minimal", time="physical")
     _integrators = INTEGRATORS
     _own = {
-        "accuracy": Option("positive", 1e-6, "target accuracy of Drake's error control"),
+        "accuracy": Option("tolerance", 1e-6, "target accuracy of Drake's error control"),
         "max_step": Option("positive", 0.1, "largest integration step (non-dimensional)"),
     }
 

@@ -41,7 +41,7 @@ from mbxval.reference.results import EngineError, SimulationError
 from mbxval.reference.scenario import Scenario, ScenarioError
 
 from ..laws import ErrorLaw, step_law, stiffness_law, tolerance_law
-from ..plumbing import EngineOptionError, Option, parse_options
+from ..plumbing import STIFFNESS_BOUNDS, EngineOptionError, Option, check_rk4_step, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import build_redundant, build_tree
 from .events import EventOptions, run_event_driven
@@ -92,6 +92,8 @@ class _ExudynEngine(Engine):
         self.has_wall = scenario.params.has_wall
         self.integrator = opts["integrator"]
         self.event_tol = opts["event_tol"]
+        if self.integrator == "rk4":
+            check_rk4_step(self.name, scenario, opts["steps_per_period"])
 
     @classmethod
     def version(cls) -> str:
@@ -167,7 +169,7 @@ class ExudynMinimalEngine(_ExudynEngine):
                                 coordinates="minimal", time="physical")
     _own = {"contact_substeps": Option("count", 16, "implicit steps per lattice step while points are held",
                                        minimum=1),
-            "newton_rtol": Option("positive", 1e-12, "Newton tolerance of the held phases' implicit steps")}
+            "newton_rtol": Option("tolerance", 1e-12, "Newton tolerance of the held phases' implicit steps")}
 
     def __init__(self, scenario: Scenario, **options):
         super().__init__(scenario, **options)
@@ -214,7 +216,7 @@ class ExudynRedundantEngine(_ExudynEngine):
     capabilities = Capabilities(contact=("rigid",), integrators=("trapezoidal",), spectra=("perturbation",),
                                 restart=True, persistent_contact=True, multi_contact=True,
                                 coordinates="redundant", time="physical")
-    _own = {"newton_rtol": Option("positive", 1e-10, "Newton tolerance of the implicit steps"),
+    _own = {"newton_rtol": Option("tolerance", 1e-10, "Newton tolerance of the implicit steps"),
             "project": Option("bool", True, "put the centres of mass back on the joints after each step")}
 
     def __init__(self, scenario: Scenario, **options):
@@ -269,7 +271,7 @@ class ExudynPenaltyEngine(_ExudynEngine):
     capabilities = Capabilities(contact=("penalty",), integrators=("dopri5",), spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")
-    _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)"),
+    _own = {"stiffness": Option("positive", None, "k, non-dimensional (default 1e6)", bounds=STIFFNESS_BOUNDS),
             "stiffness_physical": Option("positive", None, "k in N/m"),
             "rest_after": Option("positive", 4.0, "a contact longer than this many nominal contact "
                                  "durations rests (and is a contact phase)"),
@@ -291,6 +293,10 @@ class ExudynPenaltyEngine(_ExudynEngine):
         else:
             self.stiffness = DEFAULT_STIFFNESS if k is None else k
             self.stiffness_physical = self.stiffness * sc.M1 / sc.l1**2
+        if not self.stiffness <= STIFFNESS_BOUNDS[1]:
+            raise EngineOptionError(f"{self.name}: option stiffness_physical: {k_phys:g} N/m is k = "
+                                    f"{self.stiffness:g} non-dimensional, above {STIFFNESS_BOUNDS[1]:g}: "
+                                    f"{STIFFNESS_BOUNDS[2]}")
         self.options.update(stiffness=self.stiffness, stiffness_physical=self.stiffness_physical)
         self.model = build_tree(self.physical, penalty=(self.stiffness_physical, self.physical.restitution))
         self.stepper = TreeStepper(self.model, sc, scenario.step, "dopri5", rtol=scenario.run.rtol,

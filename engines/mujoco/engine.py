@@ -62,7 +62,7 @@ from mbxval.reference.params import scaling
 from mbxval.reference.results import ContactPhase, EngineError, Impact, SimulationError, Span, Status
 
 from ..laws import ErrorLaw, contact_time_law
-from ..plumbing import Option, Stop, WallClock, parse_options
+from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import INTEGRATORS, ContactSettings, MuJoCoChain
 from .contact import IMPEDANCE, RULES, from_solref, soft_wall
@@ -96,7 +96,9 @@ _OWN = {
     "timestep": Option("positive", None, "MuJoCo's timestep, non-dimensional (default: the smaller of "
                        "2π/(ω1 steps_per_period) and contact_time/steps_per_contact)"),
     "contact_time": Option("positive", DEFAULT_CONTACT_TIME, "nominal duration T of one contact of the "
-                           "soft wall, non-dimensional (sets solref from e, see .contact)"),
+                           "soft wall, non-dimensional (sets solref from e, see .contact)",
+                           bounds=(3e-10, 1e50, "a contact shorter than 3e-10 (a wall stiffer than "
+                                   "1e20) is not resolved by a double at the run's times")),
     "steps_per_contact": Option("count", DEFAULT_STEPS_PER_CONTACT, "steps per contact duration when "
                                 "timestep is not given", minimum=1),
     "restitution_rule": Option("choice", "no-tension", "how e sets the damping ratio", choices=RULES),
@@ -179,8 +181,8 @@ class MuJoCoEngine(Engine):
                     self.wall = soft_wall(ph.restitution, o["contact_time"] / self.alpha, o["restitution_rule"])
                     if solimp is not None:
                         self.wall = from_solref(self.wall.solref, o["solimp"])
-            except ValueError as exc:
-                raise EngineError(f"mujoco: {exc}") from None
+            except ValueError as exc:  # a restitution no soft wall returns, a bad solref: bad input
+                raise EngineOptionError(f"mujoco: {exc}") from None
             contact = ContactSettings(self.wall.solref, self.wall.solimp, o["diagexact"])
         period = 2.0 * math.pi / scenario.params.omega1
         h = o["timestep"]

@@ -23,6 +23,12 @@ def files(tmp_path_factory):
     (d / "afile").write_text("hi")
     (d / "prevrun").mkdir()
     (d / "prevrun" / "summary.json").write_text("{}")
+    (d / "noengines.toml").write_text('[[check]]\nname = "a"\nscenario = "smooth"\nengines = []\n')
+    (d / "onlyref.toml").write_text('[[check]]\nname = "a"\nscenario = "smooth"\nengines = ["reference"]\n')
+    (d / "badoption.toml").write_text('[[check]]\nname = "a"\nscenario = "smooth"\nengines = ["mujoco"]\n'
+                                      'options = { mujoco = { timestep = -1 } }\n')
+    (d / "plastic.toml").write_text('[[check]]\nname = "p"\nscenario = "impacting-periodic"\n'
+                                    'set = ["nondimensional.e=0"]\nengines = ["mujoco"]\n')
     return d
 
 
@@ -113,6 +119,44 @@ CASES = [
  (["workprecision","--workers","0"], 2, "--workers"), (["workprecision","--out","{B}/afile"], 2, "--out"),
  (["workprecision","--store","{B}/adir"], 2, "--store"), (["workprecision","--resume","--overwrite"], 2, "--resume"),
  (["engines","--bogus"], 2, "--bogus"),
+ (["compare","smooth","--engines","reference"], 2, "nothing to compare"),
+ (["compare","smooth","--engines","pinocchio","--perturb","mujoco:nondimensional.e=0.5"], 2, "--perturb mujoco"),
+ (["compare","impacting-periodic","--engines","mujoco","--set","nondimensional.e=0"], 2, "e = 0"),
+ (["check","--profile","{B}/noengines.toml"], 2, "nothing to compare"),
+ (["check","--profile","{B}/onlyref.toml"], 2, "nothing to compare"),
+ (["check","--profile","{B}/badoption.toml"], 2, "timestep"),
+ (["check","--profile","{B}/plastic.toml"], 2, "e = 0"),
+ (["report","--profile","{B}/onlyref.toml","--no-crosscheck"], 2, "nothing to compare"),
+ (["report","--profile","{B}/badoption.toml","--no-crosscheck"], 2, "timestep"),
+ (["basins","paper-q07885-green","--resume","--overwrite"], 2, "--resume"),
+ (["crosscheck","--seed=-5"], 2, "--seed"),
+ (["poincare","paper-q07885-green","--trajectory","0:1e300"], 2, "--trajectory"), (["compare","smooth","--lambda1","nan"], 2, "--lambda1"),
+ (["simulate","unequal-rods","--engine","pinocchio","--set","forcing.amplitude=1e40","--t-end","1"], 2, "pinocchio"),
+ (["simulate","unequal-rods","--engine","drake","--option","stiffness=1e300"], 2, "stiffness"),
+ (["simulate","unequal-rods","--engine","exudyn-penalty","--option","stiffness_physical=1e300"], 2, "stiffness_physical"),
+ (["simulate","unequal-rods","--engine","mujoco","--option","contact_time=1e-300"], 2, "contact_time"),
+ (["simulate","smooth","--option","max_events_per_step=1000000000000000000000"], 2, "max_events_per_step"), (["compare","smooth","--timeout","1e300"], 2, "--timeout"),
+ (["basins","paper-q07885-green","--workers","100000"], 2, "--workers"),
+ (["compare","smooth","--workers","100000"], 2, "--workers"), (["check","--workers","100000"], 2, "--workers"),
+ (["simulate","unequal-rods","--set","rods[0].length=1e200"], 2, "rods[0].length"),
+ (["simulate","unequal-rods","--set","rods[1].mass=1e-200"], 2, "rods[1].mass"),
+ (["simulate","smooth","--set","nondimensional.q1=1e300"], 2, "q1"),
+ (["simulate","smooth","--t-end","1e308"], 2, "--t-end"), (["simulate","unequal-rods","--set","initial.t0=1e300"], 2, "initial.t0"),
+ (["simulate","smooth","--set","initial.psi=[1e300,0,0]"], 2, "initial.psi[0]"),
+ (["simulate","smooth","--set","initial.dpsi=[0,0,1e300]"], 2, "initial.dpsi[2]"),
+ (["simulate","smooth","--set","nondimensional.omega1=1e-9"], 2, "steps_per_period"),
+ (["simulate","smooth","--option","steps_per_period=7"], 2, "steps_per_period"),
+ (["simulate","smooth","--engine","exudyn-minimal","--option","steps_per_period=5"], 2, "steps_per_period"),
+ (["simulate","smooth","--set","run.rtol=1e-300"], 2, "run.rtol"), (["simulate","smooth","--option","rtol=1e-20"], 2, "rtol"),
+ (["lyapunov","smooth","--t-end","1e12"], 2, "--t-end"),
+ (["basins","paper-q07885-green","--range=-1e300:1e300"], 2, "--range"),
+ (["basins","paper-q07885-green","--base","1e300,0,0,0,0,0"], 2, "--base"),
+ (["basins","paper-q07885-green","--tol","1e-300"], 2, "--tol"), (["basins","paper-q07885-green","--tol","inf"], 2, "--tol"),
+ (["bifurcation","paper-q07885-green","--range","0.78:0.79","--refine","1e-300"], 2, "--refine"),
+ (["bifurcation","paper-q07885-green","--range","0.78:1e300"], 2, "--range"),
+ (["continuation","paper-q07885-green","--range","0.78:0.79","--rtol","1e-300"], 2, "--rtol"),
+ (["continuation","paper-q07885-green","--range","0.78:0.79","--tol","1e-300"], 2, "--tol"),
+ (["bifurcation","paper-q07885-green","--range","0.78:0.79","--resume","--overwrite"], 2, "--resume"),
 ]
 
 
