@@ -6,6 +6,7 @@ Everything here works on non-dimensional states x = (ψ1, ψ2, ψ3, ψ̇1, ψ̇2
 of shape (..., 6) (lengths in units of l1, world y up, O1 at the origin).
 
 * :func:`gaps`: h_i = η - depth of O_{i+1} below O1 (Eq. 36), i = 1, 2, 3;
+* :func:`gap_gradients`: their gradients ∇h_i (Eq. 34 restricted to ψ), ḣ_i = ∇h_i · ψ̇;
 * :func:`points`: (x, y) of O2, O3, O4 (Eq. 36's depths are -y);
 * :func:`wrap_angle`, :func:`state_distance`: ψ lives on a torus;
 * :func:`energy`: E = ½ ψ̇ᵀ M ψ̇ - (cos ψ1 + μ2 cos ψ2 + μ3 cos ψ3) (Eq. 4, 7 with erratum E2);
@@ -20,7 +21,7 @@ import math
 import numpy as np
 
 __all__ = ["LN2", "POINT_NAMES", "RELATIVE", "ABSOLUTE", "wrap_angle", "state_distance",
-           "gaps", "points", "energy", "lengths"]
+           "gaps", "gap_gradients", "points", "energy", "lengths"]
 
 #: ln 2: exponents in bits are exponents in nats / LN2 (erratum E9)
 LN2 = math.log(2.0)
@@ -54,6 +55,14 @@ def gaps(params, x) -> np.ndarray:
     x = np.asarray(x, float)
     depth = np.cumsum(lengths(params) * np.cos(x[..., :3]), axis=-1)
     return params.eta - depth
+
+
+def gap_gradients(params, psi) -> np.ndarray:
+    """Rows ∇h_i(ψ) of Eq. 36 (H_i of Eq. 34 on ψ): ∂h_i/∂ψ_k = λ_k sin ψ_k for k <= i, else 0;
+    psi (..., 3) -> (..., 3, 3)."""
+    psi = np.asarray(psi, float)
+    row = lengths(params) * np.sin(psi[..., :3])
+    return np.tril(np.ones((3, 3))) * row[..., None, :]
 
 
 def points(params, x) -> np.ndarray:

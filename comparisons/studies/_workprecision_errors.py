@@ -44,10 +44,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from mbxval.reference.geometry import energy, lengths, state_distance
+from mbxval.reference.geometry import state_distance
 
-__all__ = ["METRICS", "run_task", "run_errors", "energy_residual", "restitution_errors",
-           "yardstick_run", "spectrum_record"]
+from ..analysis.audit import restitution_errors
+from ..analysis.energy import energy_residual
+
+__all__ = ["METRICS", "run_task", "run_errors", "yardstick_run", "spectrum_record"]
 
 #: the error metrics of a configuration (the ``metric`` coordinate of the dataset)
 METRICS = ("state", "impact_time", "restitution", "contact_start", "contact_end", "energy",
@@ -96,89 +98,6 @@ def _at(res, t: float):
         return None
     k = int(np.argmin(np.abs(res.t - t)))
     return res.x[k] if abs(res.t[k] - t) <= 1e-9 * max(1.0, abs(t)) else None
-
-
-def _rates(params, imp) -> tuple[float, float]:
-    """ḣ⁻, ḣ⁺ of an impact record: ∇h_i(ψ)·ψ̇ (Eq. 34, 36: ∂h_i/∂ψ_k = λ_k sin ψ_k, k <= i)."""
-    i = int(imp.constraint)
-    grad = lengths(params)[:i] * np.sin(np.asarray(imp.psi, float)[:i])
-    return (float(grad @ np.asarray(imp.dpsi_minus, float)[:i]),
-            float(grad @ np.asarray(imp.dpsi_plus, float)[:i]))
-
-
-def restitution_errors(params, impacts) -> np.ndarray:
-    """|e_eff − e| per impact record, e_eff = −ḣ⁺/ḣ⁻; shape (k,)."""
-    out = []
-    for imp in impacts:
-        hm, hp = _rates(params, imp)
-        out.append(abs(-hp / hm - params.e) if hm != 0 else math.inf)
-    return np.array(out)
-
-
-def _power(params, t, x) -> np.ndarray:
-    """P = F·ψ̇ − ψ̇ᵀ C ψ̇ (Eq. 6, 8): the power of the forcing and the dampers; x (n, 6) -> (n,)."""
-    w = x[:, 3:]
-    c1, c2, c3 = params.c1, params.c2, params.c3
-    damp = (c1 * w[:, 0] ** 2 + c2 * (w[:, 1] - w[:, 0]) ** 2 + c3 * (w[:, 2] - w[:, 1]) ** 2)
-    return params.q1 * np.cos(params.omega1 * t) * w[:, 0] - damp
-
-
-def _integral(t, y, a: float, b: float) -> float:
-    """∫_a^b y dt from samples (t, y) in [a, b]: the interpolating spline of the highest odd
-    degree <= 5 the points allow, extrapolated to a and b where the samples stop short."""
-    from scipy.interpolate import make_interp_spline
-    if len(t) == 0 or b <= a:
-        return 0.0
-    if len(t) == 1:
-        return float(y[0]) * (b - a)
-    k = min(5, len(t) - 1)
-    k -= 1 - k % 2
-    return float(make_interp_spline(t, y, k=k).integrate(a, b, extrapolate=True))
-
-
-def energy_residual(params, res, t0: float, t_s: float) -> float:
-    """|Σ_pieces [E(end) − E(start) − ∫ P dt]| over [t0, t_s] (see the module docstring).
-
-    A piece runs from one impact record to the next (the state after the first, before the
-    second); inside it, the integral is split where a contact phase starts or ends (the
-    acceleration jumps there) and each part integrated from its own samples.
-    """
-    if res.t.size == 0 or res.t[-1] < t_s - 1e-9:
-        return _NAN
-    tiny = 1e-9
-    sel = res.t <= t_s + tiny
-    t, x = res.t[sel], res.x[sel]
-    imps = [imp for imp in res.impacts if t0 < imp.t < t_s]
-    kinks = sorted(v for ph in res.contacts for v in (ph.t_start, ph.t_end) if t0 < v < t_s)
-    bounds = [(t0, None)] + [(imp.t, imp) for imp in imps] + [(t_s, None)]
-    total = 0.0
-    for (ta, ia), (tb, ib) in zip(bounds[:-1], bounds[1:]):
-        inner = (t > ta + tiny) & (t < tb - tiny)
-        ts, xs = list(t[inner]), list(x[inner])
-        if ia is not None:
-            ts.insert(0, ta)
-            xs.insert(0, np.r_[ia.psi, ia.dpsi_plus])
-        elif abs(t[0] - ta) <= tiny:
-            ts.insert(0, ta)
-            xs.insert(0, x[0])
-        if ib is not None:
-            ts.append(tb)
-            xs.append(np.r_[ib.psi, ib.dpsi_minus])
-        elif abs(t[-1] - tb) <= tiny:
-            ts.append(tb)
-            xs.append(x[-1])
-        if len(ts) < 2:
-            continue
-        ts, xs = np.array(ts), np.array(xs)
-        p = _power(params, ts, xs)
-        cuts = [ta] + [v for v in kinks if ta + tiny < v < tb - tiny] + [tb]
-        work = 0.0
-        for lo, hi in zip(cuts[:-1], cuts[1:]):
-            part = (ts >= lo - tiny) & (ts <= hi + tiny)
-            work += _integral(ts[part], p[part], lo, hi)
-        e = energy(params, xs[[0, -1]])
-        total += float(e[1] - e[0]) - work
-    return abs(total)
 
 
 def run_errors(res, ref, sc, plan: dict) -> tuple[dict, dict]:
