@@ -30,6 +30,7 @@ COMMANDS = {
     "scenarios": "mbxval.comparisons.cli.scenarios",
     "engines": "mbxval.comparisons.cli.engines",
     "simulate": "mbxval.comparisons.cli.simulate",
+    "audit": "mbxval.comparisons.cli.audit",
     "lyapunov": "mbxval.comparisons.cli.lyapunov",
     "bench": "mbxval.comparisons.cli.bench",
     "bifurcation": "mbxval.comparisons.cli.bifurcation",
