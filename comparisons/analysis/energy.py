@@ -19,8 +19,8 @@ along an exact trajectory; on an engine's run it is what its integration adds or
   (the acceleration jumps there); its error is the quadrature's, O(Δt⁶) for samples Δt apart,
   far below an integrator's at samples as dense as its steps.
 
-:func:`energy_balance` gives the residual as a series over the run; :func:`energy_residual`
-its largest magnitude over [t0, t_s] (the work-precision study's ``energy`` metric).
+:func:`energy_balance` gives the residual as a series over the run (its largest magnitude is
+the audit's ``balance_residual_max`` and the work-precision study's ``energy`` metric).
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ import numpy as np
 
 from mbxval.reference.geometry import energy, gaps
 
-__all__ = ["Balance", "energy_balance", "energy_residual", "impact_groups"]
+__all__ = ["Balance", "energy_balance", "impact_groups"]
 
 _NAN = math.nan
 #: two samples or events closer than this are one instant (non-dimensional time)
@@ -179,10 +179,3 @@ def energy_balance(params, res, t0: float, t_end: float, *, compliant: bool = Fa
     cat = (lambda a: np.concatenate(a) if a else np.zeros(0))
     return Balance(t=cat(ts_all), residual=cat(r_all), forcing_work=forcing, damper_dissipation=damping,
                    impact_loss=loss)
-
-
-def energy_residual(params, res, t0: float, t_s: float, *, compliant: bool = False) -> float:
-    """max |r(t)| over [t0, t_s] (:func:`energy_balance`); nan if the run did not reach t_s."""
-    if res.t.size == 0 or res.t[-1] < t_s - TINY:
-        return _NAN
-    return energy_balance(params, res, t0, t_s, compliant=compliant).max

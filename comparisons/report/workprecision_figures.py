@@ -35,7 +35,8 @@ SHORT = {"smooth": "smooth", "paper-q07885-blue": "blue", "unequal-rods-collapse
          "paper-q0750-hyperchaotic": "hyperchaotic"}
 _LABEL = {"state": "state error at t_s", "impact_time": "impact-time error (first N impacts)",
           "restitution": "|e_eff - e|", "contact_start": "contact-phase start error",
-          "contact_end": "contact-phase end error", "energy": "energy-balance residual",
+          "contact_end": "contact-phase end error", "energy": "energy-balance residual (max over time)",
+          "penetration": "max penetration [l1]",
           "statistics": "KS distance of the section (max over coordinates)",
           "spectrum": "spectrum error / combined std. error"}
 _COLOR = {"reference": "black", "pinocchio": "tab:green", "exudyn-minimal": "tab:blue",

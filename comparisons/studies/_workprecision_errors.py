@@ -17,18 +17,20 @@ where it does not apply):
   :func:`~mbxval.comparisons.analysis.match_impacts`; ``inf`` if one of them is missed or an
   impact the yardstick does not have comes before the N-th;
 * ``restitution``: the largest |e_eff − e| over those matched impacts, e_eff = −ḣ⁺/ḣ⁻ of the
-  engine's own impact records (ḣ = ∇h_i(ψ)·ψ̇, Eq. 34, 36);
+  engine's own impact records (the audit's, :func:`mbxval.comparisons.analysis.audit.e_eff`:
+  ḣ = ∇h_i(ψ)·ψ̇, Eq. 34, 36);
 * ``contact_start``, ``contact_end``: the largest start and end time errors of the
   yardstick's contact phases matched with :func:`~mbxval.comparisons.analysis.match_contacts`
   (``inf`` if one is missed or spurious);
-* ``energy``: the energy-balance residual over [t0, t_s] on the engine's own output,
-  |Σ_pieces [E(end) − E(start) − ∫ P dt]|, E of :func:`mbxval.reference.geometry.energy`,
-  P = q1 cos(ω1 t) ψ̇1 − ψ̇ᵀ C ψ̇ the power of the forcing and the dampers (Eq. 6, 8), the
-  integral by Simpson's rule on the samples, pieces split at the engine's impact records
-  (whose own energy jumps are thereby excluded: the impact law is what ``restitution``
-  measures).  Defined for rigid walls and smooth flight; for a compliant wall the energy
-  stored in the contact is in no record (``nan``).  Its quadrature error is part of the
-  yardstick's floor;
+* ``energy`` and ``penetration``: the physics audit (:mod:`mbxval.comparisons.analysis.audit`)
+  of a run of its own over [t0, t_s] sampled every ``dt_energy`` (:func:`audit_metrics`):
+  its energy-balance residual, max over time of |E(t) − E(t0) − ∫ P dt| over the flight
+  pieces between the impact records (:mod:`mbxval.comparisons.analysis.energy`; the impacts'
+  own jumps are excluded: the impact law is what ``restitution`` measures), and its largest
+  penetration −h_i over the samples and the records' configurations.  Measured for rigid
+  walls and smooth flight; a compliant wall's contact energy is in no record and its depth
+  needs the audit's dense windows around each contact (``mbxval audit``), so both are ``nan``
+  there.  Their quadrature and sampling are part of the yardstick's floor;
 * ``statistics`` (hyperchaotic plan): the largest two-sample Kolmogorov-Smirnov distance of
   the six section coordinates against the yardstick's beyond the horizon
   (:func:`~mbxval.comparisons.analysis.compare_statistics`, whose verdict is kept);
@@ -47,13 +49,12 @@ import numpy as np
 from mbxval.reference.geometry import state_distance
 
 from ..analysis.audit import restitution_errors
-from ..analysis.energy import energy_residual
 
 __all__ = ["METRICS", "run_task", "run_errors", "yardstick_run", "spectrum_record"]
 
 #: the error metrics of a configuration (the ``metric`` coordinate of the dataset)
 METRICS = ("state", "impact_time", "restitution", "contact_start", "contact_end", "energy",
-           "statistics", "spectrum")
+           "penetration", "statistics", "spectrum")
 
 _NAN = math.nan
 
@@ -102,7 +103,7 @@ def _at(res, t: float):
 
 def run_errors(res, ref, sc, plan: dict) -> tuple[dict, dict]:
     """``(errors, details)`` of the run ``res`` against the yardstick run ``ref`` (all but
-    ``energy``, which needs a run of its own: :func:`energy_run`)."""
+    ``energy`` and ``penetration``, which need a run of their own: :func:`audit_metrics`)."""
     from ..analysis import match_contacts, match_impacts
     params = sc.params
     t0 = sc.t0
@@ -153,16 +154,21 @@ def run_errors(res, ref, sc, plan: dict) -> tuple[dict, dict]:
     return err, det
 
 
-def energy_run(eng, sc, plan: dict) -> float:
-    """The energy-balance residual of ``eng`` over [t0, t0 + t_state] from a run of its own
-    sampled every ``dt_energy`` (untimed)."""
+def audit_metrics(eng, sc, plan: dict) -> dict:
+    """``energy`` and ``penetration`` of ``eng`` over [t0, t0 + t_state]: the audit of a run of
+    its own sampled every ``dt_energy`` (untimed); nan where that run fails or stops short."""
     from mbxval.engines import output_grid
+
+    from ..analysis.audit import audit_result
     t0, t_s = sc.t0, sc.t0 + plan["t_state"]
     try:
         res = eng.run(sc.x0, t0, output_grid(t0, t_s, plan["dt_energy"]), t_s)
     except Exception:  # noqa: BLE001 - the timed run's status says why
-        return _NAN
-    return energy_residual(sc.params, res, t0, t_s)
+        return {"energy": _NAN, "penetration": _NAN}
+    if res.t.size == 0 or res.t[-1] < t_s - 1e-9:
+        return {"energy": _NAN, "penetration": _NAN}
+    audit = audit_result(res, sc)
+    return {"energy": audit.balance.max, "penetration": audit.penetration.max if sc.params.has_wall else _NAN}
 
 
 def _timed(run, min_cpu: float, max_repeats: int, batches: int = 3):
@@ -250,7 +256,7 @@ def run_task(task: dict) -> dict:
     err, det = run_errors(res, ref, sc, plan)
     rigid = "rigid" in get_engine(task["engine"]).capabilities.contact
     if rigid or not sc.params.has_wall:
-        err["energy"] = energy_run(eng, sc, plan)
+        err.update(audit_metrics(eng, sc, plan))
     span = max(res.t_final - t0, 1e-12)
     det.update(impacts=len(res.impacts), contact_phases=len(res.contacts))
     return {"status": res.status.name, "message": res.message[:500], "cpu": cpu, "wall": wall,

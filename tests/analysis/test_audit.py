@@ -12,7 +12,7 @@ from constructed_results import result  # tests/, on pytest's pythonpath
 from contact_formulas import V_PSI, newton, v_scenario
 
 from mbxval.comparisons.analysis.audit import audit_result, e_eff, restitution_errors
-from mbxval.comparisons.analysis.energy import energy_balance, energy_residual
+from mbxval.comparisons.analysis.energy import energy_balance
 from mbxval.engines import make_engine
 from mbxval.reference import load_scenario, model
 from mbxval.reference.geometry import energy, gap_gradients, gaps
@@ -271,7 +271,7 @@ def test_energy_balance_of_a_constructed_path_is_the_analytic_work():
         p.q1 * (math.sin(p.omega1 * 5.0) + 0.5 * (math.sin(p.omega1 * 10.0) - math.sin(p.omega1 * 5.0))) / p.omega1,
         abs=1e-10)
     assert bal.damper_dissipation == pytest.approx((p.c1 + p.c2) * (5.0 + 0.25 * 5.0), abs=1e-10)
-    assert energy_residual(p, result(t[keep], x[keep], [imp]), 0.0, 10.0) == pytest.approx(np.abs(expected).max(), abs=1e-10)
+    assert bal.max == pytest.approx(np.abs(expected).max(), abs=1e-10)
 
 
 def test_energy_balance_on_a_compliant_wall_leaves_out_the_samples_inside_it():

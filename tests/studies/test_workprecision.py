@@ -137,7 +137,7 @@ def test_json_of_the_command(tmp_path, capsys):
     c = data["configurations"][0]
     for key in ("engine", "scenario", "settings", "cpu_per_time_unit", "errors"):
         assert key in c
-    for key in ("state", "impact_time", "restitution", "contact_start", "energy"):
+    for key in ("state", "impact_time", "restitution", "contact_start", "energy", "penetration"):
         assert key in c["errors"]
     blue = [c for c in data["configurations"] if c["scenario"] == "paper-q07885-blue"]
     assert blue and all(c["errors"]["impact_time"] is not None for c in blue)
