@@ -223,6 +223,21 @@ class Audit:
     def balance_per_time(self) -> float:
         return self.balance.max / self.span if self.span > 0 else _NAN
 
+    def summary(self) -> dict:
+        """The headline numbers (what the report's audit column shows)."""
+        p = self.penetration
+        return {"wall": self.wall, "status": self.status, "penetration_max": p.max,
+                "flight_bound": p.flight_bound, "max_step": p.max_step,
+                "min_samples_per_contact": p.min_samples_per_contact,
+                "underestimate_bound": p.underestimate_bound,
+                "tension_max": max(self.tension_phases, self.tension_impacts),
+                "complementarity_max": max(self.complementarity_phases, self.complementarity_impacts),
+                "impacts": len(self.impacts), "restitution_worst": self.restitution_worst,
+                "e_eff_median": (float(np.median([i.e_eff for i in self.impacts if i.kind == "impact"]))
+                                 if any(i.kind == "impact" for i in self.impacts) else _NAN),
+                "impact_loss_error_max": self.impact_loss_error_max,
+                "balance_residual_max": self.balance.max, "balance_per_time": self.balance_per_time}
+
     def to_dict(self, *, series: bool = False) -> dict:
         bounces = [i for i in self.impacts if i.kind == "impact"]
         e_eff = np.array([i.e_eff for i in bounces], float)

@@ -34,7 +34,7 @@ import numpy as np
 from ..analysis.audit import _rates, audit_result, wall_of
 
 __all__ = ["SAMPLES_PER_CONTACT", "rigid_step", "contact_time_hint", "contact_windows", "audit_run",
-           "audit_step", "audit_grid"]
+           "audit_step", "audit_grid", "audit_job", "audit_records"]
 
 #: samples per nominal contact duration T_c in a compliant wall's windows: with n >= 2 samples
 #: inside a half-sine contact the sampled depth is within 1 − cos(π/(2(n − 1))) of the peak
@@ -114,3 +114,65 @@ def audit_run(engine, *, t_end: float | None = None, dt_out: float | None = None
             res = engine.run(sc.x0, t0, np.union1d(grid, extra), t_end, progress=progress)
     plan["samples"] = int(res.t.size)
     return res, audit_result(res, sc, wall=wall, contact_time=plan["contact_time_hint"]), plan
+
+
+def audit_job(engine, spec: dict) -> dict:
+    """A job's audit (kind 'audit' of :mod:`.jobs`, in a worker process): ``spec`` {"extra":
+    output times, "contact_time": T_c} reruns the scenario's grid plus those times (the
+    windows of a first run made elsewhere); {} makes both runs (:func:`audit_run`).
+    Returns {"audit": Audit, "plan": dict}."""
+    sc = engine.scenario
+    if "extra" not in spec:
+        _, audit, plan = audit_run(engine)
+        return {"audit": audit, "plan": plan}
+    from mbxval.engines import output_grid
+    grid = np.union1d(output_grid(sc.t0, sc.run.t_end, sc.run.dt_out), np.asarray(spec["extra"], float))
+    res = engine.run(sc.x0, sc.t0, grid, sc.run.t_end)
+    tc = spec.get("contact_time")
+    plan = {"wall": "compliant", "runs": 2, "grid_step": sc.run.dt_out, "contact_time_hint": tc,
+            "window_step": tc / SAMPLES_PER_CONTACT if tc else None, "samples": int(res.t.size)}
+    return {"audit": audit_result(res, sc, wall="compliant", contact_time=tc), "plan": plan}
+
+
+def audit_records(records, *, workers: int | None = None, progress: bool = True) -> dict:
+    """The audit of every engine run of a profile's records ({"check": CheckSpec, "outcome":
+    ScenarioOutcome}, :func:`.check.run_profile`) -> {check name: {engine: {"audit", "source",
+    "error"}}}.
+
+    A rigid wall's run (and a run without a wall) is audited as it is, on its own samples (the
+    audit states what they could miss); a compliant wall's contacts are shorter than any
+    output step, so it is run again with dense windows around the contacts its run found
+    (:func:`contact_windows`; jobs in worker processes, the check's options and timeout).
+    """
+    from .jobs import Job, run_jobs
+    out, jobs = {}, []
+    for rec in records:
+        c, o = rec["check"], rec["outcome"]
+        row = out.setdefault(c.name, {})
+        for name, res in o.results.items():
+            sc = o.scenarios_run.get(name, o.scenario)
+            try:
+                wall = wall_of(name, sc.params)
+            except (ValueError, ImportError) as exc:
+                row[name] = {"audit": None, "source": None, "error": f"{type(exc).__name__}: {exc}"}
+                continue
+            if wall != "compliant":
+                row[name] = {"audit": audit_result(res, sc, wall=wall), "source": "the run's samples",
+                             "error": None}
+                continue
+            extra = contact_windows(res, sc.params, sc.t0, sc.run.t_end)
+            if not extra.size:  # no contact: nothing the samples could miss
+                row[name] = {"audit": audit_result(res, sc, wall=wall), "source": "the run's samples",
+                             "error": None}
+                continue
+            spec = {"extra": extra.tolist(), "contact_time": contact_time_hint(res, sc.params)}
+            jobs.append(Job(f"{c.name}|audit|{name}", name, sc.data, (c.options or {}).get(name, {}),
+                            kind="audit", timeout=c.timeout, audit=spec))
+    done = run_jobs(jobs, workers=workers, progress=progress or None, desc="audit: compliant walls") if jobs else {}
+    for job in jobs:
+        check = job.key.split("|", 1)[0]
+        r = done[job.key]
+        out[check][job.engine] = ({"audit": r["value"]["audit"], "plan": r["value"]["plan"],
+                                   "source": "rerun with dense windows around its contacts", "error": None}
+                                  if r["ok"] else {"audit": None, "source": None, "error": r["error"]})
+    return out

@@ -26,7 +26,9 @@ __all__ = ["Job", "run_jobs"]
 
 @dataclass
 class Job:
-    """One engine run: ``kind`` 'simulate' (-> Result), 'spectrum' or 'lambda1' (-> Spectrum).
+    """One engine run: ``kind`` 'simulate' (-> Result), 'spectrum' or 'lambda1' (-> Spectrum),
+    'audit' (-> the physics audit of a run sampled for it, :func:`.audit.audit_job` with
+    ``audit`` its specification).
 
     'lambda1' is the finite-time spectrum along the scenario's own run
     (t_transient = t0, t_end = the run's end): the growth rate that sets
@@ -40,6 +42,7 @@ class Job:
     kind: str = "simulate"
     spectrum_options: dict = field(default_factory=dict)
     timeout: float | None = None
+    audit: dict = field(default_factory=dict)
 
 
 def _execute(job: Job) -> dict:
@@ -54,6 +57,9 @@ def _execute(job: Job) -> dict:
         engine = make_engine(job.engine, sc, **job.options)
         if job.kind == "simulate":
             value = engine.simulate()
+        elif job.kind == "audit":
+            from .audit import audit_job
+            value = audit_job(engine, job.audit)
         else:  # 'spectrum' or 'lambda1': by the best method the engine declares
             value = lyapunov_spectrum(engine, **job.spectrum_options)
         return {"key": job.key, "ok": True, "value": value, "wall": time.perf_counter() - start}
