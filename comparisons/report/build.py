@@ -80,8 +80,9 @@ def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: boo
                  crosscheck_states: int = 50, progress: bool = True) -> dict:
     """Run ``checks`` (CheckSpecs) and collect everything the page shows.
 
-    Returns {"records": [{"check", "outcome"}], "crosscheck": dict | None,
-    "errata": list, "wall_time": float}.
+    Returns {"records": [{"check", "outcome", "audits"}], "crosscheck": dict | None,
+    "errata": list, "wall_time": float}; "audits": {engine: the physics audit of its run,
+    :func:`mbxval.comparisons.runs.audit.audit_records`}.
     """
     import dataclasses
 
@@ -89,6 +90,10 @@ def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: boo
     start = time.perf_counter()
     sub = dataclasses.replace(profile, checks=list(checks))
     records = run_profile(sub, perturb=perturb, workers=workers, progress=progress)
+    from ..runs.audit import audit_records
+    audits = audit_records(records, workers=workers, progress=progress)
+    for rec in records:
+        rec["audits"] = audits.get(rec["check"].name, {})
     cross = None
     if crosscheck:
         from ..analysis.crosscheck import run_crosscheck
@@ -114,6 +119,7 @@ def _summary(profile, data, prov) -> dict:
         d = o.to_dict()
         d["check"] = c.name
         d["table1"] = c.table1
+        d["audits"] = {name: _audit_entry(a) for name, a in rec.get("audits", {}).items()}
         scenarios.append(d)
         engines += [e for e in o.engines if e not in engines]
     cross = data["crosscheck"]
@@ -123,6 +129,14 @@ def _summary(profile, data, prov) -> dict:
             "table1_floquet": data.get("table1_floquet"),
             "workprecision": _workprecision_summary(data.get("workprecision")),
             "provenance": prov}
+
+
+def _audit_entry(a: dict) -> dict:
+    """An engine's audit in summary.json: its headline numbers, where its samples came from."""
+    out = {"source": a.get("source"), "error": a.get("error")}
+    if a.get("audit") is not None:
+        out.update(a["audit"].summary())
+    return out
 
 
 def _workprecision_summary(wp) -> dict | None:

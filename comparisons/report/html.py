@@ -169,6 +169,23 @@ def _pair_verdict(p: dict) -> str:
     return f'<span class="finding" title="{_e((p.get("finding") or {}).get("reason", ""))}">{_e(v)}</span>'
 
 
+def _audit_cell(entry) -> str:
+    """The audit column: deepest penetration, worst |e_eff − e|, energy residual per unit time
+    (mbxval audit), with how the samples were taken in the tooltip."""
+    a = (entry or {}).get("audit")
+    if a is None:
+        return _e((entry or {}).get("error") or "–")
+    s = a.summary()
+    seen = (f"{s['min_samples_per_contact']} or more samples inside each contact (depth within "
+            f"{_fmt(100 * s['underestimate_bound'], '.2g')}%)" if s["wall"] == "compliant"
+            else f"samples {_fmt(s['max_step'])} apart: a dip between them of at most {_fmt(s['flight_bound'])}")
+    tip = (f"{entry['source']}; {seen}; tension {_fmt(s['tension_max'])}, λ·gap {_fmt(s['complementarity_max'])}, "
+           f"impact-loss error {_fmt(s['impact_loss_error_max'])}, median e_eff {_fmt(s['e_eff_median'], '.6g')}")
+    text = (f"depth {_fmt(s['penetration_max'], '.2g')}<br>|e<sub>eff</sub>−e| {_fmt(s['restitution_worst'], '.2g')}"
+            f"<br>ΔE/t {_fmt(s['balance_per_time'], '.2g')}")
+    return f'<span title="{_e(tip)}">{text}</span>'
+
+
 def _table(headers, rows, num=()) -> str:
     out = ["<table><tr>" + "".join(f"<th>{_e(h)}</th>" for h in headers) + "</tr>"]
     for row in rows:
@@ -210,17 +227,23 @@ def _scenario_section(rec, figures: dict) -> str:
             m = finding.get("measured")
             notes.insert(0, "<b>stated</b>: " + _e(finding["reason"]) + (
                 f" (measured growth {m['rate']:.3g} ± {m['rate_stderr']:.2g} per unit time)" if m else ""))
-        rows.append([_e(p["engine"]), _pair_verdict(p), _fmt(p.get("max_state_error")),
+        rows.append([_e(p["engine"]), _pair_verdict(p), _audit_cell(rec.get("audits", {}).get(p["engine"])),
+                     _fmt(p.get("max_state_error")),
                      _fmt(p.get("tolerances", {}).get("state_tol")),
                      _fmt(p.get("horizon"), ".4g") + (" (chaotic)" if p.get("chaotic") else ""),
                      f"{p['impacts_matched']}/{p.get('impacts_reference_in_horizon', '–')}",
                      _fmt(p["impacts_missed"]), _fmt(p["impacts_spurious"]),
                      _fmt(p.get("max_impact_time_error")), contacts, stat, _fmt(p.get("spectrum_max_sigma")),
                      "<br>".join(notes)])
-    parts.append(_table(["engine", "verdict", "max |Δx|", "state_tol", "horizon", "impacts matched (to the horizon)",
-                         "missed", "spurious", "max |Δt| impact", "contact phases", "statistics", "spectrum σ",
-                         "reasons"],
-                        rows, num=(2, 3, 4, 5, 6, 7, 8, 11)))
+    parts.append(_table(["engine", "verdict", "audit", "max |Δx|", "state_tol", "horizon",
+                         "impacts matched (to the horizon)", "missed", "spurious", "max |Δt| impact", "contact phases",
+                         "statistics", "spectrum σ", "reasons"],
+                        rows, num=(3, 4, 5, 6, 7, 8, 9, 12)))
+    ref_audit = rec.get("audits", {}).get(o.reference)
+    if ref_audit is not None:
+        parts.append(f"<p class='small'>audit (<code>mbxval audit</code>, no reference needed: deepest "
+                     f"penetration [l1], worst |e_eff − e|, energy-balance residual per unit time) of "
+                     f"{_e(o.reference)}: {_audit_cell(ref_audit).replace('<br>', '; ')}</p>")
     runs = o.to_dict()["runs"]
     parts.append(_table(["engine", "version", "status", "impacts", "contact phases", "samples", "wall [s]",
                          "perturbed"],

@@ -86,3 +86,19 @@ def test_report_renders_in_a_headless_browser_without_network(report, tmp_path):
     assert m, "the page's load script did not run"
     assert m.group(1) == m.group(2) == str((out / "index.html").read_text().count("<img"))
     assert re.search(r"<div id=.broken. hidden", dom), "the broken-figure banner stays hidden"
+
+
+def test_report_has_an_audit_beside_each_verdict(report):
+    """Every engine's run audited (mbxval audit): the column beside the verdicts and summary.json.
+    The walls check (unequal-rods, rigid, e = 0.8): the event-driven engines keep out of the wall
+    to their event location (|ḣ| event_tol ~ 1e-12, tests/analysis/test_audit.py) and give e to
+    round-off at these impact speeds."""
+    _, out = report
+    page = (out / "index.html").read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    assert "<th>verdict</th><th>audit</th>" in page and page.count("|e<sub>eff</sub>−e|") >= 2
+    walls = summary["scenarios"][0]["audits"]
+    assert set(walls) == {"reference", "pinocchio"}
+    for a in walls.values():
+        assert a["wall"] == "rigid" and a["source"] == "the run's samples" and a["impacts"] > 0
+        assert a["penetration_max"] < 1e-10 and a["restitution_worst"] < 1e-12 and a["tension_max"] == 0.0
