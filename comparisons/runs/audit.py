@@ -34,7 +34,7 @@ import numpy as np
 from ..analysis.audit import _rates, audit_result, wall_of
 
 __all__ = ["SAMPLES_PER_CONTACT", "rigid_step", "contact_time_hint", "contact_windows", "audit_run",
-           "audit_step", "audit_grid", "audit_job", "audit_records"]
+           "audit_step", "audit_grid", "audit_job", "audit_records", "audit_sweep"]
 
 #: samples per nominal contact duration T_c in a compliant wall's windows: with n >= 2 samples
 #: inside a half-sine contact the sampled depth is within 1 − cos(π/(2(n − 1))) of the peak
@@ -42,6 +42,11 @@ __all__ = ["SAMPLES_PER_CONTACT", "rigid_step", "contact_time_hint", "contact_wi
 SAMPLES_PER_CONTACT = 32
 #: a window around a record t: [t − BEFORE T_c, t + AFTER T_c]
 BEFORE, AFTER = 2.0, 4.0
+#: a profile's compliant runs are audited again over at most their first RERUN_SPAN time units
+#: (the span the profiles' compliant tolerances were derived on): the rerun costs what the run
+#: did, and on a chaotic orbit an error-controlled engine's rerun drifts from the run whose
+#: contacts placed its windows
+RERUN_SPAN = 40.0
 
 
 def rigid_step(engine) -> float:
@@ -118,16 +123,17 @@ def audit_run(engine, *, t_end: float | None = None, dt_out: float | None = None
 
 def audit_job(engine, spec: dict) -> dict:
     """A job's audit (kind 'audit' of :mod:`.jobs`, in a worker process): ``spec`` {"extra":
-    output times, "contact_time": T_c} reruns the scenario's grid plus those times (the
-    windows of a first run made elsewhere); {} makes both runs (:func:`audit_run`).
+    output times, "contact_time": T_c, "t_end"} reruns the scenario's grid up to t_end plus those
+    times (the windows of a first run made elsewhere); {} makes both runs (:func:`audit_run`).
     Returns {"audit": Audit, "plan": dict}."""
     sc = engine.scenario
     if "extra" not in spec:
         _, audit, plan = audit_run(engine)
         return {"audit": audit, "plan": plan}
     from mbxval.engines import output_grid
-    grid = np.union1d(output_grid(sc.t0, sc.run.t_end, sc.run.dt_out), np.asarray(spec["extra"], float))
-    res = engine.run(sc.x0, sc.t0, grid, sc.run.t_end)
+    t_end = float(spec.get("t_end", sc.run.t_end))
+    grid = np.union1d(output_grid(sc.t0, t_end, sc.run.dt_out), np.asarray(spec["extra"], float))
+    res = engine.run(sc.x0, sc.t0, grid[grid <= t_end], t_end)
     tc = spec.get("contact_time")
     plan = {"wall": "compliant", "runs": 2, "grid_step": sc.run.dt_out, "contact_time_hint": tc,
             "window_step": tc / SAMPLES_PER_CONTACT if tc else None, "samples": int(res.t.size)}
@@ -141,8 +147,9 @@ def audit_records(records, *, workers: int | None = None, progress: bool = True)
 
     A rigid wall's run (and a run without a wall) is audited as it is, on its own samples (the
     audit states what they could miss); a compliant wall's contacts are shorter than any
-    output step, so it is run again with dense windows around the contacts its run found
-    (:func:`contact_windows`; jobs in worker processes, the check's options and timeout).
+    output step, so it is run again, over at most its first :data:`RERUN_SPAN` time units,
+    with dense windows around the contacts its run found (:func:`contact_windows`; jobs in
+    worker processes, the check's options and timeout).
     """
     from .jobs import Job, run_jobs
     out, jobs = {}, []
@@ -160,19 +167,42 @@ def audit_records(records, *, workers: int | None = None, progress: bool = True)
                 row[name] = {"audit": audit_result(res, sc, wall=wall), "source": "the run's samples",
                              "error": None}
                 continue
-            extra = contact_windows(res, sc.params, sc.t0, sc.run.t_end)
+            t_end = min(sc.run.t_end, sc.t0 + RERUN_SPAN)
+            extra = contact_windows(res, sc.params, sc.t0, t_end)
             if not extra.size:  # no contact: nothing the samples could miss
                 row[name] = {"audit": audit_result(res, sc, wall=wall), "source": "the run's samples",
                              "error": None}
                 continue
-            spec = {"extra": extra.tolist(), "contact_time": contact_time_hint(res, sc.params)}
+            spec = {"extra": extra.tolist(), "contact_time": contact_time_hint(res, sc.params), "t0": sc.t0,
+                    "t_end": t_end}
             jobs.append(Job(f"{c.name}|audit|{name}", name, sc.data, (c.options or {}).get(name, {}),
                             kind="audit", timeout=c.timeout, audit=spec))
     done = run_jobs(jobs, workers=workers, progress=progress or None, desc="audit: compliant walls") if jobs else {}
     for job in jobs:
         check = job.key.split("|", 1)[0]
         r = done[job.key]
-        out[check][job.engine] = ({"audit": r["value"]["audit"], "plan": r["value"]["plan"],
-                                   "source": "rerun with dense windows around its contacts", "error": None}
+        span = job.audit["t_end"] - job.audit["t0"]
+        out[check][job.engine] = ({"audit": r["value"]["audit"], "plan": r["value"]["plan"], "wall": r["wall"],
+                                   "source": f"rerun over t0 + {span:.4g} with dense windows around its contacts",
+                                   "error": None}
                                   if r["ok"] else {"audit": None, "source": None, "error": r["error"]})
     return out
+
+
+def audit_sweep(scenario, lines, *, workers: int | None = None, progress: bool = True,
+                timeout: float | None = None) -> list[dict]:
+    """Audits of engines over one option each (``mbxval audit --sweep`` as jobs in worker
+    processes): ``lines`` [(engine, option, values)] on ``scenario`` -> one row per value,
+    {"engine", "option", "value", "audit" (its summary, or None), "error"}, in order."""
+    from .jobs import Job, run_jobs
+    jobs = [Job(f"sweep|{engine}|{key}|{v!r}", engine, scenario.data, {key: v}, kind="audit", timeout=timeout)
+            for engine, key, values in lines for v in values]
+    done = run_jobs(jobs, workers=workers, progress=progress or None, desc="audit: compliant walls against stiffness")
+    rows = []
+    for job in jobs:
+        (key, v), = job.options.items()
+        r = done[job.key]
+        rows.append({"engine": job.engine, "option": key, "value": v,
+                     "audit": r["value"]["audit"].summary() if r["ok"] else None,
+                     "error": None if r["ok"] else r["error"]})
+    return rows
