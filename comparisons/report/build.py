@@ -13,7 +13,28 @@ from pathlib import Path
 from .figures import figure_error, figure_impacts, figure_psi, figure_spectra
 from .html import render_html
 
-__all__ = ["report_checks", "build_report", "write_report", "workprecision_results"]
+__all__ = ["report_checks", "build_report", "write_report", "workprecision_results", "COMPLIANCE"]
+
+#: the compliant walls against their stiffness (the page's section of that name): the audit of
+#: each engine over one setting, on the first second of unequal-rods (e = 0.8, four impacts)
+COMPLIANCE = {"scenario": "unequal-rods", "set": ["run.t_end=1"],
+              "lines": [("exudyn-penalty", "stiffness", (1e4, 1e6, 1e8)), ("drake", "stiffness", (1e4, 1e6, 1e8)),
+                        ("mujoco", "contact_time", (1e-2, 3e-3, 1e-3)), ("drake-discrete", "stiffness", (1e4, 1e6))]}
+
+
+def compliance_rows(checks, *, workers=None, progress: bool = True) -> dict | None:
+    """:data:`COMPLIANCE` for the compliant engines the checks run (None if they run none)."""
+    from mbxval.reference import load_scenario
+
+    from ..runs.audit import audit_sweep
+    engines = {e for c in checks for e in c.engines}
+    lines = [line for line in COMPLIANCE["lines"] if line[0] in engines]
+    if not lines:
+        return None
+    sc = load_scenario(COMPLIANCE["scenario"], COMPLIANCE["set"])
+    timeout = checks[0].timeout if checks else None
+    return {"scenario": sc.name, "set": COMPLIANCE["set"], "e": sc.params.e, "t_end": sc.run.t_end,
+            "rows": audit_sweep(sc, lines, workers=workers, progress=progress, timeout=timeout)}
 
 
 def workprecision_results(folder=None) -> dict | None:
@@ -91,9 +112,14 @@ def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: boo
     sub = dataclasses.replace(profile, checks=list(checks))
     records = run_profile(sub, perturb=perturb, workers=workers, progress=progress)
     from ..runs.audit import audit_records
+    t_audit = time.perf_counter()
     audits = audit_records(records, workers=workers, progress=progress)
     for rec in records:
         rec["audits"] = audits.get(rec["check"].name, {})
+    t_compliance = time.perf_counter()
+    compliance = compliance_rows(checks, workers=workers, progress=progress)
+    audit_timings = {"audit": t_compliance - t_audit, "audit: compliant walls against stiffness":
+                     time.perf_counter() - t_compliance}
     cross = None
     if crosscheck:
         from ..analysis.crosscheck import run_crosscheck
@@ -108,6 +134,7 @@ def build_report(profile, checks, *, perturb=None, workers=None, crosscheck: boo
     errata = evaluate_errata()
     return {"records": records, "crosscheck": cross, "errata": errata,
             "table1_floquet": periodic_columns(), "workprecision": workprecision_results(),
+            "compliance": compliance, "audit_timings": audit_timings,
             "wall_time": time.perf_counter() - start}
 
 
@@ -128,6 +155,7 @@ def _summary(profile, data, prov) -> dict:
             "engines": engines, "scenarios": scenarios, "crosscheck": cross, "errata": data["errata"],
             "table1_floquet": data.get("table1_floquet"),
             "workprecision": _workprecision_summary(data.get("workprecision")),
+            "compliance": data.get("compliance"),
             "provenance": prov}
 
 
@@ -155,7 +183,7 @@ def write_report(out, profile, data: dict, *, results_dir=None) -> dict:
     from ..runs.store import provenance, write_json
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    timings = {"total": data["wall_time"]}
+    timings = {"total": data["wall_time"], **data.get("audit_timings", {})}
     for rec in data["records"]:
         for k, v in rec["outcome"].timings.items():
             if k != "total":

@@ -49,6 +49,39 @@ def _table1_section(rows) -> str:
             + _table(["column", "scenario", "impacts / period", "ours (λ1..λ7)", "printed", "max |Δ|"], body))
 
 
+def _compliance_section(comp) -> str:
+    """The compliant walls against their stiffness: the audit of each over one setting."""
+    if not comp:
+        return ""
+    e = comp["e"]
+    rows, slopes = [], []
+    for r in comp["rows"]:
+        a = r["audit"] or {}
+        loss = 1.0 - a["e_eff_median"] / e if a and e > 0 else None
+        rows.append([_e(r["engine"]), _e(f"{r['option']} = {r['value']:g}"),
+                     _fmt(a.get("penetration_max")), _fmt(a.get("restitution_worst")),
+                     _fmt(a.get("e_eff_median"), ".5g"), _fmt(loss), _fmt(a.get("impact_loss_error_max")),
+                     _fmt(a.get("balance_per_time")), _e(r["error"] or a.get("status", ""))])
+    for engine in dict.fromkeys(r["engine"] for r in comp["rows"]):
+        line = [r for r in comp["rows"] if r["engine"] == engine and r["audit"]]
+        if len(line) >= 2:
+            lo, hi = line[0], line[-1]
+            run = math.log(hi["value"] / lo["value"])
+            rate = {k: math.log(hi["audit"][k] / lo["audit"][k]) / run
+                    for k in ("penetration_max", "restitution_worst") if lo["audit"][k] > 0 and hi["audit"][k] > 0}
+            slopes.append(f"{engine}: depth ∝ {lo['option']}^{rate.get('penetration_max', math.nan):.2f}, "
+                          f"|e_eff − e| ∝ {lo['option']}^{rate.get('restitution_worst', math.nan):.2f}")
+    return ("<h2 id='compliance'>Compliant walls against their stiffness</h2>"
+            f"<p class='small'>The audit (<code>mbxval audit {_e(comp['scenario'])} --engine E --sweep KEY=...</code>, "
+            f"{_e(', '.join(comp['set']))}, e = {e:g}) of each compliant wall over its setting: its deepest "
+            "penetration [l1] and worst |e_eff − e| are intrinsic to its law and fall as the wall stiffens "
+            "(a contact shorter, gravity and the forcing acting on it less); 1 − e_eff/e (median) is the "
+            "restitution the wall loses on its own.</p>"
+            + _table(["engine", "setting", "max depth", "worst |e_eff − e|", "median e_eff", "1 − e_eff/e",
+                      "impact-loss error", "ΔE/t", "status"], rows, num=(2, 3, 4, 5, 6, 7))
+            + ("<ul class='small'>" + "".join(f"<li>{_e(x)}</li>" for x in slopes) + "</ul>" if slopes else ""))
+
+
 def _studies_section() -> str:
     # the repository's reports/figures: from the working directory (an installed copy has no
     # reports/ folder of its own) or beside the package in a source checkout
@@ -379,6 +412,7 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
             "<li><a href='#provenance'>provenance</a></li></ul>"]
     for rec in records:
         body.append(_scenario_section(rec, figures.get(rec["check"].name, {})))
+    body.append(_compliance_section(data.get("compliance")))
     body.append(_table1_section(data.get("table1_floquet")))
     body.append(_studies_section())
     body.append(_workprecision_section(data.get("workprecision")))

@@ -102,3 +102,21 @@ def test_report_has_an_audit_beside_each_verdict(report):
     for a in walls.values():
         assert a["wall"] == "rigid" and a["source"] == "the run's samples" and a["impacts"] > 0
         assert a["penetration_max"] < 1e-10 and a["restitution_worst"] < 1e-12 and a["tension_max"] == 0.0
+
+
+@pytest.mark.exudyn
+def test_compliance_section_shows_the_penalty_wall_converging_as_k_to_the_minus_half():
+    """The page's "compliant walls against their stiffness" for the engines the checks run: the
+    penalty wall's depth and |e_eff − e| fall as k^(-1/2) (README: order -0.501; the issue's
+    acceptance for that order: within 0.05)."""
+    import types
+
+    from mbxval.comparisons.report.build import compliance_rows
+    from mbxval.comparisons.report.html import _compliance_section
+    assert compliance_rows([types.SimpleNamespace(engines=["pinocchio"], timeout=None)]) is None
+    comp = compliance_rows([types.SimpleNamespace(engines=["exudyn-penalty"], timeout=300)], workers=1,
+                           progress=False)
+    assert [r["engine"] for r in comp["rows"]] == ["exudyn-penalty"] * 3
+    html = _compliance_section(comp)
+    m = re.search(r"depth ∝ stiffness\^(-?[\d.]+), \|e_eff − e\| ∝ stiffness\^(-?[\d.]+)", html)
+    assert m and abs(float(m.group(1)) + 0.5) <= 0.05 and abs(float(m.group(2)) + 0.5) <= 0.05
