@@ -4,8 +4,9 @@ Comparison metrics (:mod:`.trajectories`, :mod:`.impacts`, :mod:`.statistics`,
 combined by :mod:`.compare` under :mod:`.tolerances`), Lyapunov spectra (one
 QR loop over an engine's tangent map, :mod:`.lyapunov`), the model crosscheck
 (:mod:`.crosscheck`), Table 1 with its Floquet analysis (:mod:`.table1`), and the physics
-audit of one run judged without a reference (:mod:`.audit`: penetration, complementarity,
-restitution achieved, impact losses; its energy balance in :mod:`.energy`).
+audit of one run judged without a reference (:mod:`.audit`: restitution achieved and the
+generalised Newton rule's residuals, impact losses; penetration and the contact phases'
+complementarity in :mod:`.penetration`, the energy balance in :mod:`.energy`).
 """
 from .audit import Audit, audit_result
 from .compare import PairComparison, compare_pair

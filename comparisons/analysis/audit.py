@@ -7,19 +7,12 @@ model (:mod:`mbxval.reference.geometry`, :mod:`mbxval.reference.model`).  Everyt
 non-dimensional (t = α1 τ, lengths in l1, forces in M1/l1, energies in M1; README "Conventions").
 
 * **Penetration** (Eq. 36): the largest −h_i of each wall point over the run's samples and the
-  impact records' configurations, and per contact phase over its samples.  How densely: the
-  samples are the run's output grid; :mod:`mbxval.comparisons.runs.audit` gives an audit run
-  its grid (a rigid wall: at most the engine's step apart; a compliant wall: in addition dense
-  windows around every contact), and the audit states what the grid could miss.  Rigid wall:
-  an excursion into the wall between two samples Δt apart that are both outside it is at most
-  A Δt²/8 deep, A the largest gap acceleration |ḧ_i| (estimated at the samples, free motion)
-  — ``flight_bound``.  Compliant wall: a contact is about a half-sine δ sin(π s/T_c); with n
-  >= 2 samples inside it the peak is within T_c/(2(n − 1)) of one of them, so the sampled
-  depth is at least δ cos(π/(2(n − 1))) — ``underestimate_bound`` = 1 − cos(π/(2(n_min − 1)))
-  over the contacts (1: a contact without two samples inside, unresolved).
-* **Complementarity and tension**: λ·h_i at the contact phases' force samples (h_i
-  interpolated from the phase's samples), which a rigid wall keeps at zero; tension, a negative
-  λ or percussion Λ.  Percussions from the impact records: M(ψ) Δψ̇ = J_Tᵀ Λ (Eq. 20-21, least
+  impact records' configurations, and per contact phase, with what the sampling could miss
+  (:mod:`.penetration`); :mod:`mbxval.comparisons.runs.audit` gives an audit run its grid (a
+  rigid wall: at most the engine's step apart; a compliant wall: in addition dense windows
+  around every contact).
+* **Complementarity and tension**: λ·h_i at the contact phases' force samples, which a rigid
+  wall keeps at zero (:mod:`.penetration`); tension, a negative λ or percussion Λ.  Percussions from the impact records: M(ψ) Δψ̇ = J_Tᵀ Λ (Eq. 20-21, least
   squares) over the touching set T (the records' points and, on a rigid wall, any other point
   within :data:`TOUCH_TOL` of the wall), J the rows ∇h_i (Eq. 34, :func:`gap_gradients`); at an
   impact the complementarity is that of Newton's rule, Λ_j (ḣ⁺_j + e_j ḣ⁻_j) on T.
@@ -31,7 +24,9 @@ non-dimensional (t = α1 τ, lengths in l1, forces in M1/l1, energies in M1; REA
   gap acceleration at the record, T_c the contact's duration, given as ``contact_time``) is
   *slow*: gravity and the forcing change ḣ by about a T_c during the contact, so e_eff says
   nothing about the wall below that speed (the profiles' ``impact_speed_floor`` rule).  The
-  worst |e_eff − e| is over the bounces; captures and slow ones are counted apart.  Per
+  worst |e_eff − e| is over the bounces; captures and slow ones are counted apart, and on a
+  compliant wall their instants are not judged by the rule either (a record that stayed on the
+  wall spans the rest, gravity and the forcing included: no impact law describes it).  Per
   impact instant (the generalised rule of Eq. 22-23 on the active set A: the records' points,
   several for a simultaneous impact, and the touching points that stay on the wall, e = 0):
   ``rule_residual`` max_A |ḣ⁺_i + e_i ḣ⁻_i|, ``tangential_residual`` |M Δψ̇ − J_Tᵀ Λ| (Eq. 23:
@@ -61,6 +56,7 @@ import numpy as np
 from mbxval.reference.geometry import POINT_NAMES, gap_gradients, gaps
 
 from .energy import TINY, Balance, energy_balance, impact_groups
+from .penetration import Penetration, penetration, phase_forces
 
 __all__ = ["Audit", "ImpactAudit", "InstantAudit", "Penetration", "audit_result", "wall_of",
            "e_eff", "restitution_errors", "TOUCH_TOL"]
@@ -96,10 +92,6 @@ def wall_of(engine: str, params) -> str:
     from mbxval.engines import get_engine
     contact = get_engine(engine).capabilities.contact
     return "rigid" if "rigid" in contact else "compliant"
-
-
-def _f(v) -> float | None:
-    return None if v is None else float(v)
 
 
 @dataclass(frozen=True)
@@ -140,6 +132,7 @@ class InstantAudit:
     loss: float
     loss_newton: float
     normal_energy: float
+    judged: bool = True  # False: a compliant wall's capture or slow bounce (module docstring)
 
     @property
     def loss_error(self) -> float:
@@ -150,31 +143,7 @@ class InstantAudit:
                 "rule_residual": self.rule_residual, "tangential_residual": self.tangential_residual,
                 "min_percussion": self.min_percussion, "separation_violation": self.separation_violation,
                 "loss": self.loss, "loss_newton": self.loss_newton, "loss_error": self.loss_error,
-                "normal_energy": self.normal_energy}
-
-
-@dataclass(frozen=True)
-class Penetration:
-    """Depths −h_i > 0 (units of l1) and how densely they were sampled (module docstring)."""
-
-    max: float
-    per_point: tuple
-    at_records: float
-    phases: tuple  # ({"constraint", "t_start", "t_end", "max"}, ...)
-    samples: int
-    max_step: float
-    flight_bound: float
-    contacts: int
-    min_samples_per_contact: int | None
-    underestimate_bound: float
-
-    def to_dict(self) -> dict:
-        return {"max": self.max, "per_point": {POINT_NAMES[i + 1]: v for i, v in enumerate(self.per_point)},
-                "at_records": self.at_records, "phases": [dict(p) for p in self.phases],
-                "sampling": {"samples": self.samples, "max_step": self.max_step,
-                             "flight_bound": self.flight_bound, "contacts": self.contacts,
-                             "min_samples_per_contact": self.min_samples_per_contact,
-                             "underestimate_bound": self.underestimate_bound}}
+                "normal_energy": self.normal_energy, "judged": self.judged}
 
 
 def _worst(values) -> float:
@@ -214,10 +183,9 @@ class Audit:
 
     @property
     def impact_loss_error_max(self) -> float:
-        """Worst |loss − Newton's| over the instants whose records are all judged (bounces, and
-        a rigid wall's captures); nan without any."""
-        judged = {i.t for i in self.impacts if i.kind == "slow" or (self.wall == "compliant" and i.kind == "capture")}
-        return _worst(g.loss_error for g in self.instants if g.t not in judged)
+        """Worst |loss − Newton's| over the judged instants (all but a compliant wall's captures
+        and slow bounces); nan without any."""
+        return _worst(g.loss_error for g in self.instants if g.judged)
 
     @property
     def balance_per_time(self) -> float:
@@ -266,85 +234,15 @@ class Audit:
                             "e_eff_mean": float(e_eff.mean()) if e_eff.size else _NAN,
                             "captures": sum(i.kind == "capture" for i in self.impacts),
                             "slow": sum(i.kind == "slow" for i in self.impacts),
-                            "rule_residual_max": _worst(g.rule_residual for g in self.instants),
-                            "tangential_residual_max": _worst(g.tangential_residual for g in self.instants),
-                            "separation_violation_max": _worst(g.separation_violation for g in self.instants),
+                            "rule_residual_max": _worst(g.rule_residual for g in self.instants if g.judged),
+                            "tangential_residual_max": _worst(g.tangential_residual for g in self.instants
+                                                              if g.judged),
+                            "separation_violation_max": _worst(g.separation_violation for g in self.instants
+                                                               if g.judged),
                             "simultaneous": [g.to_dict() for g in multi],
                             "instants": [g.to_dict() for g in self.instants]},
             "energy": energy,
         }
-
-
-def _flight_bound(params, t, x) -> float:
-    """A Δt²/8 (module docstring): A from the free gap accelerations at the samples."""
-    if len(t) < 2 or not params.has_wall:
-        return 0.0 if params.has_wall else _NAN
-    from mbxval.reference import model
-    f = model().gap_acceleration.map(len(t))
-    acc = np.array(f(x.T, np.asarray(t, float).reshape(1, -1), params.vector()))
-    return float(np.abs(acc).max() * np.diff(t).max() ** 2 / 8.0)
-
-
-def _samples_per_contact(impacts, t, g) -> list[int]:
-    """Samples inside the wall around each record: between the midpoints to the neighbouring
-    records of the same point."""
-    out = []
-    for c in (1, 2, 3):
-        ts = sorted(i.t for i in impacts if i.constraint == c)
-        for k, tk in enumerate(ts):
-            lo = -math.inf if k == 0 else 0.5 * (ts[k - 1] + tk)
-            hi = math.inf if k == len(ts) - 1 else 0.5 * (tk + ts[k + 1])
-            out.append(int(np.count_nonzero((t > lo) & (t < hi) & (g[:, c - 1] < 0.0))))
-    return out
-
-
-def _penetration(params, res, wall: str) -> Penetration:
-    t, x = res.t, res.x
-    if not params.has_wall:
-        return Penetration(0.0, (0.0, 0.0, 0.0), 0.0, (), int(t.size), _max_step(t), _NAN, 0, None, _NAN)
-    g = gaps(params, x) if t.size else np.zeros((0, 3))
-    rec = gaps(params, np.array([np.r_[i.psi, i.dpsi_minus] for i in res.impacts]).reshape(-1, 6))
-    depth = np.maximum(0.0, -np.vstack([g, rec]).min(axis=0)) if (g.size or rec.size) else np.zeros(3)
-    at_records = float(max(0.0, -min((rec[k, i.constraint - 1] for k, i in enumerate(res.impacts)),
-                                     default=0.0)))
-    phases = []
-    for ph in res.contacts:
-        inside = (t >= ph.t_start - TINY) & (t <= ph.t_end + TINY)
-        d = float(max(0.0, -g[inside, ph.constraint - 1].min())) if inside.any() else _NAN
-        phases.append({"constraint": ph.constraint, "t_start": float(ph.t_start), "t_end": float(ph.t_end),
-                       "max": d, "samples": int(inside.sum())})
-    n_min, under = None, _NAN
-    bound = _NAN
-    if wall == "compliant":
-        counts = _samples_per_contact(res.impacts, t, g)
-        if counts:
-            n_min = min(counts)
-            under = 1.0 - math.cos(math.pi / (2 * (n_min - 1))) if n_min >= 2 else 1.0
-    else:
-        bound = _flight_bound(params, t, x)
-    return Penetration(float(depth.max()) + 0.0, tuple(float(v) + 0.0 for v in depth), at_records, tuple(phases),
-                       int(t.size), _max_step(t), bound, len(res.impacts), n_min, under)
-
-
-def _max_step(t) -> float:
-    return float(np.diff(t).max()) if len(t) > 1 else _NAN
-
-
-def _phase_forces(params, res) -> tuple[float, float]:
-    """(tension, complementarity) over the contact phases' force samples; the gap at a force
-    sample is interpolated from the samples inside the phase (the nearest one beyond them)."""
-    tension, comp = 0.0, 0.0
-    g = gaps(params, res.x) if params.has_wall and res.t.size else None
-    for ph in res.contacts:
-        lam = np.asarray(ph.force, float)
-        if lam.size == 0:
-            continue
-        tension = max(tension, float(-lam.min()))
-        inside = (res.t >= ph.t_start - TINY) & (res.t <= ph.t_end + TINY)
-        if g is not None and inside.any():
-            h = np.interp(np.asarray(ph.force_t, float), res.t[inside], g[inside, ph.constraint - 1])
-            comp = max(comp, float(np.abs(lam * h).max()))
-    return max(tension, 0.0), comp
 
 
 def _instant(params, mass, group, phases, e: float, wall: str, contact_time):
@@ -403,7 +301,8 @@ def _instant(params, mass, group, phases, e: float, wall: str, contact_time):
                         touching=tuple(j + 1 for j in touching),
                         rule_residual=float(np.abs(hp[active] + E * hm[active]).max()),
                         tangential_residual=tangential, min_percussion=float(lam.min()),
-                        separation_violation=sep, loss=loss, loss_newton=loss_n, normal_energy=normal)
+                        separation_violation=sep, loss=loss, loss_newton=loss_n, normal_energy=normal,
+                        judged=wall != "compliant" or all(r.kind == "impact" for r in records))
     # Signorini-Newton complementarity at the velocity level: Λ_j (ḣ⁺_j + e_j ḣ⁻_j) = 0 on T
     comp = float(max(abs(lam[k] * (hp[j] + e_rule[j] * hm[j])) for k, j in enumerate(rows)))
     return records, inst, comp
@@ -439,13 +338,14 @@ def audit_result(result, scenario, *, wall: str | None = None, contact_time: flo
             recs, inst, comp = _instant(params, mass, group, result.contacts, params.e, wall, contact_time)
             impacts += recs
             instants.append(inst)
-            comp_imp = max(comp_imp, comp)
-            tension_imp = max(tension_imp, -inst.min_percussion)
-    tension_ph, comp_ph = _phase_forces(params, result)
+            if inst.judged:
+                comp_imp = max(comp_imp, comp)
+                tension_imp = max(tension_imp, -inst.min_percussion)
+    tension_ph, comp_ph = phase_forces(params, result)
     balance = energy_balance(params, result, t0, t_end, compliant=wall == "compliant")
     return Audit(engine=result.engine, scenario=scenario.name, wall=wall, e=float(params.e),
                  status=result.status.name, t0=t0, t_final=t_end,
-                 penetration=_penetration(params, result, wall),
+                 penetration=penetration(params, result, wall),
                  tension_phases=tension_ph, tension_impacts=max(0.0, tension_imp),
                  complementarity_phases=comp_ph, complementarity_impacts=comp_imp,
                  impacts=tuple(impacts), instants=tuple(instants), balance=balance)
