@@ -49,6 +49,39 @@ def _table1_section(rows) -> str:
             + _table(["column", "scenario", "impacts / period", "ours (λ1..λ7)", "printed", "max |Δ|"], body))
 
 
+def _compliance_section(comp) -> str:
+    """The compliant walls against their stiffness: the audit of each over one setting."""
+    if not comp:
+        return ""
+    e = comp["e"]
+    rows, slopes = [], []
+    for r in comp["rows"]:
+        a = r["audit"] or {}
+        loss = 1.0 - a["e_eff_median"] / e if a and e > 0 else None
+        rows.append([_e(r["engine"]), _e(f"{r['option']} = {r['value']:g}"),
+                     _fmt(a.get("penetration_max")), _fmt(a.get("restitution_worst")),
+                     _fmt(a.get("e_eff_median"), ".5g"), _fmt(loss), _fmt(a.get("impact_loss_error_max")),
+                     _fmt(a.get("balance_per_time")), _e(r["error"] or a.get("status", ""))])
+    for engine in dict.fromkeys(r["engine"] for r in comp["rows"]):
+        line = [r for r in comp["rows"] if r["engine"] == engine and r["audit"]]
+        if len(line) >= 2:
+            lo, hi = line[0], line[-1]
+            run = math.log(hi["value"] / lo["value"])
+            rate = {k: math.log(hi["audit"][k] / lo["audit"][k]) / run
+                    for k in ("penetration_max", "restitution_worst") if lo["audit"][k] > 0 and hi["audit"][k] > 0}
+            slopes.append(f"{engine}: depth ∝ {lo['option']}^{rate.get('penetration_max', math.nan):.2f}, "
+                          f"|e_eff − e| ∝ {lo['option']}^{rate.get('restitution_worst', math.nan):.2f}")
+    return ("<h2 id='compliance'>Compliant walls against their stiffness</h2>"
+            f"<p class='small'>The audit (<code>mbxval audit {_e(comp['scenario'])} --engine E --sweep KEY=...</code>, "
+            f"{_e(', '.join(comp['set']))}, e = {e:g}) of each compliant wall over its setting: its deepest "
+            "penetration [l1] and worst |e_eff − e| are intrinsic to its law and fall as the wall stiffens "
+            "(a contact shorter, gravity and the forcing acting on it less); 1 − e_eff/e (median) is the "
+            "restitution the wall loses on its own.</p>"
+            + _table(["engine", "setting", "max depth", "worst |e_eff − e|", "median e_eff", "1 − e_eff/e",
+                      "impact-loss error", "ΔE/t", "status"], rows, num=(2, 3, 4, 5, 6, 7))
+            + ("<ul class='small'>" + "".join(f"<li>{_e(x)}</li>" for x in slopes) + "</ul>" if slopes else ""))
+
+
 def _studies_section() -> str:
     # the repository's reports/figures: from the working directory (an installed copy has no
     # reports/ folder of its own) or beside the package in a source checkout
@@ -169,6 +202,23 @@ def _pair_verdict(p: dict) -> str:
     return f'<span class="finding" title="{_e((p.get("finding") or {}).get("reason", ""))}">{_e(v)}</span>'
 
 
+def _audit_cell(entry) -> str:
+    """The audit column: deepest penetration, worst |e_eff − e|, energy residual per unit time
+    (mbxval audit), with how the samples were taken in the tooltip."""
+    a = (entry or {}).get("audit")
+    if a is None:
+        return _e((entry or {}).get("error") or "–")
+    s = a.summary()
+    seen = (f"{s['min_samples_per_contact']} or more samples inside each contact (depth within "
+            f"{_fmt(100 * s['underestimate_bound'], '.2g')}%)" if s["wall"] == "compliant"
+            else f"samples {_fmt(s['max_step'])} apart: a dip between them of at most {_fmt(s['flight_bound'])}")
+    tip = (f"{entry['source']}; {seen}; tension {_fmt(s['tension_max'])}, λ·gap {_fmt(s['complementarity_max'])}, "
+           f"impact-loss error {_fmt(s['impact_loss_error_max'])}, median e_eff {_fmt(s['e_eff_median'], '.6g')}")
+    text = (f"depth {_fmt(s['penetration_max'], '.2g')}<br>|e<sub>eff</sub>−e| {_fmt(s['restitution_worst'], '.2g')}"
+            f"<br>ΔE/t {_fmt(s['balance_per_time'], '.2g')}")
+    return f'<span title="{_e(tip)}">{text}</span>'
+
+
 def _table(headers, rows, num=()) -> str:
     out = ["<table><tr>" + "".join(f"<th>{_e(h)}</th>" for h in headers) + "</tr>"]
     for row in rows:
@@ -242,17 +292,23 @@ def _scenario_section(rec, figures: dict) -> str:
             m = finding.get("measured")
             notes.insert(0, "<b>stated</b>: " + _e(finding["reason"]) + (
                 f" (measured growth {m['rate']:.3g} ± {m['rate_stderr']:.2g} per unit time)" if m else ""))
-        rows.append([_e(p["engine"]), _pair_verdict(p), _fmt(p.get("max_state_error")),
+        rows.append([_e(p["engine"]), _pair_verdict(p), _audit_cell(rec.get("audits", {}).get(p["engine"])),
+                     _fmt(p.get("max_state_error")),
                      _fmt(p.get("tolerances", {}).get("state_tol")),
                      _fmt(p.get("horizon"), ".4g") + (" (chaotic)" if p.get("chaotic") else ""),
                      f"{p['impacts_matched']}/{p.get('impacts_reference_in_horizon', '–')}",
                      _fmt(p["impacts_missed"]), _fmt(p["impacts_spurious"]),
                      _fmt(p.get("max_impact_time_error")), contacts, stat, _fmt(p.get("spectrum_max_sigma")),
                      "<br>".join(notes)])
-    parts.append(_table(["engine", "verdict", "max |Δx|", "state_tol", "horizon", "impacts matched (to the horizon)",
-                         "missed", "spurious", "max |Δt| impact", "contact phases", "statistics", "spectrum σ",
-                         "reasons"],
-                        rows, num=(2, 3, 4, 5, 6, 7, 8, 11)))
+    parts.append(_table(["engine", "verdict", "audit", "max |Δx|", "state_tol", "horizon",
+                         "impacts matched (to the horizon)", "missed", "spurious", "max |Δt| impact", "contact phases",
+                         "statistics", "spectrum σ", "reasons"],
+                        rows, num=(3, 4, 5, 6, 7, 8, 9, 12)))
+    ref_audit = rec.get("audits", {}).get(o.reference)
+    if ref_audit is not None:
+        parts.append(f"<p class='small'>audit (<code>mbxval audit</code>, no reference needed: deepest "
+                     f"penetration [l1], worst |e_eff − e|, energy-balance residual per unit time) of "
+                     f"{_e(o.reference)}: {_audit_cell(ref_audit).replace('<br>', '; ')}</p>")
     parts.append(_derivation_details(pairs))
     runs = o.to_dict()["runs"]
     parts.append(_table(["engine", "version", "status", "impacts", "contact phases", "samples", "wall [s]",
@@ -389,6 +445,7 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
             "<li><a href='#provenance'>provenance</a></li></ul>"]
     for rec in records:
         body.append(_scenario_section(rec, figures.get(rec["check"].name, {})))
+    body.append(_compliance_section(data.get("compliance")))
     body.append(_table1_section(data.get("table1_floquet")))
     body.append(_studies_section())
     body.append(_workprecision_section(data.get("workprecision")))

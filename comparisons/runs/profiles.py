@@ -300,7 +300,7 @@ def _expectations(where: str, table, engines) -> dict:
 
 
 def select_engines(engines: list, when: dict, where: str = "when") -> list:
-    """The engines among ``engines`` whose capabilities match ``when`` (see ``tolerances_for``)."""
+    """The engines among ``engines`` whose capabilities match ``when`` (see :func:`capabilities_match`)."""
     from mbxval.engines import get_engine
 
     if not isinstance(when, dict) or not when:
