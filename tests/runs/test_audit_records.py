@@ -12,10 +12,6 @@ PROFILE = """
 description = "audit test profile"
 timeout = 300
 
-[tolerances]
-state_tol = 1e-1
-impact_time_tol = 1e-1
-
 [[check]]
 name = "soft"
 scenario = "unequal-rods"
