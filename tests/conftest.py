@@ -1,14 +1,34 @@
 """Shared fixtures and markers.
 
-Markers: ``slow`` (more than a few seconds; `-m "not slow"` skips them), and one per optional
-engine library -- ``exudyn``, ``pinocchio``, ``mujoco``, ``drake`` -- on tests that need it;
-such a test is skipped, with the reason, when its library is not installed.
+Markers: ``slow`` (more than a few seconds; `-m "not slow"` skips them), ``tight`` (asserts a
+tolerance below 1e-6 on a computed result: CI runs ``-m tight`` a second time with the reference
+built portably, ``MBXVAL_CFLAGS`` without ``-march=native`` and with ``-ffp-contract=off``, and
+``OPENBLAS_CORETYPE=Prescott``; both passes must pass), and one per optional engine library --
+``exudyn``, ``pinocchio``, ``mujoco``, ``drake`` -- on tests that need it; such a test is
+skipped, with the reason, when its library is not installed.
+
+Kinds of tolerance in the tests (each assertion says which it is):
+
+* round-off of an identity evaluated in a few floating-point operations (a mass matrix, an
+  impact map at one state): ``k · EPS · scale``, k the order of the operation count (and the
+  conditioning); such bounds hold on any CPU;
+* agreement of two integrations, or a value after a long run: the two solvers' error laws (a
+  self-estimate from a second, finer run, or the law with a measured constant) plus, wherever
+  that is below 1e-6 or the run passes impacts that accumulate or graze, the arithmetic floor
+  ``FLOOR_SAFETY × arithmetic_spread(...)`` measured at test time on the machine that runs it;
+* a convergence order: :func:`order_band` (the fitted order within its 95 % interval widened by
+  the ladder's pre-asymptotic bend, a band that must still tell the order from its neighbours).
 """
 from __future__ import annotations
 
 import importlib.util
+import math
 
+import numpy as np
 import pytest
+
+#: the unit round-off of the round-off bounds (k · EPS · scale)
+EPS = float(np.finfo(float).eps)
 
 #: marker -> importable module of the engine library it needs
 ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "mujoco",
@@ -17,6 +37,8 @@ ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "muj
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: takes more than a few seconds")
+    config.addinivalue_line("markers", "tight: asserts a tolerance below 1e-6: run again with the reference "
+                            "built portably")
     for name in ENGINE_LIBRARIES:
         config.addinivalue_line("markers", f"{name}: needs the {name} engine library")
 
@@ -27,6 +49,45 @@ def pytest_collection_modifyitems(config, items):
         for marker, absent in missing.items():
             if absent and marker in item.keywords:
                 item.add_marker(pytest.mark.skip(reason=f"the {marker} library is not installed"))
+
+
+def order_band(xs, ys) -> dict:
+    """The convergence order of ``ys`` against ``xs`` (:func:`~mbxval.comparisons.analysis.
+    calibration.fit_order`, the project's one fit) with the band a theory must fall in.
+
+    band = order_ci95 + bend: the straight-line fit's 95 % interval is statistical only; a ladder
+    that is not yet asymptotic bends (its local orders log(y_i/y_i+1)/log(x_i/x_i+1) drift
+    toward the order as the setting shrinks), and a fit cannot tell a bend of that size from the
+    order, so the band adds the largest difference between two local orders.  Returns the fit's
+    dict with ``local`` (the local orders), ``bend`` and ``band``; :func:`assert_order` asserts.
+    """
+    from mbxval.comparisons.analysis.calibration import fit_order
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    fit = fit_order(xs, ys)
+    local = np.log(ys[:-1] / ys[1:]) / np.log(xs[:-1] / xs[1:])
+    bend = float(np.ptp(local)) if local.size > 1 else math.nan
+    ci = fit["order_ci95"]
+    return {**fit, "local": local.tolist(), "bend": bend, "band": ci + bend}
+
+
+#: a band wider than this cannot tell an order from the next one (p ± 1): the check is not sharp
+SHARP_BAND = 0.5
+
+
+def assert_order(xs, ys, theory: float, what: str = "") -> dict:
+    """Assert the order of ``ys`` against ``xs`` is ``theory`` within :func:`order_band` (needs
+    three points or more), and that the band is sharp (below :data:`SHARP_BAND`)."""
+    b = order_band(xs, ys)
+    assert len(ys) >= 3, "an order band needs three points"
+    assert b["band"] < SHARP_BAND, f"{what}: band {b['band']:.3g} too wide to tell the order {theory:g} ({b})"
+    assert abs(b["order"] - theory) <= b["band"], f"{what}: order {b['order']:.4g}, theory {theory:g} ({b})"
+    return b
+
+
+@pytest.fixture(scope="session")
+def orders():
+    """:func:`assert_order` for the tests (``orders(xs, ys, theory, what)``)."""
+    return assert_order
 
 
 @pytest.fixture(scope="session")

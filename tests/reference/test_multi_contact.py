@@ -7,29 +7,33 @@ NumPy from the model's basic functions (M of Eq. 4, the free field of Eq. 2, the
 Eq. 36 and their gradients); the driver uses the generated subset functions instead
 (``mbx_lcp{m}``, ``mbx_hold{m}``, ``mbx_newton{m}``), so these are checks of those too.
 
-Stated tolerances (reference at the scenarios' settings, RK4 with 1000 steps per period,
-event_tol = 1e-12, unless said):
-* held gaps |h| <= 1e-13 and rates |ḣ| <= 1e-12 (1 + |ψ̇|_1) at every sample (every sample
-  and segment end is projected onto the held manifolds to 1e-15; the rate bound is the
-  driver's rest tolerance); measured 4.4e-16 and 4.4e-16;
-* normal forces vs the KKT solve at the same state: 1e-12 (one linear solve each on one state,
-  O(1) values; measured 8.9e-16); a force may fall below 0 by that much only;
-* the force at a release: |λ| <= |dλ/dt| event_tol + 1e-12 (located to event_tol), and the
+Tolerances, by kind (tests/conftest.py), the reference at the scenarios' settings (RK4 with
+1000 steps per period, event_tol = 1e-12) unless said:
+
+* round-off at one state: held gaps |h| <= 1e-15 (the driver's projection stops there) plus the
+  gap's round-off (:func:`gap_tol`, 16 EPS of η + 1 + λ2 + λ3), their rates |ḣ| <= the driver's
+  rest tolerance 1e-12 (1 + |ψ̇|_1) (its definition of a point at rest); normal forces against
+  the KKT solve at the same state, :data:`FORCE_TOL` (one solve with at most 5 unknowns, ~100
+  operations, amplified by the Delassus matrix's condition, at most KAPPA = 10 at these held
+  states, checked; forces of O(1)); a force may fall below 0 by that much only; impact
+  velocities against the NumPy Newton rule on the active set, ``VELOCITY_TOL`` of
+  tests/contact_formulas.py (one linear solve), the kinetic-energy loss ½(1 - e²) wᵀ D⁻¹ w to
+  its relative round-off; the oracle's impact at the same state to VELOCITY_TOL too;
+* located to event_tol: the force at a release |λ| <= |dλ/dt| event_tol + FORCE_TOL, and the
   force of a point that stays held changes there by no more than the coupling of the residual
-  through the Delassus matrix, |D_jk / D_jj| |λ_k| + 1e-12;
-* impact velocities vs the NumPy Newton rule on the active set: 1e-12 (same state, one linear
-  solve; measured 8.3e-16), the kinetic-energy loss ½(1 - e²) wᵀ D⁻¹ w to 1e-12 relative
-  (measured 7.8e-16); the oracle's impact at the same state agrees to 1e-12 too;
-* contact and impact times vs Pinocchio (which implements the same rule with its own
-  algorithms): 1e-6, the issue's bound; measured on two-point-contact with both at their
-  defaults: 4.2e-11 (O3's lift-off), 5.4e-11 (the tip's), 2.6e-9 (the end of the tip's
-  impact accumulation, the most sensitive: each impact of the collapse amplifies the error),
-  impact times 3.1e-8 (O3's impact at 11.54, after the tip has rested for 3.9 time units:
-  the reference's RK4 error; with the reference at DOPRI5 rtol 1e-12 the largest is 4.2e-10);
+  through the Delassus matrix, |D_jk / D_jj| |λ_k| + FORCE_TOL;
+* agreement of two integrations: contact and impact times against Pinocchio (the same rule,
+  its own algorithms), both at their defaults, within the two engines' errors (the reference's
+  RK4 from 1000, 2000, 4000 steps per period, Pinocchio's DOP853 from rtol/100) plus
+  FLOOR_SAFETY × the run's arithmetic floor (the tip's impact accumulation amplifies
+  round-off: its end is the most sensitive time), a bound that must be below the issue's 1e-6;
 * energy balance over a held phase (the wall does no work on held points): |E(b) - E(a) -
   ∫ (P_forcing - P_damping)| <= the quadrature's Richardson estimate |S_h - S_2h| plus the
   states' error, estimated a posteriori from the same run at 1/100 of its tolerance (DOPRI5,
-  the error ratio >= 25 of test_oracle.py's law): 25/24 (|ΔE(a)| + |ΔE(b)| + (b - a) max |ΔP|).
+  the error ratio >= 25 of test_oracle.py's law): 25/24 (|ΔE(a)| + |ΔE(b)| + (b - a) max |ΔP|)
+  (no impact in these phases: round-off does not grow there, far below that estimate);
+* phase times quoted to four decimals (0.8284, 5.4446, 7.6764): identified to half a unit of
+  the last digit.
 """
 from __future__ import annotations
 
@@ -50,16 +54,36 @@ from contact_formulas import (  # tests/, on pytest's pythonpath
     v_scenario,
 )
 
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
 from mbxval.reference import Status, load_scenario
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.driver.oracle import solve
 
-GAP_TOL = 1e-13
-FORCE_TOL = 1e-12
+#: every test here asserts round-off bounds or sub-1e-6 agreements (module docstring)
+pytestmark = pytest.mark.tight
+
+EPS = float(np.finfo(float).eps)
+#: the Delassus matrices' condition at the held states of these scenarios is below this (checked)
+KAPPA = 10.0
+#: normal forces of O(1) against a KKT solve at the same state (module docstring)
+FORCE_TOL = 100 * EPS * KAPPA
 EVENT_TOL = 1e-12
+#: the issue's bound on contact times: the derived agreement with Pinocchio must be below it
 PHASE_TIME_TOL = 1e-6
 ADAPTIVE_FACTOR = 25 / 24
+#: RK4's ladder N -> 2N contracts by at least 2^-3.8 (test_rk4_converges_with_order_4)
+RK4_RHO = 2.0**-3.8
+#: phase times quoted to four decimals are identified to half a unit of the last digit
+QUOTED = 5e-5
+
+
+def gap_tol(sc) -> float:
+    """A held gap: projected to 1e-15 by the driver, evaluated again here (the gap's round-off,
+    16 EPS of η + 1 + λ2 + λ3)."""
+    p = sc.params
+    return 1e-15 + 16 * EPS * (p.eta + 1.0 + p.lambda2 + p.lambda3)
 
 
 def rest_tol(x) -> float:
@@ -74,20 +98,21 @@ def check_phase(sc, res, phase, rows_at):
     k = phase.constraint - 1
     ft, f = np.asarray(phase.force_t), np.asarray(phase.force)
     assert ft[0] == phase.t_start and ft[-1] == phase.t_end
-    assert np.all(np.diff(ft) >= 0) and np.all(f >= -FORCE_TOL)
+    assert np.all(np.diff(ft) >= 0) and np.all(f >= -FORCE_TOL * max(1.0, np.abs(f).max()))
     inside = (res.t > phase.t_start) & (res.t < phase.t_end)
     assert inside.sum() > 10 and set(res.t[inside]) <= set(ft)
     worst = 0.0
     for t, x in zip(res.t[inside], res.x[inside]):
         rows = rows_at(t)
-        _, _, _, _, h, hd = terms(sc, x, t)
-        assert abs(h[k]) <= GAP_TOL and abs(hd[k]) <= rest_tol(x)
+        M, _, G, _, h, hd = terms(sc, x, t)
+        assert abs(h[k]) <= gap_tol(sc) and abs(hd[k]) <= rest_tol(x)
+        assert np.linalg.cond(G[rows] @ np.linalg.solve(M, G[rows].T)) <= KAPPA   # FORCE_TOL's premise
         _, lam, hdd = held_kkt(sc, x, t, rows)
         assert np.all(lam >= 0.0)
         for j in set(range(3)) - set(rows):
             assert h[j] > 0.0 or hdd[j] >= 0.0
         i = int(np.flatnonzero(ft == t)[0])
-        worst = max(worst, abs(f[i] - lam[rows.index(k)]))
+        worst = max(worst, abs(f[i] - lam[rows.index(k)]) / max(1.0, np.abs(lam).max()))
     assert worst <= FORCE_TOL, worst
     return worst
 
@@ -117,9 +142,9 @@ def test_two_points_rest_together_and_o3_leaves_first(two_point):
     tip = phases(res, 3)
     assert [c.constraint for c in res.contacts] == [2, 3, 3]     # in the order they end
     assert o3.t_start == tip[0].t_start == 0.0
-    assert o3.t_end == pytest.approx(0.8284, abs=1e-3)
-    assert tip[0].t_end == pytest.approx(5.4446, abs=1e-3)
-    assert tip[1].t_start == pytest.approx(7.6764, abs=1e-3) and tip[1].t_end == res.t_final == 12.0
+    assert o3.t_end == pytest.approx(0.8284, abs=QUOTED)
+    assert tip[0].t_end == pytest.approx(5.4446, abs=QUOTED)
+    assert tip[1].t_start == pytest.approx(7.6764, abs=QUOTED) and tip[1].t_end == res.t_final == 12.0
     x0 = sc.x0
     _, lam, _ = held_kkt(sc, x0, 0.0, [1, 2])
     assert np.all(lam > 0.1)
@@ -129,7 +154,7 @@ def test_two_points_rest_together_and_o3_leaves_first(two_point):
     worst = max(check_phase(sc, res, o3, lambda t: [1, 2]),
                 check_phase(sc, res, tip[0], lambda t: [1, 2] if t < o3.t_end else [2]),
                 check_phase(sc, res, tip[1], lambda t: [2]))
-    print(f"largest |force - KKT| on the phases: {worst:.2g}")
+    print(f"largest |force - KKT| / max(1, |λ|) on the phases: {worst:.2g}")
 
 
 def test_lift_off_where_the_force_reaches_zero(two_point):
@@ -158,20 +183,40 @@ def test_lift_off_where_the_force_reaches_zero(two_point):
     assert abs(tip.force[-1]) <= release_bound(tip)
 
 
+def times_apart(a, b) -> dict:
+    """Largest differences of two runs' contact start/end times and impact times (same
+    sequences)."""
+    assert [c.constraint for c in a.contacts] == [c.constraint for c in b.contacts]
+    assert list(a.impact_constraints) == list(b.impact_constraints)
+    return {"contacts": max(max(abs(p.t_start - q.t_start), abs(p.t_end - q.t_end))
+                            for p, q in zip(a.contacts, b.contacts)),
+            "impacts": float(np.abs(a.impact_times - b.impact_times).max())}
+
+
 @pytest.mark.pinocchio
 def test_two_point_contact_matches_pinocchio(two_point):
-    """Contact phases and impacts agree with Pinocchio's (the same rule, its own algorithms)
-    within 1e-6, both engines at their defaults (module docstring: measured <= 2.6e-9)."""
+    """Contact phases and impacts agree with Pinocchio's (the same rule, its own algorithms),
+    both engines at their defaults, within the two engines' errors plus the floor (module
+    docstring; measured: the reference's RK4 error, 3e-9 on the contact times, 3e-8 on the
+    impact times, and a floor of 3.5e-10 at the end of the tip's accumulation); that bound is
+    below the issue's 1e-6."""
     sc, ref = two_point
     pin = make_engine("pinocchio", sc).simulate()
     assert pin.status is Status.SUCCESS
-    assert [c.constraint for c in pin.contacts] == [c.constraint for c in ref.contacts]
-    dt = max(max(abs(a.t_start - b.t_start), abs(a.t_end - b.t_end))
-             for a, b in zip(ref.contacts, pin.contacts))
-    assert list(ref.impact_constraints) == list(pin.impact_constraints)
-    di = np.abs(ref.impact_times - pin.impact_times).max()
-    print(f"reference vs pinocchio: contact times {dt:.2g}, impact times {di:.2g}")
-    assert dt <= PHASE_TIME_TOL and di <= PHASE_TIME_TOL
+    diff = times_apart(ref, pin)
+    r2, r4 = (make_engine("reference", sc, steps_per_period=n).simulate() for n in (2000, 4000))
+    e1, e2 = times_apart(ref, r2), times_apart(r2, r4)
+    pin_own = times_apart(pin, make_engine("pinocchio", sc, rtol=sc.run.rtol / 100,
+                                           atol=sc.run.atol / 100).simulate())
+    floor = arithmetic_spread(sc, t_end=sc.run.t_end, dt_out=sc.run.dt_out)
+    tol = {}
+    for k in diff:  # RK4: error(N) <= E1 / (1 - ρ), ρ the ladder's contraction, at least 2^-3.8
+        rho = max(e2[k] / e1[k], RK4_RHO)
+        assert rho < 0.5, (k, e1, e2)
+        tol[k] = e1[k] / (1 - rho) + ADAPTIVE_FACTOR * pin_own[k] + FLOOR_SAFETY * floor[k]
+    print(f"reference vs pinocchio: {diff}; derived {tol}")
+    for k in diff:
+        assert diff[k] <= tol[k] <= PHASE_TIME_TOL, (k, diff, tol)
 
 
 def test_two_resting_points_without_persistent_contact_stop_clearly():
@@ -195,7 +240,7 @@ def test_held_set_is_the_unique_lcp_solution(two_point):
     for t in (0.2, 0.6, 2.0, 4.0, 9.0):
         x = res.x[np.searchsorted(res.t, t)]
         rows = [1, 2] if t < o3.t_end else [2]
-        touching = [k for k in range(3) if abs(terms(sc, x, t)[4][k]) <= GAP_TOL]
+        touching = [k for k in range(3) if abs(terms(sc, x, t)[4][k]) <= gap_tol(sc)]
         assert touching == rows
         ok = []
         for n in range(len(touching) + 1):
@@ -221,9 +266,9 @@ def test_impact_on_a_point_while_another_is_held(two_point):
     assert tip.t_start < imp.t < tip.t_end
     at = np.flatnonzero(np.asarray(tip.force_t) == imp.t)
     assert len(at) == 2
-    # the force after the impact is the KKT force at the post-impact state
+    # the force after the impact is the KKT force at the post-impact state (its round-off)
     _, lam_after, _ = held_kkt(sc, np.r_[imp.psi, imp.dpsi_plus], imp.t, [2])
-    assert np.asarray(tip.force)[at[1]] == pytest.approx(lam_after[0], abs=1e-9)
+    assert np.asarray(tip.force)[at[1]] == pytest.approx(lam_after[0], abs=FORCE_TOL * max(1.0, abs(lam_after[0])))
 
 
 def test_energy_balance_through_held_phases():
@@ -273,7 +318,7 @@ def test_stick_pressed_point_stays_and_entry_is_one_impact():
     entry = [i for i in res.impacts if i.t == ph.t_start]
     assert len(entry) == 1 and entry[0] is res.impacts[-1]
     _, _, G, _, _, _ = terms(sc, np.r_[entry[0].psi, entry[0].dpsi_minus], ph.t_start)
-    assert -1e-6 < G[2] @ entry[0].dpsi_minus < 0.0
+    assert -1e-6 < G[2] @ entry[0].dpsi_minus < 0.0     # slower than v_stick (1e-6): the rule's entry
     assert abs(G[2] @ entry[0].dpsi_plus) <= VELOCITY_TOL
     check_phase(sc, res, ph, lambda t: [2])
     assert min(ph.force) > 0.1 * max(ph.force)
@@ -286,8 +331,8 @@ def impact_at(sc, psi, rates, moving):
     reference's and the oracle's impacts there."""
     x = np.r_[psi, 0.0, 0.0, 0.0]
     _, _, G, _, h, _ = terms(sc, x, 0.0)
-    assert np.all(np.abs(h[moving]) <= 1e-14)
-    free = [j for j in range(3) if np.any(np.abs(G[moving, j]) > 1e-9)][:2]
+    assert np.all(np.abs(h[moving]) <= gap_tol(sc))              # on the wall: the gaps' round-off
+    free = [j for j in range(3) if np.any(np.abs(G[moving, j]) > 1e-9)][:2]   # structural zeros out
     dpsi = np.zeros(3)
     dpsi[free] = np.linalg.solve(G[np.ix_(moving, free)], rates)
     x = np.r_[psi, dpsi]
@@ -365,7 +410,7 @@ def test_plastic_landing_of_a_second_point_while_one_is_held():
     np.testing.assert_allclose(tip.dpsi_plus, vp, rtol=0, atol=VELOCITY_TOL)
     h = np.array([terms(sc, x, t)[4] for t, x in zip(span.t, span.x)])
     both = (span.t > tip.t) & (span.t < contacts[0].t_end)
-    assert both.sum() > 10 and np.abs(h[both][:, 1:]).max() <= GAP_TOL
+    assert both.sum() > 10 and np.abs(h[both][:, 1:]).max() <= gap_tol(sc)
 
 
 # ------------------------------------------------------------- pauses and spans --
@@ -402,7 +447,7 @@ def test_a_phase_across_spans_keeps_its_force_samples():
     assert f.open_contact().t_start == 0.0 and f.open_contact().t_end == 3.0
     second = f.advance(8.0, t_out=grid[grid > 3.0])
     tip = second.contacts[0]
-    assert tip.constraint == 3 and tip.t_start == 0.0 and tip.t_end == pytest.approx(5.4446, abs=1e-3)
+    assert tip.constraint == 3 and tip.t_start == 0.0 and tip.t_end == pytest.approx(5.4446, abs=QUOTED)
     ts = np.r_[first.t, second.t]
     xs = np.r_[first.x, second.x]
     inside = (ts > 0.0) & (ts < tip.t_end)
@@ -411,4 +456,4 @@ def test_a_phase_across_spans_keeps_its_force_samples():
     for t, x in zip(ts[inside], xs[inside]):
         _, lam, _ = held_kkt(sc, x, t, [1, 2] if t < o3.t_end else [2])
         i = int(np.flatnonzero(np.asarray(tip.force_t) == t)[0])
-        assert tip.force[i] == pytest.approx(lam[-1], abs=FORCE_TOL)
+        assert tip.force[i] == pytest.approx(lam[-1], abs=FORCE_TOL * max(1.0, np.abs(lam).max()))

@@ -49,6 +49,9 @@ from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.driver.oracle import solve
 from mbxval.reference.scenario import scenario_from_params
 
+#: agreements derived below 1e-6 (module docstring)
+pytestmark = pytest.mark.tight
+
 PAPER = paper_parameters(0.75)
 NOWALL = paper_parameters(0.75, eta=math.inf)
 PLASTIC = paper_parameters(0.75, e=0.0)

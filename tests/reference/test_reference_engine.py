@@ -1,6 +1,19 @@
 """The reference engine: integrators, events, impacts, persistent contact, statuses, options.
 
 Its agreement with the independent oracle (scipy DOP853) is tested in test_oracle.py.
+
+Tolerances, by kind (tests/conftest.py):
+
+* round-off of an identity at one state (a gap, the impact map, an energy): k · EPS · scale;
+* an event located to event_tol: |h| <= |ḣ| event_tol plus the gap's round-off;
+* agreement of two integrations: each run's error from its law -- RK4 at N steps per period
+  against 2N and 4N, error(N) <= E1 / (1 - ρ), E1 = |run(N) - run(2N)|, ρ = E2 / E1 the
+  measured contraction of the ladder (its local order, which at the end of an impact
+  accumulation is not yet 4: :func:`rk4_error`); DOPRI5 or DOP853 at rtol τ against τ/100,
+  error(τ) <= 25/24 |run(τ) - run(τ/100)| (test_dopri5_tolerance_proportionality,
+  test_oracle.py) -- plus FLOOR_SAFETY × the run's arithmetic floor
+  (:func:`mbxval.comparisons.runs.calibrate.arithmetic_spread`, measured here);
+* a convergence order: the order band of tests/conftest.py.
 """
 from __future__ import annotations
 
@@ -10,12 +23,16 @@ import numpy as np
 import pytest
 from scipy.integrate import RK45, simpson
 
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
 from mbxval.engines.plumbing import EngineOptionError
 from mbxval.reference import SimulationError, Status, model, paper_parameters
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.scenario import scenario_from_params
 
+#: unit round-off (the round-off bounds k · EPS · scale)
+EPS = float(np.finfo(float).eps)
 NOWALL = paper_parameters(0.75, eta=math.inf)
 PAPER = paper_parameters(0.75)
 X_CHAOS = [0.0, 0.5, 1.7, 0.0, 0.0, 0.0]        # impacts a few times per period
@@ -37,6 +54,64 @@ def energy(params, x, t):
     return float(E), float(fp), float(dp)
 
 
+def gap_roundoff(params) -> float:
+    """Round-off of a gap h_i = η - Σ λ_k cos ψ_k (Eq. 36) evaluated twice (the driver's C and
+    CasADi here): a few operations on terms up to η + 1 + λ2 + λ3, 16 EPS of that."""
+    eta = params.eta if math.isfinite(params.eta) else 0.0
+    return 16 * EPS * (eta + 1.0 + params.lambda2 + params.lambda3)
+
+
+def located_bound(params, impacts, event_tol) -> float:
+    """How far below the wall an event's located state may be: located to event_tol in time,
+    so |h| <= |ḣ⁻| event_tol (the fastest impact's), plus the gap's round-off."""
+    speed = 0.0
+    if impacts:
+        x = np.array([np.r_[i.psi, i.dpsi_minus] for i in impacts]).T
+        hd = np.asarray(model().gaps.map(x.shape[1])(x, params.vector())[1])   # (3, n)
+        rows = np.array([i.constraint - 1 for i in impacts])
+        speed = float(np.abs(hd[rows, np.arange(len(impacts))]).max())
+    return speed * event_tol + gap_roundoff(params)
+
+
+def differences(a, b) -> dict:
+    """Largest differences of two results with the same impacts and contact phases: samples,
+    impact times, contact start/end times."""
+    assert list(a.impact_constraints) == list(b.impact_constraints)
+    assert [c.constraint for c in a.contacts] == [c.constraint for c in b.contacts]
+    ends = lambda r: np.array([[c.t_start, c.t_end] for c in r.contacts]).reshape(-1, 2)  # noqa: E731
+    return {"x": float(np.abs(a.x - b.x).max()),
+            "impacts": float(np.abs(a.impact_times - b.impact_times).max(initial=0.0)),
+            "contacts": float(np.abs(ends(a) - ends(b)).max(initial=0.0))}
+
+
+#: DOPRI5 / DOP853 at rtol τ against τ/100: error(τ) <= 25/24 |run(τ) - run(τ/100)| (global
+#: error ~ τ^q, q >= 0.7: test_dopri5_tolerance_proportionality, test_oracle.py)
+ADAPTIVE_FACTOR = 25 / 24
+
+
+#: the contraction of an RK4 ladder N -> 2N at order 3.8 (the least test_rk4_converges_with_order_4
+#: accepts in the asymptotic range)
+RK4_RHO = 2.0**-3.8
+
+
+def rk4_error(runs) -> dict:
+    """RK4's error at N from runs at N, 2N, 4N (module docstring): E1 / (1 - ρ) per quantity of
+    :func:`differences`, ρ = max(E2 / E1, RK4_RHO): the ladder's measured contraction (its local
+    order: 2^-4 in the asymptotic range, larger where it is not, as at the end of an impact
+    accumulation), at least that of order 3.8, so that an order still falling toward 4 from
+    above is covered; the geometric tail then bounds the rest of the ladder."""
+    d1, d2 = differences(runs[0], runs[1]), differences(runs[1], runs[2])
+    out = {}
+    for k in d1:
+        if d1[k] == 0.0:
+            out[k] = 0.0
+            continue
+        rho = max(d2[k] / d1[k], RK4_RHO)
+        assert rho < 0.5, f"{k}: RK4 ladder not converging ({d1[k]:.3g}, {d2[k]:.3g})"
+        out[k] = d1[k] / (1.0 - rho)
+    return out
+
+
 # ------------------------------------------------------------ integrators --
 
 def _orders(make_options, Ns, T=4 * math.pi):
@@ -51,84 +126,136 @@ def _orders(make_options, Ns, T=4 * math.pi):
     return np.log2(np.array(errs[:-1]) / np.array(errs[1:])), errs
 
 
-def test_rk4_converges_with_order_4():
-    orders, errs = _orders(lambda N: IntegratorOptions(steps_per_period=N), (200, 400, 800))
-    assert np.all((orders > 3.8) & (orders < 4.2)), (orders, errs)
+def test_rk4_converges_with_order_4(orders):
+    """Order 4 within the order band; and every local order >= 3.8, what test_oracle.py's
+    RK4_FACTOR assumes (the errors, 2.5e-7 and up, are far above the yardstick's 1e-13)."""
+    Ns = (200, 400, 800)
+    local, errs = _orders(lambda N: IntegratorOptions(steps_per_period=N), Ns)
+    orders([1 / N for N in Ns], errs, 4.0, "rk4")
+    assert np.all(local >= 3.8), (local, errs)
 
 
-def test_dopri5_fixed_steps_converge_with_order_5():
+def test_dopri5_fixed_steps_converge_with_order_5(orders):
     # a tolerance that accepts every step and hmax = h0 make the adaptive code a fixed-step one
     def opts(N):
         h = 2 * math.pi / N
         return IntegratorOptions(integrator="dopri5", rtol=1e10, atol=1e10, h0=h, hmax=h)
-    orders, errs = _orders(opts, (200, 400, 800))
-    assert np.all((orders > 4.7) & (orders < 5.3)), (orders, errs)
+    Ns = (200, 400, 800)
+    _, errs = _orders(opts, Ns)
+    orders([1 / N for N in Ns], errs, 5.0, "dopri5 fixed steps")
 
 
 def test_dopri5_tolerance_proportionality():
+    """The global error of the error-controlled DOPRI5 scales like rtol^q with q >= 0.7 (what
+    test_oracle.py's and this file's ADAPTIVE_FACTOR assume), and it is the error control's:
+    below the propagated local errors, n_steps × √6 (rtol max|x| + atol) × max ‖Φ(T, t)‖ (each
+    accepted step's error estimate within the RMS norm of rtol |x| + atol over the 6
+    components, the propagated fifth-order solution's local error below its embedded estimate,
+    carried to T by the flow's Jacobian Φ(T, t) = Φ(T) Φ(t)⁻¹ of the variational flow): the
+    bound any sum of local errors obeys."""
     T = 4 * math.pi
     ref = Flow(NOWALL, X_CHAOS, 0.0, options=IntegratorOptions(integrator="dopri5", rtol=1e-15,
                                                                 atol=1e-17))
     ref.advance(T)
+    # ‖Φ(T, t)‖_inf along the orbit: the growth of an error committed at t until T
+    ts = np.linspace(0.0, T, 65)
+    var = Flow(NOWALL, X_CHAOS, 0.0, variational=True)
+    phis, xs = [], []
+    for t in ts[1:]:
+        var.advance(t)
+        phis.append(var.phi.copy())
+        xs.append(np.abs(var.x).max())
+    phi_T = phis[-1]
+    growth = max([np.abs(phi_T).sum(axis=1).max()]
+                 + [np.abs(phi_T @ np.linalg.inv(ph)).sum(axis=1).max() for ph in phis])
+    x_max = max(max(xs), np.abs(X_CHAOS).max())
     err = {}
     for rtol in (1e-6, 1e-8, 1e-10):
         f = Flow(NOWALL, X_CHAOS, 0.0, options=IntegratorOptions(integrator="dopri5", rtol=rtol,
                                                                   atol=rtol * 1e-2))
         f.advance(T)
         err[rtol] = np.abs(f.x - ref.x).max()
-        assert err[rtol] < 1e3 * rtol
+        steps = f.stats["steps"]
+        bound = steps * math.sqrt(6) * (rtol * x_max + rtol * 1e-2) * growth
+        print(f"rtol {rtol:g}: error {err[rtol]:.3g}, {steps} steps, bound {bound:.3g}")
+        assert err[rtol] <= bound
     # global error ~ rtol^q with q >= 0.7 (what test_oracle.py's tolerances assume)
     assert err[1e-6] / err[1e-8] > 100**0.7 and err[1e-8] / err[1e-10] > 100**0.7, err
 
 
+@pytest.mark.tight
 def test_dopri5_tableau_matches_scipy():
+    """The coefficients are rationals, each rounded once on each side (C literals, scipy's
+    divisions): they agree to an ulp of each, 2 EPS relative (the largest, |a_43| = 11.6,
+    has an ulp of 1.8e-15)."""
     from mbxval.reference.driver import compiled
     tab = compiled.dopri_tableau()
     A, B, C, E = tab["A"], tab["B"], tab["C"], tab["E"]
-    np.testing.assert_allclose(A[:6, :5], RK45.A, rtol=0, atol=1e-15)
+    ulp = dict(rtol=2 * EPS, atol=0)
+    np.testing.assert_allclose(A[:6, :5], RK45.A, **ulp)
     assert not np.any(np.triu(A))                  # explicit
-    np.testing.assert_allclose(B[:6], RK45.B, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(C[:6], RK45.C, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(E, RK45.E, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(B[:6], RK45.B, **ulp)
+    np.testing.assert_allclose(C[:6], RK45.C, **ulp)
+    np.testing.assert_allclose(E, RK45.E, **ulp)
     np.testing.assert_allclose(A[6], B, atol=0)  # FSAL
 
 
 # ----------------------------------------------------------------- events --
 
+@pytest.mark.tight
 def test_impacts_lie_on_the_wall_and_separate():
     flow = Flow(PAPER, X_CHAOS, 0.0)
+    event_tol = flow.options.event_tol
     span = flow.advance(100.0)
     assert span.status.ok and len(span.impacts) > 50
+    m, p = model(), PAPER.vector()
     for imp in span.impacts:
         x_minus = np.concatenate([imp.psi, imp.dpsi_minus])
         x_plus = np.concatenate([imp.psi, imp.dpsi_plus])
         h, hd_minus = gaps(PAPER, x_minus)
         _, hd_plus = gaps(PAPER, x_plus)
         i = imp.constraint - 1
-        assert abs(h[i]) <= 1e-11 * max(1.0, abs(hd_minus[i]))   # located on the gap
-        assert hd_minus[i] < 0 and hd_plus[i] == pytest.approx(-hd_minus[i], rel=1e-10)  # Eq. 22, e = 1
-    # never fired twice: consecutive impacts on one constraint are separated in time
+        # located on the gap: to event_tol in time, |h| <= |ḣ| event_tol, plus the gap's round-off
+        assert abs(h[i]) <= abs(hd_minus[i]) * event_tol + gap_roundoff(PAPER)
+        # Eq. 22 with e = 1: round-off of the impact map (a 3x3 solve, ~100 operations) and of
+        # the rate ∇h·ψ̇: 100 EPS of the terms |∇h| |ψ̇|
+        grad = np.array(m.gaps(x_minus, p)[2])[i]
+        scale = np.abs(grad).sum() * max(np.abs(imp.dpsi_minus).max(), np.abs(imp.dpsi_plus).max())
+        assert hd_minus[i] < 0 and abs(hd_plus[i] + hd_minus[i]) <= 100 * EPS * scale
+    # never fired twice: consecutive impacts on one constraint are separated by a flight (a
+    # second firing would follow within the event precision; 1e6 event_tol is no flight's limit
+    # but far above that)
     for a, b in zip(span.impacts, span.impacts[1:]):
         if a.constraint == b.constraint:
-            assert b.t - a.t > 1e-6
-    assert flow.stats["min_gap"] > -1e-10
+            assert b.t - a.t > 1e6 * event_tol
+    assert flow.stats["min_gap"] >= -located_bound(PAPER, span.impacts, event_tol)
 
 
+@pytest.mark.tight
 def test_impact_times_are_precise():
-    def times(**kw):
-        f = Flow(PAPER, X_CHAOS, 0.0, options=IntegratorOptions(**kw))
-        return np.array([i.t for i in f.advance(15.0).impacts])
-    base = times(event_tol=1e-12)
-    loose = times(event_tol=1e-6)
-    assert len(base) == len(loose) >= 5
-    assert np.abs(base - loose).max() < 2e-6          # located to event_tol
-    assert np.abs(base - loose).max() > 0            # and the tolerance matters
-    fine = times(steps_per_period=2000)               # RK4 error O(h^4): times move by ~1e-9
-    assert np.abs(base - fine).max() < 1e-7
-    tight = Flow(PAPER, X_CHAOS, 0.0, options=IntegratorOptions(integrator="dopri5", rtol=1e-13,
-                                                                 atol=1e-15))
-    exact = np.array([i.t for i in tight.advance(15.0).impacts])
-    assert np.abs(base - exact).max() < 1e-7
+    """Located to event_tol: the first impact (same steps up to it, only the location differs)
+    moves by at most the two event tolerances, and the tolerance matters.  Accurate to the
+    integrator's error: the default RK4's impact times are within its error (from N, 2N, 4N)
+    plus the converged DOPRI5's own (rtol 1e-13 against 1e-11) and FLOOR_SAFETY × the run's
+    arithmetic floor of the converged times; that error is below the issue's 1e-6, the
+    impact-time tolerance the rigid engines' checks are held to."""
+    def run(**kw):
+        return make_engine("reference", nd_scenario(PAPER, X_CHAOS, t_end=15.0), **kw).simulate()
+    base, loose = run(event_tol=1e-12), run(event_tol=1e-6)
+    assert len(base.impacts) == len(loose.impacts) >= 5
+    assert abs(base.impacts[0].t - loose.impacts[0].t) <= 1e-6 + 1e-12     # located to event_tol
+    assert np.abs(base.impact_times - loose.impact_times).max() > 0        # and the tolerance matters
+    rk4 = rk4_error([base, run(steps_per_period=2000), run(steps_per_period=4000)])["impacts"]
+    exact = run(integrator="dopri5", rtol=1e-13, atol=1e-15)
+    check = run(integrator="dopri5", rtol=1e-11, atol=1e-13)
+    own = ADAPTIVE_FACTOR * np.abs(check.impact_times - exact.impact_times).max() / 25
+    floor = arithmetic_spread(nd_scenario(PAPER, X_CHAOS, t_end=15.0),
+                              {"integrator": "dopri5", "rtol": 1e-13, "atol": 1e-15})["impacts"]
+    tol = rk4 + own + FLOOR_SAFETY * floor
+    err = np.abs(base.impact_times - exact.impact_times).max()
+    print(f"impact times: RK4 vs converged {err:.3g}; RK4's error {rk4:.3g}, converged's {own:.3g}, floor {floor:.3g}")
+    assert err <= tol
+    assert tol < 1e-6
 
 
 def _own_max_depth(opts, t_end=6.0):
@@ -137,25 +264,32 @@ def _own_max_depth(opts, t_end=6.0):
     x = Flow(NOWALL, X_SMOOTH, 0.0, options=opts).advance(t_end, t_out=g).x
     depth = np.cos(x[:, 0]) + np.cos(x[:, 1]) + np.cos(x[:, 2])
     k = int(np.argmax(depth))
-    return depth[k], g[k]
+    return depth[k], g[k], x[k], g[1] - g[0]
 
 
+@pytest.mark.tight
 @pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
 def test_grazing_dip_inside_a_step_is_found_once(integrator):
     # RK4 step 0.157 (DOPRI5 steps up to 0.39): a penetration of 1e-7 lasts ~1e-3, so both
     # ends of the step stay outside; the wall is put 1e-7 above / below the deepest point
     # of the integrator's own wall-free trajectory (identical up to the first touch)
+    # the entry is where the parabola h = -δ + ½ |ḧ| (t - t_max)² of the dip crosses 0,
+    # t_max - sqrt(2 δ / |ḧ|), to the sampling of t_max (the cubic term of the dip is below it)
     opts = IntegratorOptions(integrator=integrator, steps_per_period=40, rtol=1e-10, atol=1e-12)
-    dmax, tmax = _own_max_depth(opts)
-    for offset, expected in ((-1e-7, 1), (+1e-7, 0)):
+    dmax, tmax, xmax, dt = _own_max_depth(opts)
+    delta = 1e-7
+    hdd = abs(float(np.array(model().gap_acceleration(xmax, tmax, PAPER.vector())).ravel()[2]))
+    for offset, expected in ((-delta, 1), (+delta, 0)):
         p = PAPER.replace(eta=dmax + offset)
         flow = Flow(p, X_SMOOTH, 0.0, options=opts)
         span = flow.advance(tmax + 0.5)
         assert len(span.impacts) == expected, (integrator, offset, [i.t for i in span.impacts])
         if expected:
             assert span.impacts[0].constraint == 3
-            assert abs(span.impacts[0].t - tmax) < 2e-3
-            assert flow.stats["min_gap"] > -1e-10
+            entry = tmax - math.sqrt(2 * delta / hdd)
+            print(f"{integrator}: entry {span.impacts[0].t:.8f}, parabola {entry:.8f}, sampling {dt:.1e}")
+            assert abs(span.impacts[0].t - entry) <= dt
+            assert flow.stats["min_gap"] >= -located_bound(p, span.impacts, opts.event_tol)
 
 
 def test_initial_penetration_is_a_clear_error():
@@ -168,18 +302,29 @@ def test_initial_penetration_is_a_clear_error():
 
 # ----------------------------------------------------------------- energy --
 
+@pytest.mark.tight
 def test_energy_conserved_across_thousands_of_elastic_impacts():
+    """No damping, no forcing, e = 1: every impact keeps the energy to round-off (the impact
+    map's 3x3 solve and the energy's ~50 operations: 100 EPS of |E|), so the run's energy
+    error is RK4's own, O(h^4): doubling the steps divides its spread by 2^4, at least by
+    2^(4 - SHARP_BAND) (an impact that leaked energy would leak at every N: order ~0)."""
     p = paper_parameters(0.0, c=0.0, e=1.0)           # no damping, no forcing, e = 1
     grid = np.linspace(0.0, 5000.0, 51)
-    flow = Flow(p, [0.5, -0.5, 1.0, 0, 0, 0], 0.0)
-    span = flow.advance(5000.0, t_out=grid)
-    assert span.status.ok and len(span.impacts) > 2000
-    E, _ = energies(p, span.x, span.t)
-    assert np.ptp(E) < 1e-7, np.ptp(E)
-    for imp in span.impacts[:200]:                    # Eq. 22-23 keep the kinetic energy
-        e_minus = energy(p, np.concatenate([imp.psi, imp.dpsi_minus]), imp.t)[0]
-        e_plus = energy(p, np.concatenate([imp.psi, imp.dpsi_plus]), imp.t)[0]
-        assert e_plus == pytest.approx(e_minus, abs=1e-13)
+    spreads = []
+    for N in (1000, 2000):
+        flow = Flow(p, [0.5, -0.5, 1.0, 0, 0, 0], 0.0, options=IntegratorOptions(steps_per_period=N))
+        span = flow.advance(5000.0, t_out=grid)
+        assert span.status.ok and len(span.impacts) > 2000
+        E, _ = energies(p, span.x, span.t)
+        spreads.append(np.ptp(E))
+        if N == 1000:
+            imps = span.impacts[:200]                     # Eq. 22-23 keep the kinetic energy
+            ts = [i.t for i in imps]
+            e_minus, _ = energies(p, [np.r_[i.psi, i.dpsi_minus] for i in imps], ts)
+            e_plus, _ = energies(p, [np.r_[i.psi, i.dpsi_plus] for i in imps], ts)
+            assert np.all(np.abs(e_plus - e_minus) <= 100 * EPS * np.maximum(1.0, np.abs(e_minus)))
+    print(f"energy spread at N = 1000, 2000: {spreads}")
+    assert spreads[0] / spreads[1] >= 2.0 ** (4 - 0.5), spreads   # SHARP_BAND of conftest.py
 
 
 def energies(params, xs, ts):
@@ -189,13 +334,12 @@ def energies(params, xs, ts):
     return np.asarray(E).ravel(), np.asarray(fp - dp).ravel()
 
 
-def test_energy_balance_with_damping_and_forcing():
-    """E(t) - E(0) = integral of (forcing power - damping power), piecewise between impacts."""
-    p = PAPER  # e = 1, c = 0.1, q1 = 0.75
-    dt = 0.005
-    grid = np.arange(0.0, 40.0 + dt / 2, dt)
-    flow = Flow(p, X_CHAOS, 0.0, options=IntegratorOptions(steps_per_period=2000))
-    span = flow.advance(40.0, t_out=grid)
+def _balance(p, N, dt, t_end):
+    """(E(t_end) - E(0), [the work by Simpson's rule on the grid of dt, on every second sample],
+    the quadrature's sum of |P| dt) of a run at N steps per period, piecewise between impacts."""
+    grid = np.arange(0.0, t_end + dt / 2, dt)
+    flow = Flow(p, X_CHAOS, 0.0, options=IntegratorOptions(steps_per_period=N))
+    span = flow.advance(t_end, t_out=grid)
     assert len(span.impacts) >= 10
     E, power = energies(p, span.x, span.t)
     imp_t = np.array([i.t for i in span.impacts])
@@ -205,31 +349,63 @@ def test_energy_balance_with_damping_and_forcing():
     bounds = np.r_[0.0, imp_t, grid[-1]]
     start_p = np.r_[power[0], p_plus]
     end_p = np.r_[p_minus, power[-1]]
-    work = 0.0
-    for k in range(len(bounds) - 1):
-        a, b = bounds[k], bounds[k + 1]
-        inside = (grid > a) & (grid < b)
-        ts = np.r_[a, grid[inside], b]
-        ps = np.r_[start_p[k], power[inside], end_p[k]]
-        work += simpson(ps, x=ts) if len(ts) > 2 else np.trapezoid(ps, ts)
-    assert E[-1] - E[0] == pytest.approx(work, abs=2e-7)
-    assert abs(E[-1] - E[0]) > 1e-2  # the balance is not trivially zero
+    works = []
+    for stride in (1, 2):
+        g, pw, work = grid[::stride], power[::stride], 0.0
+        for k in range(len(bounds) - 1):
+            a, b = bounds[k], bounds[k + 1]
+            inside = (g > a) & (g < b)
+            ts = np.r_[a, g[inside], b]
+            ps = np.r_[start_p[k], pw[inside], end_p[k]]
+            work += simpson(ps, x=ts) if len(ts) > 2 else np.trapezoid(ps, ts)
+        works.append(work)
+    return E[-1] - E[0], works, float(np.abs(power).sum() * dt)
+
+
+@pytest.mark.tight
+def test_energy_balance_with_damping_and_forcing():
+    """E(t) - E(0) = integral of (forcing power - damping power), piecewise between impacts.
+
+    The balance holds along each run's own trajectory (whatever round-off or the step did to the
+    chaotic orbit), so its residual is the quadrature's and the integrator's local errors':
+    Simpson's on the grid, SAFETY × its Richardson estimate |S_h - S_2h| / 15 (h^4 law);
+    RK4's, from the residual at N and 2N (order >= 3.8: error(N) <= |r(N) - r(2N)| / (1 - 2^-3.8),
+    SAFETY × that); and the sums' round-off, n EPS Σ|P| dt.  Any residual the step and the grid
+    do not move (a wrong power, a wall that does work) fails it."""
+    p = PAPER  # e = 1, c = 0.1, q1 = 0.75
+    dt, t_end, N = 0.005, 40.0, 2000
+    dE, (work, coarse), total = _balance(p, N, dt, t_end)
+    dE2, (work2, _), _ = _balance(p, 2 * N, dt, t_end)
+    quad = abs(work - coarse) / 15
+    rk4 = abs((dE - work) - (dE2 - work2)) / (1 - RK4_RHO)
+    roundoff = (t_end / dt) * EPS * total
+    bound = SAFETY * (quad + rk4) + roundoff
+    print(f"energy balance: residual {abs(dE - work):.3g}; quadrature {quad:.3g}, RK4 {rk4:.3g}, "
+          f"round-off {roundoff:.3g}: bound {bound:.3g}")
+    assert abs(dE - work) <= bound
+    assert abs(dE) > 1e-2  # the balance is not trivially zero
 
 
 # --------------------------------------------------------------- rattling --
 
+@pytest.mark.tight
 def test_rattling_case_terminates_without_penetration():
-    """The issue's case (q1 = 0.75, e = 1, t = 60): ends quickly; no gap below -1e-10."""
+    """The issue's case (q1 = 0.75, e = 1, t = 60): ends quickly; no gap below what an event
+    located to event_tol leaves (|ḣ| event_tol, :func:`located_bound`) -- a penetration would be
+    a step across the wall, of the order of the step's motion."""
     sc = nd_scenario(PAPER, X_RATTLE, t_end=60.0, dt_out=0.01)
     for integrator in ("rk4", "dopri5"):
-        res = make_engine("reference", sc, integrator=integrator).simulate()
+        eng = make_engine("reference", sc, integrator=integrator)
+        res = eng.simulate()
         assert res.status.ok or res.status in (Status.MAX_EVENTS, Status.IMPACT_ACCUMULATION)
         assert res.status.ok or "constraint 3" in res.message
         h = PAPER.eta - np.cumsum(np.cos(res.x[:, :3]), axis=1)
-        assert h.min() >= -1e-10 and res.stats["min_gap"] >= -1e-10
+        below = located_bound(PAPER, res.impacts, eng.integrator_options.event_tol)
+        assert h.min() >= -below and res.stats["min_gap"] >= -below
         assert res.t_final == 60.0 or res.contacts or not res.status.ok
 
 
+@pytest.mark.tight
 def test_unforced_rattling_rests_on_the_wall_or_stops_clearly():
     """q1 = 0: dampers drain the tip resting near the wall (impacts accumulate)."""
     p = paper_parameters(0.0)
@@ -238,8 +414,8 @@ def test_unforced_rattling_rests_on_the_wall_or_stops_clearly():
     span = f.advance(30.0, t_out=np.linspace(0, 30, 301))
     assert span.status.ok and f.contact == 3 and f.open_contact().t_start < 20.0
     h = p.eta - np.cumsum(np.cos(span.x[:, :3]), axis=1)
-    assert h.min() > -1e-10
-    assert abs(h[-1, 2]) < 1e-12                       # held on the wall
+    assert h.min() >= -located_bound(p, span.impacts, f.options.event_tol)
+    assert abs(h[-1, 2]) <= gap_roundoff(p)           # held on the wall: projected onto h3 = 0
     # without the rule the run stops and says where
     f = Flow(p, X_RATTLE, 0.0, options=IntegratorOptions(v_stick=1e-3, persistent_contact=False))
     span = f.advance(30.0)
@@ -265,9 +441,10 @@ def test_engine_capabilities_and_options():
     o = make_engine("reference", nd_scenario(PAPER, X_CHAOS, steps_per_period=300)).integrator_options
     assert (o.gap_tol, o.wall_clock_limit, o.v_stick, o.max_rattle_impacts) == (1e-9, 3600.0, 1e-6, 20000)
     assert o.steps_per_period == 300 and o.h0 is None and o.hmax is None
+    # the same steps with or without an output grid (DOPRI5 samples by its dense output)
     x1 = eng.advance(np.array(X_CHAOS), 0.0, 5.0)
     res = eng.simulate(t_end=5.0)
-    np.testing.assert_allclose(x1, res.x_final, atol=1e-12)
+    np.testing.assert_array_equal(x1, res.x_final)
 
 
 def test_simulate_cli_json(capsys):
@@ -312,6 +489,7 @@ def test_generated_names_are_prefixed():
     assert all(name.startswith("mbx_") for name in set(defined) - renamed), sorted(set(defined))
 
 
+@pytest.mark.tight
 def test_driver_sincos_is_accurate_to_an_ulp():
     from mbxval.reference.driver.compiled import sincos3
     rng = np.random.default_rng(5)
@@ -323,7 +501,7 @@ def test_driver_sincos_is_accurate_to_an_ulp():
         sc = sincos3(x)
         ref = np.r_[np.sin(x), np.cos(x)]
         worst = max(worst, np.abs(sc - ref).max())
-    assert worst <= 4.5e-16, worst  # about 2 ulp of values up to 1
+    assert worst <= 2 * EPS, worst  # two ulps of the largest value, 1 (NumPy's own: within one)
 
 
 # ------------------------------------------- plastic impacts and releases --
@@ -346,22 +524,28 @@ def plastic_runs():
     return sc, {k: make_engine("reference", sc, integrator=k).simulate() for k in ("rk4", "dopri5")}
 
 
+@pytest.mark.tight
 @pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
 def test_plastic_impacts_rest_at_once_and_releases_are_clean(plastic_runs, integrator):
     """e = 0: every impact leaves the tip at rest -> contact at once; every release is clean.
 
     Before the fix: zero-rate "impacts" (|hdot| ~ 1e-16) after releases, and MAX_EVENTS at
     the release t = 18.4447 (DOPRI5) / 21.559 (RK4)."""
-    _, runs = plastic_runs
+    sc, runs = plastic_runs
     res = runs[integrator]
     assert res.status is Status.SUCCESS, res.message
     assert res.t_final == 22.0
     assert len(res.impacts) == len(res.contacts) == 6
-    assert any(abs(c.t_end - 18.44476450) < 1e-6 for c in res.contacts)
+    # the release the old code stopped at: the docstring's 18.4447 (DOPRI5), truncated to four
+    # decimals, so within one unit of its last digit (an identification, not an accuracy)
+    assert any(abs(c.t_end - 18.4447) < 1e-4 for c in res.contacts)
+    m, p = model(), PLASTIC.vector()
     for imp, phase in zip(res.impacts, res.contacts):
         hd_minus, hd_plus = normal_rates(PLASTIC, imp)
         assert hd_minus < -1e-3              # a real impact, no round-off record
-        assert abs(hd_plus) < 1e-12          # Eq. 22 with e = 0
+        # Eq. 22 with e = 0, to the impact map's round-off (3x3 solve): 100 EPS of |∇h| |ψ̇⁻|
+        grad = np.array(m.gaps(np.r_[imp.psi, imp.dpsi_minus], p)[2])[imp.constraint - 1]
+        assert abs(hd_plus) <= 100 * EPS * np.abs(grad).sum() * np.abs(imp.dpsi_minus).max()
         assert phase.constraint == imp.constraint == 3
         assert phase.t_start == imp.t        # the plastic impact itself starts the contact
     ends = [c.t_end for c in res.contacts if c.t_end < res.t_final]
@@ -370,25 +554,47 @@ def test_plastic_impacts_rest_at_once_and_releases_are_clean(plastic_runs, integ
     # no sinking: held on the wall from the impact on, never below it
     lam = np.array([1.0, PLASTIC.lambda2, PLASTIC.lambda3])
     h = PLASTIC.eta - np.cumsum(lam * np.cos(res.x[:, :3]), axis=1)   # Eq. 36
-    assert h.min() > -1e-12 and res.stats["min_gap"] > -1e-12
+    # samples are in flight or held (projected onto the wall: its round-off); the located
+    # states within |ḣ| event_tol (a plastic impact is the held phase's first state)
+    assert h.min() >= -located_bound(PLASTIC, res.impacts, sc.run.event_tol)
+    assert res.stats["min_gap"] >= -located_bound(PLASTIC, res.impacts, sc.run.event_tol)
 
 
+def agreement_bound(sc, ref_runs, pin_runs, **options) -> dict:
+    """Bound on |reference RK4 (N) - Pinocchio DOP853 (τ)| per quantity of :func:`differences`:
+    the reference's RK4 error (runs at N, 2N, 4N: :func:`rk4_error`), Pinocchio's
+    (25/24 |run(τ) - run(τ/100)|), and FLOOR_SAFETY × the reference's arithmetic floor on the
+    run (what the orbit makes of round-off, measured here)."""
+    rk4 = rk4_error(ref_runs)
+    pin = differences(*pin_runs)
+    floor = arithmetic_spread(sc, options, t_end=sc.run.t_end, dt_out=sc.run.dt_out)
+    return {k: rk4[k] + ADAPTIVE_FACTOR * pin[k] + FLOOR_SAFETY * floor[k] for k in rk4}
+
+
+@pytest.mark.tight
+@pytest.mark.pinocchio
 def test_plastic_contact_phases_match_pinocchio(plastic_runs):
+    """Contact phases, impact times and samples agree to the two engines' errors plus the floor
+    (:func:`agreement_bound`; measured: the reference's RK4 error, 2e-8 on the samples and
+    4e-9 on the times, is all of it), below the issue's 1e-6."""
     sc, runs = plastic_runs
     ref = runs["rk4"]
     pin = make_engine("pinocchio", sc).simulate()
     assert pin.status is Status.SUCCESS
-    assert len(pin.contacts) == len(ref.contacts)
-    for a, b in zip(ref.contacts, pin.contacts):
-        assert a.constraint == b.constraint
-        assert a.t_start == pytest.approx(b.t_start, abs=1e-7)
-        assert a.t_end == pytest.approx(b.t_end, abs=1e-7)
+    assert [c.constraint for c in pin.contacts] == [c.constraint for c in ref.contacts]
     # one record per impact in both engines: the plastic impact itself starts the contact
     assert len(pin.impacts) == len(ref.impacts)
-    np.testing.assert_allclose(ref.impact_times, pin.impact_times, rtol=0, atol=1e-7)
-    assert np.abs(ref.x - pin.x).max() < 1e-6
+    refs = [ref] + [make_engine("reference", sc, steps_per_period=n).simulate() for n in (2000, 4000)]
+    pins = [pin, make_engine("pinocchio", sc, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100).simulate()]
+    tol = agreement_bound(sc, refs, pins)
+    diff = differences(ref, pin)
+    print(f"reference vs pinocchio: {diff}; derived {tol}")
+    for k in diff:
+        assert diff[k] <= tol[k], (k, diff, tol)
+    assert max(tol.values()) < 1e-6
 
 
+@pytest.mark.tight
 def test_elastic_rattle_stops_quickly_with_a_clear_message():
     """e = 1, q1 = 0: the tip's rates decay like 1/n (no finite accumulation point), so the
     default v_stick = 1e-6 would take ~1e6 impacts; the run of shrinking impacts stops it."""
@@ -398,9 +604,10 @@ def test_elastic_rattle_stops_quickly_with_a_clear_message():
     assert span.status is Status.IMPACT_ACCUMULATION
     assert "constraint 3" in span.message and "t = 19.6" in span.message
     assert "20000 consecutive impacts" in span.message and "v_stick" in span.message
-    assert len(span.impacts) == 20000 and f.stats["min_gap"] > -1e-10
+    assert len(span.impacts) == 20000
+    assert f.stats["min_gap"] >= -located_bound(p, span.impacts, f.options.event_tol)
     rates = [-normal_rates(p, i)[0] for i in span.impacts[-50:]]
-    assert np.all(np.diff(rates) < 0) and rates[-1] > 1e-6
+    assert np.all(np.diff(rates) < 0) and rates[-1] > 1e-6   # still above the default v_stick
     # the guard is a run length: with it off, or a larger v_stick, the rattling rule decides
     g = Flow(p, X_RATTLE, 0.0, options=IntegratorOptions(v_stick=1e-3, max_rattle_impacts=0))
     assert g.advance(14.0).status.ok and g.contact == 3 and g.impacts_total == 1229
@@ -408,14 +615,27 @@ def test_elastic_rattle_stops_quickly_with_a_clear_message():
         IntegratorOptions(max_rattle_impacts=-1)
 
 
+@pytest.mark.slow
+@pytest.mark.pinocchio
 def test_rattle_with_larger_v_stick_matches_pinocchio():
+    """1229 ever slower impacts, then the rest: the rest's start, the end of the accumulation,
+    agrees to the two engines' errors plus the floor (:func:`agreement_bound`).  There RK4 at
+    1000 steps per period is not yet of order 4 (local order 2.2 from N to 2N: measured 3.1e-5,
+    6.3e-6, 8.0e-7 off the converged start at N, 2N, 4N), which the ladder's measured ρ takes
+    into account."""
     sc = nd_scenario(paper_parameters(0.0), X_RATTLE, t_end=14.0, dt_out=0.5)
     ref = make_engine("reference", sc, v_stick=1e-3).simulate()
     pin = make_engine("pinocchio", sc, v_stick=1e-3).simulate()
     assert ref.status.ok and pin.status.ok
     assert len(ref.impacts) == len(pin.impacts) == 1229
     assert [c.constraint for c in ref.contacts] == [c.constraint for c in pin.contacts] == [3]
-    assert ref.contacts[0].t_start == pytest.approx(pin.contacts[0].t_start, abs=1e-4)
+    refs = [ref] + [make_engine("reference", sc, v_stick=1e-3, steps_per_period=n).simulate() for n in (2000, 4000)]
+    pins = [pin, make_engine("pinocchio", sc, v_stick=1e-3, rtol=sc.run.rtol / 100,
+                             atol=sc.run.atol / 100).simulate()]
+    tol = agreement_bound(sc, refs, pins, v_stick=1e-3)
+    diff = differences(ref, pin)
+    print(f"reference vs pinocchio: {diff}; derived {tol}")
+    assert diff["contacts"] <= tol["contacts"], (diff, tol)
 
 
 # ------------------------------------------------------- return codes, pauses, wall clock --

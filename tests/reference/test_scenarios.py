@@ -54,12 +54,15 @@ def test_physical_rods_validation():
         parse_scenario(d)
 
 
+@pytest.mark.tight
 def test_physical_units_convert_to_nondimensional_clock():
+    # one multiplication or division each: to an ulp or two (4 EPS relative)
+    few = 4 * np.finfo(float).eps
     sc = load_scenario("unequal-rods")
     a = sc.scaling.alpha1
-    assert sc.run.t_end == pytest.approx(15.0 * a)          # seconds -> t = alpha1 tau
+    assert sc.run.t_end == pytest.approx(15.0 * a, rel=few)          # seconds -> t = alpha1 tau
     sc2 = load_scenario("unequal-rods", ["initial.dpsi=[0.0, 0.0, 2.0]"])
-    assert sc2.x0[5] == pytest.approx(2.0 / a)               # rad/s -> d psi / dt
+    assert sc2.x0[5] == pytest.approx(2.0 / a, rel=few)               # rad/s -> d psi / dt
 
 
 def test_overrides():
