@@ -1,9 +1,23 @@
 """The Pinocchio engine against independent solutions of the reference equations.
 
-Stated tolerances (engine at the scenarios' rtol = 1e-10, atol = 1e-12, DOP853):
-smooth run, |x_pin - x_ref| <= 1e-8 on every sample up to t = 30 (measured
-3e-10); impacting run, the first 20 impact times within 1e-8 (measured <= 3e-10,
-event location itself ~1e-13), same constraints, post-impact rates within 1e-6.
+Tolerances, by kind (tests/conftest.py), the engine at the scenarios' rtol = 1e-10, atol =
+1e-12 (DOP853):
+
+* agreement of two integrations (smooth samples, impact times and post-impact rates, a
+  restart): the sum of the solvers' errors, each estimated a posteriori -- Pinocchio's
+  25/24 |run(τ) - run(τ/100)| (DOP853's global error ~ τ^q, q >= 0.7: test_oracle.py), the
+  independent solution's as its distance to the converged reference engine plus that one's
+  own (:data:`mbxval.engines.reference.CONVERGED` against CONVERGED_CHECK: error <= E/4) --
+  plus FLOOR_SAFETY × the run's arithmetic floor (the reference's spread over its arithmetic
+  variants, measured here; these tolerances are far below 1e-6).  Measured: Pinocchio's own
+  error, 2.8e-10 on the smooth samples and 3.1e-10 on the impact times, is all of it;
+* impact states against the reference model: located to event_tol, the rates and the energy
+  to the agreement of the two models (the crosscheck's tolerance, 1e-12 relative, between
+  Pinocchio's and the reference's M and gap Jacobians) plus round-off;
+* penetration and held gaps: the engine's contract, ``gap_tol`` (no gap below -gap_tol; held
+  gaps projected back once they drift by 0.1 gap_tol);
+* other integrators: their errors against the yardstick scale with their tolerances
+  (proportionality, a ratio of at least 100^0.7 per factor 100).
 """
 from __future__ import annotations
 
@@ -13,14 +27,48 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from mbxval.comparisons.analysis.crosscheck import tolerance as crosscheck_tolerance
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
 from mbxval.engines.pinocchio import PinocchioChain, PinocchioEngine
-from mbxval.engines.plumbing import COMMON_OPTIONS, EngineOptionError
+from mbxval.engines.plumbing import COMMON_OPTIONS, GAP_TOL, EngineOptionError
+from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
 from mbxval.reference import SimulationError, Status, load_scenario, model, paper_parameters, realize
 from mbxval.reference.scenario import ScenarioError
 
-SMOOTH_TOL = 1e-8
-IMPACT_TIME_TOL = 1e-8
+EPS = float(np.finfo(float).eps)
+#: DOP853 at rtol τ against τ/100: error(τ) <= 25/24 |run(τ) - run(τ/100)|
+ADAPTIVE_FACTOR = 25 / 24
+#: Pinocchio's and the reference's models agree to this, relative (the crosscheck's tolerance)
+MODELS_AGREE = max(crosscheck_tolerance("pinocchio", q) for q in ("mass_matrix", "gap_gradients", "gaps"))
+
+
+def finer(sc, **simulate):
+    """Pinocchio's run at a hundredth of the scenario's tolerances: its error estimate's
+    partner (module docstring)."""
+    return make_engine("pinocchio", sc, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100).simulate(**simulate)
+
+
+#: the converged reference (CONVERGED, rtol 1e-13) against CONVERGED_CHECK (rtol 1e-12): its error
+#: is at most E/4 (the law q >= 0.7 over a factor 10: a ratio of at least 10^0.7 = 5)
+CONVERGED_FACTOR = 1 / 4
+
+
+def rates(result, n=None) -> np.ndarray:
+    """Post-impact rates of the first n impacts, (n, 3)."""
+    return np.array([i.dpsi_plus for i in result.impacts[:n]]).reshape(-1, 3)
+
+
+def converged(sc, **simulate):
+    """The converged reference (the yardstick) and its error bound (CONVERGED_FACTOR × its
+    distance to CONVERGED_CHECK), per quantity: samples, impact times, post-impact rates."""
+    c = make_engine("reference", sc, **CONVERGED).simulate(**simulate)
+    k = make_engine("reference", sc, **CONVERGED_CHECK).simulate(**simulate)
+    err = {"x": CONVERGED_FACTOR * float(np.abs(c.x - k.x).max()),
+           "impacts": CONVERGED_FACTOR * float(np.abs(c.impact_times - k.impact_times).max(initial=0.0)),
+           "rates": CONVERGED_FACTOR * float(np.abs(rates(c) - rates(k)).max(initial=0.0))}
+    return c, err
 
 
 def impacting_scenario(t_end=40.0, **nd_changes):
@@ -71,92 +119,157 @@ def impacting():
     return sc, make_engine("pinocchio", sc).simulate()
 
 
+@pytest.mark.tight
 def test_smooth_run_matches_scipy_on_reference_rhs(smooth):
+    """Against solve_ivp (DOP853, rtol 1e-12) on the reference rhs: within the two solvers'
+    errors plus the floor (module docstring)."""
     sc, res = smooth
     assert res.status is Status.SUCCESS and not res.impacts
     t, x, _ = scipy_reference(sc, res.t)
     np.testing.assert_array_equal(res.t, t)
     assert res.x.shape == (len(t), 6)
+    conv, conv_err = converged(sc)
+    floor = arithmetic_spread(sc, CONVERGED)["x"]
+    tol = (ADAPTIVE_FACTOR * np.abs(finer(sc).x - res.x).max()                   # Pinocchio's
+           + np.abs(x - conv.x).max() + conv_err["x"]                           # solve_ivp's
+           + FLOOR_SAFETY * floor)
     err = np.abs(res.x - x).max()
-    assert err <= SMOOTH_TOL, err
+    print(f"pinocchio vs solve_ivp: {err:.3g}, derived {tol:.3g}")
+    assert err <= tol, (err, tol)
     assert res.t_final == sc.run.t_end
-    np.testing.assert_allclose(res.x_final, x[-1], atol=SMOOTH_TOL)
+    np.testing.assert_allclose(res.x_final, x[-1], rtol=0, atol=tol)
 
 
+@pytest.mark.tight
 def test_smooth_run_matches_reference_engine(smooth):
+    """Against the reference engine's DOPRI5 at rtol 1e-12: the two errors plus the floor."""
     pytest.importorskip("mbxval.engines.reference")
     sc, res = smooth
     ref = make_engine("reference", sc, integrator="dopri5", rtol=1e-12, atol=1e-13).simulate()
-    assert np.abs(ref.x - res.x).max() <= SMOOTH_TOL
+    conv, conv_err = converged(sc)
+    tol = (ADAPTIVE_FACTOR * np.abs(finer(sc).x - res.x).max()
+           + np.abs(ref.x - conv.x).max() + conv_err["x"]
+           + FLOOR_SAFETY * arithmetic_spread(sc, CONVERGED)["x"])
+    assert np.abs(ref.x - res.x).max() <= tol
 
 
-@pytest.mark.parametrize("integrator,tol,bound", [("rk45", 1e-9, 1e-7), ("radau", 1e-8, 1e-6)])
-def test_other_integrators_converge(smooth, integrator, tol, bound):
-    sc, res = smooth
+@pytest.mark.parametrize("integrator,tol", [("rk45", 1e-9), ("radau", 1e-8)])
+def test_other_integrators_converge(integrator, tol):
+    """SciPy's RK45 and Radau through the engine converge to the yardstick like their
+    tolerances: a hundredth of the tolerance divides the error by at least 100^0.7 = 25 (the
+    proportionality every error-controlled law here assumes), from errors far above the
+    yardstick's own (~1e-12)."""
+    sc = load_scenario("smooth")
     short = dict(t_end=8.0)
-    other = make_engine("pinocchio", sc, integrator=integrator, rtol=tol, atol=tol / 100)
-    r2 = other.simulate(**short)
-    r1 = make_engine("pinocchio", sc).simulate(**short)
-    assert r2.stats["integrator"] == integrator
-    assert np.abs(r2.x - r1.x).max() <= bound
+    conv, conv_err = converged(sc, **short)
+    errs = []
+    for rtol in (tol, tol / 100):
+        r = make_engine("pinocchio", sc, integrator=integrator, rtol=rtol, atol=rtol / 100).simulate(**short)
+        assert r.stats["integrator"] == integrator
+        errs.append(np.abs(r.x - conv.x).max())
+    assert errs[1] > 10 * conv_err["x"], (errs, conv_err)
+    assert errs[0] / errs[1] >= 100**0.7, errs
 
 
+@pytest.mark.tight
 def test_impacts_match_independent_solution(impacting):
+    """The first 20 impacts: times and post-impact rates against solve_ivp with terminal
+    events, within the two solvers' errors plus the floor (module docstring)."""
     sc, res = impacting
     assert res.status is Status.SUCCESS
     _, _, ref = scipy_reference(sc, res.t)
-    assert len(res.impacts) >= 20 and len(ref) >= 20
-    for mine, (t, c, _x_minus, x_plus) in zip(res.impacts[:20], ref[:20]):
-        assert mine.constraint == c
-        assert abs(mine.t - t) <= IMPACT_TIME_TOL, (mine.t, t)
-        np.testing.assert_allclose(mine.dpsi_plus, x_plus[3:], atol=1e-6)
-    # events are located far below the integrator error
-    assert res.stats["max_event_residual"] <= 1e-12
+    n = 20
+    assert len(res.impacts) >= n and len(ref) >= n
+    fine = finer(sc)
+    conv, conv_err = converged(sc)
+    floor = arithmetic_spread(sc, CONVERGED)
+    times = np.array([t for t, *_ in ref[:n]])
+    theirs = np.array([x_plus[3:] for *_, x_plus in ref[:n]])
+    mine = rates(res, n)
+    tol_t = (ADAPTIVE_FACTOR * np.abs(fine.impact_times[:n] - res.impact_times[:n]).max()   # Pinocchio's
+             + np.abs(times - conv.impact_times[:n]).max() + conv_err["impacts"]            # solve_ivp's
+             + FLOOR_SAFETY * floor["impacts"])
+    tol_v = (ADAPTIVE_FACTOR * np.abs(rates(fine, n) - mine).max()
+             + np.abs(theirs - rates(conv, n)).max() + conv_err["rates"]
+             + FLOOR_SAFETY * floor["x"])
+    assert [i.constraint for i in res.impacts[:n]] == [c for _, c, _, _ in ref[:n]]
+    print(f"impact times {np.abs(res.impact_times[:n] - times).max():.3g} (derived {tol_t:.3g}), "
+          f"rates {np.abs(mine - theirs).max():.3g} (derived {tol_v:.3g})")
+    assert np.abs(res.impact_times[:n] - times).max() <= tol_t
+    np.testing.assert_allclose(mine, theirs, rtol=0, atol=tol_v)
+    # events are located to event_tol (the engine's time residual |h / ḣ| at its events)
+    assert res.stats["max_event_residual"] <= sc.run.event_tol
 
 
+@pytest.mark.tight
 def test_impacts_match_reference_engine(impacting):
+    """Against the reference engine's DOPRI5 at rtol 1e-12: the two errors plus the floor."""
     pytest.importorskip("mbxval.engines.reference")
     sc, res = impacting
     ref = make_engine("reference", sc, integrator="dopri5", rtol=1e-12, atol=1e-13).simulate()
     n = 20
     assert len(ref.impacts) >= n
     np.testing.assert_array_equal(ref.impact_constraints[:n], res.impact_constraints[:n])
-    assert np.abs(ref.impact_times[:n] - res.impact_times[:n]).max() <= IMPACT_TIME_TOL
+    conv, conv_err = converged(sc)
+    tol = (ADAPTIVE_FACTOR * np.abs(finer(sc).impact_times[:n] - res.impact_times[:n]).max()
+           + np.abs(ref.impact_times[:n] - conv.impact_times[:n]).max() + conv_err["impacts"]
+           + FLOOR_SAFETY * arithmetic_spread(sc, CONVERGED)["impacts"])
+    assert np.abs(ref.impact_times[:n] - res.impact_times[:n]).max() <= tol
 
 
+@pytest.mark.tight
 def test_impacts_obey_newton_rule_and_keep_energy(impacting):
+    """At every impact of the engine, with the reference model: located on the wall (to
+    event_tol in time: |h| <= |ḣ| event_tol, plus the models' disagreement on h); Eq. 22 and
+    the kinetic energy (e = 1) to the models' agreement (MODELS_AGREE relative: Pinocchio's
+    impulse law holds in its own M and Jacobian, which are the reference's to that) plus the
+    round-off of the quantities here (100 EPS)."""
     sc, res = impacting
     m, p = model(), sc.params.vector()
+    agree = MODELS_AGREE + 100 * EPS
+    eta_scale = sc.params.eta + 1.0 + sc.params.lambda2 + sc.params.lambda3
     for imp in res.impacts:
         x_minus = np.r_[imp.psi, imp.dpsi_minus]
         x_plus = np.r_[imp.psi, imp.dpsi_plus]
-        h, hd_minus, _ = (np.array(a).ravel() for a in m.gaps(x_minus, p))
+        h, hd_minus, grad = (np.array(a) for a in m.gaps(x_minus, p))
+        h, hd_minus = h.ravel(), hd_minus.ravel()
         _, hd_plus, _ = (np.array(a).ravel() for a in m.gaps(x_plus, p))
         i = imp.constraint - 1
-        assert abs(h[i]) <= 1e-9
+        assert abs(h[i]) <= abs(hd_minus[i]) * sc.run.event_tol + agree * eta_scale
         assert hd_minus[i] < 0
-        assert hd_plus[i] == pytest.approx(-sc.params.e * hd_minus[i], rel=1e-10)
+        rate_scale = np.abs(grad[i]).sum() * max(np.abs(imp.dpsi_minus).max(), np.abs(imp.dpsi_plus).max())
+        assert hd_plus[i] == pytest.approx(-sc.params.e * hd_minus[i], abs=agree * rate_scale)
         M = np.array(m.mass_matrix(x_minus, p))
         assert imp.dpsi_plus @ M @ imp.dpsi_plus == pytest.approx(
-            imp.dpsi_minus @ M @ imp.dpsi_minus, rel=1e-12)  # e = 1
+            imp.dpsi_minus @ M @ imp.dpsi_minus, rel=2 * agree)  # e = 1: T in either M, to MODELS_AGREE
 
 
+@pytest.mark.tight
 def test_no_sample_penetrates(impacting):
+    """The engine's contract: no gap below -gap_tol (plumbing.GAP_TOL)."""
     sc, res = impacting
     m, p = model(), sc.params.vector()
     h = np.array([np.array(m.gaps(x, p)[0]).ravel() for x in res.x])
-    assert h.min() >= -1e-9
+    assert h.min() >= -GAP_TOL
 
 
+@pytest.mark.tight
 def test_advance_restarts_from_a_state(impacting):
+    """A restart from the run's state at t = 10 solves the same problem from there as the run
+    did: the two differ by at most the sum of their errors over [10, 12] (twice the restart's
+    estimate, 25/24 |run(τ) - run(τ/100)|), plus the floor."""
     sc, res = impacting
     eng = make_engine("pinocchio", sc)
     x10 = res.x[np.searchsorted(res.t, 10.0)]
     a = eng.advance(x10, 10.0, 12.0)
     b = res.x[np.searchsorted(res.t, 12.0)]
-    assert np.abs(a - b).max() <= 1e-8
+    own = np.abs(make_engine("pinocchio", sc, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100).advance(x10, 10.0, 12.0)
+                 - a).max()
+    tol = 2 * ADAPTIVE_FACTOR * own + FLOOR_SAFETY * arithmetic_spread(sc, CONVERGED, t_end=12.0)["x"]
+    assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
 
 
+@pytest.mark.tight
 def test_zeno_sequence_enters_persistent_contact():
     """e = 0.8: the tip's impacts accumulate near t = 50 and it rests on the wall."""
     sc = load_scenario("unequal-rods")
@@ -166,15 +279,17 @@ def test_zeno_sequence_enters_persistent_contact():
     t_c = res.contacts[0].t_start
     before = [i for i in res.impacts if i.t <= t_c]
     assert len(before) >= 20
-    # velocities of the accumulating impacts shrink geometrically by ~e
+    # velocities of the accumulating impacts shrink geometrically by ~e = 0.8 (Newton's rule),
+    # the ratio moved by the free gap acceleration's change between bounces (the forcing): a
+    # window around e that excludes both no shrinking (1) and a plastic rule
     m, p = model(), sc.params.vector()
     hd = [float(m.gaps(np.r_[i.psi, i.dpsi_minus], p)[1][2]) for i in before[-10:]]
     ratios = np.array(hd[1:]) / np.array(hd[:-1])
     assert np.all((ratios > 0.6) & (ratios < 0.95)), ratios
     h = np.array([np.array(m.gaps(x, p)[0]).ravel() for x in res.x])
-    assert h.min() >= -1e-9
+    assert h.min() >= -GAP_TOL                       # the engine's contract (gap_tol)
     on_wall = res.t >= t_c
-    assert np.abs(h[on_wall, 2]).max() <= 1e-9
+    assert np.abs(h[on_wall, 2]).max() <= GAP_TOL    # held: projected once it drifts by 0.1 gap_tol
 
 
 def test_accumulation_stops_without_persistent_contact():
@@ -185,13 +300,16 @@ def test_accumulation_stops_without_persistent_contact():
     assert 50.0 < res.t_final < 50.1
 
 
+@pytest.mark.tight
 def test_chain_matches_its_parameters():
+    """Masses summed and the hanging chain's joints: sums of a few terms, to their round-off
+    (16 EPS of the sum)."""
     ph = realize(paper_parameters())
     ch = PinocchioChain(ph)
     assert ch.model.nq == ch.model.nv == 3
-    assert sum(i.mass for i in ch.model.inertias[1:]) == pytest.approx(sum(ph.mass))
+    assert sum(i.mass for i in ch.model.inertias[1:]) == pytest.approx(sum(ph.mass), rel=16 * EPS)
     pos, _ = ch.kinematics(np.zeros(3))
-    np.testing.assert_allclose(pos[:, 1], -np.cumsum(ph.length), atol=1e-15)
+    np.testing.assert_allclose(pos[:, 1], -np.cumsum(ph.length), rtol=0, atol=16 * EPS * sum(ph.length))
 
 
 def test_bad_input():
@@ -221,9 +339,15 @@ def test_bad_input():
         PinocchioEngine(unreal)
 
 
+@pytest.mark.tight
 def test_two_points_held_on_a_low_wall():
     """eta = 1.3, no forcing: O4 then O3 come to rest, rod 3 slides flat along the wall
-    with both gaps held (a two-row KKT); energy never increases."""
+    with both gaps held (a two-row KKT); energy never increases.
+
+    Gaps: the engine's contract (gap_tol).  Rod 3 flat: h3 - h2 = -λ3 cos ψ3, so |ψ3 + π/2| <=
+    (|h2| + |h3|) / λ3 at the final state (plus the gaps' round-off).  Energy: dE/dt = -damping
+    power <= 0 along the exact motion; the samples' E may rise by at most twice the states'
+    error (25/24 |run(τ) - run(τ/100)|) times max |∂E/∂x| over the samples."""
     nd = paper_parameters(q1=0.0, e=0.5, eta=1.3)
     sc = load_scenario({"nondimensional": nd.as_dict(),
                         "initial": {"psi": [-1.07, 1.812, -1.237], "dpsi": [0.599, 0.04, -0.292]},
@@ -235,15 +359,22 @@ def test_two_points_held_on_a_low_wall():
     assert open_at_end == {2, 3}
     m, p = model(), nd.vector()
     h = np.array([np.array(m.gaps(x, p)[0]).ravel() for x in res.x])
-    assert h.min() >= -1e-9
+    assert h.min() >= -GAP_TOL
     both = res.t >= max(c.t_start for c in res.contacts)
-    assert np.abs(h[both][:, 1:]).max() <= 1e-9
-    assert res.x_final[2] == pytest.approx(-math.pi / 2, abs=1e-8)
+    assert np.abs(h[both][:, 1:]).max() <= GAP_TOL
+    hf = np.array(m.gaps(res.x_final, p)[0]).ravel()
+    flat = (abs(hf[1]) + abs(hf[2])) / nd.lambda3 + 16 * EPS * (nd.eta + 1 + nd.lambda2 + nd.lambda3)
+    assert res.x_final[2] == pytest.approx(-math.pi / 2, abs=flat)
     y = eng.to_internal(res.x_final)
     _, lam = eng.chain.constrained_acceleration(res.t_final / eng.alpha, y[:3], y[3:], [1, 2])
     assert np.all(lam > 0)
     E = np.array([float(m.energy(x, t, p)[0]) for t, x in zip(res.t, res.x)])
-    assert np.all(np.diff(E) <= 1e-9)
+    fine = make_engine("pinocchio", sc, v_stick=1e-4, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100).simulate()
+    assert [c.constraint for c in fine.contacts] == [c.constraint for c in res.contacts]
+    state_err = ADAPTIVE_FACTOR * np.abs(fine.x - res.x).max()
+    grad_E = m.energy.jacobian()   # (x, t, p, outputs) -> ∂E/∂x first
+    dE_dx = max(np.abs(np.array(grad_E(x, t, p, 0, 0, 0)[0]).ravel()).sum() for t, x in zip(res.t, res.x))
+    assert np.all(np.diff(E) <= 2 * state_err * dE_dx), (np.diff(E).max(), state_err, dE_dx)
 
 
 def test_options_are_the_common_set():
@@ -265,7 +396,7 @@ def test_rattle_guard_stops_a_run_of_shrinking_impacts():
     assert res.status is Status.IMPACT_ACCUMULATION
     assert "constraint 3 (point O4)" in res.message and "5 consecutive impacts" in res.message
     assert "max_rattle_impacts" in res.message
-    assert res.t_final < t_contact and res.impacts[-1].t == pytest.approx(res.t_final, abs=1e-12)
+    assert res.t_final < t_contact and res.impacts[-1].t == res.t_final    # stopped at that impact
     assert [i.t for i in res.impacts] == [i.t for i in free.impacts[:len(res.impacts)]]
     # the five are the last five impacts, all of O4, with shrinking intervals and rates
     last = res.impacts[-5:]
