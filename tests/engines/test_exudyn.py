@@ -10,6 +10,24 @@ Independent solutions used here (the engines never evaluate the reference model)
   located by Brent's method on partial RK4 steps and the reference impact map (Eq. 22-23):
   the same discrete problem as exudyn-minimal solves, so impact times must agree to the
   event precision (plus round-off), not just to the RK4 error.
+
+Tolerances, by kind (tests/conftest.py):
+
+* the same discrete problem solved twice (exudyn-minimal against the lattice RK4 or the
+  reference's RK4): they differ by round-off and the event locators, what the orbit makes of
+  both -- FLOOR_SAFETY × the run's arithmetic floor (the reference's spread over its arithmetic
+  variants, measured here, :func:`floor_of`);
+* agreement of two integrations (an engine against CVODES): the sum of their errors, each from
+  its law -- RK4 from the ladder N, 2N, 4N (error(N) <= E1 / (1 - ρ), ρ the measured
+  contraction, at least 2^-3.8), the trapezoidal rule likewise (ρ at least 2^-1.75, the least
+  its order band accepts), DOPRI5 from rtol/100 (25/24 of the difference), CVODES from its
+  distance to the converged reference (CONVERGED, itself within 1/4 of its distance to
+  CONVERGED_CHECK) -- plus the floor below 1e-6;
+* orders: the order band of tests/conftest.py;
+* round-off of maps at one state: k · EPS · scale, or the crosscheck's tolerance where two
+  models (or the redundant KKT) are compared;
+* the compliant wall: its contact's own laws (duration T_c, the 1-DOF loading depth, the
+  non-contact forces acting during T_c).
 """
 import math
 
@@ -19,6 +37,9 @@ import pytest
 from scipy.optimize import brentq
 
 from mbxval.comparisons.analysis.calibration import fit_order
+from mbxval.comparisons.analysis.crosscheck import tolerance as crosscheck_tolerance
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread, variant_runs
 from mbxval.engines import get_engine, make_engine
 from mbxval.engines.exudyn.engines import (
     ExudynMinimalEngine,
@@ -26,12 +47,44 @@ from mbxval.engines.exudyn.engines import (
     ExudynRedundantEngine,
 )
 from mbxval.engines.plumbing import EngineOptionError
+from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
 from mbxval.reference.model import model
 from mbxval.reference.params import paper_parameters
 from mbxval.reference.results import EngineError, SimulationError, Status
 from mbxval.reference.scenario import load_scenario
 
 ENGINES = ("exudyn-minimal", "exudyn-redundant", "exudyn-penalty")
+EPS = float(np.finfo(float).eps)
+#: DOPRI5 at rtol τ against τ/100: error(τ) <= 25/24 |run(τ) - run(τ/100)| (q >= 0.7)
+ADAPTIVE_FACTOR = 25 / 24
+#: the least contraction of a ladder N -> 2N: RK4 at order 3.8, the trapezoidal rule at 1.75
+RHO = {"rk4": 2.0**-3.8, "trapezoidal": 2.0**-1.75}
+
+
+def ladder_error(e1, e2, method) -> float:
+    """A fixed-step method's error at N from E1 = |run(N) - run(2N)| and E2 = |run(2N) -
+    run(4N)|: E1 / (1 - ρ), ρ = max(E2 / E1, RHO[method]) (module docstring)."""
+    rho = max(e2 / e1, RHO[method])
+    assert rho < 0.5 if method == "rk4" else rho < 0.75, (e1, e2)
+    return e1 / (1.0 - rho)
+
+
+def floor_of(sc, options=None, **simulate) -> dict:
+    """The run's arithmetic floor (:func:`~mbxval.comparisons.runs.calibrate.arithmetic_spread`)
+    with the post-impact rates' spread ("rates") too, from the same variant runs."""
+    out = arithmetic_spread(sc, options, **simulate)
+    nominal, runs = variant_runs(sc, options, **simulate)
+    out["rates"] = max((max((float(np.abs(a.dpsi_plus - b.dpsi_plus).max()) for a, b in zip(r.impacts, nominal.impacts)),
+                            default=0.0) for r in runs.values()), default=0.0)
+    return out
+
+
+def cvodes_error(sc, truth) -> float:
+    """CVODES's error on the grid: its distance to the converged reference plus that one's own
+    (1/4 of its distance to CONVERGED_CHECK: the law q >= 0.7 over a factor 10 in rtol)."""
+    conv = make_engine("reference", sc, **CONVERGED).simulate()
+    check = make_engine("reference", sc, **CONVERGED_CHECK).simulate()
+    return float(np.abs(truth - conv.x).max() + np.abs(conv.x - check.x).max() / 4)
 
 
 def impacting(t_end=40.0, steps=1000, psi=(0.0, 0.6, 2.0), dpsi=(0.0, 0.0, 0.0), **nd):
@@ -154,14 +207,13 @@ def test_registry_capabilities_version():
     assert get_engine("exudyn-penalty").capabilities.contact == ("penalty",)
 
 
-# Tolerances (max over the output grid of |x - x_cvodes|, smooth run t = 30):
-#   RK44 at h = 2π/1000: the measured RK4 error is 1.5e-7 (final 1.2e-8); bound 5e-7.
-#   DOPRI5 at rtol 1e-10 / atol 1e-12: measured 3e-11; bound 1e-8 (CVODES itself ~1e-9).
-#   penalty (no wall -> no contact force): DOPRI5 as above.
-#   trapezoidal at h = 2π/1000 (second order): measured 1.9e-3; bound 4e-3, and halving h
-#   must divide the error by 4 (order 2 +- 0.25).
-SMOOTH = [("exudyn-minimal", {}, 5e-7), ("exudyn-minimal", {"integrator": "dopri5"}, 1e-8),
-          ("exudyn-penalty", {}, 1e-8), ("exudyn-redundant", {}, 4e-3)]
+# The smooth run (t = 30) against CVODES: max over the output grid of |x - x_cvodes| within
+# the engine's error (its law: RK44 and the trapezoidal rule from their ladders at h, h/2, h/4;
+# DOPRI5 at rtol 1e-10 / atol 1e-12 from rtol/100; the penalty wall has no contact here: its
+# DOPRI5 alike) plus CVODES's own (~6e-9, against the converged reference) and the floor.
+# Measured: RK44 1.6e-7 (its own error), DOPRI5 5.9e-9 (CVODES's), trapezoidal 1.9e-3.
+SMOOTH = [("exudyn-minimal", {}), ("exudyn-minimal", {"integrator": "dopri5"}),
+          ("exudyn-penalty", {}), ("exudyn-redundant", {})]
 
 
 @pytest.fixture(scope="module")
@@ -172,31 +224,46 @@ def smooth():
     return sc, grid, cvodes_solution(sc, grid)
 
 
-@pytest.mark.parametrize("name,options,tol", SMOOTH)
-def test_smooth_run_agrees_with_cvodes(smooth, name, options, tol):
+@pytest.mark.tight
+@pytest.mark.parametrize("name,options", SMOOTH)
+def test_smooth_run_agrees_with_cvodes(smooth, name, options):
     sc, grid, truth = smooth
-    r = make_engine(name, sc, **options).simulate()
+    eng = make_engine(name, sc, **options)
+    r = eng.simulate()
     assert r.status is Status.SUCCESS and not r.impacts
-    np.testing.assert_allclose(r.t, grid, rtol=0, atol=1e-12)
-    assert np.max(np.abs(r.x - truth)) < tol
+    # the output times t0 + k dt: a product and a sum, to an ulp or two of t_end
+    np.testing.assert_allclose(r.t, grid, rtol=0, atol=4 * EPS * sc.run.t_end)
+    method = eng.options.get("integrator")
+    if method in RHO:
+        runs = [r] + [make_engine(name, sc.with_run(steps_per_period=n), **options).simulate()
+                      for n in (2 * sc.run.steps_per_period, 4 * sc.run.steps_per_period)]
+        own = ladder_error(np.abs(runs[0].x - runs[1].x).max(), np.abs(runs[1].x - runs[2].x).max(), method)
+    else:
+        fine = make_engine(name, sc, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100, **options).simulate()
+        own = ADAPTIVE_FACTOR * np.abs(fine.x - r.x).max()
+    tol = own + cvodes_error(sc, truth) + FLOOR_SAFETY * arithmetic_spread(sc)["x"]
+    err = np.max(np.abs(r.x - truth))
+    print(f"{name} {options}: {err:.3g} against CVODES; its own error {own:.3g}, derived {tol:.3g}")
+    assert err <= tol
 
 
-def test_redundant_is_second_order(smooth):
+def test_redundant_is_second_order(smooth, orders):
     sc, grid, truth = smooth
-    errors = []
-    for n in (1000, 2000):
+    ns, errors = (1000, 2000, 4000), []
+    for n in ns:
         r = ExudynRedundantEngine(sc.with_run(steps_per_period=n)).simulate(dt_out=0.0)
         errors.append(np.max(np.abs(r.x_final - truth[-1])))
-    order = math.log2(errors[0] / errors[1])
-    assert 1.75 < order < 2.25, errors
+    orders([1 / n for n in ns], errors, 2.0, "trapezoidal")
 
 
+@pytest.mark.tight
 def test_minimal_rk4_is_the_classical_rk4_of_eq2(smooth):
-    """Same lattice, same method: Exudyn's tree + RK44 and RK4 on Eq. 2 differ by round-off only."""
+    """Same lattice, same method: Exudyn's tree + RK44 and RK4 on Eq. 2 differ by round-off
+    only, what the orbit makes of it: FLOOR_SAFETY × the reference RK4's arithmetic floor."""
     sc = smooth[0]
     x_ref, _ = LatticeRK4(sc).run(sc.x0, sc.t0, sc.run.t_end)
     x = ExudynMinimalEngine(sc).simulate(dt_out=0.0).x_final
-    assert np.max(np.abs(x - x_ref)) < 1e-10
+    assert np.max(np.abs(x - x_ref)) <= FLOOR_SAFETY * arithmetic_spread(sc, dt_out=0.0)["x_final"]
 
 
 # ---------------------------------------------------------------------------- impacts --
@@ -209,71 +276,96 @@ def impacts40():
     return sc, x_ref, imps
 
 
+@pytest.mark.tight
 def test_minimal_first_20_impacts_match_in_time(impacts40):
-    """Impact times to the event precision (event_tol 1e-12; measured 1.7e-12 over 20 impacts,
-    against 3.9e-8 to a DOP853 solution at rtol 1e-12: the RK4 truncation error)."""
+    """The same discrete problem as the lattice RK4: impact times, post-impact rates and the
+    final state to FLOOR_SAFETY × the run's arithmetic floor (the event locators, Brent's here
+    and the engine's, both to event_tol 1e-12, and round-off, carried by the orbit; measured
+    3e-14 on the times, against 3.9e-8 to a DOP853 solution at rtol 1e-12: the RK4 error)."""
     sc, x_ref, imps = impacts40
     r = ExudynMinimalEngine(sc).simulate(dt_out=0.0)
     assert r.status is Status.SUCCESS
     assert len(r.impacts) == len(imps)
+    floor = floor_of(sc, dt_out=0.0)
     for a, (t, con, dpsi_plus) in zip(r.impacts[:20], imps[:20]):
         assert a.constraint == con
-        assert abs(a.t - t) < 1e-10
-        assert np.max(np.abs(a.dpsi_plus - dpsi_plus)) < 1e-8
-    assert np.max(np.abs(r.x_final - x_ref)) < 1e-7
+        assert abs(a.t - t) <= FLOOR_SAFETY * floor["impacts"]
+        assert np.max(np.abs(a.dpsi_plus - dpsi_plus)) <= FLOOR_SAFETY * floor["rates"]
+    assert np.max(np.abs(r.x_final - x_ref)) <= FLOOR_SAFETY * floor["x_final"]
 
 
+@pytest.mark.tight
 def test_minimal_matches_the_reference_engine_when_available(impacts40):
-    """Same method, same lattice as the reference engine's RK4: measured 1.8e-12 on the
-    first 20 impact times and 1.4e-11 on the samples (skipped if it cannot be built)."""
+    """Same method, same lattice as the reference engine's RK4: to FLOOR_SAFETY × the floor
+    (measured 3.5e-13 on the first 20 impact times and 1.7e-12 on the samples; skipped if the
+    reference cannot be built)."""
     sc = impacts40[0]
     try:
         ref = make_engine("reference", sc)
     except Exception as exc:  # noqa: BLE001 - built in parallel; any failure means "not here"
         pytest.skip(f"reference engine unavailable: {exc}")
     a, b = ExudynMinimalEngine(sc).simulate(), ref.simulate()
+    floor = arithmetic_spread(sc)
     assert [i.constraint for i in a.impacts[:20]] == [i.constraint for i in b.impacts[:20]]
-    assert max(abs(i.t - j.t) for i, j in zip(a.impacts[:20], b.impacts[:20])) < 1e-10
-    assert np.max(np.abs(a.x - b.x)) < 1e-8
+    assert max(abs(i.t - j.t) for i, j in zip(a.impacts[:20], b.impacts[:20])) <= FLOOR_SAFETY * floor["impacts"]
+    assert np.max(np.abs(a.x - b.x)) <= FLOOR_SAFETY * floor["x"]
 
 
-def test_redundant_impacts_match_to_second_order_accuracy(impacts40):
-    """Trapezoidal rule: impact time errors (against the RK4 sequence, itself 4e-8 from the
-    exact one) are O(h^2): measured over the first 9 impacts 4.4e-5 at 2π/1000, 1.1e-5 at
-    2π/2000, 2.8e-6 at 2π/4000; bound 1e-4 at 2π/2000 and a ratio 4 (3 to 5.5) per halving."""
+def test_redundant_impacts_match_to_second_order_accuracy(impacts40, orders):
+    """Trapezoidal rule: impact time errors (against the RK4 sequence, whose own error, from
+    the reference's RK4 ladder on the same lattice, is far below them) are O(h^2), the order
+    band over 2π/1000, 2π/2000, 2π/4000 (measured over the first 9 impacts 4.4e-5, 1.1e-5,
+    2.8e-6)."""
     sc, _, imps = impacts40
-    errs = []
-    for n in (2000, 4000):
+    ns, errs = (1000, 2000, 4000), []
+    for n in ns:
         r = ExudynRedundantEngine(sc.with_run(steps_per_period=n, t_end=20.0)).simulate(dt_out=0.0)
         assert [a.constraint for a in r.impacts] == [c for t, c, _ in imps if t < 20.0]
         errs.append(max(abs(a.t - t) for a, (t, _, _) in zip(r.impacts, imps)))
-    assert errs[0] < 1e-4
-    assert 3.0 < errs[0] / errs[1] < 5.5, errs
+    k = len(r.impacts)
+    rk4 = [make_engine("reference", sc.with_run(t_end=20.0), steps_per_period=n).simulate(dt_out=0.0).impact_times[:k]
+           for n in (1000, 2000, 4000)]
+    rk4_error = ladder_error(np.abs(rk4[0] - rk4[1]).max(), np.abs(rk4[1] - rk4[2]).max(), "rk4")
+    assert errs[-1] > 10 * rk4_error, (errs, rk4_error)   # the errors are the trapezoidal rule's
+    orders([1 / n for n in ns], errs, 2.0, "trapezoidal impact times")
 
 
+@pytest.mark.tight
 def test_unequal_rods_impacts_and_inelastic_collapse():
     """Physical scenario, unequal rods, e = 0.8: 79 impacts, then the tip's impacts accumulate
     (intervals shrink by e per bounce); with persistent_contact = false both the lattice RK4
     and the engine stop at the first impact slower than v_stick = 1e-6, on constraint 3, at
     the same time (with persistent contact, the default, the engine holds the tip there:
-    tests/engines/test_exudyn_contact.py)."""
+    tests/engines/test_exudyn_contact.py).  The same discrete problem: to FLOOR_SAFETY × the
+    floor of the reference's run with the same option, through the accumulation (measured 3e-10
+    on the times, the floor there 1.5e-10)."""
     sc = load_scenario("unequal-rods")
     _, imps = LatticeRK4(sc).run(sc.x0, sc.t0, sc.run.t_end)
     t_stop, con_stop, _ = imps.pop()
     r = ExudynMinimalEngine(sc, persistent_contact=False).simulate(dt_out=0.0)
+    floor = floor_of(sc, {"persistent_contact": False}, dt_out=0.0)
     assert r.status is Status.IMPACT_ACCUMULATION and "v_stick" in r.message
-    assert f"constraint {con_stop}" in r.message and r.t_final == pytest.approx(t_stop, abs=1e-9)
+    assert f"constraint {con_stop}" in r.message
+    assert r.t_final == pytest.approx(t_stop, abs=FLOOR_SAFETY * floor["t_final"])
     assert len(r.impacts) == len(imps) > 50
     for a, (t, con, dpsi_plus) in zip(r.impacts, imps):
-        assert a.constraint == con and abs(a.t - t) < 1e-9
-        assert np.max(np.abs(a.dpsi_plus - dpsi_plus)) < 1e-7
+        assert a.constraint == con and abs(a.t - t) <= FLOOR_SAFETY * floor["impacts"]
+        assert np.max(np.abs(a.dpsi_plus - dpsi_plus)) <= FLOOR_SAFETY * floor["rates"]
 
 
+@pytest.mark.tight
 @pytest.mark.parametrize("cls,depth", [(ExudynMinimalEngine, 1e-9), (ExudynRedundantEngine, 1e-8)])
 def test_grazing_touch_inside_a_step_is_found(cls, depth):
     """Put the wall just above the deepest point of the tip's free swing (t = 2.576), so the
     tip dips ``depth`` into it for ~1e-4 time units, well inside one step: both step ends see
-    a positive gap, and only the grazing check (minimum of the gap over the step) finds it."""
+    a positive gap, and only the grazing check (minimum of the gap over the step) finds it.
+
+    The entry precedes the deepest point by the dip's parabola, τ = sqrt(2 depth / |ḧ|) (ḧ of
+    the reference model at the engine's state there), within a factor SAFETY for the dip's
+    cubic term and the engine's own trajectory; the safety net's sampled location is the same
+    root located to event_tol by each path (2 event_tol, plus what the two paths' partial
+    steps make of round-off: 100 EPS of the time); no sample below the wall by more than the
+    located state's |ḣ| event_tol plus the gap's round-off."""
     base = load_scenario("smooth").with_run(t_end=6.0)
     far = base.with_params(eta=10.0)  # a wall never reached: gaps() = 10 - depth
     eng = cls(far)
@@ -285,7 +377,12 @@ def test_grazing_touch_inside_a_step_is_found(cls, depth):
     wall = base.with_params(eta=10.0 - res.fun - depth).with_run(t_end=res.x + 0.2)
     hit = cls(wall).simulate(dt_out=0.0)
     assert [i.constraint for i in hit.impacts] == [3]
-    assert 0 < res.x - hit.impacts[0].t < 1e-3  # the entry, just before the deepest point
+    x_deep = eng.advance(r.x[k - 1], r.t[k - 1], res.x)
+    hdd = abs(float(np.array(model().gap_acceleration(x_deep, res.x, far.params.vector())).ravel()[2]))
+    tau = math.sqrt(2 * depth / hdd)
+    lead = res.x - hit.impacts[0].t
+    print(f"{cls.__name__}: the entry {lead:.4g} before the deepest point, the parabola's {tau:.4g}")
+    assert tau / SAFETY <= lead <= SAFETY * tau   # the entry, just before the deepest point
     assert hit.stats["grazing_checks"] >= 1
     if cls is ExudynMinimalEngine:
         # safety net: with the grazing test switched off, an output sample inside the dip
@@ -298,13 +395,22 @@ def test_grazing_touch_inside_a_step_is_found(cls, depth):
         finally:
             events.hermite_min = original
         assert [i.constraint for i in dense.impacts] == [3] and dense.stats["grazing_checks"] == 0
-        assert dense.impacts[0].t == pytest.approx(hit.impacts[0].t, abs=1e-9)
-        assert min(cls(wall).gaps(x)[0].min() for x in dense.x) > -1e-12
+        event_tol = cls(wall).options["event_tol"]
+        print(f"safety net: {dense.impacts[0].t - hit.impacts[0].t:.3g} from the grazing check's entry")
+        assert dense.impacts[0].t == pytest.approx(hit.impacts[0].t, abs=2 * event_tol + 100 * EPS * res.x)
+        p = wall.params
+        entry = np.r_[dense.impacts[0].psi, dense.impacts[0].dpsi_minus]
+        below = (abs(float(np.array(model().gaps(entry, p.vector())[1]).ravel()[2])) * event_tol
+                 + 16 * EPS * (p.eta + 1 + p.lambda2 + p.lambda3))
+        assert min(cls(wall).gaps(x)[0].min() for x in dense.x) >= -below
 
 
+@pytest.mark.tight
 @pytest.mark.parametrize("rods", ["identical", "unequal"])
 def test_redundant_impact_map_equals_minimal(rods):
-    """KKT impact in redundant coordinates == generalised Newton rule in minimal ones."""
+    """KKT impact in redundant coordinates == generalised Newton rule in minimal ones: the
+    crosscheck's tolerance of the redundant impact (a 16x16 KKT against a 3x3 solve, 1e-11) and
+    of the KinematicTree's model (1e-12), relative to the rates' scale."""
     sc = impacting(e=0.7) if rods == "identical" else load_scenario("unequal-rods")
     mi, re = ExudynMinimalEngine(sc), ExudynRedundantEngine(sc)
     rng = np.random.default_rng(3)
@@ -314,14 +420,17 @@ def test_redundant_impact_map_equals_minimal(rods):
         con = int(rng.integers(1, 4))
         xm, xr = mi.impact_map(x, con), re.impact_map(x, con)
         scale = max(1.0, np.max(np.abs(x[3:])))
-        assert np.max(np.abs(xr - xm)) < 1e-11 * scale  # KKT (16x16) vs 3x3 solve: round-off
+        assert np.max(np.abs(xr - xm)) <= crosscheck_tolerance("exudyn redundant", "impact") * scale
         # and both are Eq. 22-23 of the reference model
         x_ref = np.array(md.impact[con - 1](x, p)[0]).ravel()
-        assert np.max(np.abs(xm - x_ref)) < 1e-12 * scale
+        assert np.max(np.abs(xm - x_ref)) <= crosscheck_tolerance("exudyn KinematicTree", "impact") * scale
 
 
+@pytest.mark.tight
 def test_impact_map_properties():
-    """e = 1 keeps the kinetic energy (Exudyn's mass matrix); the normal velocity flips."""
+    """e = 1 keeps the kinetic energy (Exudyn's mass matrix); the normal velocity flips: the
+    round-off of the map in Exudyn's own model (a 3x3 solve, ~100 operations): 100 EPS κ(M)
+    relative for the energy, 100 EPS of |∇h| |ψ̇| for the rate."""
     sc = impacting()
     eng = ExudynMinimalEngine(sc)
     rng = np.random.default_rng(5)
@@ -332,26 +441,33 @@ def test_impact_map_properties():
         M = eng.stepper.mass_matrix()
         from mbxval.engines.exudyn.build import RELATIVE_INV
         T = lambda v: RELATIVE_INV @ v  # noqa: E731
-        assert T(xp[3:]) @ M @ T(xp[3:]) == pytest.approx(T(x[3:]) @ M @ T(x[3:]), rel=1e-12)
+        assert T(xp[3:]) @ M @ T(xp[3:]) == pytest.approx(T(x[3:]) @ M @ T(x[3:]), rel=100 * EPS * np.linalg.cond(M))
         _, gd = eng.gaps(x)
         _, gdp = eng.gaps(xp)
-        assert gdp[2] == pytest.approx(-gd[2], rel=1e-10, abs=1e-13)
+        grad = np.array(model().gaps(x, sc.params.vector())[2])[2]
+        rate_scale = np.abs(grad).sum() * max(np.abs(x[3:]).max(), np.abs(xp[3:]).max())
+        assert gdp[2] == pytest.approx(-gd[2], abs=100 * EPS * rate_scale)
 
 
 # ----------------------------------------------------------------------- rattling --
 
+@pytest.mark.tight
 def test_rattling_stops_with_a_clear_message():
-    """Unforced, e = 1, damped: the tip ends up bouncing ever faster on the wall."""
+    """Unforced, e = 1, damped: the tip ends up bouncing ever faster on the wall; the run stops
+    at that impact, and no sample is below the wall by more than a located event leaves
+    (|ḣ| event_tol, the fastest impact's, plus the gap's round-off)."""
     sc = impacting(60.0, psi=(0.3, 0.5, 0.9), dpsi=(0.0, 0.0, 0.5), q1=0.0).with_run(dt_out=0.01)
     for cls in (ExudynMinimalEngine, ExudynRedundantEngine):
         eng = cls(sc)
         r = eng.simulate()
         assert r.status is Status.IMPACT_ACCUMULATION
         assert "constraint 3" in r.message and f"t = {r.t_final:.12g}" in r.message
-        assert r.t_final < 60.0 and r.impacts[-1].t == pytest.approx(r.t_final, abs=1e-9)
+        assert r.t_final < 60.0 and r.impacts[-1].t == r.t_final   # stopped at that impact
         assert len(r.t) == len(r.x) and r.t[-1] <= r.t_final
         worst = min(eng.gaps(x)[0].min() for x in r.x)
-        assert worst > -1e-10  # never penetrates
+        p = sc.params
+        speed = max(abs(eng.gaps(np.r_[i.psi, i.dpsi_minus])[1][i.constraint - 1]) for i in r.impacts)
+        assert worst >= -(speed * eng.options["event_tol"] + 16 * EPS * (p.eta + 1 + p.lambda2 + p.lambda3))
 
 
 def test_no_silent_penetration_with_tiny_step_budget():
@@ -396,9 +512,12 @@ def test_penalty_converges_like_k_to_the_minus_half():
     assert all(r["constraint"] == 3 for r in res)
 
 
+@pytest.mark.tight
 def test_penalty_force_is_the_contact_law_on_exudyn_markers():
     """The symbolic force law on the tree == sum over penetrating points of N_k * dy_k/dtheta
-    with y_k, y_k' and dy_k/dtheta from Exudyn's markers; N = k d in, e^2 k d out."""
+    with y_k, y_k' and dy_k/dtheta from Exudyn's markers; N = k d in, e^2 k d out: to the
+    round-off of the difference of the two right-hand sides and of the markers' law (~100
+    operations): 100 EPS of the largest of them."""
     sc = impacting(e=0.6)
     pen, mi = ExudynPenaltyEngine(sc, stiffness=1e5), ExudynMinimalEngine(sc)
     kp, e2, l1 = pen.stiffness_physical, 0.36, sc.scaling.l1
@@ -408,19 +527,28 @@ def test_penalty_force_is_the_contact_law_on_exudyn_markers():
         x = np.r_[rng.uniform(-0.6, 0.6, 3), rng.normal(0.0, 1.0, 3)]
         pen.stepper.set_state(x, 0.3)
         mi.stepper.set_state(x, 0.3)
-        extra = pen.stepper.mass_and_rhs()[1] - mi.stepper.mass_and_rhs()[1]
+        rhs_pen, rhs_mi = pen.stepper.mass_and_rhs()[1], mi.stepper.mass_and_rhs()[1]
+        extra = rhs_pen - rhs_mi
         g, gd = mi.stepper.gap_values(), mi.stepper.gap_rates()
         want = np.zeros(3)
         for k in range(3):
             if g[k] < 0:
                 hits += 1
                 want += -kp * g[k] * l1 * (1.0 if gd[k] < 0 else e2) * mi.stepper.normal(k)
-        assert np.max(np.abs(extra - want)) <= 1e-10 * max(1.0, np.max(np.abs(want)))
+        scale = max(1.0, np.abs(rhs_pen).max(), np.abs(rhs_mi).max(), np.abs(want).max())
+        assert np.max(np.abs(extra - want)) <= 100 * EPS * scale
     assert hits > 10
 
 
 def test_penalty_contact_record_and_restitution():
-    """e = 0.8: across a stiff contact the normal velocity comes out at -e times the inflow."""
+    """e = 0.8: across a stiff contact the normal velocity comes out at -e times the inflow.
+
+    The wall's loading (k) and unloading (e² k) restitute e exactly for the contact alone; the
+    other forces act over its duration T_c (``max_contact_time``) and change the normal rate by
+    at most |ḧ_free| T_c (the free gap acceleration at the touch, Eq. 36; SAFETY × that for its
+    change over the contact), so |e_eff - e| <= SAFETY |ḧ_free| T_c / |ḣ⁻|.  The deepest
+    penetration is the loading's, |ḣ⁻| sqrt(m*/k) = (2/π) |ḣ⁻| T_c / (1 + 1/e) (T_c = (π/2)
+    sqrt(m*/k) (1 + 1/e)), within SAFETY for the same forces."""
     sc = impacting(2.0, e=0.8)
     eng = ExudynPenaltyEngine(sc, stiffness=1e7)
     r = eng.simulate(dt_out=0.0)
@@ -430,12 +558,17 @@ def test_penalty_contact_record_and_restitution():
     mi = ExudynMinimalEngine(sc)
     _, gd_in = mi.gaps(np.r_[a.psi, a.dpsi_minus])
     _, gd_out = mi.gaps(np.r_[a.psi, a.dpsi_plus])
-    assert gd_out[2] / gd_in[2] == pytest.approx(-0.8, abs=2e-2)  # O(k^-1/2) configuration drift
-    assert 0 < r.stats["max_penetration"] < 1e-3
+    tc = r.stats["max_contact_time"]
+    x_in = np.r_[a.psi, a.dpsi_minus]
+    hdd = abs(float(np.array(model().gap_acceleration(x_in, a.t, sc.params.vector())).ravel()[2]))
+    assert gd_out[2] / gd_in[2] == pytest.approx(-0.8, abs=SAFETY * hdd * tc / abs(gd_in[2]))
+    depth = 2 / math.pi * abs(gd_in[2]) * tc / (1 + 1 / 0.8)
+    assert 0 < r.stats["max_penetration"] <= SAFETY * depth
 
 
 # ------------------------------------------------------------------ restarts, output --
 
+@pytest.mark.tight
 def test_advance_restarts_from_a_state_exactly():
     sc = impacting(10.0)
     eng = ExudynMinimalEngine(sc)
@@ -443,41 +576,90 @@ def test_advance_restarts_from_a_state_exactly():
     t1, t2 = 400 * h, 1000 * h  # lattice nodes: the chained run sees the same lattice
     full = eng.simulate(t_end=t2, dt_out=0.0).x_final
     mid = eng.advance(sc.x0, 0.0, t1)
-    assert np.max(np.abs(eng.advance(mid, t1, t2) - full)) < 1e-12
+    # the same steps; the restart's node times t1 + k h are sums, not the run's products: round-off
+    # in the forcing's phase, what the orbit makes of it (FLOOR_SAFETY × the floor)
+    floor = arithmetic_spread(sc, t_end=t2, dt_out=0.0)["x_final"]
+    assert np.max(np.abs(eng.advance(mid, t1, t2) - full)) <= FLOOR_SAFETY * floor
     # and repeated restarts reuse the one solver (same answer every time)
     assert np.array_equal(eng.advance(sc.x0, 0.0, t1), mid)
 
 
 @pytest.mark.parametrize("name", ["exudyn-minimal", "exudyn-redundant"])
 def test_output_grid_does_not_change_the_solution(name):
+    """Samples are read off, never stepped to: the same steps and events, bit for bit."""
     sc = impacting(8.0)
     eng = make_engine(name, sc)
     a = eng.simulate(dt_out=0.0)
     b = eng.simulate(dt_out=0.05)
-    assert np.max(np.abs(a.x_final - b.x_final)) < 1e-12
-    assert [i.t for i in a.impacts] == pytest.approx([i.t for i in b.impacts], abs=1e-13)
+    np.testing.assert_array_equal(a.x_final, b.x_final)
+    assert [i.t for i in a.impacts] == [i.t for i in b.impacts]
 
 
-@pytest.mark.parametrize("name,tol", [("exudyn-minimal", 1e-10), ("exudyn-redundant", 1e-6)])
-def test_recorded_chunks_change_only_the_cost(name, tol):
+def _impacts_apart(a, b) -> dict:
+    """Largest differences of two runs with the same impacts: times, post-impact rates, samples."""
+    assert [i.constraint for i in a.impacts] == [i.constraint for i in b.impacts]
+    return {"t": max(abs(i.t - j.t) for i, j in zip(a.impacts, b.impacts)),
+            "rates": max(float(np.abs(i.dpsi_plus - j.dpsi_plus).max()) for i, j in zip(a.impacts, b.impacts)),
+            "x": float(np.abs(a.x - b.x).max())}
+
+
+@pytest.mark.tight
+def test_recorded_chunks_change_only_the_cost_of_exudyn_minimal():
     """Free flight in chunks recorded by Exudyn (engines/exudyn/chunks.py) against the same run
-    step by step (no recorders): the same impacts on the same lattice.  exudyn-minimal differs
-    by round-off (measured 7e-12 on the impact times over 27 impacts, 1.5e-11 on the samples);
-    exudyn-redundant projects onto its joints once per chunk instead of after every step
-    (measured 7e-8 on the impact times, 3e-7 on the samples: ~1/600 of its own O(h^2) error,
-    4.4e-5 on the impact times at this step, see the test above)."""
+    step by step (no recorders): the same lattice steps and events, in other floating-point
+    operations (a multi-step SolveSteps call against one call per step), so they differ by
+    round-off, what the orbit makes of it.  Derived from the run itself: the two paths'
+    round-off enters at every step, at the rate their difference grows in the first free flight
+    (before any impact: round-off only, d0 over t1), over the whole run (t_end), each part grown
+    by at most the orbit's growth of a round-off difference over the run, measured by the
+    engine's own arithmetic variant (x0 moved by one ulp: its spread per quantity, per ulp);
+    FLOOR_SAFETY × that.  Measured: 6e-15 in the first flight, 7e-12 on the impact times; the
+    reference's floor here, 3.3e-13, does not bound it (Exudyn's two paths differ by more than
+    the reference's contracted build does)."""
     sc = impacting(40.0)
-    chunked = make_engine(name, sc)
+    chunked = make_engine("exudyn-minimal", sc)
     a = chunked.simulate(dt_out=0.1)
-    stepwise = make_engine(name, sc)
+    stepwise = make_engine("exudyn-minimal", sc)
     stepwise.stepper.recorders = None  # can_record False: one lattice step per solver call
     b = stepwise.simulate(dt_out=0.1)
     assert a.stats["chunks"] > 0 and "chunks" not in b.stats
     assert a.stats["steps"] == b.stats["steps"]
-    assert [i.constraint for i in a.impacts] == [i.constraint for i in b.impacts]
-    assert max(abs(i.t - j.t) for i, j in zip(a.impacts, b.impacts)) < tol
-    assert max(np.max(np.abs(i.dpsi_plus - j.dpsi_plus)) for i, j in zip(a.impacts, b.impacts)) < 10 * tol
-    assert np.max(np.abs(a.x - b.x)) < 10 * tol
+    diff = _impacts_apart(a, b)
+    t1 = a.impacts[0].t
+    d0 = float(np.abs(a.x[a.t < t1] - b.x[a.t < t1]).max())
+    x0 = np.asarray(sc.x0, float)
+    ulp = np.spacing(np.maximum(np.abs(x0), 1.0))
+    shifted = make_engine("exudyn-minimal", sc).simulate(x0=x0 + ulp, dt_out=0.1)
+    growth = {k: v / ulp.max() for k, v in _impacts_apart(a, shifted).items()}
+    injected = max(d0, ulp.max()) / t1 * sc.run.t_end
+    tol = {k: FLOOR_SAFETY * injected * growth[k] for k in diff}
+    print(f"chunked vs stepwise: {diff}; first flight {d0:.3g}; derived {tol}")
+    for k in diff:
+        assert diff[k] <= tol[k], (k, diff, tol)
+
+
+def test_recorded_chunks_change_only_the_cost_of_exudyn_redundant():
+    """exudyn-redundant projects onto its joints once per chunk instead of after every step
+    (measured 7e-8 on the impact times, 3e-7 on the samples): another second-order
+    discretisation of the same index-2 problem, both within the trapezoidal rule's error of the
+    solution, estimated from its ladder N, 2N (ρ at least 2^-1.75: error(N) <= E / (1 - ρ)),
+    so within twice that of each other.  (A bound on the projection's own effect would need
+    the joints' drift between projections, which Exudyn does not report: this claim is the one
+    derivable, ~600 times the measured difference.)"""
+    sc = impacting(40.0)
+    chunked = make_engine("exudyn-redundant", sc)
+    a = chunked.simulate(dt_out=0.1)
+    stepwise = make_engine("exudyn-redundant", sc)
+    stepwise.stepper.recorders = None
+    b = stepwise.simulate(dt_out=0.1)
+    assert a.stats["chunks"] > 0 and "chunks" not in b.stats
+    assert a.stats["steps"] == b.stats["steps"]
+    diff = _impacts_apart(a, b)
+    fine = make_engine("exudyn-redundant", sc.with_run(steps_per_period=2 * sc.run.steps_per_period)).simulate(dt_out=0.1)
+    own = {k: v / (1 - RHO["trapezoidal"]) for k, v in _impacts_apart(a, fine).items()}
+    print(f"chunked vs stepwise: {diff}; the rule's own error {own}")
+    for k in diff:
+        assert diff[k] <= 2 * own[k], (k, diff, own)
 
 
 # ---------------------------------------------------------------------- bad input --
@@ -544,6 +726,7 @@ def test_unrealizable_scenario_is_a_clear_error():
 
 # ------------------------------------------------------------- crosscheck, bench --
 
+@pytest.mark.tight
 def test_model_probes_match_the_reference_model():
     """Exudyn's model probes (KinematicTree: mass matrix, ODE2 RHS, markers, impact map;
     redundant: KKT accelerations and impact map) against the reference model, identical and
@@ -566,13 +749,15 @@ def test_model_probes_match_the_reference_model():
                                     "states", "rods", "set", "worst_state", "engine", "quantity"}
 
 
+@pytest.mark.tight
 def test_redundant_impact_map_is_accurate_at_a_tiny_contact_normal():
     """O2 barely moves normal to the wall (ψ1 = 1.4e-4, |∇h1| = 1.4e-4): the redundant KKT map
-    still equals the minimal one (it was off by 3e-9 with the unprojected normal)."""
+    still equals the minimal one to the crosscheck's tolerance of the redundant impact (it was
+    off by 3e-9 with the unprojected normal)."""
     sc = load_scenario("unequal-rods")
     x = np.array([1.39026357e-04, -1.57536365, -1.09182193, 1.73455398, -0.711789072, 0.101852548])
     xm = ExudynMinimalEngine(sc).impact_map(x, 1)
     xr = ExudynRedundantEngine(sc).impact_map(x, 1)
-    assert np.linalg.norm(xr - xm) < 1e-11 * np.linalg.norm(xm[3:])
+    assert np.linalg.norm(xr - xm) <= crosscheck_tolerance("exudyn redundant", "impact") * np.linalg.norm(xm[3:])
 
 
