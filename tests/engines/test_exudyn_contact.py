@@ -21,6 +21,26 @@ errors against the reference, final-state error, all non-dimensional):
   ``test_redundant_contact_times_are_second_order``.
 * exudyn-penalty: see ``test_penalty_contact_phases_within_the_contact_time_bound`` and
   ``test_penalty_converges_to_the_rigid_contact_phase``.
+
+Tolerances, by kind (tests/conftest.py):
+
+* a requirement, not a derived bound: exudyn-minimal's contact times within the issue's 1e-6
+  of the reference (CONTACT_TIME_TOL).  Its release times carry an error of ~1e-7 that neither
+  the lattice step (N = 1000, 2000, 4000: collapse end 8.1e-8, 6.6e-8, -8.2e-8) nor the held
+  phases' substep (8 ... 64: 3.3e-7, 8.1e-8, 4.5e-8, -1.6e-8) removes -- a release is located
+  where the held multiplier reaches 0, and the multiplier is known only to ~1e-7 of its
+  scale (it converges slowly in the substep: 6.9e-7, 1.8e-7, 1.0e-7, 5.3e-8) -- so no error
+  law of the engine bounds them more tightly; the requirement is what is asserted;
+* what is derived: the final states, from the difference's own ladder (both engines at N
+  and 2N steps per period: the held phases' discretisations, Exudyn's O(hs²) and the
+  reference's, vanish together, so |D(N)| <= |D(N) - D(2N)| / (1 - ρ), ρ at least 2^-1.75)
+  plus FLOOR_SAFETY × the floor; the held phases' order (the final state's differences over
+  the substep, the order band); releases located to event_tol (|λ| <= |dλ/dt| event_tol plus
+  round-off); the impacts before the first rest (the same lattice RK4: the floor); the
+  engine's contract for held gaps (projected back at 0.1 gap_tol);
+* maps at one state against the reference model's formulas: the crosscheck's tolerances;
+* the penalty wall: its contact laws (the contact-time bound, the k^(-1/2) law with the
+  constant measured here, the rest force within h max|dΛ/dt|).
 """
 from __future__ import annotations
 
@@ -29,8 +49,8 @@ import math
 import numpy as np
 import pytest
 
-from mbxval.comparisons.analysis.calibration import fit_order
-from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
+from mbxval.comparisons.analysis.crosscheck import tolerance as crosscheck_tolerance
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
 from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
 from mbxval.engines.exudyn.engines import ExudynMinimalEngine, ExudynPenaltyEngine
@@ -45,13 +65,15 @@ SCENARIOS = ("unequal-rods-collapse", "two-point-contact", "unequal-rods")
 #: the engine whose contact phases are the yardstick for each scenario
 YARDSTICK = {"unequal-rods-collapse": "reference", "two-point-contact": "pinocchio",
              "unequal-rods": "reference"}
-#: the rigid engines' contact-time tolerance (the issue's 1e-6)
+#: the rigid engines' contact times: the issue's requirement, 1e-6 (module docstring: a
+#: requirement, not a derived bound)
 CONTACT_TIME_TOL = 1e-6
-#: exudyn-minimal's final-state tolerance: the contact-time tolerance times the growth of a
-#: state error over the rest of the run -- the measured ratio final-state error / largest
-#: contact-time error is 7.4 (collapse), 1.4 (two-point) and 7.0 (unequal-rods): 10
-MINIMAL_STATE_TOL = 10 * CONTACT_TIME_TOL
 DT_OUT = 0.1
+EPS = float(np.finfo(float).eps)
+#: the least contraction of a second-order ladder N -> 2N (order 1.75, the order band's least)
+RHO_2 = 2.0**-1.75
+#: DOP853 at rtol τ against τ/100: error(τ) <= 25/24 |run(τ) - run(τ/100)|
+ADAPTIVE_FACTOR = 25 / 24
 
 
 def scenario(name):
@@ -86,6 +108,35 @@ def minimal():
     return {name: run(name, "exudyn-minimal") for name in SCENARIOS}
 
 
+@pytest.fixture(scope="module")
+def doubled():
+    """exudyn-minimal and the yardstick at twice the steps per period (Pinocchio, not on the
+    lattice, at a hundredth of its tolerances instead): the ladder of their difference."""
+    out = {}
+    for name in SCENARIOS:
+        sc = scenario(name)
+        n = 2 * sc.run.steps_per_period
+        other = (run(name, "reference", steps_per_period=n) if YARDSTICK[name] == "reference"
+                 else run(name, "pinocchio", rtol=sc.run.rtol / 100, atol=sc.run.atol / 100))
+        out[name] = (run(name, "exudyn-minimal", steps_per_period=n), other)
+    return out
+
+
+@pytest.fixture(scope="module")
+def collapse_substeps(minimal):
+    """exudyn-minimal on the collapse at 8, 16 (its default), 32 and 64 substeps per held step."""
+    assert ExudynMinimalEngine(scenario("unequal-rods-collapse")).options["contact_substeps"] == 16
+    out = {n: run("unequal-rods-collapse", "exudyn-minimal", contact_substeps=n) for n in (8, 32, 64)}
+    return {**out, 16: minimal["unequal-rods-collapse"]}
+
+
+def release_bound(phase, event_tol, scale) -> float:
+    """|λ| allowed at a release located to event_tol: |dλ/dt| event_tol (dλ/dt from the last
+    samples before it) plus the multiplier's round-off, 100 EPS of its scale."""
+    (t1, t2), (y1, y2) = phase.force_t[-3:-1], phase.force[-3:-1]
+    return abs((y2 - y1) / (t2 - t1)) * event_tol + 100 * EPS * scale
+
+
 def phase_errors(result, reference):
     """(start, end) errors of the contact phases paired in order (same count and constraints)."""
     assert [c.constraint for c in result.contacts] == [c.constraint for c in reference.contacts]
@@ -94,14 +145,26 @@ def phase_errors(result, reference):
 
 # ------------------------------------------------------------------ exudyn-minimal --
 
+@pytest.mark.tight
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick, floors):
+def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick, floors, doubled):
     r, ref = minimal[name], yardstick[name]
     assert r.status is Status.SUCCESS and r.t_final == pytest.approx(t_end(name))
     errors = phase_errors(r, ref)
     assert len(errors) >= 2 or name == "unequal-rods-collapse"
+    # the issue's requirement (module docstring: no law bounds the release times tighter)
     assert max(abs(e) for pair in errors for e in pair) < CONTACT_TIME_TOL, errors
-    assert np.max(np.abs(r.x_final - ref.x_final)) < MINIMAL_STATE_TOL
+    # the final state: the difference's ladder N -> 2N (module docstring), plus the floor; with
+    # Pinocchio as the yardstick (off the lattice) its own error, 25/24 of its run at τ/100
+    r2, ref2 = doubled[name]
+    d1, d2 = r.x_final - ref.x_final, r2.x_final - ref2.x_final
+    if YARDSTICK[name] == "reference":
+        tol = np.abs(d1 - d2).max() / (1 - RHO_2) + FLOOR_SAFETY * floors[name]["x_final"]
+    else:
+        tol = (np.abs(r.x_final - r2.x_final).max() / (1 - RHO_2)
+               + ADAPTIVE_FACTOR * np.abs(ref.x_final - ref2.x_final).max())
+    print(f"{name}: final states {np.abs(d1).max():.3g} apart, derived {tol:.3g}")
+    assert np.max(np.abs(d1)) <= tol
     # the impacts before the first phase are the reference's (same lattice RK4, the same
     # truncation error): they differ only by the two event locators and round-off, amplified
     # through the collapse -- what the reference's arithmetic floor measures (its own
@@ -115,40 +178,54 @@ def test_minimal_contact_phases_match_the_reference(name, minimal, yardstick, fl
         assert max(abs(i.t - j.t) for i, j in zip(a, b)) <= tol, (tol, floors[name])
 
 
-def test_minimal_held_phases_are_second_order():
-    """The held phases' trapezoidal rule: halving the substep divides the collapse's
-    contact-end error by 4 (measured 3.3e-7 -> 8.1e-8, ratio 4.1); a bound of 3 to 5.5."""
-    ref = run("unequal-rods-collapse", "reference").contacts[0].t_end
-    errors = [abs(run("unequal-rods-collapse", "exudyn-minimal", contact_substeps=n).contacts[0].t_end - ref)
-              for n in (8, 16)]
-    assert 3.0 < errors[0] / errors[1] < 5.5, errors
+def test_minimal_held_phases_are_second_order(collapse_substeps, orders):
+    """The held phases' trapezoidal rule is second order in the substep: the collapse's final
+    state changes by 1.7e-6, 4.4e-7, 1.1e-7 from 8 to 16, 16 to 32, 32 to 64 substeps, the
+    order band (the differences of successive runs: the reference's own held-phase error, the
+    limit they tend to, cancels).  (The contact end does not: see the module docstring.)"""
+    runs = [collapse_substeps[n] for n in (8, 16, 32, 64)]
+    diffs = [np.abs(a.x_final - b.x_final).max() for a, b in zip(runs, runs[1:])]
+    orders([1 / 8, 1 / 16, 1 / 32], diffs, 2.0, "held phases, final state")
 
 
-def test_minimal_contact_forces_are_the_constraint_multiplier(minimal):
-    """The tip's normal force of the collapse's rest (Exudyn's wall-joint multiplier, units of
-    M1/l1) equals the reference model's multiplier Λ of h3 = 0 (Eq. 2 with the contact
-    held, ``contact_rhs``) at the engine's own sampled states, to the held phases' O(hs²)
-    accuracy (measured 1.8e-7 relative to max N; asserted 1e-6, the contact-time tolerance);
-    and it is positive inside the phase and zero
-    at its end: the lift-off (rule 3)."""
-    name = "unequal-rods-collapse"
-    r, sc = minimal[name], scenario(name)
+def _force_discrepancy(r, sc):
+    """(largest |N - Λ| over the rest's inner samples / max N, max N, the phase) of a collapse
+    run: the engine's force against the reference model's multiplier at its own states."""
     md, p = model(), sc.params.vector()
     (phase,) = r.contacts
-    assert phase.constraint == 3 and len(phase.force) >= 10
     samples = {round(t, 9): x for t, x in zip(r.t, r.x)}
     inside = [(t, f) for t, f in zip(phase.force_t, phase.force) if phase.t_start < t < phase.t_end]
-    assert len(inside) == len(phase.force) - 2
+    assert len(inside) == len(phase.force) - 2 and all(f > 0 for _, f in inside)
     scale = max(f for _, f in inside)
-    for t, f in inside:
-        lam = np.array(md.contact_rhs[2](samples[round(t, 9)], t, p)[1]).item()
-        assert f > 0 and abs(f - lam) < 1e-6 * scale, (t, f, lam)
-    assert abs(phase.force[-1]) < 1e-9 * scale  # released where its force reached zero
+    lam = [np.array(md.contact_rhs[2](samples[round(t, 9)], t, p)[1]).item() for t, _ in inside]
+    return max(abs(f - m) for (_, f), m in zip(inside, lam)) / scale, scale, phase
+
+
+@pytest.mark.tight
+def test_minimal_contact_forces_are_the_constraint_multiplier(collapse_substeps):
+    """The tip's normal force of the collapse's rest (Exudyn's wall-joint multiplier, units of
+    M1/l1) equals the reference model's multiplier Λ of h3 = 0 (Eq. 2 with the contact
+    held, ``contact_rhs``) at the engine's own sampled states, to the held phases'
+    discretisation: the discrepancy falls with the substep (order at least SHARP_BAND = 1/2
+    from 16 to 32: measured 1.8e-7, 1.0e-7 relative to max N) and at the default 16 it meets
+    the requirement 1e-6 of the contact times (not derived: see the module docstring); it is
+    positive inside the phase and zero at its end, located to event_tol: the lift-off (rule 3)."""
+    name = "unequal-rods-collapse"
+    sc = scenario(name)
+    d16, scale, phase = _force_discrepancy(collapse_substeps[16], sc)
+    d32, _, _ = _force_discrepancy(collapse_substeps[32], sc)
+    r = collapse_substeps[16]
+    assert phase.constraint == 3 and len(phase.force) >= 10
+    print(f"force against the multiplier: {d16:.3g} (16 substeps), {d32:.3g} (32)")
+    assert d16 / d32 >= 2**0.5 and d16 < CONTACT_TIME_TOL
+    # released where its force reached zero
+    assert abs(phase.force[-1]) <= release_bound(phase, ExudynMinimalEngine(sc).options["event_tol"], scale)
     eng = ExudynMinimalEngine(sc)
     after = [x for t, x in zip(r.t, r.x) if phase.t_end < t < phase.t_end + 0.5]
     assert after and all(eng.gaps(x)[0][2] > 0 for x in after)  # and the tip has left the wall
 
 
+@pytest.mark.tight
 def test_two_points_held_at_once_one_leaves_first(minimal):
     """two-point-contact: O3 and the tip are held together from t = 0 (the LCP gives both a
     positive force), O3's force reaches zero first (its phase ends at 0.828) while the tip's
@@ -157,24 +234,29 @@ def test_two_points_held_at_once_one_leaves_first(minimal):
     o3, tip = r.contacts[0], r.contacts[1]
     assert (o3.constraint, tip.constraint) == (2, 3) and o3.t_start == tip.t_start == 0.0
     assert o3.force[0] > 0 and tip.force[0] > 0
-    assert o3.t_end < tip.t_end and abs(o3.force[-1]) < 1e-9 * max(o3.force)
+    event_tol = ExudynMinimalEngine(scenario("two-point-contact")).options["event_tol"]
+    assert o3.t_end < tip.t_end and abs(o3.force[-1]) <= release_bound(o3, event_tol, max(o3.force))
     at_release = [f for t, f in zip(tip.force_t, tip.force) if abs(t - o3.t_end) < DT_OUT]
     assert at_release and min(at_release) > 0.1 * max(tip.force)
     assert not [i for i in r.impacts if i.t < tip.t_end]  # no impact: both rest, then release
 
 
+@pytest.mark.tight
 def test_stick_a_pressed_point_stays():
     """From a state with only the tip on the wall, at rest and pressed (the minimal engine's
     own state at t = 1 of two-point-contact), over [1, 3] the tip stays held: one phase over
     the whole run, force positive (min 0.094), gap within the drift projection threshold
-    0.1 gap_tol (measured 8.6e-11), no impact -- and the motion is Pinocchio's constrained
-    motion from the same state (final states 4.0e-8 apart; asserted 1e-6, the contact-time
-    tolerance)."""
+    0.1 gap_tol (the engine's contract; measured 8.6e-11), its rate projected to round-off, no
+    impact -- and the motion is Pinocchio's constrained motion from the same state, within
+    the two engines' errors (exudyn-minimal's from its ladder N -> 2N, order 2 in its held
+    phases; Pinocchio's from τ/100; measured 4.0e-8 apart) plus the floor."""
     sc = scenario("two-point-contact")
     eng = ExudynMinimalEngine(sc)
     x1 = eng.simulate(t_end=1.0, dt_out=0.0).x_final
     g, gd = eng.gaps(x1)
-    assert abs(g[2]) < 1e-10 and abs(gd[2]) < 1e-10 and g[1] > 1e-6
+    grad = np.array(model().gaps(x1, sc.params.vector())[2])[2]
+    assert abs(g[2]) <= 0.1 * GAP_TOL and abs(gd[2]) <= 100 * EPS * np.abs(grad).sum() * np.abs(x1[3:]).max()
+    assert g[1] > GAP_TOL   # O3 is off the wall: beyond the touching tolerance
     r = eng.simulate(x0=x1, t0=1.0, t_end=3.0, dt_out=0.1)
     assert r.status is Status.SUCCESS and not r.impacts
     (phase,) = r.contacts
@@ -183,16 +265,25 @@ def test_stick_a_pressed_point_stays():
     assert max(abs(eng.gaps(x)[0][2]) for x in r.x) <= 0.1 * GAP_TOL
     pin = make_engine("pinocchio", sc).simulate(x0=x1, t0=1.0, t_end=3.0, dt_out=0.0)
     assert [c.constraint for c in pin.contacts] == [3]
-    assert np.max(np.abs(r.x_final - pin.x_final)) < 1e-6
+    r2 = ExudynMinimalEngine(sc, steps_per_period=2 * sc.run.steps_per_period).simulate(
+        x0=x1, t0=1.0, t_end=3.0, dt_out=0.0)
+    pin2 = make_engine("pinocchio", sc, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100).simulate(
+        x0=x1, t0=1.0, t_end=3.0, dt_out=0.0)
+    tol = (np.abs(r.x_final - r2.x_final).max() / (1 - RHO_2) + ADAPTIVE_FACTOR * np.abs(pin.x_final - pin2.x_final).max()
+           + FLOOR_SAFETY * arithmetic_spread(sc, t_end=3.0, dt_out=0.0)["x_final"])
+    print(f"held motion: {np.max(np.abs(r.x_final - pin.x_final)):.3g} from Pinocchio's, derived {tol:.3g}")
+    assert np.max(np.abs(r.x_final - pin.x_final)) <= tol
 
 
+@pytest.mark.tight
 @pytest.mark.parametrize("engine", ["exudyn-minimal", "exudyn-redundant"])
 def test_simultaneous_impact_at_two_points(engine):
     """Rod 3 lying on the wall (h2 = h3 = 0) moving into it at both ends: one impact on the
     active set A = {2, 3} (rule 1, Eq. 20-23): two Impact records at the same t, percussions
     Λ >= 0 (recovered from the velocity jump with the reference model's M and ∇h: M Δψ̇ =
     ∇h_Aᵀ Λ), J_A ψ̇⁺ = -e J_A ψ̇⁻, and the kinetic energy loss (1 - e²)/2 (J ψ̇⁻)ᵀ (J M⁻¹ Jᵀ)⁻¹
-    (J ψ̇⁻) of the rule."""
+    (J ψ̇⁻) of the rule: to the crosscheck's tolerance of the engine's impact map (the
+    KinematicTree's 1e-12, the redundant KKT's 1e-11) relative to the terms' scale."""
     sc = scenario("two-point-contact")
     md, p, e = model(), sc.params.vector(), sc.params.e
     x0 = np.r_[sc.x0[:3], 0.3, -0.4, -0.6]
@@ -208,15 +299,19 @@ def test_simultaneous_impact_at_two_points(engine):
     J = np.array(md.gaps(x_minus, p)[2])[1:]
     dv = x_plus[3:] - x_minus[3:]
     lam, *_ = np.linalg.lstsq(J.T, M @ dv, rcond=None)
-    tol = 1e-10 if engine == "exudyn-minimal" else 1e-9
-    assert np.max(np.abs(J.T @ lam - M @ dv)) < tol and np.all(lam > 0)
-    np.testing.assert_allclose(J @ x_plus[3:], -e * (J @ x_minus[3:]), rtol=0, atol=tol)
+    rel = crosscheck_tolerance("exudyn KinematicTree" if engine == "exudyn-minimal" else "exudyn redundant", "impact")
+    vscale = max(np.abs(x_minus[3:]).max(), np.abs(x_plus[3:]).max())
+    tol = rel * np.abs(M).max() * vscale
+    assert np.max(np.abs(J.T @ lam - M @ dv)) <= tol and np.all(lam > 0)
+    np.testing.assert_allclose(J @ x_plus[3:], -e * (J @ x_minus[3:]), rtol=0, atol=rel * np.abs(J).max() * vscale)
     w = J @ x_minus[3:]
     loss = 0.5 * (1 - e**2) * w @ np.linalg.solve(J @ np.linalg.solve(M, J.T), w)
     kinetic = lambda v: 0.5 * v @ M @ v  # noqa: E731
-    assert kinetic(x_minus[3:]) - kinetic(x_plus[3:]) == pytest.approx(loss, rel=1e-9)
+    # each velocity to rel of its scale: the energies to 2 rel of the larger kinetic energy
+    assert kinetic(x_minus[3:]) - kinetic(x_plus[3:]) == pytest.approx(loss, abs=2 * rel * kinetic(x_minus[3:]))
 
 
+@pytest.mark.tight
 def test_persistent_contact_false_stops_like_the_reference():
     """persistent_contact = false: the collapse stops with IMPACT_ACCUMULATION at the impact
     where the reference engine with the same option stops, and a resting start at t = 0."""
@@ -251,11 +346,14 @@ def test_redundant_contact_times_are_second_order(yardstick):
     """exudyn-redundant (trapezoidal rule on the scenario's step h = 2π/(ω1 N) throughout, the
     held phases included): contact times converge like h².  Halving h (N = 1000 -> 2000)
     divides the errors by 3.8-4.3 on unequal-rods (all four phase times: 1.4e-2, 8.4e-4,
-    2.7e-2, 1.3e-3 at N = 1000) and by 3.7 on the collapse's end (3.0e-5); asserted 3 to
-    5.5.  The collapse's start, the accumulation point of ~120 bounces whose rebound
-    velocities carry the rule's error, converges pre-asymptotically (2.2e-3, 7.7e-4, 2.3e-4
-    at N = 1000, 2000, 4000: ratios 2.8, 3.4; asserted: it decreases), and so does
-    two-point-contact (O3's end 1.1e-5, 1.8e-6, 1.7e-7; the tip's 3.1e-5, 6.9e-6, 1.7e-6).
+    2.7e-2, 1.3e-3 at N = 1000) and by 3.7 on the collapse's end (3.0e-5); asserted: order 2
+    within SHARP_BAND = 1/2 (the band a two-point ratio is held to: it tells order 2 from 1
+    and 3; a third step, N = 4000, would take ~10 s on unequal-rods).  The collapse's start,
+    the accumulation point of ~120 bounces whose rebound velocities carry the rule's error,
+    converges pre-asymptotically (2.2e-3, 7.7e-4, 2.3e-4 at N = 1000, 2000, 4000: ratios
+    2.8, 3.4; asserted: order at least SHARP_BAND, a real convergence), and so does
+    two-point-contact (O3's end 1.1e-5, 1.8e-6, 1.7e-7; the tip's 3.1e-5, 6.9e-6, 1.7e-6),
+    asserted within its own ladder's bound (N, 2N: E / (1 - 2^-1.75)) plus Pinocchio's error.
     Finding: the issue's 1e-6 would take N ≈ 4000 sqrt(err(4000) / 1e-6) ≈ 60000 steps per
     period on the collapse start and ≈ 155000 on unequal-rods -- not feasible (N = 4000
     already takes ~10 s for unequal-rods); at N = 1000 the errors are as above."""
@@ -268,15 +366,23 @@ def test_redundant_contact_times_are_second_order(yardstick):
             errs[name].append(np.array([abs(e) for pair in phase_errors(r, yardstick[name]) for e in pair]))
             finals[name].append(np.max(np.abs(r.x_final - yardstick[name].x_final)))
         # the final states too: 9.9e-4 -> 2.6e-4 (collapse), 1.1e-2 -> 3.0e-3 (unequal-rods)
-        assert 3.0 < finals[name][0] / finals[name][1] < 5.5, (name, finals[name])
-    ratios = errs["unequal-rods"][0] / errs["unequal-rods"][1]
-    assert np.all((3.0 < ratios) & (ratios < 5.5)), ratios
-    start, end = errs["unequal-rods-collapse"][0] / errs["unequal-rods-collapse"][1]
-    assert 3.0 < end < 5.5 and start > 1.5, (start, end)
+        assert abs(math.log2(finals[name][0] / finals[name][1]) - 2) < 0.5, (name, finals[name])
+    orders = np.log2(errs["unequal-rods"][0] / errs["unequal-rods"][1])
+    assert np.all(np.abs(orders - 2) < 0.5), orders
+    start, end = np.log2(errs["unequal-rods-collapse"][0] / errs["unequal-rods-collapse"][1])
+    assert abs(end - 2) < 0.5 and start >= 0.5, (start, end)
     assert errs["unequal-rods-collapse"][0][0] > CONTACT_TIME_TOL  # the finding: 1e-6 is not met
     r = run("two-point-contact", "exudyn-redundant")
+    r2 = run("two-point-contact", "exudyn-redundant", steps_per_period=2000)
     assert r.status is Status.SUCCESS
-    assert max(abs(e) for pair in phase_errors(r, yardstick["two-point-contact"]) for e in pair) < 1e-4
+    pin = yardstick["two-point-contact"]
+    sc = scenario("two-point-contact")
+    pin2 = run("two-point-contact", "pinocchio", rtol=sc.run.rtol / 100, atol=sc.run.atol / 100)
+    tol = (max(abs(e) for pair in phase_errors(r, r2) for e in pair) / (1 - RHO_2)
+           + ADAPTIVE_FACTOR * max(abs(e) for pair in phase_errors(pin, pin2) for e in pair))
+    err = max(abs(e) for pair in phase_errors(r, pin) for e in pair)
+    print(f"two-point-contact, redundant vs pinocchio: {err:.3g}, derived {tol:.3g}")
+    assert err <= tol
 
 
 # ------------------------------------------------------------------ exudyn-penalty --
@@ -341,7 +447,7 @@ def test_penalty_contact_phases_within_the_contact_time_bound(name, penalty):
     for b in ref.contacts:
         a = min((c for c in r.contacts if c.constraint == b.constraint), key=lambda c: abs(c.t_start - b.t_start))
         assert abs(a.t_start - b.t_start) <= bound(b.t_start), (b, a)
-        if b.t_end < t_end(name) - 1e-9:
+        if b.t_end < t_end(name) * (1 - 16 * EPS):   # not a phase open to the end of the run
             assert abs(a.t_end - b.t_end) <= bound(b.t_end), (b, a)
         assert a.force[0] == 0.0 and a.force[-1] == 0.0 and max(a.force) > 0.0 and min(a.force) >= 0.0
     if name != "two-point-contact":  # a time shift δt moves the state by at most max|ẋ| δt
@@ -388,33 +494,56 @@ def test_penalty_rest_is_implicit_at_the_lattice_step(penalty):
         assert st["calls_rest"] <= 1.01 * st["time_rest"] / scenario(name).step + 1 + len(r.t), name
 
 
-def test_penalty_converges_to_the_rigid_contact_phase(yardstick):
-    """The collapse's rest, k = 1e6, 1e7, 1e8: the start error (where the bouncing stops)
-    falls like k^(-1/2) up to the log k growth of the number of contacts (measured slope
-    -0.46: 3.5e-2, 1.2e-2, 4.2e-3), the final-state error too (1.2e-2, 2.9e-3, 1.1e-3:
-    slope -0.53); the end error is below 2e-4 for all three (6.9e-5, 1.0e-4, 6.6e-5): the
-    rest forgets how it began, what remains is the rest steps' O(h²) error."""
-    ref = yardstick["unequal-rods-collapse"]
-    ks, starts, ends, finals = [1e6, 1e7, 1e8], [], [], []
-    for k in ks:
+@pytest.fixture(scope="module")
+def penalty_ladder(yardstick):
+    """The collapse on the penalty wall at k = 1e6, 1e7, 1e8: {k: (run, its longest phase)}."""
+    out = {}
+    for k in (1e6, 1e7, 1e8):
         r = ExudynPenaltyEngine(scenario("unequal-rods-collapse"), stiffness=k).simulate(dt_out=0.0)
-        phase = max(r.contacts, key=lambda c: c.t_end - c.t_start)
-        starts.append(abs(phase.t_start - ref.contacts[0].t_start))
-        ends.append(abs(phase.t_end - ref.contacts[0].t_end))
-        finals.append(np.max(np.abs(r.x_final - ref.x_final)))
-    assert -0.6 < fit_order(ks, starts)["order"] < -0.4, starts
-    assert -0.65 < fit_order(ks, finals)["order"] < -0.4, finals
-    assert max(ends) < 2e-4, ends
+        out[k] = (r, max(r.contacts, key=lambda c: c.t_end - c.t_start))
+    return out
 
 
-def test_penalty_at_the_stiffest_k_finishes_the_collapse(yardstick):
+def test_penalty_converges_to_the_rigid_contact_phase(yardstick, penalty_ladder, orders):
+    """The collapse's rest, k = 1e6, 1e7, 1e8.  The start error (where the bouncing stops) is
+    the contacts' durations summed, T_c (n + e/(1 - e)) (:func:`contact_time_bound`, n the
+    contacts before the rest, which grows like log k: 48, 59, 70), so the start error per
+    n + e/(1 - e) falls like T_c, k^(-1/2): the order band (measured -0.53 ± 0.03; the raw
+    errors 3.5e-2, 1.2e-2, 4.2e-3 fall at -0.46).  The final state within max|ẋ| times the bound
+    at the end, at every k (a time shift δt moves the state by at most max|ẋ| δt).  The end:
+    the rest forgets how it began, and a rest on a spring ends within the spring's response
+    time of where the rigid multiplier reaches 0: within SAFETY × T_c (measured 6.9e-5, 1.0e-4,
+    6.6e-5, independent of k; T_c = 1.8e-3, 5.7e-4, 1.8e-4).  (The former claim, the rest
+    steps' O(h²) error below 2e-4, does not hold: halving the step at k = 1e8 moves the end
+    from 6.6e-5 to 4.3e-5 only.)"""
+    ref = yardstick["unequal-rods-collapse"]
+    sc = scenario("unequal-rods-collapse")
+    e = sc.physical.restitution
+    md, p = model(), sc.params.vector()
+    xdot = max(np.max(np.abs(np.array(md.rhs(x, t, p)))) for t, x in zip(ref.t, ref.x))
+    ks, per_contact = sorted(penalty_ladder), []
+    for k in ks:
+        r, phase = penalty_ladder[k]
+        n = sum(1 for i in r.impacts if i.t < phase.t_start)
+        start = abs(phase.t_start - ref.contacts[0].t_start)
+        per_contact.append(start / (n + e / (1 - e)))
+        bound = contact_time_bound(r, e)
+        assert start <= bound(phase.t_start), (k, start)
+        assert abs(phase.t_end - ref.contacts[0].t_end) <= SAFETY * r.stats["max_contact_time"], k
+        assert np.max(np.abs(r.x_final - ref.x_final)) <= xdot * bound(t_end("unequal-rods-collapse")), k
+    orders(ks, per_contact, -0.5, "penalty: rest start per contact")
+
+
+def test_penalty_at_the_stiffest_k_finishes_the_collapse(yardstick, penalty_ladder):
     """k = 1e9 (the work-precision study's stiffest on the collapse; its step-size rule once
     took the square root of a negative gap there): the run finishes, rests once, and the rest
-    starts within the law of the test above, 2 x 42.5 k^(-1/2) (the largest C measured,
-    k = 1e8; ci profile), = 2.7e-3."""
+    starts within the law of the test above, SAFETY × C k^(-1/2), C the largest start error ×
+    k^(1/2) of k = 1e6, 1e7, 1e8 (the derivation's rule: the law bounds every measured point;
+    measured C = 42.5, at k = 1e8)."""
     ref = yardstick["unequal-rods-collapse"]
+    C = max(abs(ph.t_start - ref.contacts[0].t_start) * math.sqrt(k) for k, (_, ph) in penalty_ladder.items())
     k = 1e9
     r = ExudynPenaltyEngine(scenario("unequal-rods-collapse"), stiffness=k).simulate(dt_out=0.0)
     assert r.status is Status.SUCCESS, r.message
     phase = max(r.contacts, key=lambda c: c.t_end - c.t_start)
-    assert abs(phase.t_start - ref.contacts[0].t_start) <= 2 * 42.5 / math.sqrt(k)
+    assert abs(phase.t_start - ref.contacts[0].t_start) <= SAFETY * C / math.sqrt(k)
