@@ -171,14 +171,19 @@ def test_too_short_a_run_beyond_the_horizon_is_not_evaluated():
     assert "Poincaré points" in pair.statistics["reason"]
 
 
+@pytest.mark.tight
 def test_poincare_section_interpolates_and_skips_impacts():
     r = grid_result(base_state, t_end=40.0, dt=0.1, impacts=[impact(4 * math.pi + 0.01, 3)])
     pts = cmp.poincare_section(r, 0.0, 2 * math.pi, 0.0, 40.0)
     ks = [k for k in range(7) if k != 2]                       # period 2 brackets the impact
     assert len(pts) == 6
     expect = np.array([base_state(2 * math.pi * k) for k in ks])
-    assert np.abs(pts[:, :3] - wrap_angle(expect[:, :3])).max() < 1e-4     # cubic Hermite
-    assert np.abs(pts[:, 3:] - expect[:, 3:]).max() < 1e-2                     # linear
+    # the interpolants' remainders on samples dt apart: cubic Hermite (angles with their exact
+    # rates) dt^4/384 max|ψ⁽⁴⁾|, linear (rates) dt^2/8 max|ψ⁽³⁾|, for ψ_i = A_i sin(W_i t + φ)
+    dt, A = 0.1, np.array([0.3, 0.2, 0.1])
+    W3 = np.array(W)
+    assert np.abs(pts[:, :3] - wrap_angle(expect[:, :3])).max() <= dt**4 / 384 * (A * W3**4).max()
+    assert np.abs(pts[:, 3:] - expect[:, 3:]).max() <= dt**2 / 8 * (A * W3**3).max()
 
 
 def test_energy_of_the_rest_state_and_of_a_spinning_rod():

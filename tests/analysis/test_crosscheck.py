@@ -22,6 +22,11 @@ from mbxval.comparisons.analysis.crosscheck import (
 )
 from mbxval.engines import PROBE_QUANTITIES, PROBES, model_probes
 
+#: the crosscheck's tolerances (comparisons/analysis/crosscheck.py's one table) are round-off
+#: bounds of short, well-conditioned computations (1e-12 relative, 1e-11 for the redundant KKT
+#: systems): they hold on any CPU, and every check here asserts them
+pytestmark = pytest.mark.tight
+
 KEYS = {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states", "rods", "set",
         "worst_state", "engine", "quantity"}
 #: probe label -> number of quantities it offers

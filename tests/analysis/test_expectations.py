@@ -31,11 +31,17 @@ def pair(rate, exp=None):
     return p
 
 
+@pytest.mark.tight
 def test_error_growth_measures_the_exponential_rate():
+    """Constructed: the difference of two O(1) columns carries EPS absolute, so log(error)
+    carries at most EPS / 1e-6 from where the window starts (1e-6); the fitted slope over the
+    window (t_to - t_from) to that over its length; the window starts at the first sample
+    above 1e-6, within one grid step (0.02)."""
     a, b = diverging(0.7)
     g = error_growth(state_error(a, b), 1e-6, 0.1)
-    assert g["rate"] == pytest.approx(0.7, rel=1e-6) and g["rate_stderr"] < 1e-6
-    assert g["t_from"] == pytest.approx(np.log(1e-6 / 1e-8) / 0.7, abs=0.03)
+    slope_roundoff = np.finfo(float).eps / 1e-6 / (g["t_to"] - g["t_from"])
+    assert g["rate"] == pytest.approx(0.7, abs=slope_roundoff) and g["rate_stderr"] <= slope_roundoff
+    assert g["t_from"] == pytest.approx(np.log(1e-6 / 1e-8) / 0.7, abs=a.t[1] - a.t[0])
     assert error_growth(state_error(a, a), 1e-6, 0.1) is None
 
 
