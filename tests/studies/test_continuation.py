@@ -24,8 +24,12 @@ from mbxval.comparisons.cli import main
 from mbxval.reference import load_scenario
 from mbxval.reference.driver.flow import Flow, IntegratorOptions
 
-#: the continuation's parameter precision, and the "located to 1e-7" of the issue
-TOL, REQUIRED = 1e-8, 1e-7
+#: the continuation's parameter precision (its locate_tol, the default), and the issue's
+#: requirement "located to 1e-7", which that precision must meet
+TOL, REQUIRED = studies.ContinuationSettings().locate_tol, 1e-7
+EPS = float(np.finfo(float).eps)
+#: the shooting's stopping rule: the period map's residual below this
+NEWTON_TOL = studies.OrbitSettings().newton_tol
 
 
 def _quiet(**kw) -> studies.SweepOptions:
@@ -61,6 +65,7 @@ def _condition_numbers(M):
     return w, kappa
 
 
+@pytest.mark.tight
 def test_green_orbit_multipliers_equal_the_variational_flow_and_cvodes():
     sc = load_scenario("paper-q0750-green")
     res = studies.continuation(sc, lo=0.7499, hi=0.7501, seeds=[_seed("paper-q0750-green")],
@@ -73,52 +78,64 @@ def test_green_orbit_multipliers_equal_the_variational_flow_and_cvodes():
     flow = Flow(params, np.asarray(p.state), 0.0, variational=True,
                 options=IntegratorOptions(integrator="dopri5", rtol=1e-12, atol=1e-13))
     flow.advance(flow.period)
-    assert np.abs(flow.x - np.asarray(p.state)).max() < 1e-9   # on the orbit
+    # on the orbit: the same period map as the shooting's (DOPRI5 at its rtol), whose residual
+    # met the Newton tolerance
+    assert np.abs(flow.x - np.asarray(p.state)).max() <= NEWTON_TOL
     mu_flow = np.sort_complex(np.linalg.eigvals(flow.phi))
     mu_branch = np.sort_complex(np.asarray(p.multipliers))
-    assert np.abs(mu_flow - mu_branch).max() < 1e-12
+    # the same monodromy: its eigenvalues to their round-off, 64 EPS ‖M‖ times their condition
+    w, kappa = _condition_numbers(flow.phi)
+    assert np.abs(mu_flow - mu_branch).max() <= 64 * EPS * np.linalg.norm(flow.phi, 2) * kappa.max()
     # CVODES (CasADi) at tolerance 1e-12: monodromy entries O(1) with errors of at most
     # 1e-12 per step over ~1e3 steps for each integrator, ||dM||_2 <= 6 * 2e-9; first-order
     # eigenvalue perturbation |d mu_i| <= kappa_i ||dM||
     lam, *_ = floquet_exponents(params, np.asarray(p.state))
-    w, kappa = _condition_numbers(flow.phi)
     order = np.argsort(-np.abs(w))
     mod_cvodes = np.exp(lam * flow.period)        # descending, like |w[order]|
     assert np.all(np.abs(np.abs(w[order]) - mod_cvodes) <= kappa[order] * 6 * 2e-9)
     assert p.stable and p.gap_margin > 0.3     # never near the wall
 
 
-def test_newton_shooting_converges_quadratically():
+def test_newton_shooting_converges_quadratically(orders):
     sc = load_scenario("paper-q07885-blue")
     f = Flow(sc.params, sc.x0, 0.0)
     f.advance(300 * f.period)
     orbit = studies.newton_orbit(sc.params, f.x)
-    assert orbit.converged and orbit.residuals[-1] < 1e-10
+    assert orbit.converged and orbit.residuals[-1] < NEWTON_TOL
     direction = np.random.default_rng(7).normal(size=6)
     direction /= np.linalg.norm(direction)
     r0, r1 = [], []
-    for eps in (1e-3, 1e-4):
+    for eps in (1e-3, 1e-4, 1e-5):
         sh = studies.newton_orbit(sc.params, orbit.x + eps * direction,
                                   settings=studies.OrbitSettings(newton_max=1))
         r0.append(sh.residuals[0])
         r1.append(sh.residuals[1])
-    # quadratic: the first Newton residual scales like the square of the initial one
-    order = math.log(r1[0] / r1[1]) / math.log(r0[0] / r0[1])
-    assert order == pytest.approx(2.0, abs=0.1)
+    # quadratic: the first Newton residual scales like the square of the initial one (the
+    # order band of r1 against r0, theory 2)
+    orders(r0, r1, 2.0, "Newton's residuals")
 
 
 # ------------------------------------------------------------------ fold ----
 
+@pytest.mark.tight
 def test_fold_of_the_table1_6d_orbit_located_and_bracketed_by_a_sweep(fig4c):
     b = _branch(fig4c, "paper-q07885-table1-6d")
     folds = [f for f in b.bifurcations if f.kind == "fold"]
     assert len(folds) == 1
     fold = folds[0]
-    assert fold.precision < REQUIRED
+    assert fold.precision <= TOL < REQUIRED
     # the branch turns there: no orbit of the branch below the fold, a stable and an unstable one above
     assert min(p.value for p in b.points) >= fold.value - REQUIRED
     assert {sd["stable"] for sd in fold.sides} == {True, False}
-    assert abs(fold.critical - 1.0) < 1e-3          # a real multiplier at +1 (a square-root fold)
+    # a real multiplier at +1 (a square-root fold): μ - 1 ∝ sqrt(q - q_fold), so at the located
+    # value, TOL from the fold, within C sqrt(TOL), C the largest |μ - 1| / sqrt(q - q_fold)
+    # of the branch's points nearest the fold (SAFETY × that: the derivation's rule)
+    from mbxval.comparisons.analysis.derivation import SAFETY
+    crit = lambda pt: min(abs(m - 1.0) for m in pt.multipliers)  # noqa: E731
+    near = sorted((pt for pt in b.points if abs(pt.value - fold.value) > TOL), key=lambda pt: abs(pt.value - fold.value))[:4]
+    C = max(crit(pt) / math.sqrt(abs(pt.value - fold.value)) for pt in near)
+    print(f"fold: |μ - 1| = {abs(fold.critical - 1.0):.3g}, bound {SAFETY * C * math.sqrt(TOL):.3g}")
+    assert abs(fold.critical - 1.0) <= SAFETY * C * math.sqrt(TOL)
     # the brute-force sweep (time integration, each point from the previous state) must see
     # the orbit go between the neighbours that bracket the fold, once each point runs longer
     # than the slow passage past the fold (~60 periods 8e-6 below it; with the default 50
@@ -139,11 +156,18 @@ def test_fold_of_the_table1_6d_orbit_located_and_bracketed_by_a_sweep(fig4c):
 
 # -------------------------------------------------------- neimark-sacker ----
 
+@pytest.mark.tight
 def test_neimark_sacker_of_the_blue_orbit_located_and_bracketed_by_a_sweep(fig4c):
     b = _branch(fig4c, "paper-q07885-blue")
     (ns,) = [f for f in b.bifurcations if f.kind == "neimark-sacker"]
-    assert ns.precision < REQUIRED
-    assert abs(abs(ns.critical) - 1.0) < 1e-6 and abs(ns.critical.imag) > 0.1
+    assert ns.precision <= TOL < REQUIRED
+    # |μ| crosses 1 transversally: at the located value, TOL from the crossing, within
+    # TOL × max d|μ|/dq of the branch's neighbouring points (SAFETY × that)
+    from mbxval.comparisons.analysis.derivation import SAFETY
+    near = sorted(b.points, key=lambda pt: abs(pt.value - ns.value))[:4]
+    slope = max(abs(max(abs(m) for m in pt.multipliers) - 1.0) / abs(pt.value - ns.value) for pt in near)
+    print(f"NS: ||μ| - 1| = {abs(abs(ns.critical) - 1.0):.3g}, bound {SAFETY * slope * TOL:.3g}")
+    assert abs(abs(ns.critical) - 1.0) <= SAFETY * slope * TOL and abs(ns.critical.imag) > 0.1
     above = [p for p in b.points if p.value > ns.value + REQUIRED]
     below = [p for p in b.points if p.value < ns.value - REQUIRED]
     assert all(p.stable for p in above) and not any(p.stable for p in below)
@@ -157,6 +181,7 @@ def test_neimark_sacker_of_the_blue_orbit_located_and_bracketed_by_a_sweep(fig4c
 
 # --------------------------------------------------------------- grazing ----
 
+@pytest.mark.tight
 def test_grazing_changes_the_impact_count_exactly_at_the_located_value():
     sc = load_scenario("paper-q07885-green")
     res = studies.continuation(sc, lo=0.7648, hi=0.7885, seeds=[_seed("paper-q07885-red",
@@ -165,7 +190,7 @@ def test_grazing_changes_the_impact_count_exactly_at_the_located_value():
                                settings=studies.ContinuationSettings(step=2e-3, locate_tol=TOL))
     (b,) = res.branches
     (g,) = [f for f in b.bifurcations if f.kind == "grazing"]
-    assert g.precision < REQUIRED and b.ends[0]["reason"].startswith("grazing")
+    assert g.precision <= TOL < REQUIRED and b.ends[0]["reason"].startswith("grazing")
     assert all(p.impacts_per_period == 2 for p in b.points)
     # just above: a 2-impact orbit whose tip misses the wall by the margin, vanishing linearly
     settings = studies.OrbitSettings()
@@ -179,7 +204,12 @@ def test_grazing_changes_the_impact_count_exactly_at_the_located_value():
     assert 0.0 < m1 < m2
     assert orbit[REQUIRED][1].gap_margin_constraint == 3         # the tip, O4
     zero = g.value + REQUIRED - m1 * REQUIRED / (m2 - m1)
-    assert abs(zero - g.value) < 0.1 * REQUIRED
+    # the margins' zero, extrapolated linearly, is the located grazing: to its precision TOL
+    # plus the extrapolation's error, which the margins' departure from linearity measures
+    # (|m2 - 2 m1| against their slope, over the step)
+    nonlinear = abs(m2 - 2 * m1) / (m2 - m1) * REQUIRED
+    print(f"grazing: zero {zero - g.value:.3g} from the located value, bound {TOL + nonlinear:.3g}")
+    assert abs(zero - g.value) <= TOL + nonlinear
     # just below: the same state hits the wall with the tip twice more per period
     below = studies.period_map(sc.params.replace(q1=g.value - REQUIRED), orbit[REQUIRED][0],
                                variational=False)
@@ -252,7 +282,7 @@ def test_period5_window_fold_grazing_and_period_doubling_switch():
     kinds = {f.kind: f for f in b5.bifurcations}
     assert {"fold", "grazing", "period-doubling"} <= set(kinds)
     for f in b5.bifurcations:
-        assert f.precision < REQUIRED
+        assert f.precision <= TOL < REQUIRED
     # brute force from the seed both ways (spacing 5e-4): the orbit is lost between the
     # neighbours that bracket the grazing (down) and the fold (up)
     for lo, hi, d, what in ((0.7655, 0.768, "down", "grazing"), (0.768, 0.7705, "up", "fold")):
@@ -263,4 +293,4 @@ def test_period5_window_fold_grazing_and_period_doubling_switch():
     b10 = [b for b in res.branches if b.period == 10]
     assert b10 and b10[0].seed.origin == "period-doubling"
     start = min(b10[0].points, key=lambda p: abs(p.value - kinds["period-doubling"].value))
-    assert abs(start.value - kinds["period-doubling"].value) < 1e-3
+    assert abs(start.value - kinds["period-doubling"].value) <= 2e-4   # within the continuation's step

@@ -15,12 +15,33 @@ import numpy as np
 import pytest
 
 from mbxval.comparisons import studies
+from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
+from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.reference import load_scenario
 from mbxval.reference.geometry import state_distance
+from mbxval.reference.scenario import scenario_from_params
 
 GREEN_075 = "paper-q0750-green"
 GREEN_07885 = "paper-q07885-green"
 RS = studies.RecurrenceSettings()
+
+
+def _from(sc, x0):
+    """``sc`` started at ``x0`` (its parameters and integrator): for arithmetic floors."""
+    return scenario_from_params(sc.params, x0, run={"integrator": sc.run.integrator,
+                                                    "steps_per_period": sc.run.steps_per_period,
+                                                    "t_end": sc.run.t_end}, name="cell")
+
+
+def on_cycle_within(sc, section) -> float:
+    """How far the last point of a section approaching a stable period-1 cycle may still be
+    from it: |x - x*| <= |P(x) - x| / (1 - ρ) at its first point (ρ the largest multiplier
+    modulus, Floquet), carried k periods on by ρ^k: d1 ρ^k / (1 - ρ), k = len(section) - 1."""
+    from mbxval.comparisons.analysis.table1 import floquet_exponents
+    lam, *_ = floquet_exponents(sc.params, sc.x0)
+    rho = float(np.exp(np.max(lam) * sc.period))
+    d1 = float(state_distance(section[1], section[0]))
+    return d1 * rho ** (len(section) - 1) / (1 - rho)
 
 
 def _quiet(**kw) -> studies.SweepOptions:
@@ -137,6 +158,7 @@ def test_recurrence_labels_do_not_depend_on_the_executor_or_a_resume(tmp_path):
     assert max(c.periods_run for c in rec) < st.settle_periods <= min(c.periods_run for c in own)
 
 
+@pytest.mark.tight
 def test_a_cell_near_no_known_attractor_runs_the_current_rules():
     """Watching costs engine calls of other lengths, never another classification."""
     sc = load_scenario(GREEN_075)
@@ -149,9 +171,12 @@ def test_a_cell_near_no_known_attractor_runs_the_current_rules():
         assert (new.kind, new.period, new.how, new.periods_run, new.impacts_per_period) == \
             (old.kind, old.period, old.how, old.periods_run, old.impacts_per_period)
         # the spans start at other multiples of T: round-off apart, which hyperchaos grows
-        # (λ1 ≈ 0.04 per unit time over 120 periods: by ~e^30) and a stable orbit does not
+        # (λ1 ≈ 0.04 per unit time over 120 periods: by ~e^30) and a stable orbit does not:
+        # FLOOR_SAFETY × the run's arithmetic floor
         if new.kind == "periodic":
-            assert state_distance(new.x_final, old.x_final) < 1e-9
+            run = dict(t_end=sc.t0 + new.periods_run * sc.period, dt_out=0.0)
+            floor = arithmetic_spread(_from(sc, x0), **run)["x_final"]
+            assert state_distance(new.x_final, old.x_final) <= FLOOR_SAFETY * floor
         # a non-periodic cell carries the net of its section points, spaced radius / 2
         if new.kind == "non-periodic":
             net = np.asarray(new.points)
@@ -162,6 +187,7 @@ def test_a_cell_near_no_known_attractor_runs_the_current_rules():
 
 # ---------------------------------------------------------- continuation ----
 
+@pytest.mark.tight
 def test_a_run_stops_once_settled_on_the_reference_cycle_and_only_then():
     """The green orbit of q1 = 0.7885 from a state on it: it settles at once on its own cycle,
     never on one with other impacts, another period or another place."""
@@ -178,7 +204,11 @@ def test_a_run_stops_once_settled_on_the_reference_cycle_and_only_then():
     on = studies.run_section(eng, x0, reference=ref([x0]), recurrence=RS, **kw)
     assert on.recognised and on.t_final / sc.period <= 20
     assert studies.classify_section(on.section).period == 1 and on.impacts == 0
-    assert state_distance(on.section[-1], plain.section[-1]) < 1e-5  # the same cycle
+    # the same cycle: the same engine's discrete cycle, the early stop still approaching it (the
+    # plain run's 150 periods are on it): within the approach's geometric tail, plus the floor
+    floor = arithmetic_spread(_from(sc, x0), t_end=plain.t_final, dt_out=0.0)["x_final"]
+    assert state_distance(on.section[-1], plain.section[-1]) <= (
+        on_cycle_within(sc, on.section) + on_cycle_within(sc, plain.section) + FLOOR_SAFETY * floor)
     shifted = x0.copy()
     shifted[3] += 2 * RS.radius
     for other in (ref([x0], impacts=2.0),  # another impact count (a grazing)
@@ -188,7 +218,9 @@ def test_a_run_stops_once_settled_on_the_reference_cycle_and_only_then():
         # not recognised: the current rules' run, sampled the same (spans of other lengths)
         assert not run.recognised and run.t_final == plain.t_final
         assert run.section.shape == plain.section.shape
-        assert np.abs(run.section - plain.section).max() < 1e-9
+        # spans of other lengths on a stable cycle: round-off apart (FLOOR_SAFETY × the floor)
+        floor = arithmetic_spread(_from(sc, x0), t_end=plain.t_final, dt_out=0.0)["x_final"]
+        assert np.abs(run.section - plain.section).max() <= FLOOR_SAFETY * floor
 
 
 def test_continuation_with_recurrence_keeps_every_classification():

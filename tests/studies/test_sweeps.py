@@ -136,6 +136,7 @@ def test_dask_local_cluster_matches_local_processes():
 
 # ------------------------------------------------------------- transitions --
 
+@pytest.mark.tight
 def test_grazing_transition_found_at_the_orbits_deepest_point():
     """Lowering the wall (η) onto the impact-free orbit of q1 = 0.75: impacts begin
     exactly when η passes the orbit's largest depth (cos ψ1 + cos ψ2 + cos ψ3 of the tip)."""
@@ -155,9 +156,12 @@ def test_grazing_transition_found_at_the_orbits_deepest_point():
     assert tr.from_.endswith("without impacts") and tr.to.endswith("with impacts")
     assert min(tr.between) < depth < max(tr.between)
     (ref,) = res.refined
-    assert ref.between[1] - ref.between[0] <= 0.004 + 1e-12
-    # (the depth sampled every T/4000 is short of the true maximum by ~1e-6)
-    assert ref.between[0] - 1e-5 <= depth <= ref.between[1]
+    assert ref.between[1] - ref.between[0] <= 0.004 * (1 + 16 * np.finfo(float).eps)   # the refine width
+    # the depth sampled every T/4000 is short of the true maximum by at most the samples'
+    # curvature over half a spacing, max |Δ²y| / 8 (a parabola through the largest samples)
+    y = -studies.observable("yO4", one.x, sc.params)
+    short = np.abs(np.diff(y, 2)).max() / 8
+    assert ref.between[0] - short <= depth <= ref.between[1]
 
 
 # --------------------------------------------------------------- exponents --

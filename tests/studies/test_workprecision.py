@@ -31,6 +31,7 @@ def _orders(res):
     return {(o["engine"], o["line"]): o for o in res.orders}
 
 
+@pytest.mark.tight
 def test_smooth_orders_match_theory_within_their_fit_error(tmp_path):
     # RK4 4, DOPRI5 with fixed steps 5 (the reference's DOPRI5 with h0 = hmax = h and tolerances
     # that accept every step), MuJoCo's semi-implicit Euler 1, in the asymptotic range, each
@@ -45,7 +46,11 @@ def test_smooth_orders_match_theory_within_their_fit_error(tmp_path):
                           fixed={"integrator": "euler"}, scenarios=("smooth",), expected=1.0))
     res = _study(lines, SMOOTH, tmp_path)
     floor = res.floors["smooth"]["state"]
-    assert floor < 1e-11  # the yardstick converged: rtol 1e-12 and 1e-13 agree to this
+    # the yardstick converged: its floor (rtol 1e-12 against 1e-13) is below every point's error
+    # by the calibration's FLOOR_FACTOR (a point within it would measure round-off, not the law)
+    from mbxval.comparisons.analysis.calibration import FLOOR_FACTOR
+    smallest = min(min(o["errors"]) for o in res.orders)
+    assert FLOOR_FACTOR * floor <= smallest, (floor, smallest)
     checks = res.to_dict()["checks"]
     assert checks["yardstick_converged"] == {"smooth": True} and not checks["mismatches"]
     orders = _orders(res)
@@ -67,11 +72,12 @@ def test_penalty_wall_converges_like_k_to_the_minus_half(tmp_path):
     res = _study([line], plans, tmp_path)
     o = _orders(res)[("exudyn-penalty", "dopri5")]
     assert o["points"] == 4 and o["axis"] == "k"
-    assert abs(o["order"] - (-0.5)) <= 0.05, o
+    assert abs(o["order"] - (-0.5)) <= 0.05, o   # the acceptance: within 0.05
     # the rigid-wall limit is approached: the stiffest wall's impact times are the closest
     assert o["errors"] == sorted(o["errors"], reverse=True)
 
 
+@pytest.mark.tight
 def test_netcdf_opens_with_the_configuration_coordinates(tmp_path):
     xr = pytest.importorskip("xarray")
     lines = [Line("reference", "rk4", "steps_per_period", (250, 500), fixed={"integrator": "rk4"},
@@ -89,9 +95,16 @@ def test_netcdf_opens_with_the_configuration_coordinates(tmp_path):
         sel = ds.where(ds["line"] == "rk4", drop=True)
         assert sorted(sel["steps_per_period"].values.tolist()) == [250.0, 500.0]
         state = ds["error"].sel(metric="state").values
-        assert all(0 < v < 1e-4 for v in state)
+        # errors, not garbage: positive, and smaller at the finer setting of each line
+        assert all(v > 0 for v in state)
+        for line, coord, finer in (("rk4", "steps_per_period", 500.0), ("dopri5", "rtol", 1e-9)):
+            rows = [i for i in range(len(state)) if str(ds["line"].values[i]) == line]
+            fine = [i for i in rows if float(ds[coord].values[i]) == finer]
+            assert len(fine) == 1 and all(state[fine[0]] < state[i] for i in rows if i != fine[0]), line
         assert (ds["cpu_per_time_unit"].values > 0).all()
-        assert float(ds["floor"].sel(floor_scenario="smooth", metric="state")) < 1e-11
+        # the yardstick's floor below every error by the calibration's FLOOR_FACTOR
+        from mbxval.comparisons.analysis.calibration import FLOOR_FACTOR
+        assert FLOOR_FACTOR * float(ds["floor"].sel(floor_scenario="smooth", metric="state")) <= state.min()
         # round trip: the file holds the errors and costs of the JSON rows, configuration by configuration
         for i, r in enumerate(res.rows):
             assert float(ds["error"].sel(metric="state").values[i]) == r["errors"]["state"]
