@@ -27,9 +27,6 @@ import math
 import numpy as np
 import pytest
 
-#: the unit round-off of the round-off bounds (k · EPS · scale)
-EPS = float(np.finfo(float).eps)
-
 #: marker -> importable module of the engine library it needs
 ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "mujoco",
                     "drake": "pydrake"}
