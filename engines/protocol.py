@@ -214,6 +214,9 @@ class Engine(abc.ABC):
 
     name: ClassVar[str] = "engine"
     capabilities: ClassVar[Capabilities] = Capabilities()
+    #: the engine's known findings: conformance check -> what is known and where it is shown
+    #: (``reports/engine-findings.md``); such a check failing is KNOWN, passing a failure
+    findings: ClassVar[dict] = {}
 
     def __init__(self, scenario: Scenario, **options):
         self.scenario = scenario

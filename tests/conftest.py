@@ -23,9 +23,7 @@ Kinds of tolerance in the tests (each assertion says which it is):
 from __future__ import annotations
 
 import importlib.util
-import math
 
-import numpy as np
 import pytest
 
 #: marker -> importable module of the engine library it needs
@@ -64,27 +62,7 @@ def pytest_collection_modifyitems(config, items):
         item.add_marker(pytest.mark.skip(reason=why_siconos))
 
 
-def order_band(xs, ys) -> dict:
-    """The convergence order of ``ys`` against ``xs`` (:func:`~mbxval.comparisons.analysis.
-    calibration.fit_order`, the project's one fit) with the band a theory must fall in.
-
-    band = order_ci95 + bend: the straight-line fit's 95 % interval is statistical only; a ladder
-    that is not yet asymptotic bends (its local orders log(y_i/y_i+1)/log(x_i/x_i+1) drift
-    toward the order as the setting shrinks), and a fit cannot tell a bend of that size from the
-    order, so the band adds the largest difference between two local orders.  Returns the fit's
-    dict with ``local`` (the local orders), ``bend`` and ``band``; :func:`assert_order` asserts.
-    """
-    from mbxval.comparisons.analysis.calibration import fit_order
-    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
-    fit = fit_order(xs, ys)
-    local = np.log(ys[:-1] / ys[1:]) / np.log(xs[:-1] / xs[1:])
-    bend = float(np.ptp(local)) if local.size > 1 else math.nan
-    ci = fit["order_ci95"]
-    return {**fit, "local": local.tolist(), "bend": bend, "band": ci + bend}
-
-
-#: a band wider than this cannot tell an order from the next one (p ± 1): the check is not sharp
-SHARP_BAND = 0.5
+from mbxval.comparisons.analysis.calibration import SHARP_BAND, order_band  # noqa: E402 - the one fit
 
 
 def assert_order(xs, ys, theory: float, what: str = "") -> dict:

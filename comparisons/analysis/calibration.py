@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["QUANTITIES", "TOLERANCE_OF", "FLOOR_FACTOR", "fit_order", "case_key", "LawFit", "law_fit",
+__all__ = ["QUANTITIES", "TOLERANCE_OF", "FLOOR_FACTOR", "fit_order", "order_band", "order_holds", "SHARP_BAND",
+           "case_key", "LawFit", "law_fit",
            "Calibration", "CalibrationError", "default_calibration_path", "load_calibration"]
 
 #: the quantities a law covers, and the tolerance of each
@@ -64,6 +65,32 @@ def fit_order(xs, ys) -> dict:
     ci = float(stats.t.ppf(0.975, lx.size - 2) * fit.stderr)
     return {"order": float(fit.slope), "order_stderr": float(fit.stderr), "order_ci95": ci,
             "points": int(lx.size)}
+
+
+#: an order band wider than this cannot tell an order from the next one (p ± 1): not a sharp check
+SHARP_BAND = 0.5
+
+
+def order_band(xs, ys) -> dict:
+    """The convergence order of ``ys`` against ``xs`` (:func:`fit_order`) with the band a theory
+    must fall in: band = order_ci95 + bend.  The straight-line fit's 95 % interval is statistical
+    only; a ladder that is not yet asymptotic bends (its local orders log(y_i/y_i+1)/log(x_i/x_i+1)
+    drift toward the order as the setting is refined), and a fit cannot tell a bend of that size
+    from the order, so the band adds the largest difference between two local orders.  Returns
+    the fit's dict with ``local`` (the local orders), ``bend`` and ``band`` (nan below 3 points)."""
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    fit = fit_order(xs, ys)
+    local = np.log(ys[:-1] / ys[1:]) / np.log(xs[:-1] / xs[1:]) if xs.size > 1 else np.zeros(0)
+    bend = float(np.ptp(local)) if local.size > 1 else math.nan
+    return {**fit, "local": local.tolist(), "bend": bend, "band": fit["order_ci95"] + bend}
+
+
+def order_holds(xs, ys, theory: float) -> tuple[bool, dict]:
+    """Whether ``ys`` converge at order ``theory``: three points or more, a sharp band
+    (< :data:`SHARP_BAND`) and the theory within it (:func:`order_band`)."""
+    b = order_band(xs, ys)
+    ok = len(ys) >= 3 and math.isfinite(b["band"]) and b["band"] < SHARP_BAND and abs(b["order"] - theory) <= b["band"]
+    return bool(ok), b
 
 
 def case_key(scenario: str, sets=()) -> str:

@@ -48,6 +48,7 @@ COMMANDS = {
     "workprecision": "mbxval.comparisons.cli.workprecision",
     "calibrate": "mbxval.comparisons.cli.calibrate",
     "tolerances": "mbxval.comparisons.cli.tolerances",
+    "conformance": "mbxval.comparisons.cli.conformance",
 }
 
 

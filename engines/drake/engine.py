@@ -218,6 +218,10 @@ class DrakeDiscreteEngine(_DrakeEngine):
     """
 
     name = "drake-discrete"
+    findings = {"declared law": "Drake's discrete contact loses restitution numerically (1 - e_eff/e ~ "
+                "3 dt sqrt(k) while small; nearly plastic, chattering impacts near a rigid wall): the "
+                "state after an impact does not converge at first order in dt at affordable steps "
+                "(reports/engine-findings.md)"}
     capabilities = Capabilities(contact=("soft", "hunt-crossley"), integrators=("discrete",),
                                 spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,

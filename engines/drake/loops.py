@@ -346,6 +346,11 @@ class ContinuousRun(_Run):
         watch.fired.clear()
         watch.in_contact = [c is not None for c in self.open]
         integrator = self.integrator = sim.get_mutable_integrator()
+        # every run starts the integrator afresh: its step-size controller keeps the last run's
+        # ideal next step otherwise, and a run would depend on the runs before it (found by the
+        # conformance suite: two equal runs on one engine differed by 1.3e-6)
+        integrator.Reset()
+        integrator.set_target_accuracy(eng.options["accuracy"])
         integrator.ResetStatistics()
         self.h_max = self.h_now = eng.options["max_step"] / self.alpha
         self.explicit = eng.options["integrator"] in EXPLICIT

@@ -101,6 +101,9 @@ class PyBulletEngine(Engine):
     """
 
     name = "pybullet"
+    findings = {"declared law": "at its defaults PyBullet's predictive contacts act before a point touches "
+                "the wall and shrink its rebound to nothing, so impacts do not converge in dt (finding P1, "
+                "reports/engine-findings.md); pybullet-corrected switches them off"}
     capabilities = Capabilities(contact=("soft", CONTACT_MODEL), integrators=INTEGRATORS,
                                 spectra=("perturbation",), restart=True, persistent_contact=False,
                                 multi_contact=True, coordinates="minimal", time="physical", impacts="stepped")
@@ -190,5 +193,6 @@ class PyBulletCorrectedEngine(PyBulletEngine):
     restitution threshold, no predictive contacts, no contact slop (options as for ``pybullet``)."""
 
     name = "pybullet-corrected"
+    findings: dict = {}
     settings_defaults = {"contact_erp": 0.0, "restitution_threshold": 0.0, "predictive_contacts": False,
                          "contact_slop": 0.0}
