@@ -12,7 +12,7 @@ exactly as a check compares; each case also gets its arithmetic floor (the refer
 against its contracted build and a one-ulp shift of its initial state) and the facts of
 its impacts.  The result, with the versions and the machine it was measured on, replaces
 FILE (default: the calibration mbxval reads, reports/workprecision/calibration.json in a
-checkout; --merge keeps what FILE has for other cases).  Commit it: every command derives
+checkout; --merge keeps what FILE has and measures only what it lacks).  Commit it: every command derives
 its tolerances from it (`mbxval tolerances` shows how).  About 15 minutes on 2 cores for
 ci and paper.
 """
@@ -32,7 +32,7 @@ def add_arguments(parser):
     parser.add_argument("--engines", type=name_list, help="only these engines (and the reference)")
     parser.add_argument("--only", action="append", metavar="CHECK", help="only this check (repeatable)")
     parser.add_argument("--out", help="the calibration file to write (default: the one mbxval reads)")
-    parser.add_argument("--merge", action="store_true", help="keep FILE's other cases")
+    parser.add_argument("--merge", action="store_true", help="keep FILE and measure only what it lacks")
     parser.add_argument("--workers", type=positive_int, help="parallel processes (default: CPU count)")
     parser.add_argument("--json", action="store_true", help="print a summary as JSON")
 
@@ -56,9 +56,12 @@ def run(args) -> int:
     if args.only and not entries:
         raise ValueError(f"--only {', '.join(args.only)}: no such check in the profiles")
     entries = list(dict.fromkeys(entries))
+    # --merge: FILE's cases stay, and only what it lacks (a case, an engine's law, its setting)
+    # is measured
     cal = load_calibration(out) if args.merge else Calibration(path=str(out))
-    for key in {e.case for e in entries}:  # measured anew
-        cal.cases.pop(key, None)
+    if args.merge:
+        from ..runs.calibrate import missing_entries
+        entries = missing_entries(entries, cal)
     start = time.perf_counter()
     calibrate(entries, workers=args.workers, progress=True, calibration=cal)
     wall = time.perf_counter() - start

@@ -43,10 +43,11 @@ SAMPLES_PER_CONTACT = 32
 #: a window around a record t: [t − BEFORE T_c, t + AFTER T_c]
 BEFORE, AFTER = 2.0, 4.0
 #: a profile's compliant runs are audited again over at most their first RERUN_SPAN time units
-#: (the span the profiles' compliant tolerances were derived on): the rerun costs what the run
-#: did, and on a chaotic orbit an error-controlled engine's rerun drifts from the run whose
-#: contacts placed its windows
-RERUN_SPAN = 40.0
+#: (the first impacts of every check, a few per run, which is what a contact model's audit
+#: measures: penetration, e_eff and the energy lost per impact): the rerun costs what the run
+#: did over that span, and on a chaotic orbit an error-controlled engine's rerun drifts from
+#: the run whose contacts placed its windows; `mbxval audit` audits a whole run
+RERUN_SPAN = 10.0
 
 
 def rigid_step(engine) -> float:
