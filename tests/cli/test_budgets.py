@@ -26,8 +26,9 @@ def _run(argv):
 CASES = [
     (["simulate", "smooth", "--set", f"run.steps_per_period={HUGE}", "--t-end", "1000"], "steps_per_period"),
     (["simulate", "smooth", "--option", f"steps_per_period={HUGE}", "--t-end", "1000"], "steps_per_period"),
+    # 1e9 units at rtol 3e-14: 4 days at this machine's 3.6e-4 s per unit, a margin no CPU closes
     (["simulate", "smooth", "--set", "run.integrator=dopri5", "--set", "run.rtol=3e-14", "--set",
-      "run.atol=1e-300", "--t-end", "1e7", "--dt-out", "0"], "rtol"),
+      "run.atol=1e-300", "--t-end", "1e9", "--dt-out", "0"], "rtol"),
     (["simulate", "smooth", "--t-end", "1e8"], "--t-end"),
     (["simulate", "impacting-periodic", "--engine", "mujoco", "--option", "timestep=1e-9"], "timestep"),
     (["lyapunov", "smooth", "--t-end", "1e8"], "--t-end"),
@@ -105,21 +106,25 @@ def test_an_in_process_job_stops_at_its_timeout():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("workers,resolution,limit", [("1", 20, 2.0), ("2", 30, 6.0)])
-def test_a_sweep_past_its_limit_stops_keeping_every_finished_point(tmp_path, monkeypatch, workers,
-                                                                   resolution, limit):
+@pytest.mark.parametrize("workers,resolution", [("1", 20), ("2", 40)])
+def test_a_sweep_past_its_limit_stops_keeping_every_finished_point(tmp_path, monkeypatch, workers, resolution):
     """A sweep stopped by its wall-clock limit exits 1 (TIME_LIMIT), stores no cell cut short by
-    the limit, and --resume finishes it."""
+    the limit, and --resume finishes it.  The limit is half of what the whole sweep takes on this
+    machine (measured first, into a store of its own): reached on a fast machine and a slow one."""
     from mbxval.comparisons.cli import _budget, basins
     store = tmp_path / "s.jsonl"
-    grid = ["basins", GREEN, "--resolution", str(resolution), "--exponent-periods", "0", "--quiet", "--store", str(store),
+    grid = ["basins", GREEN, "--resolution", str(resolution), "--exponent-periods", "0", "--quiet",
             "--workers", workers]
     monkeypatch.setattr(_budget, "basins", lambda *a, **k: 0.0)
+    start = time.monotonic()
+    assert _run([*grid, "--store", str(tmp_path / "whole.jsonl")])[0] == 0
+    limit = 0.5 * (time.monotonic() - start)
+    grid += ["--store", str(store)]
     monkeypatch.setattr(basins, "SWEEP_TIME_LIMIT", limit)
     start = time.monotonic()
     code, _, err = _run(grid)
     assert code == 1 and "TIME_LIMIT" in err and "finished points are safe" in err, err
-    assert time.monotonic() - start < 60.0
+    assert time.monotonic() - start < 2 * limit + 30.0   # stops at the limit (hang detection)
     rows = [json.loads(line) for line in store.read_text().splitlines()[1:]]
     assert 0 < len(rows) < resolution**2 and all(r["record"]["status"] != "failed" for r in rows)
     monkeypatch.undo()
