@@ -16,6 +16,11 @@ import pytest
 
 GRID = ["basins", "paper-q07885-green", "--resolution", "10", "--exponent-periods", "0", "--quiet"]
 CELLS = 100  # the 10 x 10 grid above: long enough (about 1 s) to interrupt in its middle
+#: the serial sweep's grid: 20 x 20 (about 4 s here), so that the interrupt sent after its first
+#: points lands in its middle also when the machine is loaded (at 10 x 10 a busy machine could
+#: finish the sweep before the signal arrived)
+SERIAL = ["--resolution", "20"]
+SERIAL_CELLS = 400
 
 
 def _records(store: Path) -> int:
@@ -26,6 +31,7 @@ def _records(store: Path) -> int:
 
 def _start(args, store: Path):
     cmd = [sys.executable, "-m", "mbxval.comparisons.cli", *GRID, "--store", str(store), *args]
+    # a later --resolution overrides the grid's
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -60,9 +66,9 @@ def _is_worker(pid: int) -> bool:
     return b"spawn_main" in cmd and b"resource_tracker" not in cmd
 
 
-def _resume(store: Path, workers: str) -> dict:
+def _resume(store: Path, workers: str, extra=()) -> dict:
     done = subprocess.run([sys.executable, "-m", "mbxval.comparisons.cli", *GRID, "--store",
-                           str(store), "--resume", "--json", "--workers", workers],
+                           str(store), "--resume", "--json", "--workers", workers, *extra],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
@@ -71,16 +77,16 @@ def _resume(store: Path, workers: str) -> dict:
 @pytest.mark.slow
 def test_an_interrupted_serial_sweep_keeps_every_finished_point(tmp_path):
     store = tmp_path / "serial.jsonl"
-    proc = _start(["--workers", "1"], store)
+    proc = _start(["--workers", "1", *SERIAL], store)
     _wait_for_records(proc, store, 4)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     kept = _records(store)
-    assert kept >= 4
-    res = _resume(store, "1")
+    assert 4 <= kept < SERIAL_CELLS
+    res = _resume(store, "1", SERIAL)
     assert res["sweep"]["reused"] == kept
-    assert res["sweep"]["ran"] + kept == CELLS
+    assert res["sweep"]["ran"] + kept == SERIAL_CELLS
 
 
 @pytest.mark.slow
