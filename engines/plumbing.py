@@ -23,18 +23,22 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
+import os
+import shutil
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from mbxval.reference import clock
-from mbxval.reference.results import Status
+from mbxval.reference.results import EngineError, Status
 from mbxval.reference.scenario import RTOL_MIN
 
 __all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "MAX_STIFFNESS", "STIFFNESS_BOUNDS", "parse_options", "check_rk4_step", "Stop",
-           "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting"]
+           "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting", "cache_dir", "find_compiler",
+           "CompilerNotFound"]
 
 #: the stiffest compliant wall (non-dimensional k): its contact lasts π/√k >= 3e-10 time units,
 #: still resolved by steps at the times a run reaches (a double spaces them 2e-11 apart at
@@ -318,3 +322,32 @@ class WallClock:
             d = self.deadline
             limit = f"{d.what} of {d.limit:g} s" if d is not None else f"wall-clock limit of {self.limit:g} s"
             raise Stop(Status.TIME_LIMIT, f"{self.engine}: {limit} reached at t = {t:.6g} of {t_end:.6g}{why}")
+
+
+# ------------------------------------------------------- compiled code (reference, Siconos) --
+
+class CompilerNotFound(EngineError):
+    """No C compiler: install gcc or set CC."""
+
+
+def cache_dir() -> Path:
+    """Per-user cache: $MBXVAL_CACHE, else $XDG_CACHE_HOME/mbxval, else ~/.cache/mbxval."""
+    env = os.environ.get("MBXVAL_CACHE")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return base / "mbxval"
+
+
+def find_compiler() -> str:
+    """The C compiler: $CC if set, else gcc, else cc; :class:`CompilerNotFound` otherwise."""
+    env = os.environ.get("CC")
+    candidates = [env] if env else ["gcc", "cc"]
+    for c in candidates:
+        exe = shutil.which(c.split()[0]) if c else None
+        if exe:
+            return c
+    raise CompilerNotFound(
+        "no C compiler found (looked for "
+        + (f"CC={env!r}" if env else "gcc, cc") + "): install gcc or set CC")

@@ -98,7 +98,7 @@ def periodic_orbit(scenario, x0=None, *, periods: int = 1, transient_periods: in
         ``x`` (the orbit's state at t = 0 mod period), ``residual``,
         ``impacts_per_period`` and ``monodromy`` (6, 6).
     """
-    from mbxval.reference.driver.flow import Flow, IntegratorOptions
+    from mbxval.engines.reference.flow import Flow, IntegratorOptions
 
     T = periods * 2.0 * math.pi / scenario.params.omega1
     opts = IntegratorOptions(integrator="dopri5", rtol=rtol, atol=rtol * 0.1)

@@ -53,7 +53,7 @@ def _wrapped(target: str, acc: list):
         return timed
 
     if target == "reference":
-        from mbxval.reference.driver.compiled import library
+        from mbxval.engines.reference.compiled import library
         lib = library()
         patched.append((lib, "mbx_integrate", lib.mbx_integrate))
     else:

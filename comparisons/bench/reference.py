@@ -6,12 +6,11 @@ one result dict):
 * ns per RK4 step of the state and of state + 6x6 variational matrix, measured
   by a loop inside the compiled library (no events, no Python);
 * integrating t = 1e5 of the hyperchaotic case (q1 = 0.75) with impacts;
-* the same work with ``scipy.integrate.solve_ivp`` -- the reference's oracle
-  (:func:`mbxval.reference.driver.oracle.solve`: DOP853, terminal events on the
-  three gaps, impact map between restarts, CasADi-evaluated model) -- on a
-  shorter span, scaled per unit time; the accuracies of both are measured
-  against a tight reference over a short window, so the ratio is read at
-  stated accuracy;
+* smooth flight with a plain ``scipy.integrate.solve_ivp`` (DOP853 on the
+  CasADi-evaluated right-hand side) against the compiled DOPRI5 and RK4 at the
+  same tolerances, per unit time; the accuracies of all three are measured
+  against a converged run over a short window, so the ratio is read at stated
+  accuracy;
 * the variational Lyapunov spectrum over t = 1e5.
 
 Times are CPU seconds of this process (``time.process_time``), which is
@@ -66,7 +65,7 @@ def _say(ctx, text):
 
 def bench_rk4_step(ctx) -> dict:
     """ns per RK4 step (state; state + variational) inside a C loop."""
-    from mbxval.reference.driver.compiled import library
+    from mbxval.engines.reference.compiled import library
     lib = library()
     p = ctx["scenario"].params.vector()
     dp = ctypes.POINTER(ctypes.c_double)
@@ -90,7 +89,7 @@ def bench_rk4_step(ctx) -> dict:
 
 def bench_run(ctx) -> dict:
     """Integrate t_run of the hyperchaotic case with impacts (RK4, N = 1000; DOPRI5 at 1e-10)."""
-    from mbxval.reference.driver.flow import Flow, IntegratorOptions
+    from mbxval.engines.reference.flow import Flow, IntegratorOptions
     sc, t_run = ctx["scenario"], ctx["t_run"]
     out = {}
     for integ, key in (("rk4", "rk4"), ("dopri5", "dopri5")):
@@ -113,40 +112,55 @@ def bench_run(ctx) -> dict:
 
 
 def bench_solve_ivp(ctx) -> dict:
-    """solve_ivp (the oracle: DOP853 + events) per unit time, and the accuracies at equal tolerance."""
-    from mbxval.reference.driver.flow import Flow, IntegratorOptions
-    from mbxval.reference.driver.oracle import solve
-    sc = ctx["scenario"]
-    rtol, atol = ctx["rtol"], ctx["atol"]
-    t_ivp = ctx["t_ivp"]
-    with _Clock() as c:
-        run = solve(sc.params, sc.x0, 0.0, t_ivp, rtol=rtol, atol=atol)
-    if not run.status.ok:
-        raise RuntimeError(f"bench: the solve_ivp run stopped: {run.message}")
-    n_imp = len(run.impacts)
-    ivp_per_unit = c.cpu / t_ivp
-    _say(ctx, f"solve_ivp DOP853 over t = {t_ivp:g}: {c.cpu:.2f} s CPU, {n_imp} impacts")
-    # accuracy over a short window (before chaos amplifies differences) against a tight run
-    t_acc = ctx["t_accuracy"]
-    grid = np.linspace(0.0, t_acc, 301)
+    """scipy's ``solve_ivp`` (DOP853) against the compiled DOPRI5 and RK4, per unit time of smooth
+    flight at equal tolerances, with the accuracies each reaches there.
+
+    The baseline is a plain ``solve_ivp`` on the model's right-hand side (the CasADi function the
+    reference compiles, called from Python): the price of a Python integrator loop, measured on
+    the ``smooth`` scenario (no wall, so no event handling is timed on either side).
+    """
+    from scipy.integrate import solve_ivp
+
     from mbxval.engines.reference import CONVERGED
-    tight = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(**CONVERGED))
-    ref = tight.advance(t_acc, t_out=grid).x
-    errors = {}
-    ivp = solve(sc.params, sc.x0, 0.0, t_acc, grid, rtol=rtol, atol=atol)
-    errors["solve_ivp"] = float(np.abs(ivp.x - ref).max())
+    from mbxval.engines.reference.compiled import functions
+    from mbxval.engines.reference.flow import Flow, IntegratorOptions
+    from mbxval.reference import load_scenario
+    sc = load_scenario("smooth")
+    rtol, atol = ctx["rtol"], ctx["atol"]
+    t_ivp, t_acc = ctx["t_ivp"], ctx["t_accuracy"]
+    rhs, p = functions()["mbx_rhs"], np.asarray(sc.params.vector(), float)
+    q1, om = float(sc.params.q1), float(sc.params.omega1)
+
+    def f(t, x):
+        return np.asarray(rhs(x, q1 * math.cos(om * t), p), float).ravel()
+
+    with _Clock() as c:
+        run = solve_ivp(f, (0.0, t_ivp), sc.x0, method="DOP853", rtol=rtol, atol=atol)
+    if not run.success:
+        raise RuntimeError(f"bench: the solve_ivp run stopped: {run.message}")
+    ivp_per_unit = c.cpu / t_ivp
+    _say(ctx, f"solve_ivp DOP853 over t = {t_ivp:g} of smooth flight: {c.cpu:.2f} s CPU")
+    per_unit = {}
+    for integ in ("rk4", "dopri5"):
+        fl = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(integrator=integ, rtol=rtol, atol=atol))
+        with _Clock() as c:
+            fl.advance(t_ivp)
+        per_unit[integ] = c.cpu / t_ivp
+    # accuracy over the window against a converged run
+    grid = np.linspace(0.0, t_acc, 301)
+    ref = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(**CONVERGED)).advance(t_acc, t_out=grid).x
+    ivp = solve_ivp(f, (0.0, t_acc), sc.x0, method="DOP853", rtol=rtol, atol=atol, t_eval=grid)
+    errors = {"solve_ivp": float(np.abs(ivp.y.T - ref).max())}
     for integ in ("rk4", "dopri5"):
         fl = Flow(sc.params, sc.x0, 0.0, options=IntegratorOptions(integrator=integ, rtol=rtol, atol=atol))
         errors[integ] = float(np.abs(fl.advance(t_acc, t_out=grid).x - ref).max())
-    dp_per_unit = ctx["results"]["run_dopri5_cpu_per_time_unit"]
-    rk_per_unit = ctx["results"]["run_rk4_cpu_per_time_unit"]
     out = {
         "solve_ivp_cpu_per_time_unit": ivp_per_unit, "solve_ivp_t_span": t_ivp,
-        "solve_ivp_tolerances": [rtol, atol],
+        "solve_ivp_scenario": "smooth", "solve_ivp_tolerances": [rtol, atol],
         "max_state_error": errors, "accuracy_window": t_acc,
         # same method family and tolerance: DOPRI5 (compiled) vs DOP853 (solve_ivp)
-        "speedup_vs_solve_ivp": ivp_per_unit / dp_per_unit,
-        "speedup_rk4_vs_solve_ivp": ivp_per_unit / rk_per_unit,
+        "speedup_vs_solve_ivp": ivp_per_unit / per_unit["dopri5"],
+        "speedup_rk4_vs_solve_ivp": ivp_per_unit / per_unit["rk4"],
     }
     _say(ctx, f"speed-up over solve_ivp: DOPRI5 {out['speedup_vs_solve_ivp']:.0f}x, RK4 "
               f"{out['speedup_rk4_vs_solve_ivp']:.0f}x; errors {errors}")

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mbxval.reference.driver.flow import Flow
+from mbxval.engines.reference.flow import Flow
 from mbxval.reference.params import NONDIM_FIELDS
 from mbxval.reference.scenario import Scenario, ScenarioError
 

@@ -4,7 +4,7 @@ The forced system is non-autonomous with period T = 2π/ω1 (Eq. 8); the
 stroboscopic period map P(x) = x(t0 + T) from x(t0) = x, t0 = 0 (the
 section phase of Fig. 4), and a period-k orbit is a fixed point of P^k.
 Everything here integrates with the reference engine's compiled
-:class:`~mbxval.reference.driver.flow.Flow` (DOPRI5 at a tight ``rtol``,
+:class:`~mbxval.engines.reference.flow.Flow` (DOPRI5 at a tight ``rtol``,
 every impact located and mapped by Eq. 22-23), and its variational matrix Φ
 (Eq. 26-27, Müller's saltation matrices Eq. 32-35 at each impact) is the
 monodromy matrix DP^k: Newton shooting solves P^k(x) - x = 0 with it, and its
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference.params import NONDIM_FIELDS, NondimParams, ParameterError
 
 __all__ = ["OrbitSettings", "MapEval", "Shooting", "OrbitMeasures", "period_map", "newton_orbit",

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 
 from ._continuation_records import ContinuationResult
 from ._orbits import angle_residual, with_value

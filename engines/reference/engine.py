@@ -2,7 +2,7 @@
 
 It integrates the paper's non-dimensional equations (Eq. 2-8) directly with
 the gaps of Eq. 36 and the impact map of Eq. 22-23, through
-:class:`mbxval.reference.driver.flow.Flow` (a C driver around CasADi-generated
+:class:`mbxval.engines.reference.flow.Flow` (a C driver around CasADi-generated
 code), and offers the variational tangent map with Müller's transition rule
 (Eq. 26-27, 29-35) for the Lyapunov spectrum.  Contact follows the project's
 contact rule with several points at once (held sets, simultaneous impacts on an
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from mbxval.reference.driver.compiled import BUILDS
-from mbxval.reference.driver.flow import INTEGRATORS, Flow, IntegratorOptions
+from mbxval.engines.reference.compiled import BUILDS
+from mbxval.engines.reference.flow import INTEGRATORS, Flow, IntegratorOptions
 from mbxval.reference.results import SimulationError
 
 from ..laws import ErrorLaw, step_law, tolerance_law
@@ -61,7 +61,7 @@ class ReferenceEngine(Engine):
     scenario's ``[run]`` table unless given; v_stick, persistent_contact,
     max_events_per_step, max_rattle_impacts, gap_tol, wall_clock_limit) and the
     reference's own h0, hmax (:data:`OWN_OPTIONS`); see
-    :class:`~mbxval.reference.driver.flow.IntegratorOptions`.  A bad option raises
+    :class:`~mbxval.engines.reference.flow.IntegratorOptions`.  A bad option raises
     :class:`~mbxval.engines.plumbing.EngineOptionError` naming it.
     """
 
@@ -121,7 +121,7 @@ class ReferenceTangentStep(TangentStep):
 
     max_held: the most constraints held at once in the interval whose entry collapsed
     two directions of Φ each (an impact that brought them to rest, ``contact.c``;
-    :attr:`~mbxval.reference.driver.flow.Flow.span_collapsed_points`), so a spectrum
+    :attr:`~mbxval.engines.reference.flow.Flow.span_collapsed_points`), so a spectrum
     with contact phases has 2 max_held exponents of -inf.
     """
 

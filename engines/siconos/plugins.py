@@ -1,5 +1,5 @@
 """The Siconos plugins of a chain: C source from :mod:`.equations`, compiled once with gcc into
-mbxval's cache folder (``siconos/`` under :func:`mbxval.reference.driver.compiled.cache_dir`).
+mbxval's cache folder (``siconos/`` under :func:`mbxval.engines.plumbing.cache_dir`).
 
 The library is named by a hash of the physical parameters and of this package's generator, so
 a second engine for the same chain (any process) loads the compiled file without SymPy work.
@@ -14,8 +14,9 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from mbxval.reference.driver.compiled import cache_dir, find_compiler
 from mbxval.reference.results import EngineError
+
+from ..plumbing import cache_dir, find_compiler
 
 __all__ = ["plugin_library", "GENERATOR_VERSION"]
 

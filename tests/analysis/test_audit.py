@@ -200,7 +200,7 @@ def test_a_compliant_bounce_slower_than_the_contact_can_resolve_is_slow():
 
 def test_simultaneous_impact_of_the_reference_satisfies_the_generalised_rule():
     """Rod 3 flat on the wall, O3 and the tip approaching at once: one instant with A = {2, 3}."""
-    from mbxval.reference.driver.flow import Flow
+    from mbxval.engines.reference.flow import Flow
     sc = load_scenario("two-point-contact")
     x = np.r_[sc.x0[:3], 0.0, 0.0, 0.0]
     G = gap_gradients(sc.params, x[:3])

@@ -26,9 +26,9 @@ from mbxval.comparisons.analysis.lyapunov import (
 )
 from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
+from mbxval.engines.reference.compiled import functions
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference import paper_parameters
-from mbxval.reference.driver.compiled import functions
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.geometry import LN2
 from mbxval.reference.scenario import scenario_from_params
 
@@ -167,7 +167,7 @@ def test_variational_matrix_matches_finite_differences_of_the_oracle():
       error(1e-11)/25);
     * the compiled Φ's own error: 25/24 |Φ(rtol 1e-12) - Φ(rtol 1e-14)| (the same law).
     """
-    from mbxval.reference.driver.oracle import solve
+    from oracle import solve
     p = paper_parameters(0.75)
     t1, eps, rtol = 4.5, 1e-4, 1e-13
 
@@ -220,7 +220,7 @@ def test_variational_matrix_through_two_held_points_matches_the_oracle():
     held) -- and O3's release = central differences of the oracle's flow map; Φ has rank 2
     (two directions collapse per held point).  Tolerance: the derivation of
     test_variational_matrix_matches_finite_differences_of_the_oracle."""
-    from mbxval.reference.driver.oracle import solve
+    from oracle import solve
     p = drop_params()
     t1, eps, rtol = 1.5, 1e-4, 1e-13
 

@@ -14,8 +14,8 @@ import pytest
 
 from mbxval.comparisons.analysis.derivation import SAFETY
 from mbxval.comparisons.analysis.table1 import PAPER_TABLE1, floquet_exponents
+from mbxval.engines.reference.flow import Flow
 from mbxval.reference import load_scenario
-from mbxval.reference.driver.flow import Flow
 from mbxval.reference.geometry import LN2
 
 EPS = float(np.finfo(float).eps)

@@ -234,7 +234,7 @@ def test_error_control_meets_its_accuracy_on_smooth_scenario(scenarios, truth, o
     accuracy: order 1 in the accuracy, the order band over 1e-5, 1e-6, 1e-7 (what
     ACCURACY_FACTOR's q >= 0.8 rests on; measured, the global error is 0.1-0.2 × accuracy)."""
     from mbxval.engines import make_engine
-    from mbxval.reference.driver.flow import Flow
+    from mbxval.engines.reference.flow import Flow
     sc = scenarios["smooth"]
     ref = truth("smooth", 10.0)
     f = Flow(sc.params, sc.x0, sc.t0, variational=True)

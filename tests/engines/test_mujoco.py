@@ -45,8 +45,8 @@ from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
 from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine, model_probes
 from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
+from mbxval.engines.reference.flow import Flow
 from mbxval.reference import load_scenario, model, paper_parameters, realize
-from mbxval.reference.driver.flow import Flow
 from mbxval.reference.params import to_nondim
 from mbxval.reference.results import Status
 

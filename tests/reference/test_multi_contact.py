@@ -53,13 +53,13 @@ from contact_formulas import (  # tests/, on pytest's pythonpath
     terms,
     v_scenario,
 )
+from oracle import solve
 
 from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
 from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference import Status, load_scenario
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
-from mbxval.reference.driver.oracle import solve
 
 #: every test here asserts round-off bounds or sub-1e-6 agreements (module docstring)
 pytestmark = pytest.mark.tight

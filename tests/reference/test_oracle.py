@@ -1,6 +1,6 @@
 """The compiled driver against its independent oracle (scipy's DOP853 with terminal events).
 
-The oracle (:mod:`mbxval.reference.driver.oracle`) shares the model's CasADi functions
+The oracle (the test oracle (``tests/oracle.py``)) shares the model's CasADi functions
 with the driver and nothing of its algorithm, so the two agree only to their
 integration errors, never bit for bit: the tests below compare states, impact times
 and contact start/end times at a tolerance derived from those errors.  (The tests of
@@ -40,13 +40,13 @@ import math
 
 import numpy as np
 import pytest
+from oracle import solve
 
 from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY
 from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference import Status, load_scenario, paper_parameters
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
-from mbxval.reference.driver.oracle import solve
 from mbxval.reference.scenario import scenario_from_params
 
 #: agreements derived below 1e-6 (module docstring)

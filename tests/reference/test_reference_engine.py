@@ -27,8 +27,8 @@ from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
 from mbxval.comparisons.runs.calibrate import arithmetic_spread
 from mbxval.engines import make_engine
 from mbxval.engines.plumbing import EngineOptionError
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference import SimulationError, Status, model, paper_parameters
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
 from mbxval.reference.scenario import scenario_from_params
 
 #: unit round-off (the round-off bounds k · EPS · scale)
@@ -188,7 +188,7 @@ def test_dopri5_tableau_matches_scipy():
     """The coefficients are rationals, each rounded once on each side (C literals, scipy's
     divisions): they agree to an ulp of each, 2 EPS relative (the largest, |a_43| = 11.6,
     has an ulp of 1.8e-15)."""
-    from mbxval.reference.driver import compiled
+    from mbxval.engines.reference import compiled
     tab = compiled.dopri_tableau()
     A, B, C, E = tab["A"], tab["B"], tab["C"], tab["E"]
     ulp = dict(rtol=2 * EPS, atol=0)
@@ -462,7 +462,7 @@ def test_simulate_cli_json(capsys):
 
 
 def test_missing_compiler_is_a_clear_error(monkeypatch, tmp_path):
-    from mbxval.reference.driver import compiled
+    from mbxval.engines.reference import compiled
     monkeypatch.setenv("CC", "no-such-compiler-mbxval")
     with pytest.raises(compiled.CompilerNotFound, match="no C compiler found.*install gcc or set CC"):
         compiled.find_compiler()
@@ -477,7 +477,7 @@ def test_generated_names_are_prefixed():
     """Every non-static function of the library is mbx_*: nothing can clash with libc (``step``)."""
     import re
 
-    from mbxval.reference.driver import compiled
+    from mbxval.engines.reference import compiled
     src = compiled.generate_source()
     src = re.sub(r"/\*.*?\*/", "", src, flags=re.S)
     defined = re.findall(r"^(?!static)(?:CASADI_SYMBOL_EXPORT\s+)?(?:const\s+)?[A-Za-z_]\w*[\s\*]+"
@@ -491,7 +491,7 @@ def test_generated_names_are_prefixed():
 
 @pytest.mark.tight
 def test_driver_sincos_is_accurate_to_an_ulp():
-    from mbxval.reference.driver.compiled import sincos3
+    from mbxval.engines.reference.compiled import sincos3
     rng = np.random.default_rng(5)
     xs = np.concatenate([rng.uniform(-10, 10, 3000), rng.uniform(-1e5, 1e5, 600),
                          np.arange(-40, 41) * np.pi / 4, [1e7, -3e8, 0.0, -0.0, 1e-300]])
@@ -645,7 +645,7 @@ def test_return_codes_are_generated_from_the_status_enum():
     import re
     from pathlib import Path
 
-    from mbxval.reference.driver import compiled
+    from mbxval.engines.reference import compiled
     src = compiled.generate_source()
     enum = re.search(r"enum \{ (MBX_SUCCESS = 0[^}]*) \};", src).group(1)
     generated = {name: int(code) for name, code in (e.split(" = ") for e in enum.split(", "))}

@@ -21,8 +21,8 @@ import scipy.linalg
 from mbxval.comparisons import studies
 from mbxval.comparisons.analysis.table1 import floquet_exponents
 from mbxval.comparisons.cli import main
+from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference import load_scenario
-from mbxval.reference.driver.flow import Flow, IntegratorOptions
 
 #: the continuation's parameter precision (its locate_tol, the default), and the issue's
 #: requirement "located to 1e-7", which that precision must meet

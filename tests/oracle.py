@@ -8,7 +8,7 @@ contact of any set of points -- solved by an event loop of its own around
 8(5,3) with its own step control, dense output and event location).  Nothing
 of the driver's algorithm is shared: no partial steps, no Hermite grazing
 test, no own root finder, no projection of contact states; only the model, the
-CasADi functions of :func:`mbxval.reference.driver.compiled.functions`
+CasADi functions of :func:`mbxval.engines.reference.compiled.functions`
 (``mbx_rhs``, ``mbx_gaps``, ``mbx_hold{m}``, ``mbx_lcp{m}``, ``mbx_newton{m}``
 for the subsets m of the constraints, bit i = constraint i + 1), evaluated by
 CasADi's own virtual machine (through ``Function.buffer``, no C compiler
@@ -63,9 +63,9 @@ from itertools import combinations
 
 import numpy as np
 
-from ..geometry import POINT_NAMES
-from ..params import NONDIM_FIELDS, NondimParams
-from ..results import ContactPhase, Impact, Result, SimulationError, Status
+from mbxval.reference.geometry import POINT_NAMES
+from mbxval.reference.params import NONDIM_FIELDS, NondimParams
+from mbxval.reference.results import ContactPhase, Impact, Result, SimulationError, Status
 
 __all__ = ["solve", "touch_tol", "rest_tol", "ENGINE", "DEFAULT_GAP_TOL"]
 
@@ -143,7 +143,7 @@ class _Problem:
 
     def __init__(self, params: NondimParams, v_stick, persistent_contact, max_events,
                  max_events_per_instant, rtol, atol):
-        from .compiled import functions
+        from mbxval.engines.reference.compiled import functions
         F = functions()
         self.p = np.asarray(params.vector(), dtype=float)
         self.e = float(params.e)

@@ -6,8 +6,8 @@ divergence tr(df/dx); :meth:`Flow.advance` integrates it over a span
 [t, t1] through every impact, sampling on a requested grid.  Everything
 inside a span (steps, event location, impact map, persistent contact) runs in
 the C driver ``solver.c`` around CasADi-generated code
-(:mod:`mbxval.reference.driver.compiled`); its independent check is
-:mod:`mbxval.reference.driver.oracle` (scipy's DOP853 with terminal events).
+(:mod:`mbxval.engines.reference.compiled`); its independent check is
+the test oracle (``tests/oracle.py``) (scipy's DOP853 with terminal events).
 
 The algorithm (documented in detail at the top of ``solver.c`` and ``contact.c``): fixed-step
 RK4 with step 2π/(ω1 N) (grid anchored at the start of each span) or
@@ -83,10 +83,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import clock
-from ..geometry import POINT_NAMES
-from ..params import NondimParams
-from ..results import ContactPhase, Impact, SimulationError, Span, Status
+from mbxval.reference import clock
+from mbxval.reference.geometry import POINT_NAMES
+from mbxval.reference.params import NondimParams
+from mbxval.reference.results import ContactPhase, Impact, SimulationError, Span, Status
+
 from .compiled import EV_SIZE, DriverCode, MbxOptions, MbxState, Why
 
 __all__ = ["IntegratorOptions", "Flow", "Span", "INTEGRATORS", "PAUSE_EVALS"]
@@ -141,7 +142,7 @@ class IntegratorOptions:
         right-hand-side evaluations).
     build: the compiled code's build, 'default' or 'portable' (no CPU-specific
         instructions, no fused multiply-adds: the other arithmetic of a run's floor,
-        :data:`~mbxval.reference.driver.compiled.BUILDS`).
+        :data:`~mbxval.engines.reference.compiled.BUILDS`).
     """
 
     integrator: str = "rk4"
