@@ -38,7 +38,7 @@ from mbxval.reference.scenario import RTOL_MIN
 
 __all__ = ["EngineOptionError", "Option", "COMMON_OPTIONS", "MAX_STIFFNESS", "STIFFNESS_BOUNDS", "parse_options", "check_rk4_step", "Stop",
            "hermite_min", "RattleGuard", "WallClock", "GAP_TOL", "reporting", "cache_dir", "find_compiler",
-           "CompilerNotFound"]
+           "CompilerNotFound", "steps", "step_sizes", "DECADES"]
 
 #: the stiffest compliant wall (non-dimensional k): its contact lasts π/√k >= 3e-10 time units,
 #: still resolved by steps at the times a run reaches (a double spaces them 2e-11 apart at
@@ -351,3 +351,19 @@ def find_compiler() -> str:
     raise CompilerNotFound(
         "no C compiler found (looked for "
         + (f"CC={env!r}" if env else "gcc, cc") + "): install gcc or set CC")
+
+
+# -------------------------------------------------- values of the work-precision lines --
+
+def steps(*ns) -> tuple[int, ...]:
+    """Steps per period (or per contact) of a work-precision line."""
+    return tuple(int(n) for n in ns)
+
+
+def step_sizes(*ns) -> tuple[float, ...]:
+    """Fixed steps 2π/N (non-dimensional; ω1 = 1 on the study's scenarios)."""
+    return tuple(2.0 * math.pi / n for n in ns)
+
+
+#: tolerances 1e-4 ... 1e-12, a decade apart
+DECADES = tuple(10.0 ** -k for k in range(4, 13))

@@ -218,6 +218,37 @@ class Engine(abc.ABC):
     #: (``reports/engine-findings.md``); such a check failing is KNOWN, passing a failure
     findings: ClassVar[dict] = {}
 
+    # -- what the rest of mbxval knows of the engine: declared here, read through the registry --
+    #: the name in figures and tables (default: ``name``) and its colour (a matplotlib colour)
+    label: ClassVar[str] = ""
+    color: ClassVar[str] = "gray"
+    #: the Python distributions of the engine's library (their versions go into every run's
+    #: provenance) and how to install the library where it is missing (shown by ``mbxval engines``
+    #: and the report)
+    distributions: ClassVar[tuple[str, ...]] = ()
+    install: ClassVar[str] = ""
+    #: the engine family whose model probes ``mbxval crosscheck`` compares with the reference
+    #: model (see :meth:`model_probes`; engines of one family share their probes), or None
+    probe_family: ClassVar[str | None] = None
+    #: the integrator a run uses when the ``integrator`` option is not given ("": the scenario's)
+    default_integrator: ClassVar[str] = ""
+    #: the engine's lines of the work-precision study: keyword arguments of
+    #: :class:`mbxval.comparisons.studies.Line` (``label``, ``param``, ``values``, ...; the engine
+    #: is this one)
+    work_precision: ClassVar[tuple[dict, ...]] = ()
+    #: a compliant wall's setting refined in the report's "compliant walls against stiffness"
+    #: section: (option, values from soft to stiff), or None
+    compliance: ClassVar[tuple | None] = None
+    #: how ``mbxval bench`` measures the share of time inside the library: "profile" (cProfile
+    #: entries whose names contain one of :attr:`library_markers`), "wrap" (timing wrappers
+    #: around :meth:`library_functions`) or "" (not measured); in_process: False for an engine
+    #: whose library runs in a worker process (its cost is then wall time, not this process's CPU)
+    library_timing: ClassVar[str] = ""
+    library_markers: ClassVar[tuple[str, ...]] = ()
+    in_process: ClassVar[bool] = True
+    #: a note ``mbxval bench`` prints beside the engine's cost
+    bench_note: ClassVar[str] = ""
+
     def __init__(self, scenario: Scenario, **options):
         self.scenario = scenario
         self.options = dict(options)
@@ -341,6 +372,35 @@ class Engine(abc.ABC):
             raise EngineError(f"engine {self.name}: cannot restart from a state, so it has no "
                               "perturbation spectrum")
         return PerturbationTangent(self, x0, t0, eps=eps, scheme=scheme)
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        """The engine family's model probes (:class:`ModelProbe`) for ``physical`` parameters:
+        the engine's own mass matrix, forces, gaps and impact map at given states, compared by
+        ``mbxval crosscheck`` with the reference model; [] for an engine without probes."""
+        return []
+
+    @classmethod
+    def library_functions(cls) -> list:
+        """(object, attribute) pairs of the library's entry points, for ``library_timing = "wrap"``."""
+        return []
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario: Scenario) -> float:
+        """Work per time unit of a run at ``options`` relative to one at the scenario's defaults
+        (a step-count model for the up-front time estimate of the work-precision study):
+        fixed steps ∝ steps per period (or 1/h0), error-controlled steps ∝ rtol^(-1/5).  An
+        engine whose cost follows another law overrides it."""
+        run = scenario.run
+        if "h0" in options:
+            return (scenario.period / run.steps_per_period) / options["h0"]
+        if options.get("integrator", cls.default_integrator or run.integrator) in ("rk4", "trapezoidal"):
+            return options.get("steps_per_period", run.steps_per_period) / run.steps_per_period
+        return (run.rtol / options.get("rtol", run.rtol)) ** 0.2
+
+    @classmethod
+    def display_name(cls) -> str:
+        return cls.label or cls.name
 
     @classmethod
     def describe(cls) -> dict:

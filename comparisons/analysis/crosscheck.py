@@ -1,7 +1,7 @@
 """Cross-check the hand-derived reference model against the engines' own models.
 
 Every engine family offers model probes (:class:`~mbxval.engines.protocol.ModelProbe`,
-registered in :data:`mbxval.engines.PROBES`): its model built from physical parameters with
+of :func:`mbxval.engines.probe_families`): its model built from physical parameters with
 its own API, evaluated at a state and mapped to the reference's non-dimensional
 absolute-angle terms (:data:`~mbxval.engines.protocol.PROBE_QUANTITIES`).  This module adds
 one probe of its own, the generic n-rod Lagrangian derivation of
@@ -14,7 +14,7 @@ impact's constraint uniform in {1, 2, 3}.
 
 Each (probe, quantity, set) is one :class:`CheckRecord`: max over states of ‖err‖ and of
 ‖err‖ / max(‖ref‖, tiny) (Frobenius norms, per state; the worst state's index); it passes
-if the relative error is within :func:`tolerance` (the one table :data:`TOLERANCES`).  A
+if the relative error is within :func:`tolerance` (:data:`DEFAULT_TOLERANCE` unless the probe declares its own).  A
 family whose probes cannot be built (library missing, a probe raising) gives a failed
 "unavailable" record; a registered probe module that does not exist yet gives a note.
 """
@@ -31,21 +31,15 @@ import numpy as np
 from mbxval.reference import clock
 
 __all__ = ["run_crosscheck", "check_probe", "parameter_sets", "random_states", "reference_values",
-           "probe_families", "LagrangianProbe", "lagrangian_probes", "CheckRecord", "TOLERANCES",
+           "probe_families", "LagrangianProbe", "lagrangian_probes", "CheckRecord", "DEFAULT_TOLERANCE",
            "tolerance", "REFERENCES", "format_table"]
 
-#: relative tolerance of a check, by (probe label, quantity); "default" for every other one.
-#: Every quantity is a short, well-conditioned computation in each model, so they agree to
-#: round-off: measured worst cases 2e-16 .. 1e-13 (`mbxval crosscheck --seed 0..3`, 200 states
-#: per set).  The two redundant-coordinate checks solve a 15x15 (accelerations) or 16x16
-#: (impact) KKT system in centre-of-mass coordinates instead of a 3x3 one: 1e-11 (measured
-#: 1.3e-14 and 5e-15; the impact map was off by up to 3.4e-9 near a vanishing contact normal
-#: before it projected the normal off the joint reactions, see RedundantStepper.apply_impact).
-TOLERANCES: dict = {
-    "default": 1e-12,
-    ("exudyn redundant", "accelerations"): 1e-11,
-    ("exudyn redundant", "impact"): 1e-11,
-}
+#: relative tolerance of a check unless its probe declares another for the quantity (a
+#: probe's ``tolerances``: {quantity: relative tolerance}, with its reason, in the engine's
+#: package).  Every quantity is a short, well-conditioned computation in each model, so they
+#: agree to round-off: measured worst cases 2e-16 .. 1e-13 (`mbxval crosscheck --seed 0..3`,
+#: 200 states per set), a bound of 1e-12 is ~4500 ulp of a unit-sized quantity.
+DEFAULT_TOLERANCE = 1e-12
 
 #: quantity -> (what it is, the reference's name for it): the words of a check's name
 REFERENCES = {
@@ -67,16 +61,17 @@ REFERENCES = {
 _TINY = 1e-300
 
 
-def tolerance(label: str, quantity: str) -> float:
-    """The relative tolerance of probe ``label``'s ``quantity`` (:data:`TOLERANCES`)."""
-    return float(TOLERANCES.get((label, quantity), TOLERANCES["default"]))
+def tolerance(probe, quantity: str) -> float:
+    """The relative tolerance of ``probe``'s ``quantity``: what the probe declares for it, else
+    :data:`DEFAULT_TOLERANCE`."""
+    return float(getattr(probe, "tolerances", {}).get(quantity, DEFAULT_TOLERANCE))
 
 
 @dataclass(frozen=True)
 class CheckRecord:
     """One check: a probe's quantity against the reference model on one parameter set.
 
-    engine: the engine family (a key of :data:`mbxval.engines.PROBES`, or 'lagrangian');
+    engine: the engine family (a key of :func:`mbxval.engines.probe_families`, or 'lagrangian');
     quantity: a key of PROBE_QUANTITIES ('' for an unavailable family); set, rods: the
     parameter set and its kind ('identical' or 'unequal'); worst_state: index of the
     state with the largest relative error.
@@ -223,9 +218,10 @@ def lagrangian_probes(physical) -> list[LagrangianProbe]:
 
 
 def probe_families() -> dict[str, Callable]:
-    """family -> probes(physical): the Lagrangian chain and every family of :data:`mbxval.engines.PROBES`."""
-    from mbxval.engines import PROBES, model_probes
-    out: dict[str, Callable] = {f: (lambda ph, f=f: model_probes(f, ph)) for f in PROBES}
+    """family -> probes(physical): the Lagrangian chain and every engine family of
+    :func:`mbxval.engines.probe_families`."""
+    from mbxval.engines import probe_families
+    out: dict[str, Callable] = {f: cls.model_probes for f, cls in probe_families().items()}
     out["lagrangian"] = lagrangian_probes
     return out
 
@@ -267,7 +263,7 @@ def check_probe(probe, physical, set_name: str, rods: str, states, *, engine: st
             continue
         errs_a = np.asarray(errs)
         rel = errs_a / np.maximum(np.asarray(refs), _TINY)
-        tol = tolerance(probe.label, quantity)
+        tol = tolerance(probe, quantity)
         max_rel = float(rel.max()) if rel.size else math.nan
         out.append(CheckRecord(name=name, engine=engine, quantity=quantity,
                                max_abs_error=float(errs_a.max()) if errs_a.size else math.nan,
@@ -279,18 +275,12 @@ def check_probe(probe, physical, set_name: str, rods: str, states, *, engine: st
 
 def _family_probes(family: str, make: Callable, physical, notes: list):
     """(probes, why, missing): the family's probes of ``physical``, or why they cannot be
-    built (missing: an ImportError, the same on every set).  A registered probe module
-    that does not exist yet, or a family whose library lives outside this Python and is not
-    installed (an ImportError named after the family, e.g. Siconos under the system Python),
-    adds a note and gives no probes."""
-    from mbxval.engines import PROBES
+    built (missing: an ImportError, the same on every set).  A family whose library lives
+    outside this Python and is not installed (an ImportError named after the family, e.g.
+    Siconos under the system Python) adds a note and gives no probes."""
     try:
         return list(make(physical)), None, False
     except ImportError as exc:  # ModuleNotFoundError included: the library is not installed
-        module = PROBES.get(family, "").split(":")[0]
-        if module and getattr(exc, "name", None) == module:
-            notes.append(f"{family}: skipped ({module} does not exist yet)")
-            return [], None, True
         if getattr(exc, "name", None) == family:  # a library outside this Python, not installed
             notes.append(f"{family}: skipped ({exc})")
             return [], None, True

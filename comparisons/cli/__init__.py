@@ -133,7 +133,7 @@ def versions_text() -> str:
             version = get_engine(name).describe()["version"]
         except ImportError as exc:
             version = f"unavailable ({type(exc).__name__}: {exc})"
-        lines.append(f"  {name:<17} {shorten(version, 200)}")
+        lines.append(f"  {name:<20} {shorten(version, 200)}")
     return "\n".join(lines)
 
 

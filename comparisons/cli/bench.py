@@ -42,13 +42,12 @@ def run(args) -> int:
                     "speedup_vs_solve_ivp", "speedup_rk4_vs_solve_ivp", "lyapunov_1e5_seconds"):
             if key in results:
                 print(f"  {key:32s} {results[key]:.4g}")
-        notes = {"pinocchio": "  (scipy's Python Runge-Kutta stepper calls aba: the price of solve_ivp's "
-                              "stepper)"}
+        from mbxval.engines import get_engine
         for name, ratio in results.get("engine_cost_ratio_to_reference", {}).items():
             cost = results["engine_cost_per_time_unit"][name]
             share = results.get("engine_library_share", {}).get(name, float("nan"))
             print(f"  engine {name:18s} {cost * 1e3:10.4g} ms per time unit  x{ratio:8.1f} reference"
-                  f"  {100 * share:5.1f} % in its library{notes.get(name, '')}")
+                  f"  {100 * share:5.1f} % in its library{'  ' + get_engine(name).bench_note if get_engine(name).bench_note else ''}")
         st = results.get("studies")
         if st:
             from ..bench.studies import summary_lines

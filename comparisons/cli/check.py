@@ -114,9 +114,7 @@ def _run(args, profile, perturb, checks, plans) -> int:
               "comparisons": checks_json, "perturbed": perturb, "wall_time": wall, "provenance": prov}
     write_json(folder / "check.json", result)
     git = prov.get("git") or {}
-    props = {"profile": profile.name, "mbxval": prov["versions"].get("mbxval"),
-             "exudyn": prov["versions"].get("exudyn"), "pinocchio": prov["versions"].get("pinocchio"),
-             "casadi": prov["versions"].get("casadi"), "numpy": prov["versions"].get("numpy"),
+    props = {"profile": profile.name, **{k: v for k, v in prov["versions"].items() if v},
              "git": git.get("commit", "unknown"), "host": prov["host"]["name"],
              "perturbed": "; ".join(f"{e}:{a}" for e, v in perturb.items() for a in v) or "none"}
     xml = junit_xml(profile, cases, wall=wall, properties=props)

@@ -1,5 +1,5 @@
 """Cross-check the reference model against every engine family's model probes (Pinocchio,
-Exudyn; ``mbxval.engines.PROBES``) and the Lagrangian derivation at random states of three
+Exudyn; ``mbxval.engines.probe_families()``) and the Lagrangian derivation at random states of three
 parameter sets (identical and unequal rods); exit 1 if a check fails."""
 from __future__ import annotations
 

@@ -77,19 +77,16 @@ class ConformanceReport:
 def model_probe(ctx: Context) -> None:
     """Its model (mass matrix, forces, kinematics, gaps, impact map) against the reference's, as
     `mbxval crosscheck` checks it, on the paper's rods and a chain of unequal rods."""
-    from mbxval.engines import PROBES, model_probes
-
     from ..analysis.crosscheck import check_probe, parameter_sets, random_states
-    family = getattr(ctx.cls, "probe_family", "") or next(
-        (k for k in PROBES if ctx.engine == k or ctx.engine.startswith(k + "-")), "")
-    if family not in PROBES:
+    family = ctx.cls.probe_family
+    if not family:
         raise Skip("offers no model probe (the reference is the model the probes are checked against)"
                    if ctx.engine == "reference" else "offers no model probe")
     rng = np.random.default_rng(0)
     failures = []
     for set_name, rods, physical in parameter_sets()[:2]:
         states = random_states(rng, 5, 2 * np.pi)
-        for probe in model_probes(family, physical):
+        for probe in ctx.cls.model_probes(physical):
             for rec in check_probe(probe, physical, set_name, rods, states, engine=family):
                 if not rec.passed:
                     failures.append(f"{rec.name}: {rec.max_rel_error:.3g} > {rec.tolerance:.3g}")

@@ -16,10 +16,16 @@ from .html import render_html
 __all__ = ["report_checks", "build_report", "write_report", "workprecision_results", "COMPLIANCE"]
 
 #: the compliant walls against their stiffness (the page's section of that name): the audit of
-#: each engine over one setting, on the first second of unequal-rods (e = 0.8, four impacts)
-COMPLIANCE = {"scenario": "unequal-rods", "set": ["run.t_end=1"],
-              "lines": [("exudyn-penalty", "stiffness", (1e4, 1e6, 1e8)), ("drake", "stiffness", (1e4, 1e6, 1e8)),
-                        ("mujoco", "contact_time", (1e-2, 3e-3, 1e-3)), ("drake-discrete", "stiffness", (1e4, 1e6))]}
+#: each compliant engine over the setting it declares (:attr:`mbxval.engines.Engine.compliance`),
+#: on the first second of unequal-rods (e = 0.8, four impacts)
+COMPLIANCE = {"scenario": "unequal-rods", "set": ["run.t_end=1"]}
+
+
+def compliance_lines(engines) -> list:
+    """(engine, option, values) of the engines among ``engines`` that declare a compliance sweep."""
+    from mbxval.engines import engine_classes
+    classes = engine_classes()
+    return [(e, *classes[e].compliance) for e in classes if e in engines and classes[e].compliance]
 
 
 def compliance_rows(checks, *, workers=None, progress: bool = True) -> dict | None:
@@ -28,7 +34,7 @@ def compliance_rows(checks, *, workers=None, progress: bool = True) -> dict | No
 
     from ..runs.audit import audit_sweep
     engines = {e for c in checks for e in c.engines}
-    lines = [line for line in COMPLIANCE["lines"] if line[0] in engines]
+    lines = compliance_lines(engines)
     if not lines:
         return None
     sc = load_scenario(COMPLIANCE["scenario"], COMPLIANCE["set"])

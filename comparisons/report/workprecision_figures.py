@@ -39,9 +39,16 @@ _LABEL = {"state": "state error at t_s", "impact_time": "impact-time error (firs
           "penetration": "max penetration [l1]",
           "statistics": "KS distance of the section (max over coordinates)",
           "spectrum": "spectrum error / combined std. error"}
-_COLOR = {"reference": "black", "pinocchio": "tab:green", "exudyn-minimal": "tab:blue",
-          "exudyn-redundant": "tab:cyan", "exudyn-penalty": "tab:purple", "mujoco": "tab:red",
-          "drake": "tab:orange", "drake-discrete": "tab:brown"}
+
+
+def _color(engine: str) -> str:
+    """The engine's colour (:attr:`mbxval.engines.Engine.color`; gray for one not installed here)."""
+    from mbxval.engines import get_engine
+    try:
+        return get_engine(engine).color
+    except (ImportError, ValueError):
+        return "gray"
+
 _MARKERS = "os^vD<>pP*hX"
 
 
@@ -84,7 +91,7 @@ def _panel(ax, summary, scenario, metric):
         if not ok:
             continue
         ax.plot([p[0] for p in ok], [p[1] for p in ok], marker=_MARKERS[k % len(_MARKERS)], ms=4,
-                lw=1.0, color=_COLOR.get(engine, "gray"), label=f"{engine}: {cs[0]['axis']} ({label})")
+                lw=1.0, color=_color(engine), label=f"{engine}: {cs[0]['axis']} ({label})")
     front = (summary.get("pareto", {}).get(scenario, {}) or {}).get(metric)
     if front:
         pts = sorted((_num(confs[i]["cpu_per_time_unit"]), _num(confs[i]["errors"][metric])) for i in front)
@@ -147,7 +154,7 @@ def orders_figure(summary: dict, stem) -> list[str]:
             ci = o.get("order_ci95")
             fit = f"{o['order']:.2f}" + (f" ± {ci:.2f}" if ci is not None and math.isfinite(_num(ci)) else "")
             ax.plot(o["axis_values"], o["errors"], marker=_MARKERS[k % len(_MARKERS)], ms=4,
-                    color=_COLOR.get(o["engine"], "gray"),
+                    color=_color(o["engine"]),
                     label=f"{o['engine']} {o['line']} ({SHORT.get(o['scenario'], o['scenario'])}): "
                           f"{fit} (theory {o['expected']:g})")
             k += 1

@@ -52,10 +52,9 @@ __all__ = ["results_root", "new_run_dir", "provenance", "save_result", "load_res
            "load_run", "git_revision", "versions", "jsonable", "write_json", "acquire_lock", "refuse_reuse",
            "release_lock", "claim_folder"]
 
-#: distribution name -> label in the provenance
-_PACKAGES = {"mbxval": "mbxval", "exudyn": "exudyn", "pin": "pinocchio", "mujoco": "mujoco",
-             "drake": "drake", "casadi": "casadi", "numpy": "numpy", "scipy": "scipy",
-             "matplotlib": "matplotlib", "xarray": "xarray"}
+#: the distributions every run's provenance names besides the engines' own
+#: (:attr:`mbxval.engines.Engine.distributions`)
+_PACKAGES = ("mbxval", "casadi", "numpy", "scipy", "matplotlib", "xarray")
 
 
 def jsonable(obj):
@@ -143,13 +142,18 @@ def _safe(name: str) -> str:
 
 
 def versions() -> dict:
-    """Installed versions of mbxval and the libraries it checks (None: not installed)."""
+    """Installed versions of mbxval, its libraries and every registered engine's distributions,
+    by distribution name (None: not installed)."""
+    from mbxval.engines import engine_classes
+    dists = dict.fromkeys(_PACKAGES)
+    for cls in engine_classes().values():
+        dists.update(dict.fromkeys(cls.distributions))
     out = {"python": platform.python_version()}
-    for dist, label in _PACKAGES.items():
+    for dist in dists:
         try:
-            out[label] = metadata.version(dist)
+            out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
-            out[label] = None
+            out[dist] = None
     return out
 
 

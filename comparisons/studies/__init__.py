@@ -131,9 +131,9 @@ from ._workprecision import (
     workprecision,
 )
 from ._workprecision import plan_tasks as plan_workprecision
-from ._workprecision_matrix import LINES as WORKPRECISION_LINES
 from ._workprecision_matrix import PLANS as WORKPRECISION_PLANS
 from ._workprecision_matrix import Line, Plan
+from ._workprecision_matrix import study_lines as workprecision_lines
 from ._workprecision_text import (
     order_findings,
     orders_table,
@@ -172,6 +172,6 @@ __all__ = [
     # the engine-choice study (work-precision)
     "WorkPrecisionSettings", "WorkPrecisionResult", "workprecision", "estimate_time", "fit_order",
     "fit_orders", "pareto_front", "recommend", "plan_workprecision", "study_checks", "EPSILONS", "QUICK_BUDGET", "FULL_BUDGET",
-    "WORKPRECISION_LINES", "WORKPRECISION_PLANS", "Line", "Plan", "recommendation_table",
+    "workprecision_lines", "WORKPRECISION_PLANS", "Line", "Plan", "recommendation_table",
     "orders_table", "workprecision_summary", "refined", "recommendation_cell", "order_findings",
 ]

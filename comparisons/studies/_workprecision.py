@@ -2,7 +2,7 @@
 a converged reference (``mbxval workprecision``).
 
 :func:`workprecision` runs the configuration matrix of :mod:`._workprecision_matrix` (one
-table, :data:`LINES`) on the sweep machinery (local processes or Dask, a resumable JSON-lines
+table, :func:`._workprecision_matrix.study_lines`) on the sweep machinery (local processes or Dask, a resumable JSON-lines
 store, a progress bar); each task (:func:`._workprecision_errors.run_task`) builds the
 engine, times its run in CPU seconds and measures its errors against the yardstick, the
 reference engine's DOPRI5 at rtol 1e-13.  The yardstick is shown converged by one more run a
@@ -44,7 +44,7 @@ from ._workprecision_fits import (
     spectrum_front,
     study_checks,
 )
-from ._workprecision_matrix import CHECK, LINES, PLANS, YARDSTICK, Configuration, configurations
+from ._workprecision_matrix import CHECK, PLANS, YARDSTICK, Configuration, configurations, study_lines
 
 __all__ = ["WorkPrecisionSettings", "WorkPrecisionResult", "workprecision", "plan_tasks",
            "fit_orders", "fit_order", "pareto_front", "recommend", "estimate_time", "EPSILONS",
@@ -64,7 +64,7 @@ class WorkPrecisionSettings:
     reaches min_cpu seconds (at most max_repeats times) and the mean taken;
     wall_clock_limit: of every run (seconds; a run that reaches it is a result with status
     TIME_LIMIT); match_window, contact_window: of the impact and contact-phase matching;
-    lines, plans: the configuration table and the scenarios' plans (None: :data:`LINES`,
+    lines, plans: the configuration table and the scenarios' plans (None: every engine's lines, :func:`study_lines`,
     :data:`PLANS` of :mod:`._workprecision_matrix`; the tests pass small ones).
     """
 
@@ -82,7 +82,7 @@ class WorkPrecisionSettings:
 
     @property
     def line_table(self) -> tuple:
-        return LINES if self.lines is None else tuple(self.lines)
+        return study_lines() if self.lines is None else tuple(self.lines)
 
     @property
     def plan_table(self) -> dict:
@@ -166,29 +166,10 @@ def plan_tasks(settings: WorkPrecisionSettings) -> tuple[list, list]:
 # ------------------------------------------------------------------ estimate --
 
 def _work(engine: str, options: dict, scenario) -> float:
-    """Work per time unit of ``options`` relative to the engine's defaults (a step-count model)."""
-    run = scenario.run
-    w = 1.0
-    n = options.get("steps_per_period", run.steps_per_period)
-    if engine == "mujoco":  # the engine's rule: timestep, else min(2π/(ω1 N), T / steps per contact)
-        h0 = min(scenario.period / run.steps_per_period, 3e-3 / 20)
-        h = options.get("timestep") or min(scenario.period / n, options.get("contact_time", 3e-3)
-                                           / options.get("steps_per_contact", 20))
-        return h0 / h
-    if engine in ("drake-discrete", "pybullet", "pybullet-corrected"):
-        dt = options.get("time_step") or scenario.period / n
-        return (scenario.period / run.steps_per_period) / dt
-    if engine == "drake":
-        w *= (1e-6 / options.get("accuracy", 1e-6)) ** (1 / 3)
-        return w * (options.get("stiffness", 1e6) / 1e6) ** 0.25
-    if options.get("integrator", run.integrator) in ("rk4", "trapezoidal") or "h0" in options:
-        if "h0" in options:
-            return (scenario.period / run.steps_per_period) / options["h0"]
-        return n / run.steps_per_period
-    w *= (run.rtol / options.get("rtol", run.rtol)) ** 0.2
-    if engine == "exudyn-penalty":
-        w *= (options.get("stiffness", 1e6) / 1e6) ** 0.25
-    return w
+    """Work per time unit of ``options`` relative to the engine's defaults: the engine's own
+    step-count model (:meth:`mbxval.engines.Engine.relative_work`)."""
+    from mbxval.engines import get_engine
+    return get_engine(engine).relative_work(options, scenario)
 
 
 def estimate_time(settings: WorkPrecisionSettings, *, workers: int) -> dict:
@@ -266,10 +247,9 @@ def _row(c: Configuration, record: dict, period: float) -> dict:
 
 
 def _default_integrator(engine: str) -> str:
-    return {"exudyn-penalty": "dopri5", "exudyn-redundant": "trapezoidal", "drake-discrete": "discrete",
-            "mujoco": "rk4", "drake": "runge_kutta3", "pinocchio": "dop853", "siconos-event-driven": "lsodar",
-            "siconos-moreau-jean": "moreau-jean", "pybullet": "semi-implicit-euler",
-            "pybullet-corrected": "semi-implicit-euler"}.get(engine, "")
+    """The integrator a run of ``engine`` uses without an ``integrator`` option ("": the scenario's)."""
+    from mbxval.engines import get_engine
+    return get_engine(engine).default_integrator
 
 
 def _spectrum_sigma(ref: dict, rec: dict) -> float:

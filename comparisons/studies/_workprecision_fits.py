@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from ..analysis.calibration import fit_order
-from ._workprecision_matrix import LINES, PLANS
+from ._workprecision_matrix import PLANS, study_lines
 
 __all__ = ["EPSILONS", "PENALTY_SLOPE_TOL", "fit_order", "fit_orders", "pareto_front", "spectrum_front",
            "recommend", "study_checks"]
@@ -46,14 +46,14 @@ def _lower_bound(row: dict, floor_bound: float) -> float:
     return floor_bound
 
 
-def fit_orders(rows: list, floors: dict, *, lines=LINES, primary=None) -> list[dict]:
+def fit_orders(rows: list, floors: dict, *, lines=None, primary=None) -> list[dict]:
     """One fitted order per line and scenario (on the scenario's primary error; see the module
     docstring), with the theoretical order where the line has one on that scenario, and the
     local orders between neighbouring points (by increasing axis value: how the slope drifts).
 
     primary: scenario -> its primary metric (default: the plans of :data:`PLANS`)."""
     primary = primary or (lambda sc: PLANS[sc].primary)
-    expected = {(ln.engine, ln.label): ln for ln in lines}
+    expected = {(ln.engine, ln.label): ln for ln in (study_lines() if lines is None else lines)}
     groups: dict = {}
     for r in rows:
         if r["kind"] == "run":

@@ -1,5 +1,5 @@
 """The configuration matrix of the work-precision study: engine × integrator × step or tolerance ×
-contact setting, as one table (:data:`LINES`) and the scenarios it runs on (:data:`PLANS`).
+contact setting, as one table (:func:`study_lines`) and the scenarios it runs on (:data:`PLANS`).
 
 A :class:`Line` is one curve of a work-precision diagram: an engine with some options held
 fixed (``fixed``) and one setting refined (``param``, the engine's option of today's name)
@@ -9,17 +9,17 @@ the option is ``steps_per_period``: h = 2π/(ω1 N)), ``expected`` is the conver
 theory gives for the slope of log error against log axis value on the line's
 ``order_scenario`` (None: no theory, only the measured slope is reported).
 
-To change what the study runs, edit :data:`LINES` (and :data:`PLANS` for the spans and
-what is measured); nothing else holds a setting.
+An engine declares its lines (``work_precision`` in its package, keyword arguments of
+:class:`Line`); :func:`study_lines` collects them from the registry.  :data:`PLANS` holds the spans
+and what is measured on each scenario.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
 
-__all__ = ["Line", "Plan", "LINES", "PLANS", "SCENARIO_GROUPS", "Configuration", "configurations",
+__all__ = ["Line", "Plan", "study_lines", "PLANS", "SCENARIO_GROUPS", "Configuration", "configurations",
            "YARDSTICK", "CHECK", "HUGE_TOL"]
 
 #: rtol = atol = HUGE_TOL accepts every step: with h0 = hmax = h the reference's DOPRI5 is a
@@ -172,104 +172,13 @@ class Line:
         return 1.0
 
 
-def _n(*ns):
-    return tuple(int(n) for n in ns)
-
-
-def _h(*ns):  # fixed DOPRI5 steps 2π/N (ω1 = 1 on the paper's scenarios)
-    return tuple(2.0 * math.pi / n for n in ns)
-
-
-_DECADES = tuple(10.0 ** -k for k in range(4, 13))  # 1e-4 ... 1e-12
-_MJ_T = (1e-2, 3e-3, 1e-3)  # MuJoCo contact durations T (soft-wall stiffness ∝ 1/T²)
-
-#: every configuration of the study (see :class:`Line`); edit here
-LINES: tuple[Line, ...] = (
-    # ---- reference (the compiled hand-derived model) --------------------------------------
-    Line("reference", "rk4", "steps_per_period", _n(125, 250, 500, 1000, 2000, 4000, 8000, 16000),
-         quick=_n(250, 500, 1000, 2000), fixed={"integrator": "rk4"}, expected=4.0,
-         hyperchaotic=_n(250, 1000, 4000), spectrum=_n(250, 1000, 4000)),
-    Line("reference", "dopri5", "rtol", _DECADES, quick=(1e-5, 1e-8, 1e-11),
-         fixed={"integrator": "dopri5"}, cost="tol5", hyperchaotic=(1e-6, 1e-10),
-         spectrum=(1e-6, 1e-10)),
-    # fixed steps from 2π/200: coarser ones are pre-asymptotic (local slopes 8-9 at 2π/50..2π/200)
-    Line("reference", "dopri5-fixed", "h", _h(200, 280, 400, 560, 800, 1120),
-         quick=_h(200, 400, 800), fixed={"integrator": "dopri5"}, expected=5.0),
-    # ---- pinocchio (ABA + scipy integrators, event-driven rigid wall) ----------------------
-    Line("pinocchio", "dop853", "rtol", _DECADES, quick=(1e-5, 1e-8, 1e-11),
-         fixed={"integrator": "dop853"}, cost="tol8", hyperchaotic=(1e-10,), spectrum=(1e-10,)),
-    Line("pinocchio", "rk45", "rtol", _DECADES[:7], quick=(1e-5, 1e-7),
-         fixed={"integrator": "rk45"}, cost="tol5"),
-    Line("pinocchio", "radau", "rtol", _DECADES[:7], quick=(1e-5, 1e-7),
-         fixed={"integrator": "radau"}, cost="tol5"),
-    # ---- Exudyn (minimal: KinematicTree; redundant: index-2 trapezoidal; the penalty wall) ----
-    Line("exudyn-minimal", "rk4", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
-         quick=_n(250, 500, 1000), fixed={"integrator": "rk4"}, expected=4.0,
-         hyperchaotic=_n(1000,), spectrum=_n(1000,)),
-    # Exudyn's DOPRI5 steps at most the lattice step 2π/(ω1 steps_per_period): 32 per period
-    # lets the tolerance decide (at the scenarios' 1000 every rtol above 1e-10 gives ~1e-11)
-    Line("exudyn-minimal", "dopri5", "rtol", _DECADES, quick=(1e-5, 1e-8, 1e-11),
-         fixed={"integrator": "dopri5", "steps_per_period": 32}, cost="tol5"),
-    Line("exudyn-redundant", "trapezoidal", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
-         quick=_n(250, 500, 1000), fixed={"integrator": "trapezoidal"}, expected=2.0,
-         hyperchaotic=_n(2000,)),
-    # through the collapse and rest too (the penalty wall's resting contact: seconds per run)
-    Line("exudyn-penalty", "dopri5", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11),
-         quick=(1e4, 1e5, 1e6, 1e7), scenarios=("impacting",), expected=-0.5,
-         order_scenario="paper-q07885-blue", hyperchaotic=(1e6, 1e8), spectrum=(1e6,), cost="sqrtk",
-         per_scenario={"unequal-rods-collapse": ((1e4, 1e5, 1e6, 1e7, 1e8, 1e9), (1e4, 1e6))}),
-    Line("exudyn-penalty", "dopri5 k=1e8", "rtol", (1e-6, 1e-8, 1e-10, 1e-12),
-         fixed={"stiffness": 1e8}, scenarios=("paper-q07885-blue",), cost="tol5"),
-    # ---- MuJoCo (fixed steps, soft contact from e and a contact duration T) ----------------
-    *(Line("mujoco", integ, "timestep", _h(250, 500, 1000, 2000, 4000, 8000),
-           quick=_h(500, 1000, 2000), fixed={"integrator": integ}, scenarios=("smooth",),
-           expected=4.0 if integ == "rk4" else 1.0)
-      for integ in ("rk4", "euler", "implicit", "implicitfast")),
-    *(Line("mujoco", f"{integ} T={T:g}", "steps_per_contact", _n(5, 10, 20, 40),
-           quick=_n(10, 20) if (integ == "rk4" and T == 3e-3) else (), scenarios=("impacting",),
-           fixed={"integrator": integ, "contact_time": T}, hyperchaotic=_n(20) if (
-               integ == "rk4" and T == 3e-3) else (), spectrum=_n(10) if (integ == "rk4" and T == 1e-2) else ())
-      for integ in ("rk4", "euler", "implicit", "implicitfast") for T in _MJ_T),
-    # how the forcing reaches MuJoCo: a zero-order hold of the control limits RK4 to order 1
-    Line("mujoco", "rk4 forcing=hold", "timestep", _h(250, 500, 1000, 2000, 4000),
-         fixed={"integrator": "rk4", "forcing": "hold"}, scenarios=("smooth",), expected=1.0),
-    Line("mujoco", "rk4 20 steps/contact", "contact_time", (3e-2, 1e-2, 3e-3, 1e-3, 3e-4),
-         quick=(1e-2, 3e-3), fixed={"integrator": "rk4", "steps_per_contact": 20},
-         scenarios=("impacting",), expected=1.0, order_scenario="paper-q07885-blue", cost="step"),
-    # ---- Drake (compliant point contact: continuous error-controlled, or discrete) --------
-    # resting contact costs explicit schemes steps ∝ the contact's period: fewer values there
-    Line("drake", "runge_kutta3 k=1e6", "accuracy", (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9),
-         quick=(1e-4, 1e-6, 1e-8), fixed={"integrator": "runge_kutta3", "stiffness": 1e6}, cost="tol3",
-         hyperchaotic=(1e-4, 1e-6), spectrum=(1e-4,), per_scenario={"unequal-rods-collapse": ((1e-3, 1e-4, 1e-5, 1e-6), (1e-4,))}),
-    Line("drake", "runge_kutta5 k=1e6", "accuracy", (1e-4, 1e-6, 1e-8, 1e-10),
-         fixed={"integrator": "runge_kutta5", "stiffness": 1e6}, cost="tol5",
-         per_scenario={"unequal-rods-collapse": ((1e-4, 1e-6), ())}),
-    # Drake's other error-controlled schemes, on smooth flight (error ∝ accuracy)
-    *(Line("drake", f"{integ} k=1e6", "accuracy", (1e-4, 1e-6, 1e-8), fixed={"integrator": integ, "stiffness": 1e6},
-           scenarios=("smooth",), cost="tol3")
-      for integ in ("bogacki_shampine3", "radau3", "implicit_euler")),
-    Line("drake", "runge_kutta3 accuracy=1e-8", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10),
-         quick=(1e4, 1e6, 1e8), fixed={"integrator": "runge_kutta3", "accuracy": 1e-8},
-         scenarios=("paper-q07885-blue",), expected=-0.5, order_scenario="paper-q07885-blue",
-         cost="flat"),
-    Line("drake", "runge_kutta3 accuracy=1e-5", "stiffness", (1e4, 1e5, 1e6, 1e7, 1e8),
-         quick=(1e4, 1e6), fixed={"integrator": "runge_kutta3", "accuracy": 1e-5},
-         scenarios=("unequal-rods-collapse",), cost="sqrtk"),
-    # ---- Siconos (event-driven LSODAR over rtol; Moreau-Jean time-stepping over the step) ----
-    Line("siconos-event-driven", "lsodar", "rtol", _DECADES[:7], quick=(1e-6, 1e-9),
-         fixed={"integrator": "lsodar"}, cost="tol5"),
-    Line("siconos-moreau-jean", "moreau-jean", "steps_per_period", _n(250, 500, 1000, 2000, 4000, 8000),
-         quick=_n(500, 1000, 2000), fixed={"integrator": "moreau-jean"}, expected=1.0),
-    # ---- PyBullet (semi-implicit Euler, velocity-level contact: defaults and corrected) ------
-    Line("pybullet-corrected", "corrected", "time_step", _h(250, 500, 1000, 2000, 4000, 8000),
-         quick=_h(500, 1000, 2000), expected=1.0),
-    Line("pybullet", "defaults", "time_step", _h(500, 1000, 2000, 4000), quick=_h(1000,),
-         scenarios=("impacting",)),
-    Line("drake-discrete", "k=1e6", "time_step", _h(250, 500, 1000, 2000, 4000, 8000),
-         quick=_h(500, 1000, 2000), fixed={"stiffness": 1e6}, expected=1.0, hyperchaotic=_h(2000)),
-    Line("drake-discrete", "k=1e4", "time_step", _h(500, 1000, 2000, 4000, 8000, 16000),
-         quick=_h(1000, 4000), fixed={"stiffness": 1e4}, scenarios=("impacting",)),
-)
+def study_lines() -> tuple[Line, ...]:
+    """Every configuration of the study: each registered engine's own lines
+    (:attr:`mbxval.engines.Engine.work_precision`, declared in the engine's package), in the
+    registry's order; an engine whose module does not import contributes none."""
+    from mbxval.engines import engine_classes
+    return tuple(Line(engine=name, **spec) for name, cls in engine_classes().items()
+                 for spec in cls.work_precision)
 
 
 @dataclass(frozen=True)
@@ -291,13 +200,13 @@ class Configuration:
         return self.line.options(self.value)
 
 
-def configurations(*, quick: bool, engines=None, scenarios=None, lines=LINES,
+def configurations(*, quick: bool, engines=None, scenarios=None, lines=None,
                    plans=None) -> list[Configuration]:
     """The configurations of the quick or the full study, optionally only some engines/scenarios
     (and only scenarios of ``plans``, default :data:`PLANS`)."""
     plans = PLANS if plans is None else plans
     out = []
-    for line in lines:
+    for line in (study_lines() if lines is None else lines):
         if engines is not None and line.engine not in engines:
             continue
         for sc in line.scenario_names():

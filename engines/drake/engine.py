@@ -49,6 +49,7 @@ from ..plumbing import STIFFNESS_BOUNDS, Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import DRAKE_IMPORT_ERROR, build_chain, quiet_drake
 from .loops import ContinuousRun, DiscreteRun, Watch
+from .workprecision import CONTINUOUS, DISCRETE
 
 try:
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
@@ -88,6 +89,17 @@ class _DrakeEngine(Engine):
 
     _own: dict = {}
     _integrators: tuple = ()
+    distributions = ("drake",)
+    install = "pip install drake"
+    probe_family = "drake"
+    library_timing = "profile"
+    library_markers = ("pydrake", "drake")
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        from .probe import probes
+        return probes(physical)
+
 
     def __init__(self, scenario: Scenario, **options):
         _require_drake(self.name)
@@ -161,6 +173,17 @@ class DrakeEngine(_DrakeEngine):
     """
 
     name = "drake"
+    color = "tab:orange"
+    default_integrator = "runge_kutta3"
+    work_precision = CONTINUOUS
+    compliance = ("stiffness", (1e4, 1e6, 1e8))
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario) -> float:
+        """Error-controlled third-order steps: work ∝ accuracy^(-1/3), and ∝ k^(1/4) (steps per
+        contact ∝ its duration π/√k)."""
+        w = (1e-6 / options.get("accuracy", 1e-6)) ** (1 / 3)
+        return w * (options.get("stiffness", 1e6) / 1e6) ** 0.25
     capabilities = Capabilities(contact=("soft", "hunt-crossley"), integrators=INTEGRATORS,
                                 spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
@@ -218,6 +241,17 @@ class DrakeDiscreteEngine(_DrakeEngine):
     """
 
     name = "drake-discrete"
+    color = "tab:brown"
+    default_integrator = "discrete"
+    work_precision = DISCRETE
+    compliance = ("stiffness", (1e4, 1e6))
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario) -> float:
+        """Fixed steps Δt (default 2π/(ω1 steps_per_period)): work ∝ 1/Δt."""
+        n = options.get("steps_per_period", scenario.run.steps_per_period)
+        dt = options.get("time_step") or scenario.period / n
+        return (scenario.period / scenario.run.steps_per_period) / dt
     findings = {"declared law": "Drake's discrete contact loses restitution numerically (1 - e_eff/e ~ "
                 "3 dt sqrt(k) while small; nearly plastic, chattering impacts near a rigid wall): the "
                 "state after an impact does not converge at first order in dt at affordable steps "

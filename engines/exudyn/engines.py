@@ -48,6 +48,7 @@ from .events import EventOptions, run_event_driven
 from .penalty import run_penalty
 from .redundant import RedundantStepper
 from .steppers import TreeStepper
+from .workprecision import MINIMAL, PENALTY, REDUNDANT
 
 __all__ = ["ExudynMinimalEngine", "ExudynRedundantEngine", "ExudynPenaltyEngine"]
 
@@ -69,6 +70,17 @@ class _ExudynEngine(Engine):
     mean nothing to an engine and are refused when given.  Every bad option raises
     :class:`~mbxval.engines.plumbing.EngineOptionError` naming the engine and the option.
     """
+
+    distributions = ("exudyn",)
+    install = "pip install exudyn"
+    probe_family = "exudyn"
+    library_timing = "profile"
+    library_markers = ("exudyn",)
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        from .probe import probes
+        return probes(physical)
 
     _own: dict = {}
     _unused: tuple = ()
@@ -164,6 +176,8 @@ class ExudynMinimalEngine(_ExudynEngine):
     """
 
     name = "exudyn-minimal"
+    color = "tab:blue"
+    work_precision = MINIMAL
     capabilities = Capabilities(contact=("rigid",), integrators=("rk4", "dopri5"), spectra=("perturbation",),
                                 restart=True, persistent_contact=True, multi_contact=True,
                                 coordinates="minimal", time="physical")
@@ -213,6 +227,9 @@ class ExudynRedundantEngine(_ExudynEngine):
     """
 
     name = "exudyn-redundant"
+    color = "tab:cyan"
+    default_integrator = "trapezoidal"
+    work_precision = REDUNDANT
     capabilities = Capabilities(contact=("rigid",), integrators=("trapezoidal",), spectra=("perturbation",),
                                 restart=True, persistent_contact=True, multi_contact=True,
                                 coordinates="redundant", time="physical")
@@ -268,6 +285,16 @@ class ExudynPenaltyEngine(_ExudynEngine):
     """
 
     name = "exudyn-penalty"
+    color = "tab:purple"
+    default_integrator = "dopri5"
+    work_precision = PENALTY
+    compliance = ("stiffness", (1e4, 1e6, 1e8))
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario) -> float:
+        """DOPRI5's tolerance law, times k^(1/4) (steps per contact ∝ its duration π/√k)."""
+        w = super().relative_work(options, scenario)
+        return w * (options.get("stiffness", 1e6) / 1e6) ** 0.25
     capabilities = Capabilities(contact=("penalty",), integrators=("dopri5",), spectra=("perturbation",),
                                 restart=True, persistent_contact=False, multi_contact=True,
                                 coordinates="minimal", time="physical")

@@ -96,6 +96,12 @@ class RedundantProbe:
     label = "exudyn redundant"
     quantities = ("accelerations", "impact")
     methods = {"accelerations": "RigidBody2D + Revolute2D KKT", "impact": "redundant KKT map"}
+    #: relative tolerances of the crosscheck: these solve a 15x15 (accelerations) or 16x16
+    #: (impact) KKT system in centre-of-mass coordinates instead of a 3x3 one, so ten times the
+    #: default round-off bound (measured 1.3e-14 and 5e-15; the impact map was off by up to
+    #: 3.4e-9 near a vanishing contact normal before it projected the normal off the joint
+    #: reactions, see RedundantStepper.apply_impact)
+    tolerances = {"accelerations": 1e-11, "impact": 1e-11}
 
     def __init__(self, physical: PhysicalParams):
         self.scaling = sc = scaling(physical)

@@ -67,6 +67,7 @@ from ..protocol import Capabilities, Engine, RawRun
 from .build import INTEGRATORS, ContactSettings, MuJoCoChain
 from .contact import IMPEDANCE, RULES, from_solref, soft_wall
 from .forcing import FORCING_MODES, installed
+from .workprecision import LINES
 
 try:  # the engine module must import (for `mbxval engines`) without the library
     import mujoco
@@ -147,6 +148,32 @@ class MuJoCoEngine(Engine):
     """
 
     name = "mujoco"
+    color = "tab:red"
+    distributions = ("mujoco",)
+    install = "pip install mujoco"
+    probe_family = "mujoco"
+    default_integrator = "rk4"
+    work_precision = LINES
+    compliance = ("contact_time", (1e-2, 3e-3, 1e-3))
+    library_timing = "profile"
+    library_markers = ("mujoco",)
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario) -> float:
+        """Fixed steps: the engine's rule, ``timestep`` else min(2π/(ω1 N), T / steps per contact)."""
+        run = scenario.run
+        h0 = min(scenario.period / run.steps_per_period, DEFAULT_CONTACT_TIME / DEFAULT_STEPS_PER_CONTACT)
+        n = options.get("steps_per_period", run.steps_per_period)
+        h = options.get("timestep") or min(
+            scenario.period / n, options.get("contact_time", DEFAULT_CONTACT_TIME)
+            / options.get("steps_per_contact", DEFAULT_STEPS_PER_CONTACT))
+        return h0 / h
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        from .probe import probes
+        return probes(physical)
+
     # soft contact, a linear spring-damper constraint (solref); a resting point chatters with
     # the contact period and its contacts are merged into phases: no held constraint
     capabilities = Capabilities(contact=("soft", "spring-damper"), integrators=tuple(INTEGRATORS),

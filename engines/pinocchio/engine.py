@@ -14,6 +14,7 @@ from ..plumbing import parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .chain import T_ABS, T_REL, TRANSVERSE_INERTIA, PinocchioChain, pin, require_pinocchio
 from .loop import INTEGRATORS, run_event_driven
+from .workprecision import LINES
 
 __all__ = ["PinocchioEngine", "PinocchioChain", "T_REL", "T_ABS", "TRANSVERSE_INERTIA"]
 
@@ -43,6 +44,27 @@ class PinocchioEngine(Engine):
     """
 
     name = "pinocchio"
+    color = "tab:green"
+    distributions = ("pin",)
+    install = "pip install pin"
+    probe_family = "pinocchio"
+    default_integrator = "dop853"
+    work_precision = LINES
+    library_timing = "wrap"
+    bench_note = "(scipy's Python Runge-Kutta stepper calls aba: the price of solve_ivp's stepper)"
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        from .probe import probes
+        return probes(physical)
+
+    @classmethod
+    def library_functions(cls) -> list:
+        """Pinocchio's Boost.Python functions (the algorithms the loop calls)."""
+        return [(pin, name) for name in dir(pin)
+                if type(getattr(pin, name)).__name__ == "function"
+                and type(getattr(pin, name)).__module__ == "Boost.Python"]
+
     capabilities = Capabilities(contact=("rigid",), integrators=tuple(INTEGRATORS),
                                 spectra=("perturbation",), restart=True, persistent_contact=True,
                                 multi_contact=True, coordinates="minimal", time="physical")

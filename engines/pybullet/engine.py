@@ -53,6 +53,7 @@ from ..plumbing import Option, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .build import IMPORT_ERROR, ContactSettings, PyBulletChain, pybullet
 from .loop import StepRun
+from .workprecision import CORRECTED, DEFAULTS
 
 __all__ = ["PyBulletEngine", "PyBulletCorrectedEngine", "INTEGRATORS", "CONTACT_MODEL"]
 
@@ -101,6 +102,27 @@ class PyBulletEngine(Engine):
     """
 
     name = "pybullet"
+    color = "darkgoldenrod"
+    distributions = ("pybullet",)
+    install = "pip install pybullet"
+    probe_family = "pybullet"
+    default_integrator = "semi-implicit-euler"
+    work_precision = DEFAULTS
+    library_timing = "profile"
+    library_markers = ("pybullet",)
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario) -> float:
+        """Fixed steps Δt (default 2π/(ω1 steps_per_period)): work ∝ 1/Δt."""
+        n = options.get("steps_per_period", scenario.run.steps_per_period)
+        dt = options.get("time_step") or scenario.period / n
+        return (scenario.period / scenario.run.steps_per_period) / dt
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        from .probe import probes
+        return probes(physical)
+
     findings = {"declared law": "at its defaults PyBullet's predictive contacts act before a point touches "
                 "the wall and shrink its rebound to nothing, so impacts do not converge in dt (finding P1, "
                 "reports/engine-findings.md); pybullet-corrected switches them off"}
@@ -193,6 +215,8 @@ class PyBulletCorrectedEngine(PyBulletEngine):
     restitution threshold, no predictive contacts, no contact slop (options as for ``pybullet``)."""
 
     name = "pybullet-corrected"
+    color = "goldenrod"
+    work_precision = CORRECTED
     findings: dict = {}
     settings_defaults = {"contact_erp": 0.0, "restitution_threshold": 0.0, "predictive_contacts": False,
                          "contact_slop": 0.0}

@@ -15,13 +15,14 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from mbxval.engines.reference.compiled import BUILDS
+from mbxval.engines.reference.compiled import BUILDS, library
 from mbxval.engines.reference.flow import INTEGRATORS, Flow, IntegratorOptions
 from mbxval.reference.results import SimulationError
 
 from ..laws import ErrorLaw, step_law, tolerance_law
 from ..plumbing import Option, check_rk4_step, parse_options
 from ..protocol import Capabilities, Engine, RawRun, TangentStep
+from .workprecision import LINES
 
 __all__ = ["ReferenceEngine", "OWN_OPTIONS", "ReferenceTangentStep", "CONVERGED", "CONVERGED_CHECK",
            "ARITHMETIC_VARIANTS"]
@@ -66,6 +67,11 @@ class ReferenceEngine(Engine):
     """
 
     name = "reference"
+    color = "black"
+    distributions = ("casadi",)
+    install = "a C compiler (apt-get install gcc, or set CC) and pip install casadi"
+    work_precision = LINES
+    library_timing = "wrap"
     capabilities = Capabilities(contact=("rigid",), integrators=("rk4", "dopri5"),
                                 spectra=("variational", "perturbation"), restart=True,
                                 persistent_contact=True, multi_contact=True,
@@ -113,6 +119,10 @@ class ReferenceEngine(Engine):
 
     def _variational_tangent(self, x0, t0):
         return _VariationalTangent(self.flow(x0, t0), self.integrator_options)
+
+    def library_functions(self) -> list:
+        """The compiled driver's entry point, of the build this engine runs."""
+        return [(library(self.integrator_options.build), "mbx_integrate")]
 
 
 @dataclass

@@ -43,6 +43,7 @@ from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .client import Worker, siconos_version
 from .plugins import plugin_library
+from .workprecision import EVENT_DRIVEN, MOREAU_JEAN
 
 __all__ = ["SiconosEventDrivenEngine", "SiconosMoreauJeanEngine", "T_REL", "T_ABS", "segments"]
 
@@ -73,6 +74,16 @@ class _SiconosEngine(Engine):
     scheme = ""
     own_options: dict = {}
     integrators: tuple = ()
+    install = ("apt-get install python3-siconos (Debian's package, for the system /usr/bin/python3, "
+               "where the engine's worker runs)")
+    probe_family = "siconos"
+    in_process = False
+
+    @classmethod
+    def model_probes(cls, physical) -> list:
+        from .probe import probes
+        return probes(physical)
+
 
     def __init__(self, scenario, **options):
         opts = parse_options(self.name, options, scenario.run, self.own_options,
@@ -197,6 +208,9 @@ class SiconosEventDrivenEngine(_SiconosEngine):
     """
 
     name = "siconos-event-driven"
+    color = "tab:olive"
+    default_integrator = "lsodar"
+    work_precision = EVENT_DRIVEN
     scheme = "event-driven"
     integrators = ("lsodar",)
     own_options = {
@@ -244,6 +258,15 @@ class SiconosMoreauJeanEngine(_SiconosEngine):
     """
 
     name = "siconos-moreau-jean"
+    color = "tab:pink"
+    default_integrator = "moreau-jean"
+    work_precision = MOREAU_JEAN
+
+    @classmethod
+    def relative_work(cls, options: dict, scenario) -> float:
+        """Fixed steps: work ∝ steps per period."""
+        n = options.get("steps_per_period", scenario.run.steps_per_period)
+        return n / scenario.run.steps_per_period
     scheme = "moreau-jean"
     integrators = ("moreau-jean",)
     own_options = {

@@ -12,17 +12,18 @@ import pytest
 from mbxval.comparisons import cli
 from mbxval.comparisons.analysis import crosscheck as cc
 from mbxval.comparisons.analysis.crosscheck import (
+    DEFAULT_TOLERANCE,
     REFERENCES,
-    TOLERANCES,
     CheckRecord,
     check_probe,
     parameter_sets,
     random_states,
     run_crosscheck,
+    tolerance,
 )
-from mbxval.engines import PROBE_QUANTITIES, PROBES, model_probes
+from mbxval.engines import PROBE_QUANTITIES, model_probes, probe_families
 
-#: the crosscheck's tolerances (comparisons/analysis/crosscheck.py's one table) are round-off
+#: the crosscheck's tolerances (DEFAULT_TOLERANCE, or what a probe declares) are round-off
 #: bounds of short, well-conditioned computations (1e-12 relative, 1e-11 for the redundant KKT
 #: systems): they hold on any CPU, and every check here asserts them
 pytestmark = pytest.mark.tight
@@ -58,7 +59,7 @@ def test_crosscheck_passes_on_every_probe_and_set(result):
         assert {c["set"] for c in mine} == sets and {c["rods"] for c in mine} == {"identical", "unequal"}
         assert len({(c["set"], c["quantity"]) for c in mine}) == len(mine)
     assert len(checks) == sum(QUANTITIES.values()) * len(sets)
-    assert {c["engine"] for c in checks} == (set(PROBES) - (set() if SICONOS else {"siconos"})) | {"lagrangian"}
+    assert {c["engine"] for c in checks} == (set(probe_families()) - (set() if SICONOS else {"siconos"})) | {"lagrangian"}
     for c in checks:
         assert set(c) == KEYS
         assert c["quantity"] in PROBE_QUANTITIES and c["rods"] in ("identical", "unequal")
@@ -70,9 +71,10 @@ def test_crosscheck_passes_on_every_probe_and_set(result):
 
 def test_one_tolerance_table_and_a_reference_for_every_quantity():
     assert set(REFERENCES) == set(PROBE_QUANTITIES)
-    assert TOLERANCES["default"] == 1e-12
-    assert {k: v for k, v in TOLERANCES.items() if k != "default"} == {
-        ("exudyn redundant", "accelerations"): 1e-11, ("exudyn redundant", "impact"): 1e-11}
+    assert DEFAULT_TOLERANCE == 1e-12
+    from mbxval.engines.exudyn.probe import RedundantProbe, TreeProbe
+    assert tolerance(RedundantProbe, "impact") == tolerance(RedundantProbe, "accelerations") == 1e-11
+    assert tolerance(TreeProbe, "mass_matrix") == DEFAULT_TOLERANCE
 
 
 def test_hand_derived_equals_lagrangian():
@@ -142,7 +144,7 @@ def test_check_record_keeps_the_json_keys():
         rec.passed = False  # type: ignore[misc]
 
 
-def test_missing_library_fails_a_raising_probe_fails_a_missing_module_is_a_note(tmp_path, monkeypatch):
+def test_missing_library_fails_a_raising_probe_fails(tmp_path, monkeypatch):
     (tmp_path / "probe_needs_lib.py").write_text(
         "import no_such_library_xyz\ndef probes(physical):\n    return []\n")
     (tmp_path / "probe_raising.py").write_text(
@@ -152,12 +154,12 @@ def test_missing_library_fails_a_raising_probe_fails_a_missing_module_is_a_note(
         "        return [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]\n"
         "def probes(physical):\n    return [Boom()]\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    import mbxval.engines as engines
-    monkeypatch.setattr(engines, "PROBES", {"needs-lib": "probe_needs_lib:probes",
-                                            "raising": "probe_raising:probes",
-                                            "future": "mbxval.engines.not_written_yet:probes"})
+    import importlib
+
+    def family(module):
+        return lambda ph: importlib.import_module(module).probes(ph)
     monkeypatch.setattr(cc, "probe_families",
-                        lambda: {f: (lambda ph, f=f: engines.model_probes(f, ph)) for f in engines.PROBES})
+                        lambda: {"needs-lib": family("probe_needs_lib"), "raising": family("probe_raising")})
     out = run_crosscheck(n_states=3, seed=0)
     assert not out["passed"]
     lib = [c for c in out["checks"] if c["engine"] == "needs-lib"]
@@ -168,8 +170,7 @@ def test_missing_library_fails_a_raising_probe_fails_a_missing_module_is_a_note(
     gaps = [c for c in raising if c["quantity"] == "gaps"]
     assert gaps and all("unavailable (RuntimeError: boom)" in c["name"] for c in gaps)
     assert all(c["max_rel_error"] > 1e-3 for c in raising if c["quantity"] == "mass_matrix")  # M != I
-    assert not [c for c in out["checks"] if c["engine"] == "future"]
-    assert out["notes"] == ["future: skipped (mbxval.engines.not_written_yet does not exist yet)"]
+    assert out["notes"] == []
     json.dumps(out)
 
 

@@ -69,10 +69,10 @@ def truth(scenarios):
 # -- registry ----------------------------------------------------------------------------
 
 def test_registered_with_capabilities():
-    from mbxval.engines import ENGINES, PROBES, get_engine
+    from mbxval.engines import ENGINES, get_engine, probe_families
     assert ENGINES["drake"] == "mbxval.engines.drake:DrakeEngine"
     assert ENGINES["drake-discrete"] == "mbxval.engines.drake:DrakeDiscreteEngine"
-    assert PROBES["drake"] == "mbxval.engines.drake.probe:probes"
+    assert probe_families()["drake"] is get_engine("drake")
     for name in ("drake", "drake-discrete"):
         d = get_engine(name).describe()
         assert not d["version"].startswith("unavailable"), d["version"]
@@ -137,7 +137,7 @@ def test_probe_agrees_with_reference_model(rods, scenarios):
             assert got.shape == ref[q].shape, q
             worst[q] = max(worst[q], float(np.linalg.norm(got - ref[q]) / np.linalg.norm(ref[q])))
     from mbxval.comparisons.analysis.crosscheck import tolerance
-    assert all(worst[q] <= tolerance("drake", q) for q in worst), worst
+    assert all(worst[q] <= tolerance(probe, q) for q in worst), worst
 
 
 def test_probe_is_not_the_reference_of_other_rods(scenarios):

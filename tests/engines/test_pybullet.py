@@ -61,10 +61,10 @@ def _order_matches(xs, ys) -> tuple[bool, dict]:
 # -- registry, options ---------------------------------------------------------------------
 
 def test_registered_with_capabilities():
-    from mbxval.engines import ENGINES, PROBES, get_engine
+    from mbxval.engines import ENGINES, get_engine, probe_families
     assert ENGINES["pybullet"] == "mbxval.engines.pybullet:PyBulletEngine"
     assert ENGINES["pybullet-corrected"] == "mbxval.engines.pybullet:PyBulletCorrectedEngine"
-    assert PROBES["pybullet"] == "mbxval.engines.pybullet.probe:probes"
+    assert probe_families()["pybullet"] is get_engine("pybullet")
     for name in ("pybullet", "pybullet-corrected"):
         d = get_engine(name).describe()
         assert not d["version"].startswith("unavailable"), d["version"]

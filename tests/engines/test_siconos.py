@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mbxval.engines import ENGINES, PROBES, get_engine, make_engine, model_probes
+from mbxval.engines import ENGINES, get_engine, make_engine, model_probes, probe_families
 from mbxval.engines.plumbing import EngineOptionError
 from mbxval.engines.siconos.client import system_python
 from mbxval.reference import EngineError, SimulationError, Status, load_scenario
@@ -80,7 +80,7 @@ def errors(run, ref, n=10):
 
 # -- registry, options, capabilities -----------------------------------------------------------
 def test_registered_with_probe_and_honest_capabilities():
-    assert ED in ENGINES and MJ in ENGINES and "siconos" in PROBES
+    assert ED in ENGINES and MJ in ENGINES and "siconos" in probe_families()
     ed, mj = get_engine(ED), get_engine(MJ)
     assert ed.capabilities.contact == ("rigid",) and not ed.capabilities.persistent_contact
     assert mj.capabilities.persistent_contact and mj.capabilities.multi_contact
