@@ -111,15 +111,14 @@ def main(argv=None) -> int:
     finally:
         p.disconnect(client)
     speed = math.hypot(*jac["tip_velocity"])
-    shown = {"change_dynamics": drops["alone"]["restitution"] == 0.7
+    parts = {"change_dynamics": drops["alone"]["restitution"] == 0.7
              and all(v["restitution"] != 0.7 for k, v in drops.items() if k != "alone"),
              "jacobian_frame": jac["from the link frame (joint)"]["error"] < 1e-12 * speed
              and jac["from the centre of mass (documented)"]["error"] > 1e-3 * speed}
     if args.json:
         from importlib.metadata import version
-        json.dump({"pybullet": version("pybullet"), "change_dynamics": drops, "jacobian": jac, "shown": shown},
-                  sys.stdout, indent=1)
-        print()
+        print(json.dumps({"pybullet": version("pybullet"), "change_dynamics": drops, "jacobian": jac, "parts": parts,
+                          "shown": all(parts.values())}))
     else:
         for k, v in drops.items():
             print(f"changeDynamics(link, restitution=0.7, lateralFriction=0{', ' + k if k != 'alone' else ''}): "
@@ -127,8 +126,8 @@ def main(argv=None) -> int:
         for k in ("from the link frame (joint)", "from the centre of mass (documented)"):
             print(f"calculateJacobian localPosition {k}: tip velocity error {jac[k]['error']:.3g} m/s "
                   f"(tip speed {speed:.3g} m/s)")
-        print("both reproduced" if all(shown.values()) else f"not reproduced: {[k for k, v in shown.items() if not v]}")
-    return 0 if all(shown.values()) else 10
+        print("both reproduced" if all(parts.values()) else f"not reproduced: {[k for k, v in parts.items() if not v]}")
+    return 0 if all(parts.values()) else 10
 
 
 if __name__ == "__main__":

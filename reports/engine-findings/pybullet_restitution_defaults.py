@@ -182,9 +182,7 @@ def main(argv=None) -> int:
     gone = still_holds(rows)
     if args.json:
         from importlib.metadata import version
-        json.dump({"pybullet": version("pybullet"), "rows": rows, "reproduced": not gone, "not_shown": gone},
-                  sys.stdout, indent=1)
-        print()
+        print(json.dumps({"pybullet": version("pybullet"), "rows": rows, "shown": not gone, "not_shown": gone}))
         return 10 if gone else 0
     print(f"{'setting':<15}{'dt [s]':>10}{'e_eff':>9}{'one-step rule':>15}{'plastic bound':>15}{'|v-| [m/s]':>12}"
           f"{'d [m]':>12}")

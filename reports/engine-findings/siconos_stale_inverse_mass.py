@@ -124,7 +124,7 @@ def main() -> int:
     fresh = [r for r in rows if r["refresh"]]
     reproduced = (min(abs(r["kinetic_energy_change"]) for r in stale) > 1e-6
                   and max(abs(r["kinetic_energy_change"]) for r in fresh) < 1e-10)
-    summary = {"siconos": str(getattr(siconos, "version", "?")), "reproduced": reproduced, "runs": rows}
+    summary = {"siconos": str(getattr(siconos, "version", "?")), "shown": reproduced, "runs": rows}
     if "--json" in sys.argv:
         print(json.dumps(summary))
     else:

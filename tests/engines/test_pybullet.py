@@ -210,7 +210,7 @@ def test_defaults_wall_is_nearly_plastic(scenarios):
     """pybullet at PyBullet's defaults, blue orbit (e = 1), Δt = 1e-3 (τ step 3.1e-4 s, the tip's
     v Δτ = 1.1e-3 m): predictive contacts act within the breaking threshold (PyBullet reported
     them at 7.2e-3 m), far beyond (1 + e) v Δτ, so the predictive target e v - d/Δτ repeats until
-    the rebound is at most e |a| Δτ (reports/engine-findings-pybullet.md): the first impact's
+    the rebound is at most e |a| Δτ (finding P1, reports/engine-findings.md): the first impact's
     rebound is lost (e_eff below e/2) and the tip comes to rest on the wall."""
     from mbxval.engines import make_engine
     sc = scenarios["paper-q07885-blue"]
@@ -218,6 +218,28 @@ def test_defaults_wall_is_nearly_plastic(scenarios):
     assert res.status.ok
     assert res.stats["restitution"][0] < 0.5, res.stats["restitution"]
     assert any(c.constraint == 3 for c in res.contacts)  # the reference has none: the tip bounces
+
+
+def test_contact_slop_takes_restitution_on_shallow_penetrations(scenarios):
+    """Finding P3 of reports/engine-findings.md (no stand-alone reproducer: it needs a slow
+    impact whose penetration falls below the slop): PyBullet adds its contact slop (1e-5 m) to
+    the contact distance, so a penetration shallower than the slop gets the predictive target
+    e v - (slop - p)/Δτ.  unequal-rods-collapse (e = 0.9), Δt = 2.5e-4 (τ step 7.2e-5 s), the
+    first 4.2 time units: with the slop an impact whose penetration p falls below it loses
+    (slop - p)/(v Δτ) of its rebound, up to slop/(v Δτ) ~ 0.05 to 0.5 at these impacts' v Δτ
+    (2e-5 to 2e-4 m); without it every impact restitutes e (1 + Δt a/ḣ) (the first-order term:
+    the impulse acts on v* = v + Δτ a), 2e-3 at most here.  The threshold 0.01 on |e_eff - e|
+    (and 0.05 below e for the slop's loss) lies between the two."""
+    from mbxval.engines import make_engine
+    sc = scenarios["unequal-rods-collapse"]
+    t_end = sc.t0 + 4.2
+    runs = {slop: make_engine("pybullet-corrected", sc, time_step=2.5e-4, **kw).run(sc.x0, sc.t0, [t_end], t_end)
+            for slop, kw in (("none", {}), ("pybullet", {"contact_slop": 1e-5 / sc.physical.length[0]}))}
+    clean = [e for e in runs["none"].stats["restitution"] if math.isfinite(e)]
+    assert all(abs(e - 0.9) < 0.01 for e in clean), clean
+    slopped = [e for e in runs["pybullet"].stats["restitution"] if math.isfinite(e)]
+    assert min(slopped) < 0.9 - 0.05, (
+        f"contact slop no longer takes restitution ({slopped}): update finding P3 of reports/engine-findings.md")
 
 
 def test_corrected_resting_contact_is_one_phase(scenarios):

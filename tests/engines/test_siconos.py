@@ -21,28 +21,24 @@ Tolerances are derived from the error laws, not from observed values:
 from __future__ import annotations
 
 import gc
-import json
 import math
 import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mbxval.engines import ENGINES, PROBES, get_engine, make_engine, model_probes
 from mbxval.engines.plumbing import EngineOptionError
-from mbxval.engines.siconos.client import system_python
 from mbxval.reference import EngineError, SimulationError, Status, load_scenario
 from mbxval.reference.geometry import energy
 
 pytestmark = pytest.mark.siconos
 
 ED, MJ = "siconos-event-driven", "siconos-moreau-jean"
-REPRODUCER = Path(__file__).resolve().parents[2] / "reports" / "engine-findings" / "siconos_stale_inverse_mass.py"
 
 
 @pytest.fixture(scope="module")
@@ -254,16 +250,3 @@ def test_probe_computes_through_siconos(blue):
     assert probe.evaluate("mass_matrix", x, 0.0).shape == (3, 3)
     v_plus = probe.evaluate("impact", x, 0.0, constraint=3)
     assert v_plus.shape == (3,) and not np.allclose(v_plus, x[3:])
-
-
-# -- the engine finding ------------------------------------------------------------------------
-def test_stale_inverse_mass_reproducer_still_holds():
-    """Re-runs the stand-alone reproducer of reports/engine-findings.md (plain Siconos + NumPy)."""
-    proc = subprocess.run([system_python(), str(REPRODUCER), "--json"], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode in (0, 10), proc.stderr[-800:]
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
-    if not out["reproduced"]:
-        pytest.fail(f"Siconos {out['siconos']} no longer shows the stale inverse mass of "
-                    "reports/engine-findings.md (the refresh in engines/siconos may be dropped): "
-                    f"{out['runs']}")
