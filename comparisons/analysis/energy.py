@@ -61,11 +61,14 @@ def _cumulative(t, y, a: float, b: float) -> tuple[np.ndarray, float]:
     t, y = np.asarray(t, float), np.asarray(y, float)
     if len(t) == 0 or b <= a:
         return np.zeros(len(t)), 0.0
-    if len(t) == 1:
-        return np.array([float(y[0]) * (t[0] - a)]), float(y[0]) * (b - a)
-    k = min(5, len(t) - 1)
+    # an engine may report one instant twice (a sample at an event and on the grid): the
+    # spline takes each instant once, every sample gets the integral at its instant
+    knots, first = np.unique(t, return_index=True)
+    if len(knots) == 1:
+        return np.full(len(t), float(y[0]) * (t[0] - a)), float(y[0]) * (b - a)
+    k = min(5, len(knots) - 1)
     k -= 1 - k % 2
-    anti = make_interp_spline(t, y, k=k).antiderivative()
+    anti = make_interp_spline(knots, y[first], k=k).antiderivative()
     base = float(anti(a, extrapolate=True))
     return np.asarray(anti(t, extrapolate=True), float) - base, float(anti(b, extrapolate=True)) - base
 

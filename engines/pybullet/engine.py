@@ -23,7 +23,7 @@ PyBullet's velocity target for a contact at distance d (the step's start, plus t
 approach speed v is e v - d/Δτ for d > 0 and e v + ERP |d|/Δτ for d <= 0 (see :mod:`.loop`).
 Measured (``mbxval workprecision``, ``mbxval calibrate``; non-dimensional errors against the
 converged reference, Δt the non-dimensional step; the findings and their stand-alone
-reproducer are in ``reports/engine-findings-pybullet.md``):
+reproducer are in ``reports/engine-findings.md, PyBullet``):
 
 * smooth flight (no wall, both engines alike): semi-implicit Euler, first order, state
   error 0.99 Δt after 5 time units of the smooth scenario;
@@ -195,7 +195,7 @@ class PyBulletEngine(Engine):
 
     def error_law(self) -> ErrorLaw:
         """PyBullet's semi-implicit Euler with its velocity-level contact: first order in Δt (at the
-        corrected settings; the defaults do not converge, reports/engine-findings-pybullet.md)."""
+        corrected settings; the defaults do not converge, reports/engine-findings.md, PyBullet)."""
         return ErrorLaw(line="semi-implicit-euler", setting="dt", value=self.time_step, order=1.0,
                         option="time_step", theory="semi-implicit Euler, impacts resolved within a step: "
                         "global error O(dt)")
