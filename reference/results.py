@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["Status", "Impact", "ContactPhase", "Span", "Result", "EngineError", "SimulationError",
-           "RunStopped"]
+           "RunStopped", "STATE_NAMES"]
 
 
 class EngineError(RuntimeError):
@@ -188,3 +188,67 @@ class Result:
             d["t"] = [float(v) for v in self.t]
             d["x"] = [[float(v) for v in row] for row in self.x]
         return d
+
+    def to_xarray(self):
+        """The run as an :class:`xarray.Dataset` (NetCDF-writable: ``ds.to_netcdf(path)``).
+
+        * ``x`` (t, state): the samples, ``state`` = :data:`STATE_NAMES` (ψ1 ψ2 ψ3 ψ̇1 ψ̇2 ψ̇3;
+          ``ds.x.sel(state="psi1")``), ``t`` non-dimensional; ``x_final`` (state) where the run ended;
+        * impacts along ``impact``: ``impact_t``, ``impact_constraint`` (1, 2, 3 of Eq. 36),
+          ``impact_psi``, ``impact_dpsi_minus``, ``impact_dpsi_plus`` (impact, joint);
+        * contact phases along ``contact``: ``contact_t_start``, ``contact_t_end``,
+          ``contact_constraint``; their wall-force samples along ``force_sample``:
+          ``contact_force_t``, ``contact_force`` and ``contact_force_phase`` (the phase's index);
+        * attrs: ``engine``, ``status`` (its name), ``status_code``, ``message``, ``t_final``,
+          ``time_unit``, and ``stats``, ``provenance`` as JSON text.
+        """
+        import json
+
+        import xarray as xr
+
+        joint = [1, 2, 3]
+        imp = self.impacts
+        per_impact = lambda f: np.array([f(i) for i in imp], float).reshape(len(imp), 3)  # noqa: E731
+        phases = self.contacts
+        f_phase = np.array([k for k, c in enumerate(phases) for _ in c.force], int)
+        data = {
+            "x": (("t", "state"), np.asarray(self.x, float).reshape(-1, 6)),
+            "x_final": ("state", np.asarray(self.x_final, float)),
+            "impact_t": ("impact", np.array([i.t for i in imp], float)),
+            "impact_constraint": ("impact", np.array([i.constraint for i in imp], int)),
+            "impact_psi": (("impact", "joint"), per_impact(lambda i: i.psi)),
+            "impact_dpsi_minus": (("impact", "joint"), per_impact(lambda i: i.dpsi_minus)),
+            "impact_dpsi_plus": (("impact", "joint"), per_impact(lambda i: i.dpsi_plus)),
+            "contact_t_start": ("contact", np.array([c.t_start for c in phases], float)),
+            "contact_t_end": ("contact", np.array([c.t_end for c in phases], float)),
+            "contact_constraint": ("contact", np.array([c.constraint for c in phases], int)),
+            "contact_force_t": ("force_sample", np.array([v for c in phases for v in c.force_t], float)),
+            "contact_force": ("force_sample", np.array([v for c in phases for v in c.force], float)),
+            "contact_force_phase": ("force_sample", f_phase),
+        }
+        unit = "non-dimensional (t = alpha1 * tau, Eq. 16)"
+        ds = xr.Dataset(data, coords={"t": np.asarray(self.t, float), "state": list(STATE_NAMES),
+                                      "joint": joint},
+                        attrs={"engine": self.engine, "status": self.status.name,
+                               "status_code": self.status.code, "message": self.message or self.status.message,
+                               "t_final": float(self.t_final), "time_unit": unit,
+                               "stats": json.dumps(self.stats, default=_json_default),
+                               "provenance": json.dumps(self.provenance, default=_json_default)})
+        ds["t"].attrs["units"] = unit
+        ds["x"].attrs["long_name"] = "state (psi: absolute angles [rad], dpsi: d psi / dt)"
+        ds["contact_force"].attrs["long_name"] = "wall's normal force (units of M1/l1)"
+        return ds
+
+
+#: the names of a state's components, in the order of ``Result.x``'s columns (as the studies
+#: and figures name them: ψ1 ψ2 ψ3, then their rates ψ̇ = dψ/dt)
+STATE_NAMES = ("psi1", "psi2", "psi3", "dpsi1", "dpsi2", "dpsi3")
+
+
+def _json_default(v):
+    """NumPy scalars and arrays (and anything else, as text) for :func:`json.dumps`."""
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return str(v)

@@ -17,6 +17,8 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..analysis.calibration import Calibration, case_key
 from ..analysis.compare import PairComparison, compare_pair
 from ..analysis.derivation import DerivedTolerances, Side, derive
@@ -27,7 +29,8 @@ from .jobs import Job, run_jobs
 from .store import save_run
 
 __all__ = ["perturbation_applies", "perturb_scenario", "ScenarioOutcome", "Plan", "plan_scenario",
-           "run_scenario", "assemble", "save_outcome", "format_pair", "derive_pairs", "calibrated"]
+           "run_scenario", "assemble", "save_outcome", "format_pair", "derive_pairs", "calibrated",
+           "compare", "CHECKS"]
 
 #: first key segments that only a physical / only a non-dimensional scenario has
 _PHYSICAL_KEYS = {"rods", "gravity", "joint_damping", "forcing", "wall"}
@@ -115,6 +118,91 @@ class ScenarioOutcome:
                 "lambda1": self.lambda1, "lambda1_source": self.lambda1_source,
                 "pairs": self.pair_dicts(), "runs": runs, "spectra": spectra,
                 "crashes": list(self.crashes), "timings": self.timings, "passed": self.passed}
+
+    def to_xarray(self):
+        """Every pair's checks as an :class:`xarray.Dataset` with dims ``engine`` (the engines
+        compared with the reference) and ``check`` (:data:`CHECKS`, with its ``unit``):
+
+        * ``error``, ``tolerance`` (engine, check): what was measured and the tolerance it met
+          (nan: not evaluated -- no contact phase in the case, no spectrum asked, the run failed;
+          a count's tolerance is 0); ``within``: not over the tolerance; ``evaluated``;
+          ``tolerance_kind``: how the tolerance was obtained ('law', 'rule', 'by hand',
+          'method', 'unused', or 'count');
+        * per engine: ``passed``, ``verdict``, ``horizon`` (the pointwise comparison's end),
+          ``t_valid``, ``impacts_matched``, ``reasons`` (one line, '; '-separated);
+        * attrs: ``scenario``, ``reference``, ``passed``, ``t0``, ``t_end``, ``period``,
+          ``lambda1`` (nan: none), ``lambda1_source``, ``time_unit``.
+        """
+        import xarray as xr
+        pairs = self.pair_dicts()
+        num = lambda v: math.nan if v is None else float(v)  # noqa: E731
+        err, tol, kind = [], [], []
+        for p in pairs:
+            errors, tols = _check_values(p)
+            derivations = (p.get("derivation") or {}).get("derivations", {})
+            err.append([num(errors[c]) for c in CHECKS])
+            tol.append([num(tols[c]) for c in CHECKS])
+            kind.append([derivations.get(CHECKS[c][0], {}).get("kind", "") if CHECKS[c][0] else "count"
+                         for c in CHECKS])
+        shape = (len(pairs), len(CHECKS))
+        err = np.array(err, float).reshape(shape)
+        tol = np.array(tol, float).reshape(shape)
+        t_valid = [math.inf if p.get("t_valid") is None else float(p["t_valid"]) for p in pairs]
+        ds = xr.Dataset(
+            {"error": (("engine", "check"), err),
+             "tolerance": (("engine", "check"), tol),
+             "within": (("engine", "check"), ~(err > tol)),
+             "evaluated": (("engine", "check"), np.isfinite(err)),
+             "tolerance_kind": (("engine", "check"), np.array(kind, dtype=object).reshape(shape)),
+             "passed": ("engine", np.array([bool(p["passed"]) for p in pairs], bool)),
+             "verdict": ("engine", np.array([p.get("verdict") or ("PASS" if p["passed"] else "FAIL")
+                                             for p in pairs], dtype=object)),
+             "horizon": ("engine", np.array([num(p.get("horizon")) for p in pairs], float)),
+             "t_valid": ("engine", np.array(t_valid, float)),
+             "impacts_matched": ("engine", np.array([int(p.get("impacts_matched") or 0) for p in pairs], int)),
+             "reasons": ("engine", np.array(["; ".join(p.get("reasons", [])) for p in pairs], dtype=object))},
+            coords={"engine": [p["engine"] for p in pairs], "check": list(CHECKS),
+                    "unit": ("check", [CHECKS[c][1] for c in CHECKS])},
+            attrs={"scenario": self.scenario.name, "reference": self.reference, "passed": int(self.passed),
+                   "t0": float(self.scenario.t0), "t_end": float(self.scenario.run.t_end),
+                   "period": float(self.scenario.period), "lambda1": num(self.lambda1),
+                   "lambda1_source": self.lambda1_source,
+                   "time_unit": "non-dimensional (t = alpha1 * tau, Eq. 16)"})
+        return ds
+
+
+#: the checks of a pair (:func:`~mbxval.comparisons.analysis.compare.compare_pair`, one per reason
+#: it can fail for), as :meth:`ScenarioOutcome.to_xarray` lays them out: check -> (the tolerance
+#: it is held to, or None for a count that must be 0; the unit of its error)
+CHECKS = {
+    "state": ("state_tol", "max |dx| up to the horizon (angles wrapped)"),
+    "impact_time": ("impact_time_tol", "max |dt| of a matched impact"),
+    "impacts_missed": (None, "count"),
+    "impacts_spurious": (None, "count"),
+    "contact_duration": ("contact_time_tol", "time covered by one engine's contact phases only"),
+    "contact_time": ("contact_time_tol", "max start/end error of a matched contact phase"),
+    "contact_force": ("contact_force_tol", "wall impulse error relative to the reference's"),
+    "contact_phases_missed": (None, "count"),
+    "contact_phases_spurious": (None, "count"),
+    "spectrum": ("spectrum_sigma", "largest exponent difference in combined error bars (sigma)"),
+}
+
+
+def _check_values(p: dict) -> tuple[dict, dict]:
+    """({check: error}, {check: tolerance}) of one pair entry of the JSON (None: not evaluated)."""
+    tols = p.get("tolerances") or {}
+    phases = p.get("contact_phases")
+    ok = tols != {}  # a pair that could not be compared has neither
+    c = phases or {}
+    errors = {"state": p.get("max_state_error"), "impact_time": p.get("max_impact_time_error"),
+              "impacts_missed": p.get("impacts_missed") if ok else None,
+              "impacts_spurious": p.get("impacts_spurious") if ok else None,
+              "contact_duration": p.get("contact_mismatch") if phases is not None else None,
+              "contact_time": c.get("max_time_error"), "contact_force": c.get("max_force_error"),
+              "contact_phases_missed": c.get("missed"), "contact_phases_spurious": c.get("spurious"),
+              "spectrum": p.get("spectrum_max_sigma")}
+    limits = {name: (tols.get(field) if field else 0) if ok else None for name, (field, _) in CHECKS.items()}
+    return errors, limits
 
 
 def _failed_pair(engine: str, reference: str, reason: str) -> dict:
@@ -304,6 +392,74 @@ def run_scenario(scenario, engines, *, workers: int | None = None, progress=True
     outcomes = run_jobs(plan.jobs, workers=workers, progress=progress or None,
                         desc=f"compare {plan.label}")
     return plan.assemble(outcomes, wall=time.perf_counter() - start)
+
+
+def compare(scenario, engines=None, reference: str = "reference", options: dict | None = None, *,
+            sets=(), profile: str = "ci", spectra=False, lambda1="auto", tolerances: dict | None = None,
+            perturb: dict | None = None, calibration: Calibration | None = None, workers: int | None = None,
+            progress=True, timeout: float | None = None) -> ScenarioOutcome:
+    """``mbxval compare`` as a function: ``engines`` against ``reference`` on ``scenario`` at derived
+    tolerances -> :class:`ScenarioOutcome` (``.passed``, ``.pairs``, ``.results``, ``.to_xarray()``).
+
+    scenario: a :class:`~mbxval.reference.Scenario`, a built-in name or a TOML path, with ``sets``
+    (``--set`` strings, ``["run.t_end=10"]``) applied.  A scenario edited before (``load_scenario(name,
+    sets)``) is recognised by its content in the calibration (its case's sets are then found);
+    an uncalibrated one is calibrated first, which takes a few extra runs per engine.
+    engines: names, or built engines (:func:`mbxval.engines.make_engine`: their options are used);
+    default every engine available here.  options: {engine: {key: value}} on top of ``profile``'s
+    (default ``ci``: also the comparison method's parameters and the timeout per run).
+    tolerances: {key: value} set by hand instead of derived (``--tol``).  spectra, lambda1,
+    perturb, timeout: as :func:`run_scenario` (``--spectra``, ``--lambda1``, ...); calibration:
+    default the committed one.  workers: processes, default one per core (started by spawn: a
+    script, unlike a notebook, needs the ``if __name__ == "__main__":`` guard); 1: in this
+    process.  progress: progress bars, and a notice of what is calibrated first, on stderr.
+    """
+    from mbxval.engines import Engine, available_engines
+    from mbxval.reference import Scenario, load_scenario
+
+    from ..analysis.calibration import load_calibration
+    from .calibrate import scenario_digest
+    from .profiles import load_profile
+    sets = [sets] if isinstance(sets, str) else list(sets)
+    if isinstance(scenario, Scenario):
+        _require_consistent(scenario)
+    scenario = load_scenario(scenario, sets)
+    prof = load_profile(profile)
+    calibration = calibration if calibration is not None else load_calibration()
+    if not sets:  # an edited scenario: the calibrated case with the same content, if any
+        digest = scenario_digest(scenario)
+        sets = next((list(case.get("set", [])) for case in calibration.cases.values()
+                     if case.get("scenario") == scenario.name and case.get("digest") == digest), [])
+    merged = {e: dict(o) for e, o in prof.options.items()}
+    names = []
+    for e in (available_engines() if engines is None else [engines] if isinstance(engines, str | Engine)
+              else engines):
+        if isinstance(e, Engine):
+            merged.setdefault(e.name, {}).update(e.options)
+            e = e.name
+        names.append(e)
+    for e, o in (options or {}).items():
+        merged.setdefault(e, {}).update(o)
+    by_hand = {k: (float(v), "set by hand (compare(tolerances=...))") for k, v in (tolerances or {}).items()}
+    prof.tolerances.updated({k: v for k, (v, _) in by_hand.items()}, where="tolerances")
+    return run_scenario(scenario, names, reference=reference,
+                        calibration=calibration, sets=sets, tolerances=prof.tolerances, by_hand=by_hand,
+                        engine_options=merged, perturb=perturb, spectra=spectra, lambda1=lambda1,
+                        workers=workers, progress=progress, timeout=timeout or prof.timeout)
+
+
+def _require_consistent(scenario) -> None:
+    """The engines run in worker processes from the scenario's TOML data: a scenario whose data
+    no longer says what it holds (``with_run``, or ``with_initial`` of a physical scenario, change
+    the fields only) would run another problem there."""
+    from mbxval.reference import load_scenario
+    again = load_scenario(scenario.data)
+    same = (again.params == scenario.params and again.run == scenario.run and again.t0 == scenario.t0
+            and again.lyapunov == scenario.lyapunov and bool((again.x0 == scenario.x0).all()))
+    if not same:
+        raise ValueError(f"scenario {scenario.name!r}: its fields differ from its data (edited with "
+                         "with_run or with_initial?); edit it with load_scenario(scenario, ['run.t_end=...', "
+                         "'initial.psi=[...]']) so that every engine runs the same problem")
 
 
 def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, derived: dict,
