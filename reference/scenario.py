@@ -151,12 +151,18 @@ class Scenario:
         _check_feasible(self.params, x0, "initial")
         t0 = self.t0 if t0 is None else float(t0)
         data = copy.deepcopy(self.data)
-        if self.units == "nondimensional":
-            data["initial"] = {"psi": x0[:3].tolist(), "dpsi": x0[3:].tolist(), "t0": t0}
+        k = self.time_scale  # the file's rates and times are per unit of its own time
+        data["initial"] = {"psi": x0[:3].tolist(), "dpsi": (x0[3:] * k).tolist(), "t0": t0 / k}
         return dataclasses.replace(self, x0=x0, t0=t0, data=data)
 
     def with_run(self, **changes) -> Scenario:
-        return dataclasses.replace(self, run=dataclasses.replace(self.run, **changes))
+        """A copy with some run options changed (non-dimensional times), its ``data`` (what a
+        worker process rebuilds the scenario from) changed alike, in the file's own units."""
+        k = self.time_scale
+        data = copy.deepcopy(self.data)
+        data.setdefault("run", {}).update(
+            {key: (v / k if key in ("t_end", "dt_out") else v) for key, v in changes.items()})
+        return dataclasses.replace(self, run=dataclasses.replace(self.run, **changes), data=data)
 
     def to_toml(self) -> str:
         return _dump_toml(self.data)

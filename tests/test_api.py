@@ -159,9 +159,25 @@ def test_result_to_xarray_holds_every_value(tmp_path):
     assert_holds(run.to_xarray(), run)
 
 
+@pytest.mark.parametrize("name", ["impacting-periodic", "unequal-rods-collapse"])  # non-dimensional, physical
+def test_edits_reach_the_data_workers_rebuild_the_scenario_from(name):
+    """``with_run`` and ``with_initial`` change the TOML data the worker processes build from as
+    they change the fields (in the file's units: seconds and rad/s for a physical scenario)."""
+    sc = mbxval.load_scenario(name)
+    x0 = np.r_[sc.x0[:3], 0.5 * sc.x0[3:] + 0.1]  # the same angles (clear of the wall), other rates
+    edited = sc.with_run(t_end=sc.t0 + 5.0, dt_out=0.25).with_initial(x0, t0=sc.t0)
+    again = mbxval.load_scenario(edited.data)
+    assert again.run.t_end == pytest.approx(edited.run.t_end, rel=4 * EPS)
+    assert again.run.dt_out == pytest.approx(edited.run.dt_out, rel=4 * EPS)
+    assert np.allclose(again.x0, edited.x0, rtol=4 * EPS, atol=0.0) and again.t0 == pytest.approx(sc.t0)
+
+
 def test_compare_refuses_fields_its_workers_would_not_run():
-    """``with_run`` changes the fields, not the TOML data the worker processes build from."""
-    sc = mbxval.load_scenario("impacting-periodic").with_run(t_end=5.0)
+    """A scenario whose fields were replaced behind its data would run another problem in the
+    worker processes: refused."""
+    import dataclasses
+    sc = mbxval.load_scenario("impacting-periodic")
+    sc = dataclasses.replace(sc, run=dataclasses.replace(sc.run, t_end=5.0))
     with pytest.raises(ValueError, match="fields differ from its data"):
         mbxval.compare(sc, engines=["reference"], workers=1)
 

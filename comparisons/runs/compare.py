@@ -450,12 +450,25 @@ def compare(scenario, engines=None, reference: str = "reference", options: dict 
 
 def _require_consistent(scenario) -> None:
     """The engines run in worker processes from the scenario's TOML data: a scenario whose data
-    no longer says what it holds (``with_run``, or ``with_initial`` of a physical scenario, change
-    the fields only) would run another problem there."""
+    no longer says what it holds (fields replaced behind it) would run another problem there.
+    Equal up to the rounding of a time or rate written in the file's units (seconds for a
+    physical scenario) and read back: 4 ulp."""
+    import dataclasses
+
+    import numpy as np
+
     from mbxval.reference import load_scenario
     again = load_scenario(scenario.data)
-    same = (again.params == scenario.params and again.run == scenario.run and again.t0 == scenario.t0
-            and again.lyapunov == scenario.lyapunov and bool((again.x0 == scenario.x0).all()))
+    ulps = 4 * np.finfo(float).eps
+
+    def close(a, b) -> bool:
+        a, b = dataclasses.astuple(a), dataclasses.astuple(b)
+        return all(x == y if not isinstance(x, float) else abs(x - y) <= ulps * max(abs(x), abs(y))
+                   for x, y in zip(a, b))
+    same = (again.params == scenario.params and close(again.run, scenario.run)
+            and close(again.lyapunov, scenario.lyapunov)
+            and abs(again.t0 - scenario.t0) <= ulps * max(1.0, abs(scenario.t0))
+            and bool(np.allclose(again.x0, scenario.x0, rtol=ulps, atol=0.0)))
     if not same:
         raise ValueError(f"scenario {scenario.name!r}: its fields differ from its data (edited with "
                          "with_run or with_initial?); edit it with load_scenario(scenario, ['run.t_end=...', "
