@@ -3,10 +3,10 @@
 Markers: ``slow`` (more than a few seconds; `-m "not slow"` skips them), ``tight`` (asserts a
 tolerance below 1e-6 on a computed result: CI runs ``-m tight`` a second time with the reference
 built portably, ``MBXVAL_CFLAGS`` without ``-march=native`` and with ``-ffp-contract=off``, and
-``OPENBLAS_CORETYPE=Prescott``; both passes must pass), and one per optional engine library --
-``exudyn``, ``pinocchio``, ``mujoco``, ``drake``, ``pybullet``, ``siconos`` -- on tests that need it;
-such a test is skipped, with the reason, when its library is not installed (Siconos: when the
-system Python cannot import it, with the install command).
+``OPENBLAS_CORETYPE=Prescott``; both passes must pass), and one per engine family of the registry
+(``exudyn``, ``pinocchio``, ``mujoco``, ``drake``, ``pybullet``, ``siconos``, and any plug-in's)
+on tests that need it; such a test is skipped, with the reason and the install command, when
+the family's library is unavailable here (Siconos: when the system Python cannot import it).
 
 Kinds of tolerance in the tests (each assertion says which it is):
 
@@ -22,44 +22,41 @@ Kinds of tolerance in the tests (each assertion says which it is):
 """
 from __future__ import annotations
 
-import importlib.util
-
 import pytest
 
-#: marker -> importable module of the engine library it needs
-ENGINE_LIBRARIES = {"exudyn": "exudyn", "pinocchio": "pinocchio", "mujoco": "mujoco",
-                    "drake": "pydrake", "pybullet": "pybullet"}
+
+def _families() -> dict[str, str]:
+    """Engine family (a marker) -> an engine of it, from the registry: every registered engine
+    that declares a family (``probe_family``), plug-ins included."""
+    from mbxval.engines import engine_classes
+    out: dict[str, str] = {}
+    for name, cls in engine_classes().items():
+        if cls.probe_family:
+            out.setdefault(cls.probe_family, name)
+    return out
+
+
+FAMILIES = _families()
 
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: takes more than a few seconds")
     config.addinivalue_line("markers", "tight: asserts a tolerance below 1e-6: run again with the reference "
                             "built portably")
-    for name in (*ENGINE_LIBRARIES, "siconos"):
-        config.addinivalue_line("markers", f"{name}: needs the {name} engine library")
-
-
-def _siconos_missing() -> str | None:
-    """Why Siconos cannot be used here (it lives under the system Python, not in this one)."""
-    from mbxval.engines.siconos.client import siconos_version
-    try:
-        siconos_version()
-    except ImportError as exc:
-        return str(exc)
-    return None
+    for family in FAMILIES:
+        config.addinivalue_line("markers", f"{family}: needs the {family} engine library")
 
 
 def pytest_collection_modifyitems(config, items):
-    missing = {m: (f"the {m} library is not installed" if importlib.util.find_spec(mod) is None else None)
-               for m, mod in ENGINE_LIBRARIES.items()}
-    siconos = [item for item in items if item.get_closest_marker("siconos") is not None]
-    why_siconos = _siconos_missing() if siconos else None
+    """A test marked with an engine family is skipped, with the reason and the install command,
+    where that family's library is unavailable (asked only for the families collected)."""
+    from mbxval.engines import unavailable_reason
+    used = {f for item in items for f in FAMILIES if item.get_closest_marker(f) is not None}
+    missing = {f: unavailable_reason(FAMILIES[f]) for f in used}
     for item in items:
-        for marker, why in missing.items():
-            if why and marker in item.keywords:
-                item.add_marker(pytest.mark.skip(reason=why))
-    for item in siconos if why_siconos else ():
-        item.add_marker(pytest.mark.skip(reason=why_siconos))
+        for family, why in missing.items():
+            if why and item.get_closest_marker(family) is not None:
+                item.add_marker(pytest.mark.skip(reason=f"the {family} library is unavailable: {why}"))
 
 
 from mbxval.comparisons.analysis.calibration import SHARP_BAND, order_band  # noqa: E402 - the one fit
