@@ -15,7 +15,7 @@ import sys
 import tomllib
 
 from ..runs.outputs import check_output_dir, check_output_file, check_results_root
-from ..runs.store import jsonable
+from ..runs.results_folder import jsonable
 
 __all__ = ["positive_int", "nonnegative_int", "positive_float", "nonnegative_float", "tolerance",
            "optional_tolerance", "TOL_MIN", "workers", "seconds", "MAX_SECONDS",

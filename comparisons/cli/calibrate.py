@@ -41,7 +41,7 @@ def run(args) -> int:
     from ..analysis.calibration import Calibration, default_calibration_path, load_calibration
     from ..runs.calibrate import calibrate, entries_of_profile
     from ..runs.profiles import load_profile
-    from ..runs.store import provenance
+    from ..runs.results_folder import provenance
     from ._common import engine_list
     profiles = [load_profile(p) for p in (args.profile or ["ci", "paper"])]
     engines = engine_list(args.engines, "--engines") if args.engines else None

@@ -60,7 +60,7 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from ..runs.profiles import load_profile
-    from ..runs.store import claim_folder, new_run_dir, refuse_reuse
+    from ..runs.results_folder import claim_folder, new_run_dir, refuse_reuse
     profile = load_profile(args.profile)
     perturb = parse_perturbations(args.perturb)
     known = [c.name for c in profile.checks]
@@ -92,7 +92,7 @@ def run(args) -> int:
 def _run(args, profile, perturb, checks, plans) -> int:
     from ..runs.check import check_cases, junit_xml, run_plans
     from ..runs.compare import save_outcome
-    from ..runs.store import new_run_dir, provenance, write_json
+    from ..runs.results_folder import new_run_dir, provenance, write_json
     start = time.perf_counter()
     records = run_plans(profile, checks, plans, workers=args.workers)
     wall = time.perf_counter() - start

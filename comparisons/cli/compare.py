@@ -110,7 +110,7 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from ..runs.profiles import load_profile
-    from ..runs.store import claim_folder, new_run_dir, refuse_reuse
+    from ..runs.results_folder import claim_folder, new_run_dir, refuse_reuse
     scenario = scenario_from_args(args)
     engines = engine_list(args.engines, "--engines")
     engine_list([args.reference], "--reference")
@@ -175,7 +175,7 @@ def _budget(args, scenario, engines, profile, by_hand, options, lambda1, perturb
 
 def _run(args, scenario, engines, profile, by_hand, options, lambda1, perturb) -> int:
     from ..runs.compare import format_pair, run_scenario, save_outcome
-    from ..runs.store import new_run_dir, provenance
+    from ..runs.results_folder import new_run_dir, provenance
     outcome = run_scenario(scenario, engines, reference=args.reference, tolerances=profile.tolerances,
                            by_hand=by_hand, sets=args.set, engine_options=options, perturb=perturb,
                            spectra=args.spectra, lambda1=lambda1, workers=args.workers,

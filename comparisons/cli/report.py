@@ -68,7 +68,7 @@ def add_arguments(parser):
 def run(args) -> int:
     from ..report.build import build_report, report_checks, write_report
     from ..runs.profiles import load_profile
-    from ..runs.store import new_run_dir
+    from ..runs.results_folder import new_run_dir
     profile = load_profile(args.profile)
     engines = engine_list(args.engines, "--engines") if args.engines else None
     checks = report_checks(profile, args.scenarios, engines=engines, sets=args.set, spectra=args.spectra)

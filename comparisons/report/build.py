@@ -189,7 +189,7 @@ def _workprecision_summary(wp) -> dict | None:
 def write_report(out, profile, data: dict, *, results_dir=None) -> dict:
     """Figures, index.html and summary.json into ``out``; returns the summary."""
     from ..runs.compare import save_outcome
-    from ..runs.store import provenance, write_json
+    from ..runs.results_folder import provenance, write_json
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     timings = {"total": data["wall_time"], **data.get("audit_timings", {})}

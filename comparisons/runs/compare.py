@@ -26,7 +26,7 @@ from ..analysis.expectations import apply_expectation
 from ..analysis.lyapunov import Spectrum
 from ..analysis.tolerances import Tolerances
 from .jobs import Job, run_jobs
-from .store import save_run
+from .results_folder import save_run
 
 __all__ = ["perturbation_applies", "perturb_scenario", "ScenarioOutcome", "Plan", "plan_scenario",
            "run_scenario", "assemble", "save_outcome", "format_pair", "derive_pairs", "calibrated",

@@ -10,6 +10,13 @@ that ended early with a named status, or its wall-clock limit), 'input' (bad
 options or scenario) or 'crash' (anything else: an engine library or mbxval
 failing, a worker process dying), which commands report as an internal error,
 never as a failed comparison.
+
+Why a second executor beside the sweeps' (:mod:`.sweep`): a job is a whole engine run that may
+hang inside a C library, so it needs its own process that can be killed at its ``timeout``
+while the other jobs go on; a concurrent.futures pool cannot kill one task.  A sweep's tasks
+are many short points with their own wall-clock limits, stored as they finish and resumable,
+on local processes or a Dask cluster: a pool (or Dask) is right there, per-task killing is not
+needed.
 """
 from __future__ import annotations
 

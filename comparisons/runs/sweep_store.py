@@ -35,7 +35,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .locks import LockError, acquire_lock, flock_file, release_lock
-from .store import jsonable
+from .results_folder import jsonable
 
 __all__ = ["Store", "StoreError", "StoreWarning", "StoreLost", "config_hash", "store_path", "backup_path"]
 

@@ -327,7 +327,7 @@ class WorkPrecisionResult:
         they were made); ``figures``: the diagrams' files, drawn by the caller from
         :meth:`to_dict` (:func:`mbxval.comparisons.report.workprecision_figures`), listed in the
         summary.  Returns the summary written."""
-        from ..runs.store import provenance, write_json
+        from ..runs.results_folder import provenance, write_json
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         nc = out / "workprecision.nc"

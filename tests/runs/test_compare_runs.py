@@ -10,7 +10,7 @@ from mbxval.comparisons.cli import main
 from mbxval.comparisons.cli._common import parse_perturbations
 from mbxval.comparisons.runs.compare import perturb_scenario, run_scenario
 from mbxval.comparisons.runs.jobs import Job, run_jobs
-from mbxval.comparisons.runs.store import load_result, load_run, save_result
+from mbxval.comparisons.runs.results_folder import load_result, load_run, save_result
 from mbxval.reference import load_scenario
 from mbxval.reference.results import ContactPhase, Status
 

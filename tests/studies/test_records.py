@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 from mbxval.comparisons import studies
-from mbxval.comparisons.runs.store import jsonable
+from mbxval.comparisons.runs.results_folder import jsonable
 from mbxval.reference import load_scenario
 
 GREEN_07885 = "paper-q07885-green"
