@@ -57,6 +57,17 @@ def gaps(params, x) -> np.ndarray:
     return params.eta - depth
 
 
+def penetrating(params, x, tol: float = 0.0, *, skip=()) -> list[int]:
+    """The points (0-based: O2, O3, O4) of state ``x`` deeper in the wall than ``tol`` (h_i < -tol,
+    Eq. 36), except those of ``skip``; [] without a wall.  The one penetration test of the
+    problem: a scenario's initial state takes ``tol`` = 0 (the problem's h >= 0), an engine's
+    start its ``gap_tol`` (what its event location may leave)."""
+    if not params.has_wall:
+        return []
+    h = gaps(params, x)
+    return [i for i in range(3) if h[i] < -tol and i not in skip]
+
+
 def gap_gradients(params, psi) -> np.ndarray:
     """Rows ∇h_i(ψ) of Eq. 36 (H_i of Eq. 34 on ψ): ∂h_i/∂ψ_k = λ_k sin ψ_k for k <= i, else 0;
     psi (..., 3) -> (..., 3, 3)."""

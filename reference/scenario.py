@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .geometry import gaps, penetrating
 from .params import NONDIM_FIELDS, NondimParams, ParameterError, PhysicalParams, Scaling, realize, scaling, to_nondim
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "scenario_toml",
@@ -223,15 +224,11 @@ def _check_keys(where: str, table, allowed: set):
 def _check_feasible(nd: NondimParams, x0: np.ndarray, where: str):
     if not np.all(np.isfinite(x0)):
         raise ScenarioError(f"{where}: initial state must be finite, got {x0.tolist()}")
-    if not nd.has_wall:
-        return
-    c = np.cos(x0[:3])
-    depth = np.cumsum(np.array([1.0, nd.lambda2, nd.lambda3]) * c)
-    h = nd.eta - depth
-    for i, hi in enumerate(h):
-        if hi < 0.0:
-            raise ScenarioError(f"{where}.psi: the initial state penetrates the wall: "
-                                f"h{i+1} = {hi:.6g} < 0 (Eq. 36)")
+    inside = penetrating(nd, x0)
+    if inside:
+        i = inside[0]
+        raise ScenarioError(f"{where}.psi: the initial state penetrates the wall: "
+                            f"h{i+1} = {gaps(nd, x0)[i]:.6g} < 0 (Eq. 36)")
 
 
 def parse_scenario(data: dict, name: str = "scenario") -> Scenario:

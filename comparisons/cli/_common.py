@@ -131,6 +131,15 @@ def name_list(text: str) -> list[str]:
     return names
 
 
+def as_flags(message: str, fields) -> str:
+    """A settings object's message in the CLI's spelling: each of ``fields`` (``min_periods``)
+    as its flag (``--min-periods``)."""
+    import re
+    for f in sorted(fields, key=len, reverse=True):
+        message = re.sub(rf"\b{f}\b", "--" + f.replace("_", "-"), message)
+    return message
+
+
 def engine_list(names, flag: str) -> list[str]:
     """Engine names checked against the registry and this machine; the error names ``flag``.
 

@@ -24,6 +24,7 @@ from ._common import (
     SWEEP_TIME_LIMIT,
     add_scenario_argument,
     add_sweep_arguments,
+    as_flags,
     check_sweep_outputs,
     dump_json,
     scenario_from_args,
@@ -137,36 +138,38 @@ def _state_bounds(grid, ranges, base) -> None:
                  f"--base: {STATE_NAMES[i]} = {v:g} must be finite, within ±{bound:g}")
 
 
-def _check(args) -> None:
-    """The flags, checked before anything runs (the library names its parameters instead)."""
+def _settings(args):
+    """The study's settings from the flags, validated once by :class:`BasinSettings` (its
+    messages name its fields; here they name the flags)."""
+    from .. import studies
+    try:
+        return studies.BasinSettings(
+            min_periods=args.min_periods, settle_periods=args.settle_periods,
+            max_periods=args.max_periods, chunk=args.chunk, window=args.window,
+            exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol),
+            recurrence=args.recurrence)
+    except ValueError as exc:
+        raise ValueError(as_flags(str(exc), ("min_periods", "settle_periods", "max_periods", "chunk",
+                                             "window", "exponent_periods", "tol"))) from None
+
+
+def _check(args):
+    """The flags, checked before anything runs; the study's settings."""
     from mbxval.engines import ENGINES
     _require(args.engine in ENGINES, f"--engine {args.engine!r}: unknown (known: {', '.join(ENGINES)})")
-    settle = min(args.settle_periods, args.max_periods)  # as BasinSettings cuts it
-    _require(1 <= args.min_periods <= args.max_periods, f"--min-periods/--max-periods: need "
-             f"1 <= min <= max, got {args.min_periods}, {args.max_periods}")
-    _require(settle >= args.min_periods, f"--settle-periods: must be at least --min-periods "
-             f"({args.min_periods}), got {settle}")
-    _require(args.chunk >= 1, f"--chunk: must be at least 1, got {args.chunk}")
-    _require(args.window >= 8, f"--window: must be at least 8 periods, got {args.window}")
-    _require(args.exponent_periods >= 0,
-             f"--exponent-periods: must be at least 0, got {args.exponent_periods}")
-    _require(args.tol > 0, f"--tol: must be positive, got {args.tol}")
+    settings = _settings(args)
     check_sweep_outputs(args)
+    return settings
 
 
 def run(args) -> int:
     from .. import studies
 
     sc = scenario_from_args(args)
-    _check(args)
+    settings = _check(args)
     grid, resolution = _grid(args), _resolution(args.resolution)
     ranges, base = _ranges(args.range), _base(args.base)
     _state_bounds(grid, ranges, base)
-    settings = studies.BasinSettings(
-        min_periods=args.min_periods, settle_periods=args.settle_periods,
-        max_periods=args.max_periods, chunk=args.chunk, window=args.window,
-        exponent_periods=args.exponent_periods, classify=studies.ClassifySettings(tol=args.tol),
-        recurrence=args.recurrence)
     _budget.basins(args, sc, resolution=resolution, settings=settings)
     sweep = studies.SweepOptions(workers=args.workers, scheduler=args.scheduler,
                                  store=args.store, resume=args.resume,

@@ -84,7 +84,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mbxval.reference import clock
-from mbxval.reference.geometry import POINT_NAMES
+from mbxval.reference.geometry import POINT_NAMES, gaps, penetrating
 from mbxval.reference.params import NondimParams
 from mbxval.reference.results import ContactPhase, Impact, SimulationError, Span, Status
 
@@ -335,16 +335,14 @@ class Flow:
                 "integrator": self.options.integrator}
 
     def _check_start(self):
-        p = self.params
-        if not p.has_wall:
-            return
-        c = np.cos(self._zview[:3])
-        h = p.eta - np.cumsum(np.array([1.0, p.lambda2, p.lambda3]) * c)
-        for i, hi in enumerate(h):
-            if hi < -self.options.gap_tol and (i + 1) not in self.held:
-                raise SimulationError(
-                    f"{ENGINE}: the state at t = {self.t:.12g} penetrates the wall: h{i+1} = {hi:.6g} < 0 "
-                    f"(Eq. 36, point {POINT_NAMES[i+1]}); give a state with every gap >= 0")
+        x = np.asarray(self._zview[:6], float)
+        inside = penetrating(self.params, x, self.options.gap_tol, skip={k - 1 for k in self.held})
+        if inside:
+            i = inside[0]
+            raise SimulationError(
+                f"{ENGINE}: the state at t = {self.t:.12g} penetrates the wall: h{i+1} = "
+                f"{gaps(self.params, x)[i]:.6g} < 0 (Eq. 36, point {POINT_NAMES[i+1]}); give a state "
+                "with every gap >= 0")
 
     # -- integration -------------------------------------------------------
     def _call(self, t1, t_out, x_out, f_out, n_done, n_ev) -> int:
