@@ -297,7 +297,10 @@ class SiconosMoreauJeanEngine(_SiconosEngine):
         o = self.options
         req = self._request(x0, t0, t_end)
         span = t_end - t0
-        n = max(1, math.ceil(span / self.step_nd - 1e-9)) if span > 0 else 0
+        # at least two steps: Siconos' TimeStepping aborts the process on a discretisation of
+        # one step (finding S4, reports/engine-findings.md), so a span shorter than a step is
+        # taken in two half-length ones
+        n = max(2, math.ceil(span / self.step_nd - 1e-9)) if span > 0 else 0
         h_nd = span / n if n else self.step_nd
         v_rest = max(o["v_stick"], h_nd)  # non-dimensional, a unit gap acceleration over one step
         req.update(steps=n, theta=o["theta"], newton_tol=o["newton_tol"],

@@ -41,6 +41,7 @@ DOC = "reports/engine-findings.md"
 #: reproducer -> (findings, engine library's marker, the JSON key of its version, python, timeout [s])
 REPRODUCERS = {
     "siconos_stale_inverse_mass.py": ("S1", "siconos", "siconos", "system", 120),
+    "siconos_single_step.py": ("S4", "siconos", "siconos", "system", 120),
     "pybullet_restitution_defaults.py": ("P1 and P2", "pybullet", "pybullet", "this", 120),
     "pybullet_api_pitfalls.py": ("P4", "pybullet", "pybullet", "this", 120),
     "drake_discrete_restitution.py": ("D1", "drake", "drake", "this", 180),
