@@ -122,6 +122,19 @@ def audit_run(engine, *, t_end: float | None = None, dt_out: float | None = None
     return res, audit_result(res, sc, wall=wall, contact_time=plan["contact_time_hint"]), plan
 
 
+def run_job(job) -> dict:
+    """An audit job in a worker process (:attr:`.jobs.Job.target`): the engine built from the
+    job, then :func:`audit_job` with the job's payload."""
+    from mbxval.engines import make_engine
+    from mbxval.reference import load_scenario
+    engine = make_engine(job.engine, load_scenario(job.scenario_data), **job.options)
+    return audit_job(engine, job.payload)
+
+
+#: the worker-side function of this module's jobs
+_TARGET = f"{__name__}:run_job"
+
+
 def audit_job(engine, spec: dict) -> dict:
     """A job's audit (kind 'audit' of :mod:`.jobs`, in a worker process): ``spec`` {"extra":
     output times, "contact_time": T_c, "t_end"} reruns the scenario's grid up to t_end plus those
@@ -177,12 +190,12 @@ def audit_records(records, *, workers: int | None = None, progress: bool = True)
             spec = {"extra": extra.tolist(), "contact_time": contact_time_hint(res, sc.params), "t0": sc.t0,
                     "t_end": t_end}
             jobs.append(Job(f"{c.name}|audit|{name}", name, sc.data, (c.options or {}).get(name, {}),
-                            kind="audit", timeout=c.timeout, audit=spec))
+                            kind="audit", timeout=c.timeout, target=_TARGET, payload=spec))
     done = run_jobs(jobs, workers=workers, progress=progress or None, desc="audit: compliant walls") if jobs else {}
     for job in jobs:
         check = job.key.split("|", 1)[0]
         r = done[job.key]
-        span = job.audit["t_end"] - job.audit["t0"]
+        span = job.payload["t_end"] - job.payload["t0"]
         out[check][job.engine] = ({"audit": r["value"]["audit"], "plan": r["value"]["plan"], "wall": r["wall"],
                                    "source": f"rerun over t0 + {span:.4g} with dense windows around its contacts",
                                    "error": None}
@@ -196,7 +209,8 @@ def audit_sweep(scenario, lines, *, workers: int | None = None, progress: bool =
     processes): ``lines`` [(engine, option, values)] on ``scenario`` -> one row per value,
     {"engine", "option", "value", "audit" (its summary, or None), "error"}, in order."""
     from .jobs import Job, run_jobs
-    jobs = [Job(f"sweep|{engine}|{key}|{v!r}", engine, scenario.data, {key: v}, kind="audit", timeout=timeout)
+    jobs = [Job(f"sweep|{engine}|{key}|{v!r}", engine, scenario.data, {key: v}, kind="audit", timeout=timeout,
+                target=_TARGET)
             for engine, key, values in lines for v in values]
     done = run_jobs(jobs, workers=workers, progress=progress or None, desc="audit: compliant walls against stiffness")
     rows = []

@@ -215,6 +215,22 @@ def _reproduced(pair) -> tuple[bool, list]:
     return not why, why
 
 
+#: the worker-side function of this module's jobs (:attr:`.jobs.Job.target`)
+_TARGET = f"{__name__}:run_job"
+
+
+def run_job(job) -> dict:
+    """A calibration job in a worker process: its ``kind`` says which record it makes."""
+    p = job.payload
+    if job.kind == "calibrate-point":
+        return point_record(p["entry"], p["value"])
+    if job.kind == "calibrate-floor":
+        return floor_record(p["entry"])
+    if job.kind == "calibrate-case":
+        return case_record(p["entry"])
+    raise ValueError(f"calibration job {job.key}: unknown kind {job.kind!r}")
+
+
 def point_record(entry: Entry, value: float) -> dict:
     """One calibration point: ``entry``'s engine with its law's setting at ``value``."""
     from mbxval.engines import make_engine
@@ -381,7 +397,7 @@ def calibrate(entries, *, workers: int | None = None, progress=True, timeout: fl
     for key, e in cases.items():
         if "facts" not in cal.cases.get(key, {}):
             k = f"case|{key}"
-            jobs.append(Job(k, "reference", e.scenario_data, kind="calibrate-case",
+            jobs.append(Job(k, "reference", e.scenario_data, kind="calibrate-case", target=_TARGET,
                             payload={"entry": e}, timeout=timeout))
             meta[k] = ("case", e, None, None)
     floors_done = set()
@@ -390,13 +406,13 @@ def calibrate(entries, *, workers: int | None = None, progress=True, timeout: fl
                 and "floor" not in cal.cases.get(e.case, {}):
             floors_done.add((e.case, e.options))
             k = f"floor|{e.case}|{e.options}"
-            jobs.append(Job(k, "reference", e.scenario_data, kind="calibrate-floor",
+            jobs.append(Job(k, "reference", e.scenario_data, kind="calibrate-floor", target=_TARGET,
                             payload={"entry": e}, timeout=timeout))
             meta[k] = ("floor", e, None, None)
         law = _law(e)
         for v in law.ladder_values():
             k = f"point|{e.case}|{e.engine}|{law.line}|{v:.9g}|{e.options}"
-            jobs.append(Job(k, e.engine, e.scenario_data, kind="calibrate-point",
+            jobs.append(Job(k, e.engine, e.scenario_data, kind="calibrate-point", target=_TARGET,
                             payload={"entry": e, "value": v}, timeout=timeout))
             meta[k] = ("point", e, law, v)
     if not jobs:

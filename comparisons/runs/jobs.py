@@ -20,6 +20,7 @@ needed.
 """
 from __future__ import annotations
 
+import importlib
 import multiprocessing.connection as mpc
 import os
 import time
@@ -36,9 +37,10 @@ __all__ = ["Job", "run_jobs"]
 @dataclass
 class Job:
     """One engine run: ``kind`` 'simulate' (-> Result), 'spectrum' or 'lambda1' (-> Spectrum),
-    'audit' (-> the physics audit of a run sampled for it, :func:`.audit.audit_job` with
-    ``audit`` its specification), or a calibration measurement ('calibrate-point',
-    'calibrate-floor', 'calibrate-case' -> dict, :mod:`.calibrate`, with ``payload``).
+    or a job another module defines, run by its ``target`` function with the job's ``payload``
+    (the physics audit, :func:`.audit.run_job`; calibration measurements 'calibrate-point',
+    'calibrate-floor', 'calibrate-case', :func:`.calibrate.run_job`): this module imports
+    neither.
 
     'lambda1' is the finite-time spectrum along the scenario's own run
     (t_transient = t0, t_end = the run's end): the growth rate that sets
@@ -52,9 +54,10 @@ class Job:
     kind: str = "simulate"
     spectrum_options: dict = field(default_factory=dict)
     timeout: float | None = None
-    #: what a 'calibrate-*' job measures (see :mod:`.calibrate`)
+    #: a job another module defines: "module:function", called with the job in the worker
+    #: (its ``payload`` says what to do; e.g. :func:`.calibrate.run_job`, :func:`.audit.run_job`)
+    target: str = ""
     payload: dict = field(default_factory=dict)
-    audit: dict = field(default_factory=dict)
 
 
 def _execute(job: Job) -> dict:
@@ -65,19 +68,14 @@ def _execute(job: Job) -> dict:
         from mbxval.reference import load_scenario
 
         from ..analysis.lyapunov import lyapunov_spectrum
-        if job.kind.startswith("calibrate-"):
-            from . import calibrate
-            fn = {"calibrate-point": lambda p: calibrate.point_record(p["entry"], p["value"]),
-                  "calibrate-floor": lambda p: calibrate.floor_record(p["entry"]),
-                  "calibrate-case": lambda p: calibrate.case_record(p["entry"])}[job.kind]
-            return {"key": job.key, "ok": True, "value": fn(job.payload), "wall": time.perf_counter() - start}
+        if job.target:  # a job of another module (calibration points, audits): its function
+            module, name = job.target.split(":")
+            fn = getattr(importlib.import_module(module), name)
+            return {"key": job.key, "ok": True, "value": fn(job), "wall": time.perf_counter() - start}
         sc = load_scenario(job.scenario_data)
         engine = make_engine(job.engine, sc, **job.options)
         if job.kind == "simulate":
             value = engine.simulate()
-        elif job.kind == "audit":
-            from .audit import audit_job
-            value = audit_job(engine, job.audit)
         else:  # 'spectrum' or 'lambda1': by the best method the engine declares
             value = lyapunov_spectrum(engine, **job.spectrum_options)
         return {"key": job.key, "ok": True, "value": value, "wall": time.perf_counter() - start}

@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+from mbxval.reference.geometry import ABSOLUTE, RELATIVE
 from mbxval.reference.params import scaling
 from mbxval.reference.results import ContactPhase, Impact, SimulationError, Status
 
@@ -47,10 +48,8 @@ from .workprecision import EVENT_DRIVEN, MOREAU_JEAN
 
 __all__ = ["SiconosEventDrivenEngine", "SiconosMoreauJeanEngine", "T_REL", "T_ABS", "segments"]
 
-#: θ = T_REL ψ (relative joint angles from absolute angles)
-T_REL = np.array([[1.0, 0.0, 0.0], [-1.0, 1.0, 0.0], [0.0, -1.0, 1.0]])
-#: ψ = T_ABS θ
-T_ABS = np.tril(np.ones((3, 3)))
+#: θ = T_REL ψ (relative joint angles from absolute angles), ψ = T_ABS θ: the problem's maps
+T_REL, T_ABS = RELATIVE, ABSOLUTE
 
 
 def segments(taus: np.ndarray, rel: float = 1e-9) -> list:

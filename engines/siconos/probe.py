@@ -2,7 +2,7 @@
 
 Everything is computed by Siconos in the worker (``worker_runs.probe``) on the engine's own
 model -- the ``LagrangianDS`` with the plugins of :mod:`.equations` in relative angles
-θ = T ψ (T = :data:`~.engine.T_REL`), physical time τ = t / α1, SI units -- and only then
+θ = T ψ (T = :data:`mbxval.reference.geometry.RELATIVE`), physical time τ = t / α1, SI units -- and only then
 mapped to the reference's non-dimensional absolute-angle terms with the scales of Eq. 12-17:
 
 * ``mass_matrix``         Tᵀ M(θ) T / B1                           (``computeMass``, M of Eq. 4)
@@ -24,10 +24,11 @@ import math
 
 import numpy as np
 
+from mbxval.reference.geometry import ABSOLUTE as T_ABS
+from mbxval.reference.geometry import RELATIVE as T_REL
 from mbxval.reference.params import PhysicalParams, scaling
 
 from .client import Worker, siconos_version
-from .engine import T_ABS, T_REL
 from .plugins import plugin_library
 
 __all__ = ["SiconosProbe", "probes"]
