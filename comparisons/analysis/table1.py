@@ -13,9 +13,10 @@ they do not (errata E9, E10).
 
 Orbits with impacts get the same treatment from :func:`periodic_orbit`: the
 monodromy matrix is the product of the tangent flow and Müller's saltation
-matrices (Eq. 32-35) along one period, taken from the reference engine's
-variational integration, and Newton shooting on the Poincaré map converges
-the orbit first.  Column 6b (the weakly stable blue orbit, four impacts per
+matrices (Eq. 32-35) along one period, taken from an engine's tangent map
+(:meth:`Engine.tangent`: the reference engine's variational integration by
+default; an engine without variational equations gives its perturbation tangent),
+and Newton shooting on the Poincaré map converges the orbit first.  Column 6b (the weakly stable blue orbit, four impacts per
 period) then agrees with all printed digits, a check of the impact map and
 of the saltation algebra together.
 """
@@ -86,38 +87,48 @@ def floquet_exponents(params, x0, *, periods: int = 1, transient_periods: int = 
 
 
 def periodic_orbit(scenario, x0=None, *, periods: int = 1, transient_periods: int = 300,
-                   newton_steps: int = 12, tol: float = 1e-11, rtol: float = 1e-12):
+                   newton_steps: int = 12, tol: float = 1e-11, rtol: float = 1e-12,
+                   engine: str = "reference", options: dict | None = None,
+                   method: str | None = None, eps: float = 1e-5, scheme: str = "central"):
     """Converge a periodic orbit with impacts by shooting; its exact exponents.
 
     Args:
         scenario: :class:`~mbxval.reference.scenario.Scenario` (its params; t0 = 0).
         x0: start state (default ``scenario.x0``), shape (6,).
         periods: the orbit's period in forcing periods.
+        engine, options: the engine that runs it (:func:`mbxval.engines.make_engine` on the
+            scenario with run options DOPRI5 at ``rtol``, atol = rtol / 10, events to 1e-12:
+            an engine without DOPRI5 runs its default integrator at them; ``options``
+            override them).
+        method: its tangent map (None: the engine's best, variational where declared);
+            eps, scheme: the perturbation tangent's step and differences.
     Returns:
         dict with ``exponents`` (6 non-trivial, nats per unit time, descending),
         ``x`` (the orbit's state at t = 0 mod period), ``residual``,
-        ``impacts_per_period`` and ``monodromy`` (6, 6).
+        ``impacts_per_period``, ``monodromy`` (6, 6) and ``method``.
     """
-    from mbxval.engines.reference.flow import Flow, IntegratorOptions
+    from mbxval.engines import make_engine
 
-    T = periods * 2.0 * math.pi / scenario.params.omega1
-    opts = IntegratorOptions(integrator="dopri5", rtol=rtol, atol=rtol * 0.1)
-    flow = Flow(scenario.params, scenario.x0 if x0 is None else x0, 0.0, options=opts)
-    flow.advance(transient_periods * 2.0 * math.pi / scenario.params.omega1)
-    x = flow.x.copy()
+    omega1 = scenario.params.omega1
+    T = periods * 2.0 * math.pi / omega1
+    sc = scenario.with_run(integrator="dopri5", rtol=rtol, atol=rtol * 0.1, event_tol=1e-12)
+    eng = make_engine(engine, sc, **(options or {}))
+    flow = eng.flow(scenario.x0 if x0 is None else x0, 0.0)
+    flow.advance(transient_periods * 2.0 * math.pi / omega1)
+    x = np.asarray(flow.x, float).copy()
     for _ in range(newton_steps):
-        f = Flow(scenario.params, x, 0.0, options=opts, variational=True)
-        f.reset_tangent(np.eye(6))
-        span = f.advance(T)
-        r = f.x - x
+        tan = eng.tangent(x, 0.0, method=method, eps=eps, scheme=scheme)
+        step = tan.advance(T, np.eye(6))
+        r = np.asarray(tan.x, float) - x
         r[:3] = (r[:3] + math.pi) % (2.0 * math.pi) - math.pi  # angles count modulo 2π
-        mono = f.phi.copy()
+        mono = np.asarray(step.phi, float).copy()
         if np.abs(r).max() < tol:
             break
         x = x - np.linalg.solve(mono - np.eye(6), r)
     lam = np.sort(np.log(np.abs(np.linalg.eigvals(mono))) / T)[::-1]
     return {"exponents": lam, "x": x, "residual": float(np.abs(r).max()),
-            "impacts_per_period": len(span.impacts) / periods, "monodromy": mono}
+            "impacts_per_period": step.impacts / periods, "monodromy": mono,
+            "method": tan.method}
 
 
 #: the periodic columns of Table 1 and the built-in scenario on each orbit
@@ -125,11 +136,12 @@ PERIODIC_COLUMNS = {"5d": "paper-q0750-green", "6b": "paper-q07885-blue",
                     "6c": "paper-q07885-green", "6d": "paper-q07885-table1-6d"}
 
 
-def periodic_columns() -> list[dict]:
+def periodic_columns(engine: str = "reference", options: dict | None = None) -> list[dict]:
     """Exact (Floquet) exponents of Table 1's periodic columns, in bits, next to the printed ones.
 
     Impact-free orbits by CVODES sensitivities (:func:`floquet_exponents`), impacting ones by
-    shooting with saltation matrices (:func:`periodic_orbit`).  A few seconds in all.
+    shooting with saltation matrices (:func:`periodic_orbit`, on ``engine`` with ``options``).
+    A few seconds in all on the reference.
     """
     from mbxval.reference import load_scenario
 
@@ -141,7 +153,8 @@ def periodic_columns() -> list[dict]:
         if fl[3] > 0.0:  # never reaches the wall
             lam, residual, impacts = fl[0], fl[2], 0.0
         else:
-            orbit = periodic_orbit(sc, transient_periods=0 if name.endswith("6d") else 300)
+            orbit = periodic_orbit(sc, transient_periods=0 if name.endswith("6d") else 300,
+                                   engine=engine, options=options)
             lam, residual, impacts = orbit["exponents"], orbit["residual"], orbit["impacts_per_period"]
         bits = np.r_[0.0, lam] / LN2
         rows.append({"column": column, "scenario": name, "q1": q1, "attractor": label,

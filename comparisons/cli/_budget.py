@@ -306,23 +306,37 @@ def bifurcation(args, scenario, *, chains: int, points: int, seeds_to_find: int)
 CORRECTOR_FACTOR = TANGENT_FACTOR + 2.0
 
 
-def continuation(args, scenario, *, seeds: int, scenario_seeds: int, directions: int, settings) -> float:
+def tangent_runs(method: str, scheme: str = "central") -> float:
+    """Cost of a period map with its tangent map relative to the state alone: the variational
+    equations (:data:`TANGENT_FACTOR`), or the perturbation tangent's runs (the nominal one and
+    a perturbed one per state component, two with central differences)."""
+    if method == "perturbation":
+        return 1.0 + (12.0 if scheme == "central" else 6.0)
+    return TANGENT_FACTOR
+
+
+def continuation(args, scenario, *, seeds: int, scenario_seeds: int, directions: int, settings,
+                 engine=None) -> float:
     """continuation: each scenario seed's --transient and period search (--max-period periods)
-    and at least one corrector step per seed and direction, by the reference's DOPRI5 at
-    --rtol, within the run limit; a branch at its worst (--max-points points of corrector_max
-    steps of --max-period periods) too."""
-    from mbxval.engines import make_engine
-    rtol = settings.orbit.rtol
-    eng = make_engine("reference", scenario.with_run(integrator="dopri5", rtol=rtol))
+    and at least one corrector step per seed and direction, by the engine (default the
+    reference) at its run options (DOPRI5 at --rtol), within the run limit; a branch at its
+    worst (--max-points points of corrector_max steps of --max-period periods) too.  A
+    corrector step is a period map with its tangent map (:func:`tangent_runs`) and two more
+    for the parameter derivative."""
+    from mbxval.engines import make_engine, spectrum_method
+    eng = engine or make_engine("reference", scenario.with_run(**settings.orbit.run_options()))
     cost = measure_cost(eng) * scenario.period
+    method = settings.orbit.tangent or spectrum_method(eng.capabilities)
+    corrector = tangent_runs(method, settings.orbit.tangent_scheme) + 2.0
     k_max = settings.max_period
     search = 0 if args.period else k_max * (k_max + 1) / 2
     least = (scenario_seeds * (settings.transient + search)
-             + seeds * directions * CORRECTOR_FACTOR * (args.period or 1)) * cost
-    how = f"{cost:.3g} s per period (DOPRI5 at --rtol {rtol:g}), {seeds} seeds"
+             + seeds * directions * corrector * (args.period or 1)) * cost
+    how = (f"{cost:.3g} s per period on {eng.name} ({_settings(eng)}), a corrector step "
+           f"{corrector:g} periods' runs ({method} tangent), {seeds} seeds")
     check_time(least, RUN_LIMIT, f"the continuation ({settings.transient} transient periods per scenario "
                f"seed, periods up to {k_max})", how, "lower --transient or --max-period")
-    branch = settings.max_points * settings.corrector_max * CORRECTOR_FACTOR * k_max * cost
+    branch = settings.max_points * settings.corrector_max * corrector * k_max * cost
     check_time(branch, RUN_LIMIT, f"a branch at its worst (--max-points {settings.max_points} points of "
                f"{settings.corrector_max} corrector steps of up to {k_max} periods)", how,
                "lower --max-points or --max-period")

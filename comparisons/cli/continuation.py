@@ -1,10 +1,15 @@
 """Continuation of periodic orbits: folds, period doublings, Neimark-Sacker points, grazings.
 
 Periodic orbits (period K forcing periods) are fixed points of the period map,
-found by Newton shooting with the monodromy matrix (the reference engine's
-compiled flow, DOPRI5 at --rtol, variational equations with Müller's
-saltation matrices through every impact) and continued in --param over
---range by pseudo-arclength, round folds and along their unstable parts.
+found by Newton shooting with the monodromy matrix and continued in --param over
+--range by pseudo-arclength, round folds and along their unstable parts.  Every
+period map runs on --engine (default: the reference) with its --option settings,
+at DOPRI5 (or the engine's default integrator) with --rtol; the monodromy is the
+engine's tangent map: the variational equations with Müller's saltation matrices
+through every impact where the engine has them (the reference), else central
+differences of restarts (--tangent-eps; 13 runs per map: blue's branch over
+0.7880:0.7885 takes 116 s on Pinocchio against 1.1 s on the reference, and its
+budget, a branch at its worst, needs a lower --max-period or --max-points).
 Along each branch: Floquet multipliers, stability, impacts per period and the
 gap margin (how close a point that does not hit comes to the wall); folds
 (+1), period doublings (-1, with a switch to the doubled branch),
@@ -21,6 +26,10 @@ cause of each difference (--measure runs the simulations behind the causes).
 Example (Fig. 4c redrawn):
   mbxval continuation paper-q07885-green --range 0.788:0.7885 --seed-scenario paper-q07885-red \\
       --seed-scenario paper-q07885-table1-6d --seed-scenario paper-q07885-blue --table
+
+Example (blue's Neimark-Sacker point on Pinocchio, its perturbation tangent; ~2 min):
+  mbxval continuation paper-q07885-blue --range 0.7880:0.7885 --engine pinocchio \\
+      --max-period 1 --max-points 60
 """
 from __future__ import annotations
 
@@ -31,7 +40,9 @@ from ._common import (
     add_scenario_argument,
     check_figure,
     dump_json,
+    engine_list,
     nonnegative_int,
+    parse_options,
     positive_float,
     positive_int,
     scenario_from_args,
@@ -67,7 +78,16 @@ def add_arguments(p):
     p.add_argument("--tol", type=tolerance, default=1e-8,
                    help="parameter precision of located bifurcations (default 1e-8)")
     p.add_argument("--rtol", type=tolerance, default=1e-12,
-                   help="DOPRI5 relative tolerance of every period map (default 1e-12)")
+                   help="relative tolerance of every period map (DOPRI5, or the engine's "
+                        "default integrator; default 1e-12)")
+    p.add_argument("--engine", default="reference",
+                   help="engine of every period map (default: reference; see `mbxval engines`)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="engine option, e.g. --option integrator=radau (repeatable; overrides "
+                        "the run options --rtol sets)")
+    p.add_argument("--tangent-eps", type=positive_float, default=None, metavar="EPS",
+                   help="step of the perturbation tangent's central differences, on an engine "
+                        "without variational equations (default 1e-5)")
     p.add_argument("--max-period", type=positive_int, default=8, metavar="K",
                    help="switch branches at period doublings up to this period (default 8)")
     p.add_argument("--no-switch", action="store_true",
@@ -86,6 +106,23 @@ def add_arguments(p):
 def _require(ok: bool, message: str) -> None:
     if not ok:
         raise ValueError(message)
+
+
+def _engine(args, sc, orbit):
+    """--engine and --option checked before any work: the engine built on the scenario at the
+    period maps' run options (so every option is validated) and its tangent map there."""
+    from mbxval.engines import make_engine, spectrum_method
+    engine_list([args.engine], "--engine")
+    eng = make_engine(args.engine, sc.with_run(**orbit.run_options()), **parse_options(args.option))
+    caps = eng.capabilities
+    method = spectrum_method(caps)
+    _require(method is not None, f"--engine {args.engine}: offers no tangent map (spectra: "
+             f"{', '.join(caps.spectra) or 'none'}, restart: {caps.restart}), which the shooting "
+             "needs for its monodromy matrix")
+    _require(args.tangent_eps is None or method == "perturbation",
+             f"--tangent-eps: engine {args.engine} has variational equations; the perturbation "
+             "tangent's step does not apply")
+    return eng
 
 
 def run(args) -> int:
@@ -122,7 +159,9 @@ def run(args) -> int:
                  f"--sweep {path}: not the JSON of `mbxval bifurcation --json` (no 'points')")
     # the figure draws the points of every sweep
     sweep = {"points": [p for sw in sweeps for p in sw["points"]]} if sweeps else None
-    orbit = studies.OrbitSettings(rtol=args.rtol)
+    orbit = studies.OrbitSettings(rtol=args.rtol, **(
+        {"tangent_eps": args.tangent_eps} if args.tangent_eps is not None else {}))
+    engine = _engine(args, sc, orbit)
     settings = studies.ContinuationSettings(
         orbit=orbit, step=args.step, max_state_step=args.max_state_step,
         max_points=args.max_points, locate_tol=args.tol, transient=args.transient,
@@ -137,18 +176,22 @@ def run(args) -> int:
     _require(bool(starts or found), "--no-scenario-seed: no other seed (give --seed-scenario or "
              "--sweep-seeds)")
     _budget.continuation(args, sc, seeds=len(starts) + len(found), scenario_seeds=len(starts),
-                         directions=len(dirs), settings=settings)
+                         directions=len(dirs), settings=settings, engine=engine)
+    options = parse_options(args.option)
     with _budget.command_deadline(_budget.RUN_LIMIT):
+        maps = studies.PeriodMaps(sc, args.engine, options)
         seeds = [studies.scenario_seed(sc, param=args.param, x0=x0, label=name, period=args.period,
-                                       transient=args.transient, settings=orbit, max_period=args.max_period)
+                                       transient=args.transient, settings=orbit,
+                                       max_period=args.max_period, maps=maps)
                  for name, x0 in starts] + found
         res = studies.continuation(sc, param=args.param, lo=lo, hi=hi, seeds=seeds,
-                                   directions=dirs, settings=settings)
+                                   directions=dirs, engine=args.engine, options=options,
+                                   settings=settings)
         rows = None
         if args.table:
             rows = studies.transition_table(res)
             if args.measure:
-                measured = studies.measure_transitions(res, sc.params, rows)
+                measured = studies.measure_transitions(res, sc, rows)
                 rows = studies.transition_table(res, measured=measured)
     out = res.to_dict()
     if rows is not None:

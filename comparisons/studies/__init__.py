@@ -75,6 +75,7 @@ from ._execution import SweepOptions
 from ._orbits import (
     OrbitMeasures,
     OrbitSettings,
+    PeriodMaps,
     Shooting,
     multipliers,
     newton_orbit,
@@ -161,7 +162,7 @@ __all__ = [
     "BifurcationPoint", "Seed", "Transition", "Window", "BifurcationResult", "BasinCell",
     "AttractorGroup", "Attractor", "BasinsResult", "PoincareResult", "StepRun", "StepStudy",
     # continuation of periodic orbits
-    "OrbitSettings", "Shooting", "OrbitMeasures", "period_map", "newton_orbit", "orbit_measures",
+    "OrbitSettings", "PeriodMaps", "Shooting", "OrbitMeasures", "period_map", "newton_orbit", "orbit_measures",
     "multipliers", "ContinuationSettings", "continuation", "scenario_seed", "sweep_seeds",
     "KINDS", "OrbitPoint", "LocatedBifurcation", "BranchSeed", "Branch", "ContinuationResult",
     "continuation_summary", "transition_table", "measure_transitions", "transition_table_text",

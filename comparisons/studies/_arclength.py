@@ -6,8 +6,9 @@ unit of arclength is at most one ``step`` in p or ``max_state_step`` in x.
 The branch is the zero set of F(x, p) = P^k(x; p) - x (angles modulo 2π), six
 equations in seven unknowns; its tangent τ spans the null space of
 J = [(DP^k - I) a, (∂P^k/∂p) b], with DP^k the monodromy matrix (variational
-equations and saltation matrices, :mod:`._orbits`) and ∂P^k/∂p by central
-differences (:func:`~._orbits.param_derivative`).  A step predicts
+equations and saltation matrices, or the perturbation tangent of an engine without
+them: :mod:`._orbits`) and ∂P^k/∂p by central differences
+(:func:`~._orbits.param_derivative`).  A step predicts
 z_a + ds τ_a and corrects by Newton on (F, τ_a·(z - z_pred)) = 0 (Keller's
 pseudo-arclength), so that the branch is followed through folds, where p
 turns back and the stable and unstable orbits meet.
@@ -24,6 +25,7 @@ from mbxval.reference.params import NondimParams
 from ._continuation_records import OrbitPoint
 from ._orbits import (
     OrbitSettings,
+    PeriodMaps,
     newton_orbit,
     orbit_measures,
     param_derivative,
@@ -57,13 +59,16 @@ class Point:
 class Problem:
     """One branch's problem: the parameter, the period k, the scales and the numbers.
 
-    ``corrector``/``tangent``/``at_value`` are the only places where period maps run.
+    ``corrector``/``tangent``/``at_value`` are the only places where period maps run, on
+    the engine of ``maps`` (:class:`~._orbits.PeriodMaps`; None: the reference).
     """
 
     def __init__(self, params: NondimParams, param: str, k: int, *, settings: OrbitSettings,
-                 step: float, max_state_step: float, corrector_max: int = 8):
+                 step: float, max_state_step: float, corrector_max: int = 8,
+                 maps: PeriodMaps | None = None):
         self.params, self.param, self.k = params, param, int(k)
         self.settings = settings
+        self.maps = maps if maps is not None else PeriodMaps()
         self.a, self.b = float(max_state_step), float(step)
         self.corrector_max = int(corrector_max)
 
@@ -81,10 +86,11 @@ class Problem:
     # -- the map and its Jacobian ---------------------------------------
     def _jacobian(self, x, p):
         params = with_value(self.params, self.param, p)
-        ev = period_map(params, x, self.k, self.settings)
+        ev = period_map(params, x, self.k, self.settings, maps=self.maps)
         if not ev.ok:
             return ev, None
-        fp = param_derivative(params, self.param, x, self.k, self.settings, base=ev)
+        fp = param_derivative(params, self.param, x, self.k, self.settings, base=ev,
+                              maps=self.maps)
         J = np.hstack([(ev.monodromy - np.eye(6)) * self.a, (fp * self.b)[:, None]])
         return ev, J
 
@@ -102,19 +108,19 @@ class Problem:
     def _point(self, x, p, ev, J, tau_prev, residual, iterations) -> Point:
         tau = self._null(J, tau_prev)
         params = with_value(self.params, self.param, p)
-        meas = orbit_measures(params, x, self.k, self.settings)
+        meas = orbit_measures(params, x, self.k, self.settings, maps=self.maps)
         mu = np.linalg.eigvals(ev.monodromy)
         mu = mu[np.lexsort((-mu.imag, -np.abs(mu)))]
         return Point(x=np.asarray(x, float).copy(), p=float(p), tau=tau,
                      monodromy=ev.monodromy.copy(), mu=mu, residual=residual,
-                     iterations=iterations, impacts=len(ev.impacts) + len(ev.contacts),
+                     iterations=iterations, impacts=ev.n_impacts + ev.n_contacts,
                      measures=meas)
 
     # -- points ----------------------------------------------------------
     def at_value(self, x0, p: float, tau_prev=None) -> Point | None:
         """The orbit at the fixed parameter value p by Newton shooting from x0 (None: failed)."""
         params = with_value(self.params, self.param, p)
-        sh = newton_orbit(params, x0, self.k, self.settings)
+        sh = newton_orbit(params, x0, self.k, self.settings, maps=self.maps)
         if not sh.converged:
             return None
         ev, J = self._jacobian(sh.x, p)

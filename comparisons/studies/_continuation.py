@@ -6,7 +6,8 @@ it sees stable attractors only and a transition late or early where the
 section converges slowly, continuation follows the periodic orbits
 themselves: a period-k orbit is a fixed point of the period map P^k, found by
 Newton shooting with the monodromy matrix (variational equations and
-Müller's saltation matrices through every impact, :mod:`._orbits`), and
+Müller's saltation matrices through every impact where the engine has them, else
+central differences of restarts: :mod:`._orbits`), and
 continued in any non-dimensional parameter by pseudo-arclength
 (:mod:`._arclength`), so that a branch goes round a fold and its unstable part
 is followed too.  The parameter derivative ∂P^k/∂p is a central difference
@@ -18,6 +19,10 @@ branch is started from the doubled orbit along the -1 eigenvector.
 
 Seeds: a scenario's state after a transient (:func:`scenario_seed`) or the
 periodic points of a bifurcation sweep (:func:`sweep_seeds`).
+
+Every run goes through the engine protocol (:class:`~._orbits.PeriodMaps`): an
+``engine`` name and its ``options`` (default the reference at DOPRI5, rtol 1e-12),
+:meth:`Engine.flow` for the state, :meth:`Engine.tangent` for the monodromy.
 """
 from __future__ import annotations
 
@@ -28,14 +33,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mbxval.engines.reference.flow import Flow
 from mbxval.reference.params import NONDIM_FIELDS
 from mbxval.reference.scenario import Scenario, ScenarioError
 
 from ._arclength import Point, Problem
 from ._bifurcations_located import detect, grazing_end, locate
 from ._continuation_records import Branch, BranchSeed, ContinuationResult
-from ._orbits import OrbitSettings, angle_residual, period_map, with_value
+from ._orbits import OrbitSettings, PeriodMaps, angle_residual, period_map, with_value
 
 __all__ = ["ContinuationSettings", "continuation", "continue_branch", "scenario_seed",
            "sweep_seeds", "continuation_summary"]
@@ -103,26 +107,32 @@ def _check_param(scenario: Scenario, param: str) -> None:
 
 def scenario_seed(scenario: Scenario, *, param: str = "q1", x0=None, label: str | None = None,
                   period: int | None = None, transient: int = 300,
-                  settings: OrbitSettings | None = None, max_period: int = 8) -> BranchSeed:
+                  settings: OrbitSettings | None = None, max_period: int = 8,
+                  engine: str = "reference", options: dict | None = None,
+                  maps: PeriodMaps | None = None) -> BranchSeed:
     """A seed from a scenario's state (default its x0) after ``transient`` forcing periods.
 
     period: of the orbit in forcing periods (None: the smallest k <= max_period
     whose return |P^k(x) - x| after the transient is within a factor 10 of the
-    smallest return; Newton shooting then converges it).
+    smallest return; Newton shooting then converges it).  engine, options: what runs
+    it (:class:`~._orbits.PeriodMaps`; or ``maps`` itself).
     """
     _check_param(scenario, param)
     settings = settings or OrbitSettings()
+    maps = maps or PeriodMaps(scenario, engine, options)
     params = scenario.params
+    eng = maps.at(params, settings)
+    T = eng.scenario.period
     x = np.asarray(scenario.x0 if x0 is None else x0, float)
     if transient:
-        flow = Flow(params, x, 0.0, options=settings.integrator())
-        flow.advance(int(transient) * flow.period)
-        x = flow.x
+        flow = eng.flow(x, 0.0)
+        flow.advance(int(transient) * T)
+        x = np.asarray(flow.x, float)
     if period is None:
-        flow = Flow(params, x, 0.0, options=settings.integrator())
+        flow = eng.flow(x, 0.0)
         res = []
         for j in range(1, int(max_period) + 1):
-            flow.advance(j * flow.period)
+            flow.advance(j * T)
             res.append(float(np.abs(angle_residual(flow.x, x)).max()))
         # the smallest k whose return is as close as the best one (within 10x): a slowly
         # converging period-1 orbit (a complex pair near the unit circle) also returns
@@ -318,10 +328,10 @@ def _on_branch(branch_pts: list[Point], k: int, value: float, x: np.ndarray,
 def _mirror(prob: Problem, pt: Point) -> np.ndarray:
     """The section state of the mirror orbit: -x(T/2) (the equations, the forcing q1 cos ω1 t
     and the wall are invariant under ψ -> -ψ, t -> t + T/2, so this maps orbits to orbits)."""
-    params = with_value(prob.params, prob.param, pt.p)
-    flow = Flow(params, pt.x, 0.0, options=prob.settings.integrator())
-    flow.advance(0.5 * flow.period)
-    return -flow.x
+    eng = prob.maps.at(with_value(prob.params, prob.param, pt.p), prob.settings)
+    flow = eng.flow(pt.x, 0.0)
+    flow.advance(0.5 * eng.scenario.period)
+    return -np.asarray(flow.x, float)
 
 
 def _minimal_period(prob: Problem, pt: Point) -> int:
@@ -329,7 +339,7 @@ def _minimal_period(prob: Problem, pt: Point) -> int:
     params = with_value(prob.params, prob.param, pt.p)
     for d in range(1, prob.k):
         if prob.k % d == 0:
-            ev = period_map(params, pt.x, d, prob.settings, variational=False)
+            ev = period_map(params, pt.x, d, prob.settings, variational=False, maps=prob.maps)
             if np.abs(ev.residual).max() < 1e3 * prob.settings.newton_tol:
                 return d
     return prob.k
@@ -352,7 +362,7 @@ def _switch(prob: Problem, bif, s: ContinuationSettings) -> tuple[Problem, Point
     """
     k2 = 2 * prob.k
     prob2 = Problem(prob.params, prob.param, k2, settings=prob.settings, step=prob.b,
-                    max_state_step=prob.a, corrector_max=prob.corrector_max)
+                    max_state_step=prob.a, corrector_max=prob.corrector_max, maps=prob.maps)
     x0, p0 = np.asarray(bif.state, float), bif.value
     v = np.asarray(bif.eigenvector, float)
     tau0 = np.r_[v / prob2.a, 0.0]
@@ -363,7 +373,8 @@ def _switch(prob: Problem, bif, s: ContinuationSettings) -> tuple[Problem, Point
         pt = prob2.corrector(z0 + ds * tau0, tau0)
         if pt is not None:
             params = with_value(prob.params, prob.param, pt.p)
-            half = period_map(params, pt.x, prob.k, prob.settings, variational=False)
+            half = period_map(params, pt.x, prob.k, prob.settings, variational=False,
+                              maps=prob.maps)
             if np.abs(half.residual).max() > 1e3 * prob.settings.newton_tol:
                 if pt.tau @ tau0 < 0:
                     pt.tau = -pt.tau
@@ -374,7 +385,8 @@ def _switch(prob: Problem, bif, s: ContinuationSettings) -> tuple[Problem, Point
 
 
 def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float, seeds=(),
-                 directions=("down", "up"),
+                 directions=("down", "up"), engine: str = "reference",
+                 options: dict | None = None,
                  settings: ContinuationSettings | None = None) -> ContinuationResult:
     """Continue the periodic orbits through ``seeds`` in ``param`` over [lo, hi].
 
@@ -386,6 +398,13 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
     the mirror image of one (:func:`_mirror`), is skipped, as is one whose
     shooting fails.  Period-doubled branches are
     added after their parent (``settings.switch_period_doubling``).
+
+    engine, options: the engine every period map runs on (:class:`~._orbits.PeriodMaps`:
+    ``make_engine(engine, scenario at the map's parameters, **options)``, run options
+    DOPRI5 at ``settings.orbit.rtol``); its monodromy is its variational tangent where it
+    declares one (the reference), else its perturbation tangent
+    (``settings.orbit.tangent_eps``, ``tangent_scheme``).  An engine that offers neither
+    is refused (ValueError) before any run.
     """
     settings = settings or ContinuationSettings()
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
@@ -394,11 +413,20 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
     for d in directions:
         if d not in ("up", "down"):
             raise ValueError(f"directions: expected up and/or down, got {d!r}")
+    options = dict(options or {})
+    maps = PeriodMaps(scenario, engine, options)
+    method = maps.tangent_method(scenario.params, settings.orbit)
+    caps = maps.at(scenario.params, settings.orbit).capabilities
+    if method is None or method not in caps.spectra or (method == "perturbation"
+                                                        and not caps.restart):
+        raise ValueError(f"engine {engine}: offers no {method or 'tangent'} map "
+                         f"(spectra: {', '.join(caps.spectra) or 'none'}; restart: "
+                         f"{caps.restart}), which the shooting needs for its monodromy matrix")
     step = settings.step or (hi - lo) / 40.0
     t_start = time.perf_counter()
     seeds = list(seeds) or [scenario_seed(scenario, param=param, transient=settings.transient,
                                           settings=settings.orbit,
-                                          max_period=settings.max_period)]
+                                          max_period=settings.max_period, maps=maps)]
     branches, skipped, done = [], [], []   # done: (k, points) of continued branches
     queue = [(seed, None, None) for seed in seeds]
     n = 0
@@ -408,7 +436,7 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
             params = with_value(scenario.params, param, seed.value)
             prob = Problem(params, param, seed.period, settings=settings.orbit, step=step,
                            max_state_step=settings.max_state_step,
-                           corrector_max=settings.corrector_max)
+                           corrector_max=settings.corrector_max, maps=maps)
             start = _start_point(prob, seed)
             if start is None:
                 skipped.append({"seed": seed.to_dict(), "reason": "Newton shooting did not "
@@ -418,7 +446,7 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
             if d < prob.k:   # e.g. a slowly converging period-1 orbit a sweep called period 6
                 prob = Problem(params, param, d, settings=settings.orbit, step=step,
                                max_state_step=settings.max_state_step,
-                               corrector_max=settings.corrector_max)
+                               corrector_max=settings.corrector_max, maps=maps)
                 start = _start_point(prob, dataclasses.replace(seed, state=tuple(start.x)))
                 seed = dataclasses.replace(seed, period=d)
                 if start is None:
@@ -466,15 +494,23 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
                                    origin="period-doubling", parent=name)
                 j += 1
                 queue.insert(0, (child, sw[0], sw[1]))
+    run = maps.describe(scenario.params, settings.orbit)
     return ContinuationResult(param=param, lo=lo, hi=hi, scenario=scenario.name,
                               branches=tuple(branches), settings=settings.to_dict() | {
-                                  "step": step, "directions": list(directions)},
-                              skipped=tuple(skipped), wall_time=time.perf_counter() - t_start)
+                                  "step": step, "directions": list(directions),
+                                  "integrator": run["integrator"], "tangent": run["tangent"]},
+                              skipped=tuple(skipped), wall_time=time.perf_counter() - t_start,
+                              engine=engine, options=options)
 
 
 def continuation_summary(res: ContinuationResult, figures=()) -> str:
     """Branches (seed, points, stability and impact runs), located bifurcations, ends."""
-    lines = [f"continuation of {res.scenario} in {res.param} over [{res.lo:g}, {res.hi:g}]: "
+    tangent = res.settings.get("tangent") or {}
+    how = ", ".join(v for v in (res.settings.get("integrator"), tangent.get("method") and (
+        f"{tangent['method']} tangent" + (f" (eps {tangent['eps']:g}, {tangent['scheme']})"
+                                          if "eps" in tangent else ""))) if v)
+    lines = [f"continuation of {res.scenario} in {res.param} over [{res.lo:g}, {res.hi:g}] on "
+             f"{res.engine}" + (f" ({how})" if how else "") + ": "
              f"{len(res.branches)} branches, {sum(len(b.points) for b in res.branches)} orbits, "
              f"{res.wall_time:.1f} s"]
     for b in res.branches:

@@ -168,7 +168,8 @@ class ContinuationResult:
     """Branches continued in ``param`` over [lo, hi] (:func:`~._continuation.continuation`).
 
     skipped: seeds not continued (a seed on an already continued branch, a
-    seed whose Newton shooting failed), with the reason.
+    seed whose Newton shooting failed), with the reason; engine, options: what ran
+    every period map (the settings say its integrator and tangent map).
     """
 
     param: str
@@ -179,9 +180,12 @@ class ContinuationResult:
     settings: dict
     skipped: tuple[dict, ...] = ()
     wall_time: float = 0.0
+    engine: str = "reference"
+    options: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"param": self.param, "range": [self.lo, self.hi], "scenario": self.scenario,
+                "engine": self.engine, "options": dict(self.options),
                 "branches": [b.to_dict() for b in self.branches],
                 "skipped": [dict(s) for s in self.skipped], "settings": dict(self.settings),
                 "wall_time": self.wall_time}

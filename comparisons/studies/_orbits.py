@@ -3,13 +3,19 @@
 The forced system is non-autonomous with period T = 2π/ω1 (Eq. 8); the
 stroboscopic period map P(x) = x(t0 + T) from x(t0) = x, t0 = 0 (the
 section phase of Fig. 4), and a period-k orbit is a fixed point of P^k.
-Everything here integrates with the reference engine's compiled
-:class:`~mbxval.engines.reference.flow.Flow` (DOPRI5 at a tight ``rtol``,
-every impact located and mapped by Eq. 22-23), and its variational matrix Φ
-(Eq. 26-27, Müller's saltation matrices Eq. 32-35 at each impact) is the
-monodromy matrix DP^k: Newton shooting solves P^k(x) - x = 0 with it, and its
-eigenvalues are the Floquet multipliers.  The 7th exponent of the autonomous
+Everything here runs on an engine through the engine protocol
+(:class:`PeriodMaps`: :func:`mbxval.engines.make_engine` at the map's parameter
+values, its run options DOPRI5 at a tight ``rtol`` -- an engine without DOPRI5
+takes its own default integrator at that ``rtol`` --, every impact located and
+mapped by the engine's own rule): :meth:`Engine.flow` for the state alone, and
+:meth:`Engine.tangent` for the monodromy matrix DP^k -- the variational matrix Φ
+(Eq. 26-27, Müller's saltation matrices Eq. 32-35 at each impact) where the engine
+declares it (the reference), else the perturbation tangent (central differences
+of restarts, :class:`~mbxval.engines.PerturbationTangent`, step
+``OrbitSettings.tangent_eps``).  Newton shooting solves P^k(x) - x = 0 with it, and
+its eigenvalues are the Floquet multipliers.  The 7th exponent of the autonomous
 7-D system (Eq. 24, the phase ω1 t) is not among the six of the section map.
+The default is the reference engine (every function's ``maps=None``).
 
 Besides the multipliers, an orbit is measured from a sampled run
 (:func:`orbit_measures`): impacts per period, the smallest pre-impact gap rate
@@ -25,24 +31,37 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mbxval.engines.reference.flow import Flow, IntegratorOptions
+from mbxval.engines import make_engine, spectrum_method
 from mbxval.reference.params import NONDIM_FIELDS, NondimParams, ParameterError
+from mbxval.reference.results import SimulationError
+from mbxval.reference.scenario import Scenario, scenario_from_params
 
-__all__ = ["OrbitSettings", "MapEval", "Shooting", "OrbitMeasures", "period_map", "newton_orbit",
-           "param_derivative", "orbit_measures", "multipliers", "angle_residual", "with_value"]
+__all__ = ["OrbitSettings", "PeriodMaps", "MapEval", "Shooting", "OrbitMeasures", "period_map",
+           "newton_orbit", "param_derivative", "orbit_measures", "multipliers", "angle_residual",
+           "with_value"]
 
 
 @dataclass(frozen=True)
 class OrbitSettings:
     """Numbers of the shooting (non-dimensional units).
 
-    rtol (atol = rtol / 10): DOPRI5 tolerances of every period map; newton_tol:
-    max-norm residual |P^k(x) - x| (angles modulo 2π) of a converged orbit;
-    newton_max: iterations at most; fd_step: the central-difference step of
-    the parameter derivative ∂P^k/∂p (absolute, in the parameter's units);
-    samples_per_period: samples of the run that measures the gap margin (the
-    gaps between samples are cubic Hermite interpolants of h_i and dh_i/dt, so
-    a minimum is accurate to O(step^4)).
+    rtol (atol = rtol / 10), event_tol: the run options of every period map (DOPRI5 on
+    the reference; :meth:`run_options`); newton_tol: max-norm residual |P^k(x) - x|
+    (angles modulo 2π) of a converged orbit; newton_max: iterations at most; fd_step:
+    the central-difference step of the parameter derivative ∂P^k/∂p (absolute, in the
+    parameter's units); samples_per_period: samples of the run that measures the gap
+    margin (the gaps between samples are cubic Hermite interpolants of h_i and dh_i/dt,
+    so a minimum is accurate to O(step^4)).
+
+    tangent: how DP^k is computed: 'variational', 'perturbation' or None (the engine's
+    best, :func:`mbxval.engines.spectrum_method`: variational where declared);
+    tangent_eps, tangent_scheme: the perturbation tangent's step (absolute, on each
+    state component) and differences.  Central differences (13 runs per map) are off by
+    their truncation ε²/6 |∂³P/∂x³| plus at most δ/ε, δ the period map's own error; on
+    the blue orbit |∂³P/∂x³| reaches ~1.4e3 through its impacts and Pinocchio's δ is
+    ~2e-13 at rtol 1e-12, so ε = (3δ / |∂³P|)^(1/3) ≈ 1e-5 minimises that bound (~4e-8;
+    measured: 2.3e-8 at 1e-5, 2.3e-6 at 1e-4).  Forward differences (7 runs) are off by
+    ε/2 |∂²P| + 2δ/ε: no better than ~3e-6 at any ε (measured: 3.5e-6 at ε = 1e-7).
     """
 
     rtol: float = 1e-12
@@ -50,18 +69,110 @@ class OrbitSettings:
     newton_max: int = 15
     fd_step: float = 1e-6
     samples_per_period: int = 200
+    event_tol: float = 1e-12
+    tangent: str | None = None
+    tangent_eps: float = 1e-5
+    tangent_scheme: str = "central"
 
     def __post_init__(self):
-        for name in ("rtol", "newton_tol", "fd_step"):
+        for name in ("rtol", "newton_tol", "fd_step", "event_tol", "tangent_eps"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a positive number, got {v!r}")
         for name in ("newton_max", "samples_per_period"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be at least 1, got {getattr(self, name)!r}")
+        if self.tangent not in (None, "variational", "perturbation"):
+            raise ValueError(f"tangent: expected 'variational', 'perturbation' or None, "
+                             f"got {self.tangent!r}")
+        if self.tangent_scheme not in ("forward", "central"):
+            raise ValueError(f"tangent_scheme: expected 'forward' or 'central', "
+                             f"got {self.tangent_scheme!r}")
 
-    def integrator(self) -> IntegratorOptions:
-        return IntegratorOptions(integrator="dopri5", rtol=self.rtol, atol=0.1 * self.rtol)
+    def run_options(self) -> dict:
+        """The scenario run options of every period map: DOPRI5 at ``rtol``, atol = rtol / 10,
+        events to ``event_tol`` (an engine without DOPRI5 runs its default integrator at them;
+        an engine option given to :class:`PeriodMaps` overrides them)."""
+        return {"integrator": "dopri5", "rtol": self.rtol, "atol": 0.1 * self.rtol,
+                "event_tol": self.event_tol}
+
+
+#: the start state of the scenario :class:`PeriodMaps` builds from bare parameters: every rod
+#: pointing up, clear of any wall below the pivot (the maps start from their own states)
+_UPRIGHT = (math.pi, math.pi, math.pi, 0.0, 0.0, 0.0)
+#: engines a :class:`PeriodMaps` keeps (one per parameter value and run options)
+_CACHE = 16
+
+
+class PeriodMaps:
+    """The engine a study's period maps run on, at any values of the parameters.
+
+    ``make_engine(engine, scenario', **options)`` (:mod:`mbxval.engines`), where scenario'
+    is ``scenario`` with the map's non-dimensional parameters and the run options of the
+    :class:`OrbitSettings` (:meth:`OrbitSettings.run_options`); ``options`` override those
+    (e.g. ``{"rtol": 1e-10}``, or an engine's own settings).  ``scenario`` None: a scenario
+    made from the parameters alone (:func:`~mbxval.reference.scenario.scenario_from_params`),
+    for callers that have only parameters.  Engines are kept per parameter values and run
+    options (a continuation returns to the same values: the parameter derivative, the orbit's
+    measures); an engine whose options are bad raises its
+    :class:`~mbxval.engines.plumbing.EngineOptionError` at the first map.
+    """
+
+    def __init__(self, scenario: Scenario | None = None, engine: str = "reference",
+                 options: dict | None = None):
+        self.scenario = scenario
+        self.engine = str(engine)
+        self.options = dict(options or {})
+        self._engines: dict = {}
+        self._bases: dict = {}   # run options -> the scenario with them
+
+    def at(self, params: NondimParams, settings: OrbitSettings | None = None):
+        """The engine at ``params`` with the run options of ``settings``."""
+        settings = settings or OrbitSettings()
+        run = settings.run_options()
+        key = (params, tuple(sorted(run.items())))
+        eng = self._engines.get(key)
+        if eng is None:
+            base = self._bases.get(key[1])
+            if base is None:
+                base = self.scenario or scenario_from_params(params, _UPRIGHT, name="orbit")
+                base = self._bases[key[1]] = base.with_run(**run)
+            changes = {f: getattr(params, f) for f in NONDIM_FIELDS
+                       if getattr(params, f) != getattr(base.params, f)}
+            sc = base.with_params(**changes) if changes else base
+            if len(self._engines) >= _CACHE:
+                self._engines.clear()
+            eng = self._engines[key] = make_engine(self.engine, sc, **self.options)
+        return eng
+
+    def tangent_method(self, params: NondimParams, settings: OrbitSettings | None = None):
+        """The tangent map the maps use at ``params``: ``settings.tangent``, else the engine's best
+        (:func:`~mbxval.engines.spectrum_method`); None if the engine offers none."""
+        settings = settings or OrbitSettings()
+        return settings.tangent or spectrum_method(self.at(params, settings).capabilities)
+
+    def describe(self, params: NondimParams, settings: OrbitSettings | None = None) -> dict:
+        """What the maps run at ``params``: engine, options, integrator (its error law: line,
+        setting and value, and the options scaled with it) and tangent (method, and the
+        perturbation's step and differences)."""
+        settings = settings or OrbitSettings()
+        eng = self.at(params, settings)
+        try:
+            law = eng.error_law()
+            integrator = ", ".join([law.line, f"{law.setting} {law.value:g}"]
+                                   + [f"{n} {v:g}" for n, v in law.coupled])
+        except Exception as exc:  # an engine without a law: only the description lacks it
+            integrator = f"unknown ({exc})"
+        method = self.tangent_method(params, settings)
+        tangent = {"method": method}
+        if method == "perturbation":
+            tangent.update(eps=settings.tangent_eps, scheme=settings.tangent_scheme)
+        return {"engine": self.engine, "options": dict(self.options), "integrator": integrator,
+                "tangent": tangent}
+
+
+#: the maps of callers that give parameters only: the reference engine
+_REFERENCE = PeriodMaps()
 
 
 def with_value(params: NondimParams, param: str, value: float) -> NondimParams:
@@ -88,30 +199,63 @@ def multipliers(monodromy) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class MapEval:
     """One evaluation of P^k at x: the end state, residual, monodromy (None without the
-    variational part), impacts (and persistent-contact phases) of the k periods."""
+    tangent map), the number of impacts and of contact phases of the k periods.
+
+    impacts, contacts: the records themselves, from a map without the tangent (None with
+    it: an engine's tangent map reports counts only, :class:`~mbxval.engines.TangentStep`;
+    a periodic orbit's phases begun and ended in its k periods are as many)."""
 
     x: np.ndarray
     x_end: np.ndarray
     residual: np.ndarray
     monodromy: np.ndarray | None
-    impacts: list
-    contacts: list
+    n_impacts: int
+    n_contacts: int
     ok: bool
     message: str = ""
+    impacts: list | None = None
+    contacts: list | None = None
 
 
 def period_map(params: NondimParams, x, k: int = 1, settings: OrbitSettings | None = None, *,
-               variational: bool = True) -> MapEval:
-    """P^k(x) over k forcing periods from t0 = 0, with its monodromy matrix when ``variational``."""
+               variational: bool = True, maps: PeriodMaps | None = None) -> MapEval:
+    """P^k(x) over k forcing periods from t0 = 0, with its monodromy matrix when ``variational``
+    (the tangent of ``settings``: variational equations, or the perturbation tangent).
+
+    maps: the engine (None: the reference).  A start state in the wall raises the engine's
+    :class:`~mbxval.reference.results.SimulationError`; a run that stops, or a perturbation
+    tangent whose copies met another impact sequence (``TangentStep.mismatched``), gives
+    ``ok`` False.
+    """
     settings = settings or OrbitSettings()
+    eng = (maps or _REFERENCE).at(params, settings)
     x = np.asarray(x, float)
-    flow = Flow(params, x, 0.0, options=settings.integrator(), variational=variational)
-    span = flow.advance(k * flow.period)
-    x_end = flow.x
+    t1 = k * eng.scenario.period
+    if not variational:
+        flow = eng.flow(x, 0.0)
+        span = flow.advance(t1)
+        x_end = np.asarray(flow.x, float)
+        return MapEval(x=x, x_end=x_end, residual=angle_residual(x_end, x), monodromy=None,
+                       n_impacts=len(span.impacts), n_contacts=len(span.contacts),
+                       ok=span.status.ok, message=span.message or "",
+                       impacts=list(span.impacts), contacts=list(span.contacts))
+    tan = eng.tangent(x, 0.0, method=settings.tangent, eps=settings.tangent_eps,
+                      scheme=settings.tangent_scheme)
+    try:
+        step = tan.advance(t1, np.eye(6))
+    except SimulationError as exc:  # the run stopped (RunStopped among them)
+        x_end = np.asarray(tan.x, float)
+        return MapEval(x=x, x_end=x_end, residual=angle_residual(x_end, x),
+                       monodromy=np.full((6, 6), np.nan), n_impacts=0, n_contacts=0, ok=False,
+                       message=str(exc))
+    x_end = np.asarray(tan.x, float)
+    # a perturbed copy that met another impact sequence (a grazing within eps of x) leaves a
+    # column of difference quotients across the jump: no monodromy, the map fails here
+    why = (f"{eng.name}: a perturbed copy (eps {settings.tangent_eps:g}) met another impact "
+           "sequence than x's: no tangent map across a grazing" if step.mismatched else "")
     return MapEval(x=x, x_end=x_end, residual=angle_residual(x_end, x),
-                   monodromy=flow.phi if variational else None, impacts=list(span.impacts),
-                   contacts=list(span.contacts), ok=span.status.ok,
-                   message=span.message or "")
+                   monodromy=np.asarray(step.phi, float), n_impacts=int(step.impacts),
+                   n_contacts=int(step.contact_phases), ok=not step.mismatched, message=why)
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,12 +279,13 @@ class Shooting:
 
 
 def newton_orbit(params: NondimParams, x0, k: int = 1,
-                 settings: OrbitSettings | None = None) -> Shooting:
+                 settings: OrbitSettings | None = None, *,
+                 maps: PeriodMaps | None = None) -> Shooting:
     """Newton shooting for a period-k orbit from x0: x <- x - (DP^k - I)^-1 (P^k(x) - x).
 
     Stops at |P^k(x) - x| < ``settings.newton_tol`` (converged), after
     ``newton_max`` steps, or when a step fails (a singular DP^k - I, a run
-    that stops, a state in the wall).
+    that stops, a state in the wall).  maps: the engine (None: the reference).
     """
     settings = settings or OrbitSettings()
     x = np.asarray(x0, float).copy()
@@ -148,7 +293,7 @@ def newton_orbit(params: NondimParams, x0, k: int = 1,
     ev = None
     for _ in range(settings.newton_max + 1):
         try:
-            ev = period_map(params, x, k, settings)
+            ev = period_map(params, x, k, settings, maps=maps)
         except Exception as exc:  # a Newton step into the wall: no orbit from here
             return Shooting(x=x, monodromy=np.full((6, 6), np.nan), residuals=tuple(residuals),
                             converged=False, impacts=0, message=f"{type(exc).__name__}: {exc}")
@@ -156,10 +301,10 @@ def newton_orbit(params: NondimParams, x0, k: int = 1,
         residuals.append(r)
         if not ev.ok or not math.isfinite(r):
             return Shooting(x=x, monodromy=ev.monodromy, residuals=tuple(residuals),
-                            converged=False, impacts=len(ev.impacts), message=ev.message)
+                            converged=False, impacts=ev.n_impacts, message=ev.message)
         if r < settings.newton_tol:
             return Shooting(x=x, monodromy=ev.monodromy, residuals=tuple(residuals),
-                            converged=True, impacts=len(ev.impacts))
+                            converged=True, impacts=ev.n_impacts)
         if len(residuals) > settings.newton_max:
             break
         try:
@@ -167,19 +312,20 @@ def newton_orbit(params: NondimParams, x0, k: int = 1,
         except np.linalg.LinAlgError:
             break
     return Shooting(x=x, monodromy=ev.monodromy, residuals=tuple(residuals), converged=False,
-                    impacts=len(ev.impacts), message="Newton did not converge")
+                    impacts=ev.n_impacts, message="Newton did not converge")
 
 
 def param_derivative(params: NondimParams, param: str, x, k: int = 1,
                      settings: OrbitSettings | None = None, *,
-                     base: MapEval | None = None) -> np.ndarray:
+                     base: MapEval | None = None, maps: PeriodMaps | None = None) -> np.ndarray:
     """∂P^k/∂p at fixed x by central differences with step ``settings.fd_step``.
 
     The map is smooth only while the impacts of the k periods stay the same:
     near a grazing a step can add or remove one.  Then (and where the
     parameter's domain ends within a step, e.g. the restitution e <= 1) the
     difference is one-sided (first order) on the side that keeps the impacts
-    of ``base`` (P^k at x itself, evaluated when not given).
+    of ``base`` (P^k at x itself, evaluated when not given).  maps: the engine (None: the
+    reference).
     """
     settings = settings or OrbitSettings()
     h = settings.fd_step
@@ -188,15 +334,15 @@ def param_derivative(params: NondimParams, param: str, x, k: int = 1,
     for sgn in (1.0, -1.0):
         try:
             ends[sgn] = period_map(with_value(params, param, v + sgn * h), x, k, settings,
-                                   variational=False)
+                                   variational=False, maps=maps)
         except ParameterError:
             continue
     if not ends:
         raise ValueError(f"param {param!r}: no valid value within {h:g} of {v:g}")
-    if base is None and (len(ends) < 2 or len({len(e.impacts) for e in ends.values()}) > 1):
-        base = period_map(params, x, k, settings, variational=False)
+    if base is None and (len(ends) < 2 or len({e.n_impacts for e in ends.values()}) > 1):
+        base = period_map(params, x, k, settings, variational=False, maps=maps)
     same = {sgn: e for sgn, e in ends.items()
-            if base is None or len(e.impacts) == len(base.impacts)}
+            if base is None or e.n_impacts == base.n_impacts}
     if len(same) == 2 or (not same and len(ends) == 2):
         return angle_residual(ends[1.0].x_end, ends[-1.0].x_end) / (2.0 * h)
     sgn, ev = next(iter(same.items())) if same else next(iter(ends.items()))
@@ -258,7 +404,8 @@ def _hermite_minima(dt, h0, h1, d0, d1) -> np.ndarray:
 
 
 def orbit_measures(params: NondimParams, x, k: int = 1,
-                   settings: OrbitSettings | None = None) -> OrbitMeasures:
+                   settings: OrbitSettings | None = None, *,
+                   maps: PeriodMaps | None = None) -> OrbitMeasures:
     """Section points, impacts, gap margin and smallest impact rate of the orbit through x.
 
     The run is sampled at ``samples_per_period`` points per period; nodes are
@@ -266,11 +413,12 @@ def orbit_measures(params: NondimParams, x, k: int = 1,
     gap's local minima are the interior minima of its cubic Hermite
     interpolants between nodes and the kinks at impacts of other constraints
     (dh_j/dt from negative to positive); the zeros of the impacting gap at its
-    own impacts are not margins.
+    own impacts are not margins.  maps: the engine (None: the reference).
     """
     settings = settings or OrbitSettings()
-    flow = Flow(params, np.asarray(x, float), 0.0, options=settings.integrator())
-    T = flow.period
+    eng = (maps or _REFERENCE).at(params, settings)
+    flow = eng.flow(np.asarray(x, float), 0.0)
+    T = eng.scenario.period
     n = settings.samples_per_period * k
     grid = np.linspace(0.0, k * T, n + 1)
     span = flow.advance(k * T, t_out=grid)

@@ -24,6 +24,9 @@ the measured branch:
 * a grazing ends an orbit where its basin has shrunk to the gap margin;
 * a value within the sweep's bracket: *the scan's resolution*;
 * else *not explained*.
+
+The simulations behind the causes (:func:`measure_transitions`) run on the engine the
+continuation ran on (its ``engine`` and ``options``), through the engine protocol.
 """
 from __future__ import annotations
 
@@ -31,10 +34,10 @@ import math
 
 import numpy as np
 
-from mbxval.engines.reference.flow import Flow, IntegratorOptions
+from mbxval.reference.params import NondimParams
 
 from ._continuation_records import ContinuationResult
-from ._orbits import angle_residual, with_value
+from ._orbits import OrbitSettings, PeriodMaps, angle_residual, with_value
 from ._paper import PAPER_TRANSITIONS
 from ._sections import observable
 
@@ -271,23 +274,31 @@ def transition_table(result: ContinuationResult, *, sweep=None, measured: dict |
 
 # ---------------------------------------------------------- measurements ----
 
-def _passage(params, param, x, value, *, leave=0.02, max_periods=5000, rtol=1e-10) -> int:
+def _engine_at(maps: PeriodMaps, params, param, value, rtol):
+    """The engine of ``maps`` at ``param`` = ``value``, DOPRI5 at ``rtol`` (atol rtol / 10)."""
+    return maps.at(with_value(params, param, value), OrbitSettings(rtol=rtol))
+
+
+def _passage(params, param, x, value, *, leave=0.02, max_periods=5000, rtol=1e-10,
+             maps: PeriodMaps | None = None) -> int:
     """Periods until the section x(nT) at ``value`` leaves the ``leave`` neighbourhood of x."""
-    opts = IntegratorOptions(integrator="dopri5", rtol=rtol, atol=0.1 * rtol)
-    f = Flow(with_value(params, param, value), x, 0.0, options=opts)
+    eng = _engine_at(maps or PeriodMaps(), params, param, value, rtol)
+    f = eng.flow(x, 0.0)
+    T = eng.scenario.period
     for n in range(1, max_periods + 1):
-        f.advance(n * f.period)
+        f.advance(n * T)
         if np.abs(angle_residual(f.x, x)).max() > leave:
             return n
     return max_periods
 
 
-def _torus_spread(params, param, x, value, *, transient, periods=400, rtol=1e-10) -> float:
+def _torus_spread(params, param, x, value, *, transient, periods=400, rtol=1e-10,
+                  maps: PeriodMaps | None = None) -> float:
     """y_O4 range of the section at ``value`` after ``transient`` periods from x."""
-    opts = IntegratorOptions(integrator="dopri5", rtol=rtol, atol=0.1 * rtol)
-    p = with_value(params, param, value)
-    f = Flow(p, x, 0.0, options=opts)
-    T = f.period
+    eng = _engine_at(maps or PeriodMaps(), params, param, value, rtol)
+    p = eng.scenario.params
+    f = eng.flow(x, 0.0)
+    T = eng.scenario.period
     f.advance(transient * T)
     span = f.advance((transient + periods) * T, t_out=T * np.arange(transient + 1,
                                                                      transient + periods + 1))
@@ -295,13 +306,14 @@ def _torus_spread(params, param, x, value, *, transient, periods=400, rtol=1e-10
     return float(np.ptp(y))
 
 
-def _hold(params, param, branch, v_from, v_to, *, periods=300, rtol=1e-10):
+def _hold(params, param, branch, v_from, v_to, *, periods=300, rtol=1e-10,
+          maps: PeriodMaps | None = None):
     """Does a sweep step from v_from to v_to keep the orbit?  (held, v_from, moved): the state
     of the branch's orbit at v_from, run at v_to; held if it ends within 1e-3 of the orbit
     at v_to (both interpolated from the branch's stable points), moved: their distance."""
     from ._arclength import Problem
-    from ._orbits import OrbitSettings
 
+    maps = maps or PeriodMaps()
     pts = sorted((p for p in branch.points if p.stable), key=lambda p: p.value)
     if len(pts) < 2:
         return (True, v_from, 0.0)
@@ -309,22 +321,23 @@ def _hold(params, param, branch, v_from, v_to, *, periods=300, rtol=1e-10):
     def orbit_at(v):
         near = min(pts, key=lambda p: abs(p.value - v))
         prob = Problem(with_value(params, param, v), param, branch.period,
-                       settings=OrbitSettings(), step=1.0, max_state_step=1.0)
+                       settings=OrbitSettings(), step=1.0, max_state_step=1.0, maps=maps)
         pt = prob.at_value(np.asarray(near.state, float), v)
         return None if pt is None else pt.x
 
     xa, xb = orbit_at(v_from), orbit_at(v_to)
     if xa is None or xb is None:
         return (True, v_from, 0.0)
-    opts = IntegratorOptions(integrator="dopri5", rtol=rtol, atol=0.1 * rtol)
-    f = Flow(with_value(params, param, v_to), xa, 0.0, options=opts)
-    f.advance(periods * branch.period * f.period)
+    eng = _engine_at(maps, params, param, v_to, rtol)
+    f = eng.flow(xa, 0.0)
+    f.advance(periods * branch.period * eng.scenario.period)
     held = bool(np.abs(angle_residual(f.x, xb)).max() < 1e-3)
     return (held, float(v_from), float(np.abs(angle_residual(xa, xb)).max()))
 
 
-def measure_transitions(result: ContinuationResult, params, rows: list[dict], *,
-                        max_transient: int = 20000) -> dict:
+def measure_transitions(result: ContinuationResult, scenario, rows: list[dict], *,
+                        max_transient: int = 20000, engine: str | None = None,
+                        options: dict | None = None) -> dict:
     """The simulations behind the table's causes, at the paper's and the sweep's values.
 
     For a fold: the passage time (periods) from the fold's orbit until the section moves
@@ -332,8 +345,16 @@ def measure_transitions(result: ContinuationResult, params, rows: list[dict], *,
     transient of 10 growth times 1 / ln|μ| (at most ``max_transient`` periods) from the
     NS orbit nudged by 1e-4; for a grazing: the gap margin of the branch point nearest the
     value, and whether one step of the sweep (its bracket, upper to lower end) keeps the
-    orbit (:func:`_hold`).  ``params``: of the continuation's scenario.
+    orbit (:func:`_hold`).  ``scenario``: the continuation's scenario (or its parameters
+    alone); engine, options: what runs the simulations (default: the continuation's own,
+    ``result.engine`` and ``result.options``).
     """
+    if isinstance(scenario, NondimParams):
+        params, base = scenario, None
+    else:
+        params, base = scenario.params, scenario
+    maps = PeriodMaps(base, result.engine if engine is None else engine,
+                      result.options if options is None else options)
     out = {}
     for row in rows:
         bif = next((b for br in result.branches for b in br.bifurcations
@@ -347,19 +368,20 @@ def measure_transitions(result: ContinuationResult, params, rows: list[dict], *,
             if value is None:
                 continue
             if bif.kind == "fold" and (value - bif.value) * (bif.sides[0]["value"] - bif.value) < 0:
-                out[("passage", value)] = _passage(params, result.param, x, value)
+                out[("passage", value)] = _passage(params, result.param, x, value, maps=maps)
             elif bif.kind == "neimark-sacker" and value < bif.value:
                 mu = _modulus_at(branch, value, False)
                 grow = math.log(mu) if mu else None
                 n = int(min(max_transient, 10.0 / grow)) if grow and grow > 0 else max_transient
                 out[("torus", value)] = _torus_spread(params, result.param, x + 1e-4, value,
-                                                      transient=n)
+                                                      transient=n, maps=maps)
             elif bif.kind == "grazing":
                 p = min(branch.points, key=lambda p: abs(p.value - value))
                 out[("margin", value)] = p.gap_margin
         br = row.get("sweep_bracket")
         if bif.kind == "grazing" and br:
-            out[("hold", row["sweep"])] = _hold(params, result.param, branch, max(br), min(br))
+            out[("hold", row["sweep"])] = _hold(params, result.param, branch, max(br), min(br),
+                                                maps=maps)
     return out
 
 
