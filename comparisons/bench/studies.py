@@ -6,7 +6,7 @@
   default settings of ``mbxval bifurcation``) and a basin cell (default
   settings of ``mbxval basins``, the paper's ψ2, ψ3 family at q1 = 0.75),
   once in this process (serial) and once on all cores (local processes);
-* the recurrence rules (:mod:`mbxval.comparisons.studies._recurrence`) on
+* the recurrence rules (:mod:`mbxval.comparisons.studies.sections.recurrence`) on
   Fig. 6a's 50x50 grid (q1 = 0.7885): mean periods per cell, and the share
   of cells labelled as the current rules label them (recurrence off), on that
   grid with ``full``, on a 12x12 grid otherwise;

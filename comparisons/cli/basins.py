@@ -10,7 +10,7 @@ Cells run in waves (a coarse sub-grid first) and a cell whose section points
 stay near an attractor found earlier for a few periods in a row takes its
 label at once (--no-recurrence: every cell runs to its own classification).
 States that penetrate the wall are labelled infeasible (-1).  See
-mbxval.comparisons.studies._classify for the identification rules.
+mbxval.comparisons.studies.sections.classify for the identification rules.
 
 Example (Fig. 5a at 100x100):
   mbxval basins paper-q0750-green --grid psi2,psi3 --resolution 100 --figure basins-075

@@ -1,6 +1,6 @@
 """Engine-choice study: work-precision of every engine, integrator and contact model.
 
-Runs the configuration matrix of mbxval.comparisons.studies._workprecision_matrix (engine x
+Runs the configuration matrix of mbxval.comparisons.studies.workprecision.matrix (engine x
 integrator x step or tolerance x contact setting) on the smooth, the blue periodic
 (4 impacts per period) and the collapse-into-resting-contact scenarios, and in the full
 study the hyperchaotic one (attractor statistics and spectra); measures each run's CPU

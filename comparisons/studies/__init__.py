@@ -4,24 +4,24 @@ Import from here (``from mbxval.comparisons import studies``): this module is
 the public API, re-exported from private modules of one concern each (their
 names start with ``_`` so that no module shadows the study it implements):
 
-* :mod:`._sections`: runs on the Poincaré section through the engine protocol
+* :mod:`.sections.sections`: runs on the Poincaré section through the engine protocol
   (section samples, span-by-span runs with early stop, exponents, observables);
-* :mod:`._classify`: attractor identification (period detection, extrapolated
+* :mod:`.sections.classify`: attractor identification (period detection, extrapolated
   cycles, settled non-periodic tails, kinds from exponents, merging cells);
-* :mod:`._bifurcation`: continuation diagrams (Fig. 4), seeds, bisection of
-  transitions; :mod:`._transitions`: transitions and windows read off them;
-* :mod:`._basins`: basins of attraction (Figs. 5a, 6a); :mod:`._recurrence`:
+* :mod:`.sweeps.bifurcation`: continuation diagrams (Fig. 4), seeds, bisection of
+  transitions; :mod:`.sections.transitions`: transitions and windows read off them;
+* :mod:`.sweeps.basins`: basins of attraction (Figs. 5a, 6a); :mod:`.sections.recurrence`:
   recognising attractors found earlier (early labels, continuation);
-* :mod:`._poincare`: one solution's section and trajectory (Figs. 5-7), Fig. 8;
-* :mod:`._continuation`: numerical continuation of periodic orbits (shooting in
-  :mod:`._orbits`, pseudo-arclength steps in :mod:`._arclength`, folds, period
-  doublings, Neimark-Sacker points and grazings in :mod:`._bifurcations_located`,
-  records in :mod:`._continuation_records`), and Section 5's transitions compared
-  in :mod:`._transition_table`;
-* :mod:`._workprecision`: the engine-choice study (work-precision of every engine,
+* :mod:`.sweeps.poincare`: one solution's section and trajectory (Figs. 5-7), Fig. 8;
+* :mod:`.continuation.continuation`: numerical continuation of periodic orbits (shooting in
+  :mod:`.continuation.orbits`, pseudo-arclength steps in :mod:`.continuation.arclength`, folds, period
+  doublings, Neimark-Sacker points and grazings in :mod:`.continuation.located`,
+  records in :mod:`.continuation.records`), and Section 5's transitions compared
+  in :mod:`.continuation.transition_table`;
+* :mod:`.workprecision.study`: the engine-choice study (work-precision of every engine,
   integrator and contact model against a converged reference; the configuration matrix in
-  :mod:`._workprecision_matrix`, the measurements in :mod:`._workprecision_errors`, its
-  tables in :mod:`._workprecision_text`);
+  :mod:`.workprecision.matrix`, the measurements in :mod:`.workprecision.errors`, its
+  tables in :mod:`.workprecision.text`);
 * :mod:`._records`: the typed records they return (``to_dict()``: the JSON
   that stores, figures and ``--json`` read); :mod:`._execution`: how sweeps run
   (:class:`SweepOptions`); :mod:`._summaries`: text accounts; :mod:`._paper`:
@@ -31,17 +31,55 @@ Each study takes its numbers as one frozen settings object
 (:class:`BifurcationSettings`, :class:`BasinSettings`, both holding the
 :class:`ClassifySettings`) and where it runs as :class:`SweepOptions`.
 """
-from ._basins import BasinSettings, BasinsResult, CellTask, basin_cell, basins
-from ._bifurcation import (
-    BifurcationResult,
-    BifurcationSettings,
-    PointTask,
-    bifurcation,
-    bifurcation_point,
-    discover_seeds,
-    refine_transitions,
+from ._execution import SweepOptions
+from ._paper import PAPER_TRANSITIONS, PAPER_WINDOWS
+from ._records import (
+    FAILED,
+    INFEASIBLE,
+    Attractor,
+    AttractorGroup,
+    BasinCell,
+    BifurcationPoint,
+    Seed,
+    StepRun,
+    StepStudy,
+    Transition,
+    Window,
 )
-from ._classify import (
+from ._summaries import basins_summary, bifurcation_summary, exponent_vs_step_summary, poincare_summary
+from .continuation.continuation import (
+    ContinuationSettings,
+    continuation,
+    continuation_summary,
+    scenario_seed,
+    sweep_seeds,
+)
+from .continuation.orbits import (
+    OrbitMeasures,
+    OrbitSettings,
+    PeriodMaps,
+    Shooting,
+    multipliers,
+    newton_orbit,
+    orbit_measures,
+    period_map,
+)
+from .continuation.records import (
+    KINDS,
+    Branch,
+    BranchSeed,
+    ContinuationResult,
+    LocatedBifurcation,
+    OrbitPoint,
+)
+from .continuation.transition_table import (
+    COMMITTED_SWEEP,
+    TRANSITION_ROLES,
+    measure_transitions,
+    transition_table,
+    transition_table_text,
+)
+from .sections.classify import (
     Classification,
     ClassifySettings,
     FixedPoint,
@@ -56,49 +94,8 @@ from ._classify import (
     set_distance,
     settled_nonperiodic,
 )
-from ._continuation import (
-    ContinuationSettings,
-    continuation,
-    continuation_summary,
-    scenario_seed,
-    sweep_seeds,
-)
-from ._continuation_records import (
-    KINDS,
-    Branch,
-    BranchSeed,
-    ContinuationResult,
-    LocatedBifurcation,
-    OrbitPoint,
-)
-from ._execution import SweepOptions
-from ._orbits import (
-    OrbitMeasures,
-    OrbitSettings,
-    PeriodMaps,
-    Shooting,
-    multipliers,
-    newton_orbit,
-    orbit_measures,
-    period_map,
-)
-from ._paper import PAPER_TRANSITIONS, PAPER_WINDOWS
-from ._poincare import PoincareResult, exponent_vs_step, poincare
-from ._records import (
-    FAILED,
-    INFEASIBLE,
-    Attractor,
-    AttractorGroup,
-    BasinCell,
-    BifurcationPoint,
-    Seed,
-    StepRun,
-    StepStudy,
-    Transition,
-    Window,
-)
-from ._recurrence import KnownAttractor, Recogniser, RecurrenceSettings, known_attractors, seed_waves
-from ._sections import (
+from .sections.recurrence import KnownAttractor, Recogniser, RecurrenceSettings, known_attractors, seed_waves
+from .sections.sections import (
     OBSERVABLES,
     STATE_NAMES,
     SectionRun,
@@ -108,16 +105,22 @@ from ._sections import (
     run_section,
     sample_section,
 )
-from ._summaries import basins_summary, bifurcation_summary, exponent_vs_step_summary, poincare_summary
-from ._transition_table import (
-    COMMITTED_SWEEP,
-    TRANSITION_ROLES,
-    measure_transitions,
-    transition_table,
-    transition_table_text,
+from .sections.transitions import find_transitions, find_windows
+from .sweeps.basins import BasinSettings, BasinsResult, CellTask, basin_cell, basins
+from .sweeps.bifurcation import (
+    BifurcationResult,
+    BifurcationSettings,
+    PointTask,
+    bifurcation,
+    bifurcation_point,
+    discover_seeds,
+    refine_transitions,
 )
-from ._transitions import find_transitions, find_windows
-from ._workprecision import (
+from .sweeps.poincare import PoincareResult, exponent_vs_step, poincare
+from .workprecision.matrix import PLANS as WORKPRECISION_PLANS
+from .workprecision.matrix import Line, Plan
+from .workprecision.matrix import study_lines as workprecision_lines
+from .workprecision.study import (
     EPSILONS,
     FULL_BUDGET,
     QUICK_BUDGET,
@@ -131,11 +134,8 @@ from ._workprecision import (
     study_checks,
     workprecision,
 )
-from ._workprecision import plan_tasks as plan_workprecision
-from ._workprecision_matrix import PLANS as WORKPRECISION_PLANS
-from ._workprecision_matrix import Line, Plan
-from ._workprecision_matrix import study_lines as workprecision_lines
-from ._workprecision_text import (
+from .workprecision.study import plan_tasks as plan_workprecision
+from .workprecision.text import (
     order_findings,
     orders_table,
     recommendation_cell,

@@ -57,7 +57,7 @@ def as_list(v) -> list | None:
 
 @dataclass(frozen=True)
 class BifurcationPoint:
-    """One parameter value of one continuation branch (:func:`~._bifurcation.bifurcation_point`).
+    """One parameter value of one continuation branch (:func:`~mbxval.comparisons.studies.sweeps.bifurcation.bifurcation_point`).
 
     section: the sampled section points (n, 6); carry: the final state (6,)
     on the section phase, the next point's start; kind: 'periodic',
@@ -122,7 +122,7 @@ class Seed:
     """A continuation seed: ``state`` (6,) and where it came from.
 
     ``origin`` is ``"given"`` or the initial state (6,) it was found from
-    (:func:`~._bifurcation.discover_seeds`); a found seed also has the kind,
+    (:func:`~mbxval.comparisons.studies.sweeps.bifurcation.discover_seeds`); a found seed also has the kind,
     period and impact rate of its attractor.
     """
 
@@ -186,7 +186,7 @@ class Window:
 
 @dataclass(frozen=True)
 class BasinCell:
-    """One classified initial state (:func:`~._basins.basin_cell`).
+    """One classified initial state (:func:`~mbxval.comparisons.studies.sweeps.basins.basin_cell`).
 
     status: 'ok', 'failed' (the run stopped: ``message``) or 'infeasible'
     (the state penetrates the wall, Eq. 36; not run); kind: 'periodic',
@@ -239,7 +239,7 @@ class BasinCell:
 
 @dataclass(frozen=True)
 class AttractorGroup:
-    """Cells merged into one attractor (:func:`~._classify.merge_attractors`).
+    """Cells merged into one attractor (:func:`~mbxval.comparisons.studies.sections.classify.merge_attractors`).
 
     kind, period, impacts_per_period, cycle, residual, x_final: of the
     example cell, the first one in grid order; cells: how many joined.
@@ -315,7 +315,7 @@ class StepRun:
 
 @dataclass(frozen=True)
 class StepStudy:
-    """Fig. 8 (:func:`~._poincare.exponent_vs_step`): one :class:`StepRun` per step size."""
+    """Fig. 8 (:func:`~mbxval.comparisons.studies.sweeps.poincare.exponent_vs_step`): one :class:`StepRun` per step size."""
 
     scenario: str
     engine: str

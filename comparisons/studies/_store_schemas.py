@@ -2,7 +2,7 @@
 
 One validator per study (:data:`VALIDATORS`, by the store's study name), written against the
 JSON forms of :mod:`._records` (``BasinCell.to_dict``, ``BifurcationPoint.to_dict``) and of the
-work-precision study's run records (:func:`~._workprecision_errors.run_task`); each returns
+work-precision study's run records (:func:`~mbxval.comparisons.studies.workprecision.errors.run_task`); each returns
 None for a usable record, else one line naming the field (a record missing a field, a number
 given as a string), which the store reports with its file and line.
 """

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._basins import BasinsResult
-from ._bifurcation import BifurcationResult
 from ._paper import PAPER_TRANSITIONS, PAPER_WINDOWS
-from ._poincare import PoincareResult
 from ._records import StepStudy
+from .sweeps.basins import BasinsResult
+from .sweeps.bifurcation import BifurcationResult
+from .sweeps.poincare import PoincareResult
 
 __all__ = ["bifurcation_summary", "basins_summary", "poincare_summary",
            "exponent_vs_step_summary"]

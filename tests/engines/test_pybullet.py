@@ -48,7 +48,7 @@ def _truth(sc, t_end, **kw):
 
 def _order_matches(xs, ys) -> tuple[bool, dict]:
     """The work-precision study's verdict on a fitted order against theory 1 (module docstring)."""
-    from mbxval.comparisons.studies._workprecision_fits import _verdict, fit_order
+    from mbxval.comparisons.studies.workprecision.fits import _verdict, fit_order
     pts = sorted(zip(xs, ys))
     fit = fit_order([p[0] for p in pts], [p[1] for p in pts])
     fit.update(axis="time_step", local_orders=[math.log(b[1] / a[1]) / math.log(b[0] / a[0])

@@ -148,7 +148,7 @@ def test_event_driven_collapse_ends_with_a_named_status(collapse, collapse_refer
 
 # -- Moreau–Jean -------------------------------------------------------------------------------
 def test_moreau_jean_is_first_order(blue, blue_reference):
-    from mbxval.comparisons.studies._workprecision_fits import fit_order
+    from mbxval.comparisons.studies.workprecision.fits import fit_order
 
     fine = blue_reference[0]
     Ns = (1000, 2000, 4000, 8000)

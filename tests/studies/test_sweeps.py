@@ -228,7 +228,7 @@ def test_progress_goes_to_stderr_on_a_terminal_only(capsys, monkeypatch):
 
 def test_a_bisection_stops_at_the_resolution_of_a_double():
     """--refine below the spacing of doubles would bisect for ever: the chain ends there."""
-    from mbxval.comparisons.studies._bifurcation import _Bisect
+    from mbxval.comparisons.studies.sweeps.bifurcation import _Bisect
     a = 0.7885
     chain = _Bisect(name="b", a=a, b=float(np.nextafter(a, 1.0)), rec_a=None, task=None, tol=0.0)
     assert chain.first() is None

@@ -1,11 +1,11 @@
 """Detection and location of the bifurcations of a continued branch of period-k orbits.
 
-Between two consecutive points a, b of a branch (:mod:`._arclength`), with
+Between two consecutive points a, b of a branch (:mod:`.arclength`), with
 Floquet multipliers μ (eigenvalues of the monodromy matrix DP^k):
 
 * **grazing**: the number of impacts per period differs; at the located value
   a point of the orbit touches the wall with zero normal velocity (the gap
-  margin of :func:`~._orbits.orbit_measures` tends to 0 on one side, the
+  margin of :func:`~mbxval.comparisons.studies.continuation.orbits.orbit_measures` tends to 0 on one side, the
   smallest impact rate |dh_i/dt| on the other).  The period map is not smooth
   there (the saltation matrix of Eq. 32-35 grows like 1/|dh_i/dt|), so the
   smooth tests below are not compared across a grazing;
@@ -35,8 +35,8 @@ import numpy as np
 
 from mbxval.reference.geometry import POINT_NAMES
 
-from ._arclength import Point, Problem
-from ._continuation_records import LocatedBifurcation
+from .arclength import Point, Problem
+from .records import LocatedBifurcation
 
 __all__ = ["detect", "locate", "grazing_end", "pd_eigenvector"]
 

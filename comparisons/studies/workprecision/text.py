@@ -128,7 +128,7 @@ def workprecision_summary(summary: dict) -> str:
 
 def floors_table(floors: dict) -> str:
     """Markdown: the yardstick's floor per scenario and metric (rtol 1e-12 against 1e-13)."""
-    from ._workprecision_errors import METRICS
+    from .errors import METRICS
     out = ["| scenario | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
     for sc, fl in floors.items():
         out.append(f"| {sc} | " + " | ".join(_fmt(fl.get(m)) for m in METRICS) + " |")

@@ -1,13 +1,13 @@
 """The engine-choice study: work-precision of every engine, integrator and contact model against
 a converged reference (``mbxval workprecision``).
 
-:func:`workprecision` runs the configuration matrix of :mod:`._workprecision_matrix` (one
-table, :func:`._workprecision_matrix.study_lines`) on the sweep machinery (local processes or Dask, a resumable JSON-lines
-store, a progress bar); each task (:func:`._workprecision_errors.run_task`) builds the
+:func:`workprecision` runs the configuration matrix of :mod:`.matrix` (one
+table, :func:`.matrix.study_lines`) on the sweep machinery (local processes or Dask, a resumable JSON-lines
+store, a progress bar); each task (:func:`.errors.run_task`) builds the
 engine, times its run in CPU seconds and measures its errors against the yardstick, the
 reference engine's DOPRI5 at rtol 1e-13.  The yardstick is shown converged by one more run a
 decade looser (rtol 1e-12): their difference is its error floor, reported per scenario and
-metric.  From the records (:mod:`._workprecision_fits`): the fitted convergence orders
+metric.  From the records (:mod:`.fits`): the fitted convergence orders
 (:func:`fit_orders`, with their standard errors, 95% intervals and verdicts against theory),
 the Pareto fronts (:func:`pareto_front`), the recommendations (:func:`recommend`: per ε and
 engine the cheapest configuration reaching an impact-time error ε, or "cannot" with its
@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._execution import SweepOptions, execute
-from ._workprecision_errors import METRICS, run_task
-from ._workprecision_fits import (
+from .._execution import SweepOptions, execute
+from .errors import METRICS, run_task
+from .fits import (
     EPSILONS,
     PENALTY_SLOPE_TOL,
     fit_order,
@@ -44,7 +44,7 @@ from ._workprecision_fits import (
     spectrum_front,
     study_checks,
 )
-from ._workprecision_matrix import CHECK, PLANS, YARDSTICK, Configuration, configurations, study_lines
+from .matrix import CHECK, PLANS, YARDSTICK, Configuration, configurations, study_lines
 
 __all__ = ["WorkPrecisionSettings", "WorkPrecisionResult", "workprecision", "plan_tasks",
            "fit_orders", "fit_order", "pareto_front", "recommend", "estimate_time", "EPSILONS",
@@ -65,7 +65,7 @@ class WorkPrecisionSettings:
     wall_clock_limit: of every run (seconds; a run that reaches it is a result with status
     TIME_LIMIT); match_window, contact_window: of the impact and contact-phase matching;
     lines, plans: the configuration table and the scenarios' plans (None: every engine's lines, :func:`study_lines`,
-    :data:`PLANS` of :mod:`._workprecision_matrix`; the tests pass small ones).
+    :data:`PLANS` of :mod:`.matrix`; the tests pass small ones).
     """
 
     quick: bool = False
@@ -253,7 +253,7 @@ def _default_integrator(engine: str) -> str:
 
 
 def _spectrum_sigma(ref: dict, rec: dict) -> float:
-    from ..analysis import Spectrum, compare_spectra
+    from ...analysis import Spectrum, compare_spectra
     if "exponents" not in ref or "exponents" not in rec:
         return math.nan
     a = Spectrum.from_dict({"exponents": ref["exponents"], "stderr": ref["stderr"]})
@@ -327,7 +327,7 @@ class WorkPrecisionResult:
         they were made); ``figures``: the diagrams' files, drawn by the caller from
         :meth:`to_dict` (:func:`mbxval.comparisons.report.workprecision_figures`), listed in the
         summary.  Returns the summary written."""
-        from ..runs.results_folder import provenance, write_json
+        from ...runs.results_folder import provenance, write_json
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         nc = out / "workprecision.nc"
@@ -343,7 +343,7 @@ class WorkPrecisionResult:
         if command:
             summary["provenance"]["command"] = command
         write_json(out / "summary.json", summary)
-        from ._workprecision_text import workprecision_markdown
+        from .text import workprecision_markdown
         (out / "README.md").write_text(workprecision_markdown(summary), encoding="utf-8")
         return summary
 
@@ -404,7 +404,7 @@ def _dataset(res: WorkPrecisionResult):
 def workprecision(settings: WorkPrecisionSettings | None = None, *,
                   run: SweepOptions | None = None) -> WorkPrecisionResult:
     """Run the study (see the module docstring) and return its :class:`WorkPrecisionResult`."""
-    from ._execution import open_store
+    from .._execution import open_store
     settings = settings or WorkPrecisionSettings()
     run = run or SweepOptions()
     configs, items = plan_tasks(settings)

@@ -1,26 +1,26 @@
 """Numerical continuation of the periodic orbits of the impacting pendulum (``mbxval continuation``).
 
-Where the bifurcation sweep (:mod:`._bifurcation`, Fig. 4) integrates each
+Where the bifurcation sweep (:mod:`..sweeps.bifurcation`, Fig. 4) integrates each
 parameter value from the previous state and classifies the section, so that
 it sees stable attractors only and a transition late or early where the
 section converges slowly, continuation follows the periodic orbits
 themselves: a period-k orbit is a fixed point of the period map P^k, found by
 Newton shooting with the monodromy matrix (variational equations and
 Müller's saltation matrices through every impact where the engine has them, else
-central differences of restarts: :mod:`._orbits`), and
+central differences of restarts: :mod:`.orbits`), and
 continued in any non-dimensional parameter by pseudo-arclength
-(:mod:`._arclength`), so that a branch goes round a fold and its unstable part
+(:mod:`.arclength`), so that a branch goes round a fold and its unstable part
 is followed too.  The parameter derivative ∂P^k/∂p is a central difference
-(:func:`~._orbits.param_derivative`).  Along each branch: Floquet
+(:func:`~mbxval.comparisons.studies.continuation.orbits.param_derivative`).  Along each branch: Floquet
 multipliers, stability, impacts per period, the gap margin; between points,
 folds, period doublings, Neimark-Sacker points and grazings are detected and
-located (:mod:`._bifurcations_located`); at a period doubling the period-2k
+located (:mod:`.located`); at a period doubling the period-2k
 branch is started from the doubled orbit along the -1 eigenvector.
 
 Seeds: a scenario's state after a transient (:func:`scenario_seed`) or the
 periodic points of a bifurcation sweep (:func:`sweep_seeds`).
 
-Every run goes through the engine protocol (:class:`~._orbits.PeriodMaps`): an
+Every run goes through the engine protocol (:class:`~mbxval.comparisons.studies.continuation.orbits.PeriodMaps`): an
 ``engine`` name and its ``options`` (default the reference at DOPRI5, rtol 1e-12),
 :meth:`Engine.flow` for the state, :meth:`Engine.tangent` for the monodromy.
 """
@@ -36,10 +36,10 @@ import numpy as np
 from mbxval.reference.params import NONDIM_FIELDS
 from mbxval.reference.scenario import Scenario, ScenarioError
 
-from ._arclength import Point, Problem
-from ._bifurcations_located import detect, grazing_end, locate
-from ._continuation_records import Branch, BranchSeed, ContinuationResult
-from ._orbits import OrbitSettings, PeriodMaps, angle_residual, period_map, with_value
+from .arclength import Point, Problem
+from .located import detect, grazing_end, locate
+from .orbits import OrbitSettings, PeriodMaps, angle_residual, period_map, with_value
+from .records import Branch, BranchSeed, ContinuationResult
 
 __all__ = ["ContinuationSettings", "continuation", "continue_branch", "scenario_seed",
            "sweep_seeds", "continuation_summary"]
@@ -49,7 +49,7 @@ __all__ = ["ContinuationSettings", "continuation", "continue_branch", "scenario_
 class ContinuationSettings:
     """The numbers of a continuation (parameter units unless said otherwise).
 
-    orbit: shooting tolerances (:class:`~._orbits.OrbitSettings`); step: the
+    orbit: shooting tolerances (:class:`~mbxval.comparisons.studies.continuation.orbits.OrbitSettings`); step: the
     largest parameter change per step (None: a fortieth of the range);
     max_state_step: the largest state change per step (radians, rad per unit
     time); arclength runs in units of these two, and ``first_step``,
@@ -115,7 +115,7 @@ def scenario_seed(scenario: Scenario, *, param: str = "q1", x0=None, label: str 
     period: of the orbit in forcing periods (None: the smallest k <= max_period
     whose return |P^k(x) - x| after the transient is within a factor 10 of the
     smallest return; Newton shooting then converges it).  engine, options: what runs
-    it (:class:`~._orbits.PeriodMaps`; or ``maps`` itself).
+    it (:class:`~mbxval.comparisons.studies.continuation.orbits.PeriodMaps`; or ``maps`` itself).
     """
     _check_param(scenario, param)
     settings = settings or OrbitSettings()
@@ -399,7 +399,7 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
     shooting fails.  Period-doubled branches are
     added after their parent (``settings.switch_period_doubling``).
 
-    engine, options: the engine every period map runs on (:class:`~._orbits.PeriodMaps`:
+    engine, options: the engine every period map runs on (:class:`~mbxval.comparisons.studies.continuation.orbits.PeriodMaps`:
     ``make_engine(engine, scenario at the map's parameters, **options)``, run options
     DOPRI5 at ``settings.orbit.rtol``); its monodromy is its variational tangent where it
     declares one (the reference), else its perturbation tangent

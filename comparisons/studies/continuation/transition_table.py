@@ -1,7 +1,7 @@
 """Section 5's transitions as the paper gives them, as the sweep finds them, as continuation locates them.
 
 :func:`transition_table` puts side by side, for each transition of
-:data:`~._paper.PAPER_TRANSITIONS` (and the end of the 2-impact orbit, which
+:data:`~mbxval.comparisons.studies._paper.PAPER_TRANSITIONS` (and the end of the 2-impact orbit, which
 the paper does not give): the paper's value, the bifurcation sweep's (the
 committed figures' values, :data:`COMMITTED_SWEEP`, or a sweep's
 transitions), the value continuation locates on the branch of the seed the
@@ -36,10 +36,10 @@ import numpy as np
 
 from mbxval.reference.params import NondimParams
 
-from ._continuation_records import ContinuationResult
-from ._orbits import OrbitSettings, PeriodMaps, angle_residual, with_value
-from ._paper import PAPER_TRANSITIONS
-from ._sections import observable
+from .._paper import PAPER_TRANSITIONS
+from ..sections.sections import observable
+from .orbits import OrbitSettings, PeriodMaps, angle_residual, with_value
+from .records import ContinuationResult
 
 __all__ = ["COMMITTED_SWEEP", "TRANSITION_ROLES", "PRINTED", "transition_table",
            "measure_transitions", "transition_table_text"]
@@ -83,7 +83,7 @@ PRINTED = {"red branch (periodic, impacts) vanishes": "0.788106",
 TORUS_VISIBLE = 1e-3
 
 #: section points a diagram needs before it calls a point periodic (the studies' classifier,
-#: :func:`~._sections.run_section` ``min_samples``): a shorter passage cannot show as an orbit
+#: :func:`~mbxval.comparisons.studies.sections.sections.run_section` ``min_samples``): a shorter passage cannot show as an orbit
 MIN_SECTION_POINTS = 40
 
 
@@ -311,7 +311,7 @@ def _hold(params, param, branch, v_from, v_to, *, periods=300, rtol=1e-10,
     """Does a sweep step from v_from to v_to keep the orbit?  (held, v_from, moved): the state
     of the branch's orbit at v_from, run at v_to; held if it ends within 1e-3 of the orbit
     at v_to (both interpolated from the branch's stable points), moved: their distance."""
-    from ._arclength import Problem
+    from .arclength import Problem
 
     maps = maps or PeriodMaps()
     pts = sorted((p for p in branch.points if p.stable), key=lambda p: p.value)

@@ -3,11 +3,11 @@
 For each seed (a state on an attractor) and each direction, a chain of
 parameter values from one end of [lo, hi] to the other; each point starts from
 the previous point's final state, runs a transient, samples the section until
-its cycle is confirmed (:func:`~._sections.run_section`) and is classified by
-the rules of :mod:`._classify`; with ``recurrence``, a point that settles on
+its cycle is confirmed (:func:`~mbxval.comparisons.studies.sections.sections.run_section`) and is classified by
+the rules of :mod:`..sections.classify`; with ``recurrence``, a point that settles on
 the previous point's cycle (same period and impacts, within the
-neighbourhood of :mod:`._recurrence`) stops as soon as it has.  Chains run in parallel (:mod:`._execution`);
-transitions and windows are read off the points (:mod:`._transitions`) and,
+neighbourhood of :mod:`..sections.recurrence`) stops as soon as it has.  Chains run in parallel (:mod:`.._execution`);
+transitions and windows are read off the points (:mod:`..sections.transitions`) and,
 on request, bisected by continuation (:func:`refine_transitions`).
 """
 from __future__ import annotations
@@ -22,16 +22,16 @@ from mbxval.reference.geometry import gaps
 from mbxval.reference.params import NONDIM_FIELDS
 from mbxval.reference.scenario import Scenario, ScenarioError
 
-from ..runs import sweep
-from ..runs.sweep import SweepStats
-from ._basins import BasinSettings, CellTask, basin_cell
-from ._classify import ClassifySettings, classify_section, merge_attractors
-from ._execution import SweepOptions, execute, open_store
-from ._records import BifurcationPoint, Seed, Transition, Window, states
-from ._recurrence import KnownAttractor, RecurrenceSettings, known_attractors
-from ._sections import exponents, make_study_engine, run_section
-from ._store_schemas import validator
-from ._transitions import find_transitions, find_windows, section_jump, signature
+from ...runs import sweep
+from ...runs.sweep import SweepStats
+from .._execution import SweepOptions, execute, open_store
+from .._records import BifurcationPoint, Seed, Transition, Window, states
+from .._store_schemas import validator
+from ..sections.classify import ClassifySettings, classify_section, merge_attractors
+from ..sections.recurrence import KnownAttractor, RecurrenceSettings, known_attractors
+from ..sections.sections import exponents, make_study_engine, run_section
+from ..sections.transitions import find_transitions, find_windows, section_jump, signature
+from .basins import BasinSettings, CellTask, basin_cell
 
 __all__ = ["BifurcationSettings", "BifurcationResult", "PointTask", "bifurcation_point", "discover_seeds",
            "bifurcation", "refine_transitions"]
@@ -47,7 +47,7 @@ class BifurcationSettings:
     most (fewer once a cycle is confirmed); exponent_periods: periods for the
     two largest exponents of every point (0: none; Fig. 4b); refine: bisect
     every transition to this parameter width (0: no); classify: the
-    tolerances of :mod:`._classify`; recurrence: a point stops once settled
+    tolerances of :mod:`..sections.classify`; recurrence: a point stops once settled
     on the previous point's cycle (``recognition.radius``, checked every
     ``recognition.span`` periods from the start; False: the current rules
     alone, the whole transient and two agreeing checks).
@@ -74,7 +74,7 @@ class BifurcationSettings:
 
 @dataclass(frozen=True)
 class BifurcationResult:
-    """A bifurcation diagram (:func:`~._bifurcation.bifurcation`).
+    """A bifurcation diagram (:func:`~mbxval.comparisons.studies.sweeps.bifurcation.bifurcation`).
 
     points: sorted by (branch, value); branch names are ``"s<seed>-<direction>"``;
     refined: the transitions bisected (None unless ``settings.refine`` and
@@ -181,9 +181,9 @@ def bifurcation_point(task: tuple[PointTask, list]) -> BifurcationPoint:
     task: ``(point, carry)`` or ``(point, carry, reference)``; carry is the
     start state (6,): the seed or the previous point's final state, on the
     section phase; reference: the previous point's cycle
-    (:class:`~._recurrence.KnownAttractor`, or None), which a point with
+    (:class:`~mbxval.comparisons.studies.sections.recurrence.KnownAttractor`, or None), which a point with
     ``point.recognition`` stops on once settled on it
-    (:func:`~._sections.run_section`).  The record's ``carry`` is this point's
+    (:func:`~mbxval.comparisons.studies.sections.sections.run_section`).  The record's ``carry`` is this point's
     final state (its start state if it failed).
     """
     pt, carry, ref = (*task, None) if len(task) == 2 else task
@@ -231,8 +231,8 @@ def discover_seeds(scenario: Scenario, branches: int, *, engine: str = "referenc
     The scenario's own x0 first, then deterministic pseudo-random initial
     states of the basin family (ψ1 = 0, ψ2, ψ3 uniform in (-π, π), at rest;
     NumPy generator seeded with 1000 + k), each classified as a basin cell
-    (:func:`~._basins.basin_cell` with ``settings``) until ``branches``
-    different attractors (:func:`~._classify.merge_attractors`) are found or
+    (:func:`~mbxval.comparisons.studies.sweeps.basins.basin_cell` with ``settings``) until ``branches``
+    different attractors (:func:`~mbxval.comparisons.studies.sections.classify.merge_attractors`) are found or
     ``tries`` (default 10 per branch) states are used up; with
     ``settings.recurrence`` a state is recognised as an attractor found
     before it.  Each seed's state is the final state of the first cell of its
@@ -375,7 +375,7 @@ class _Bisect(sweep.Chain):
     """Bisects one transition bracket [a, b] by continuation from a's final state.
 
     A midpoint is on a's side when it keeps a's signature and, for a
-    transition flagged as a jump, does not jump from a (:func:`~._transitions.section_jump`).
+    transition flagged as a jump, does not jump from a (:func:`~mbxval.comparisons.studies.sections.transitions.section_jump`).
     """
 
     name: str

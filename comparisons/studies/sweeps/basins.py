@@ -1,18 +1,18 @@
 """Basins of attraction on a grid of initial states (paper Figs. 5a, 6a).
 
 Each cell is one initial state, integrated until its attractor is identified
-(:func:`basin_cell`, the rules of :mod:`._classify`) or, with
+(:func:`basin_cell`, the rules of :mod:`..sections.classify`) or, with
 ``recurrence``, until it is recognised as one the sweep already knows
-(:mod:`._recurrence`); cells run in parallel (:mod:`._execution`) and are
-merged into attractors in grid order (:func:`~._classify.merge_attractors`).
+(:mod:`..sections.recurrence`); cells run in parallel (:mod:`.._execution`) and are
+merged into attractors in grid order (:func:`~mbxval.comparisons.studies.sections.classify.merge_attractors`).
 An initial state that penetrates the wall (some h_i < 0, Eq. 36) is labelled
-:data:`~._records.INFEASIBLE` and not run; a run that fails is
-:data:`~._records.FAILED`.
+:data:`~mbxval.comparisons.studies._records.INFEASIBLE` and not run; a run that fails is
+:data:`~mbxval.comparisons.studies._records.FAILED`.
 
-With recurrence the cells run in waves (:func:`~._recurrence.seed_waves`):
+With recurrence the cells run in waves (:func:`~mbxval.comparisons.studies.sections.recurrence.seed_waves`):
 a coarse sub-grid first, under the current rules alone, then finer ones, each
 wave's tasks carrying the attractors of all the waves before it
-(:func:`~._recurrence.known_attractors`).  What a cell knows thus depends on
+(:func:`~mbxval.comparisons.studies.sections.recurrence.known_attractors`).  What a cell knows thus depends on
 the grid only, never on the order in which workers finish: the labels are
 the same on any executor, and so is a resumed sweep.
 """
@@ -28,9 +28,11 @@ import numpy as np
 from mbxval.reference.geometry import gaps
 from mbxval.reference.scenario import Scenario
 
-from ..runs import sweep
-from ..runs.sweep import SweepStats
-from ._classify import (
+from ...runs import sweep
+from ...runs.sweep import SweepStats
+from .._execution import SweepOptions, execute, open_store
+from .._records import FAILED, INFEASIBLE, Attractor, BasinCell, as_lists, states
+from ..sections.classify import (
     ClassifySettings,
     cycle_distance,
     detect_period,
@@ -38,9 +40,7 @@ from ._classify import (
     merge_attractors,
     settled_nonperiodic,
 )
-from ._execution import SweepOptions, execute, open_store
-from ._records import FAILED, INFEASIBLE, Attractor, BasinCell, as_lists, states
-from ._recurrence import (
+from ..sections.recurrence import (
     KnownAttractor,
     Recogniser,
     RecurrenceSettings,
@@ -48,7 +48,7 @@ from ._recurrence import (
     point_net,
     seed_waves,
 )
-from ._sections import STATE_NAMES, exponents, make_study_engine
+from ..sections.sections import STATE_NAMES, exponents, make_study_engine
 
 __all__ = ["BasinSettings", "BasinsResult", "CellTask", "basin_cell", "basins"]
 
@@ -65,7 +65,7 @@ class BasinSettings:
     ``exponent_periods``: periods for the largest exponents of each
     non-periodic attractor (0: none); ``classify``: the tolerances;
     ``recurrence``: recognise attractors known from earlier cells (as
-    ``recognition`` says, :mod:`._recurrence`; False: the current rules alone,
+    ``recognition`` says, :mod:`..sections.recurrence`; False: the current rules alone,
     every cell run until its own classification).
     """
 
@@ -107,7 +107,7 @@ class BasinSettings:
 
 @dataclass(frozen=True)
 class BasinsResult:
-    """Basins of attraction (:func:`~._basins.basins`).
+    """Basins of attraction (:func:`~mbxval.comparisons.studies.sweeps.basins.basins`).
 
     labels[i][j]: attractor id of the cell grid[0] = axes[0][i], grid[1] =
     axes[1][j]; INFEASIBLE = -1, FAILED = -2.
@@ -159,12 +159,12 @@ def basin_cell(task: CellTask) -> BasinCell:
     """Classify one initial state (runs in a worker), stopping as soon as it is classified.
 
     Every ``chunk`` periods from ``min_periods`` on the section's tail is
-    checked: periodic (:func:`~._classify.detect_period`, twice in a row) stops
+    checked: periodic (:func:`~mbxval.comparisons.studies.sections.classify.detect_period`, twice in a row) stops
     the run; from ``settle_periods`` on, a tail that shows no sign of
-    converging (:func:`~._classify.settled_nonperiodic`) stops it as
+    converging (:func:`~mbxval.comparisons.studies.sections.classify.settled_nonperiodic`) stops it as
     non-periodic; at ``max_periods`` it is non-periodic anyway.  With
     ``settings.recurrence`` and ``task.known``, every section point is also
-    watched (:class:`~._recurrence.Recogniser`): a run recognised as a known
+    watched (:class:`~mbxval.comparisons.studies.sections.recurrence.Recogniser`): a run recognised as a known
     attractor stops at once, as that attractor (``how = "recurrence"``); the
     checks of the current rules happen at the same periods as without.
     """
@@ -257,7 +257,7 @@ def _cell_record(task: CellTask) -> dict:
 
 def _waves(items: list, shape: tuple[int, int], settings: BasinSettings):
     """The stages of a basins sweep: one (every cell) without recurrence, else the waves of
-    :func:`~._recurrence.seed_waves`, each cell knowing what the waves before found."""
+    :func:`~mbxval.comparisons.studies.sections.recurrence.seed_waves`, each cell knowing what the waves before found."""
     waves = (seed_waves(shape, settings.recognition.seed_stride) if settings.recurrence
              else [list(range(len(items)))])
     pending = iter(waves)
@@ -286,7 +286,7 @@ def basins(scenario: Scenario, *, grid=("psi2", "psi3"), resolution=(50, 50),
     zero) with the two ``grid`` components set to the cell centres of
     ``resolution`` cells (an int or a pair) over ``ranges`` (the paper's
     (-π, π)); t0 = 0.  Each cell is classified by :func:`basin_cell`, cells are
-    merged into attractors by :func:`~._classify.merge_attractors`, and each
+    merged into attractors by :func:`~mbxval.comparisons.studies.sections.classify.merge_attractors`, and each
     non-periodic attractor gets its largest exponents over
     ``settings.exponent_periods`` periods from its example's final state, when
     the engine can compute them ("largest exponent when needed"); fractions

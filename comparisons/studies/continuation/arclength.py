@@ -1,4 +1,4 @@
-"""Pseudo-arclength steps along a branch of period-k orbits (the machinery of :mod:`._continuation`).
+"""Pseudo-arclength steps along a branch of period-k orbits (the machinery of :mod:`.continuation`).
 
 Unknowns z = (x / a, p / b): the section state x (6,) and the parameter p,
 scaled by a = ``max_state_step`` and b = ``step`` of the settings, so that one
@@ -7,8 +7,8 @@ The branch is the zero set of F(x, p) = P^k(x; p) - x (angles modulo 2π), six
 equations in seven unknowns; its tangent τ spans the null space of
 J = [(DP^k - I) a, (∂P^k/∂p) b], with DP^k the monodromy matrix (variational
 equations and saltation matrices, or the perturbation tangent of an engine without
-them: :mod:`._orbits`) and ∂P^k/∂p by central differences
-(:func:`~._orbits.param_derivative`).  A step predicts
+them: :mod:`.orbits`) and ∂P^k/∂p by central differences
+(:func:`~mbxval.comparisons.studies.continuation.orbits.param_derivative`).  A step predicts
 z_a + ds τ_a and corrects by Newton on (F, τ_a·(z - z_pred)) = 0 (Keller's
 pseudo-arclength), so that the branch is followed through folds, where p
 turns back and the stable and unstable orbits meet.
@@ -22,8 +22,7 @@ import numpy as np
 
 from mbxval.reference.params import NondimParams
 
-from ._continuation_records import OrbitPoint
-from ._orbits import (
+from .orbits import (
     OrbitSettings,
     PeriodMaps,
     newton_orbit,
@@ -32,6 +31,7 @@ from ._orbits import (
     period_map,
     with_value,
 )
+from .records import OrbitPoint
 
 __all__ = ["Point", "Problem"]
 
@@ -60,7 +60,7 @@ class Problem:
     """One branch's problem: the parameter, the period k, the scales and the numbers.
 
     ``corrector``/``tangent``/``at_value`` are the only places where period maps run, on
-    the engine of ``maps`` (:class:`~._orbits.PeriodMaps`; None: the reference).
+    the engine of ``maps`` (:class:`~mbxval.comparisons.studies.continuation.orbits.PeriodMaps`; None: the reference).
     """
 
     def __init__(self, params: NondimParams, param: str, k: int, *, settings: OrbitSettings,

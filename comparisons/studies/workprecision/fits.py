@@ -1,5 +1,5 @@
 """Orders, Pareto fronts, recommendations and checks of the work-precision study, from its rows
-(one dict per configuration, :func:`._workprecision.assemble`).
+(one dict per configuration, :func:`.study.assemble`).
 
 * :func:`fit_orders`: the slope of log error against log axis value per line (the observed
   convergence order, with its standard error and 95% interval, by the project's one fit,
@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
-from ..analysis.calibration import fit_order
-from ._workprecision_matrix import PLANS, study_lines
+from ...analysis.calibration import fit_order
+from .matrix import PLANS, study_lines
 
 __all__ = ["EPSILONS", "PENALTY_SLOPE_TOL", "fit_order", "fit_orders", "pareto_front", "spectrum_front",
            "recommend", "study_checks"]

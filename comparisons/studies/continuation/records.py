@@ -1,4 +1,4 @@
-"""Typed records of the continuation study (:mod:`._continuation`).
+"""Typed records of the continuation study (:mod:`.continuation`).
 
 Frozen dataclasses of plain data; ``to_dict()`` gives the JSON that
 ``mbxval continuation --json`` prints and the figures
@@ -36,7 +36,7 @@ class OrbitPoint:
     """One periodic orbit of a continued branch.
 
     value: the parameter; s: arclength along the branch (scaled units of
-    :class:`~._continuation.ContinuationSettings`: one unit is at most one
+    :class:`~mbxval.comparisons.studies.continuation.continuation.ContinuationSettings`: one unit is at most one
     ``step`` in the parameter or ``max_state_step`` in the state); state: x on
     the section (t = 0 mod kT); section: the k section points x(jT);
     multipliers: eigenvalues of the monodromy matrix DP^k; stable: all
@@ -75,7 +75,7 @@ class OrbitPoint:
 
 @dataclass(frozen=True)
 class LocatedBifurcation:
-    """A bifurcation located on a branch (:mod:`._bifurcations_located`).
+    """A bifurcation located on a branch (:mod:`.located`).
 
     kind: one of :data:`KINDS`; value: the located parameter value; bracket:
     the parameter values of the last two branch points that bisection kept on
@@ -165,7 +165,7 @@ class Branch:
 
 @dataclass(frozen=True)
 class ContinuationResult:
-    """Branches continued in ``param`` over [lo, hi] (:func:`~._continuation.continuation`).
+    """Branches continued in ``param`` over [lo, hi] (:func:`~mbxval.comparisons.studies.continuation.continuation.continuation`).
 
     skipped: seeds not continued (a seed on an already continued branch, a
     seed whose Newton shooting failed), with the reason; engine, options: what ran

@@ -30,7 +30,7 @@ cycles equal up to a cyclic shift within ``match_tol`` plus their
 uncertainties; non-periodic: both impact-free or both impacting with impact
 rates within 20 % + 0.05 per period), in grid order, so the labels do not
 depend on the order in which parallel workers finish.  With recurrence
-(:mod:`._recurrence`), a run also stops as soon as its section points stay
+(:mod:`.recurrence`), a run also stops as soon as its section points stay
 near an attractor already identified by these rules (basins: in earlier
 cells; a continuation: at the previous parameter value); new attractors,
 periodic or not, are identified by the rules above alone.
@@ -48,7 +48,7 @@ import numpy as np
 
 from mbxval.reference.geometry import state_distance
 
-from ._records import FAILED, INFEASIBLE, AttractorGroup, BasinCell, states
+from .._records import FAILED, INFEASIBLE, AttractorGroup, BasinCell, states
 
 __all__ = ["same_attractor", "INFEASIBLE", "FAILED", "ClassifySettings", "FixedPoint", "PeriodFit",
            "Classification", "linear_fixed_point", "detect_period", "settled_nonperiodic",

@@ -4,7 +4,7 @@ The idea of recurrence-based attractor mapping (Datseris & Wagemakers 2022,
 Attractors.jl's ``AttractorsViaRecurrences``): once some attractors are known,
 a trajectory whose section points fall into a known attractor's neighbourhood
 for a few consecutive periods is labelled with it at once, instead of being
-run until its own classification (:mod:`._classify`) confirms it.  Here:
+run until its own classification (:mod:`.classify`) confirms it.  Here:
 
 * a known attractor is a record of an earlier classification
   (:class:`KnownAttractor`): a periodic one by its cycle (p section points, in
@@ -21,7 +21,7 @@ run until its own classification (:mod:`._classify`) confirms it.  Here:
   impacts or none as A has for a non-periodic one.
 
 ``radius`` defaults to the merging tolerance ``match_tol`` of
-:func:`~._classify.merge_attractors`: a recognised cell carries A's cycle,
+:func:`~mbxval.comparisons.studies.sections.classify.merge_attractors`: a recognised cell carries A's cycle,
 which the final merge then puts with A.  :class:`Recogniser` does the
 streaming test; :func:`known_attractors` builds the list from finished cells.
 Pure NumPy; no engine is run here.
@@ -35,8 +35,8 @@ import numpy as np
 
 from mbxval.reference.geometry import state_distance
 
-from ._classify import ClassifySettings, merge_attractors
-from ._records import BasinCell, states
+from .._records import BasinCell, states
+from .classify import ClassifySettings, merge_attractors
 
 __all__ = ["RecurrenceSettings", "KnownAttractor", "Recogniser", "point_net",
            "known_attractors", "seed_waves"]
@@ -206,7 +206,7 @@ class Recogniser:
     def cycle_at(self, steps_after: int = 0) -> tuple | None:
         """The recognised periodic cycle, rolled so that its last row is the phase of the
         point ``steps_after`` periods after the last one fed (the convention of
-        :func:`~._classify.detect_period`: the cycle is the last p section points)."""
+        :func:`~mbxval.comparisons.studies.sections.classify.detect_period`: the cycle is the last p section points)."""
         if self.recognised is None or not self.known[self.recognised].periodic:
             return None
         att = self.known[self.recognised]
@@ -219,7 +219,7 @@ def known_attractors(cells: list[BasinCell | None], classify: ClassifySettings,
                      settings: RecurrenceSettings) -> tuple[KnownAttractor, ...]:
     """The attractors of the finished ``cells`` (grid order; None: not run yet).
 
-    Grouped as the final merge groups them (:func:`~._classify.merge_attractors`),
+    Grouped as the final merge groups them (:func:`~mbxval.comparisons.studies.sections.classify.merge_attractors`),
     so the list depends only on which cells have finished, not in which order.
     A periodic attractor is its first cell's cycle; a non-periodic one the net
     of the section points its cells ran under the current rules carry

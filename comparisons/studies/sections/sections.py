@@ -23,9 +23,9 @@ from mbxval.engines import make_engine, spectrum_method
 from mbxval.reference.geometry import points, state_distance, wrap_angle
 from mbxval.reference.scenario import Scenario
 
-from ..analysis.lyapunov import lyapunov_spectrum
-from ._classify import ClassifySettings, cycle_distance, detect_period
-from ._recurrence import KnownAttractor, RecurrenceSettings
+from ...analysis.lyapunov import lyapunov_spectrum
+from .classify import ClassifySettings, cycle_distance, detect_period
+from .recurrence import KnownAttractor, RecurrenceSettings
 
 __all__ = ["STATE_NAMES", "OBSERVABLES", "make_study_engine", "SectionRun", "sample_section",
            "run_section", "exponents", "observable"]

@@ -15,17 +15,17 @@ import numpy as np
 
 from mbxval.reference.scenario import Scenario
 
-from ..analysis.lyapunov import lyapunov_spectrum
-from ._classify import Classification, classify_section
-from ._records import StepRun, StepStudy, as_list, as_lists, states
-from ._sections import exponents, make_study_engine, sample_section
+from ...analysis.lyapunov import lyapunov_spectrum
+from .._records import StepRun, StepStudy, as_list, as_lists, states
+from ..sections.classify import Classification, classify_section
+from ..sections.sections import exponents, make_study_engine, sample_section
 
 __all__ = ["PoincareResult", "poincare", "exponent_vs_step"]
 
 
 @dataclass(frozen=True)
 class PoincareResult:
-    """A Poincaré map and a phase trajectory of one solution (:func:`~._poincare.poincare`).
+    """A Poincaré map and a phase trajectory of one solution (:func:`~mbxval.comparisons.studies.sweeps.poincare.poincare`).
 
     section: x(t0 + kT) for t in ``t_window``; trajectory_t (m,), trajectory_x
     (m, 6): samples on ``trajectory_window``.

@@ -6,7 +6,7 @@ the engine is built, warmed up on a short run, then timed with ``time.process_ti
 seconds of the worker process; a run shorter than ``min_cpu`` is repeated in three batches
 and the cheapest batch's mean taken);
 the errors are computed there too, against the yardstick run (the reference engine's
-DOPRI5 at rtol 1e-13, :data:`~._workprecision_matrix.YARDSTICK`), which each worker
+DOPRI5 at rtol 1e-13, :data:`~mbxval.comparisons.studies.workprecision.matrix.YARDSTICK`), which each worker
 computes once per scenario (it is deterministic and costs milliseconds).
 
 Errors (non-dimensional; ``inf`` where a run does not reproduce what is measured, ``nan``
@@ -48,7 +48,7 @@ import numpy as np
 
 from mbxval.reference.geometry import state_distance
 
-from ..analysis.audit import restitution_errors
+from ...analysis.audit import restitution_errors
 
 __all__ = ["METRICS", "run_task", "run_errors", "yardstick_run", "spectrum_record"]
 
@@ -104,7 +104,7 @@ def _at(res, t: float):
 def run_errors(res, ref, sc, plan: dict) -> tuple[dict, dict]:
     """``(errors, details)`` of the run ``res`` against the yardstick run ``ref`` (all but
     ``energy`` and ``penetration``, which need a run of their own: :func:`audit_metrics`)."""
-    from ..analysis import match_contacts, match_impacts
+    from ...analysis import match_contacts, match_impacts
     params = sc.params
     t0 = sc.t0
     t_s = t0 + plan["t_state"]
@@ -139,7 +139,7 @@ def run_errors(res, ref, sc, plan: dict) -> tuple[dict, dict]:
         err["contact_start"] = float(np.abs(cm.dt_start).max()) if ok else math.inf
         err["contact_end"] = float(np.abs(cm.dt_end).max()) if ok else math.inf
     if plan.get("statistics_from") is not None:
-        from ..analysis import Tolerances, compare_statistics
+        from ...analysis import Tolerances, compare_statistics
         st = compare_statistics(ref, res, params, t0=t0, period=sc.period,
                                 t_from=t0 + plan["statistics_from"], t_to=t0 + plan["t_end"],
                                 tol=Tolerances())
@@ -159,7 +159,7 @@ def audit_metrics(eng, sc, plan: dict) -> dict:
     its own sampled every ``dt_energy`` (untimed); nan where that run fails or stops short."""
     from mbxval.engines import output_grid
 
-    from ..analysis.audit import audit_result
+    from ...analysis.audit import audit_result
     t0, t_s = sc.t0, sc.t0 + plan["t_state"]
     try:
         res = eng.run(sc.x0, t0, output_grid(t0, t_s, plan["dt_energy"]), t_s)
@@ -213,7 +213,7 @@ def _failed(kind: str, exc: BaseException, **extra) -> dict:
 
 def spectrum_record(task: dict) -> dict:
     """A spectrum task: the engine's Lyapunov spectrum over the plan's window, timed."""
-    from ..analysis import lyapunov_spectrum
+    from ...analysis import lyapunov_spectrum
     sc = _scenario(task["scenario"])
     t_tr, periods = task["plan"]["spectrum"]
     t_transient = sc.t0 + float(t_tr)

@@ -3,12 +3,12 @@
 A point's *signature* is (kind, period, impacting or not); neighbouring
 points of a branch with different signatures, or whose sections are far apart
 (a *jump*: the followed attractor vanished), mark a transition between them.
-Pure functions of :class:`~._records.BifurcationPoint` records; nothing is run.
+Pure functions of :class:`~mbxval.comparisons.studies._records.BifurcationPoint` records; nothing is run.
 """
 from __future__ import annotations
 
-from ._classify import ClassifySettings, set_distance
-from ._records import BifurcationPoint, Transition, Window
+from .._records import BifurcationPoint, Transition, Window
+from .classify import ClassifySettings, set_distance
 
 __all__ = ["signature", "label", "section_jump", "find_transitions", "find_windows"]
 
