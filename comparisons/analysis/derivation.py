@@ -36,7 +36,7 @@ from .calibration import QUANTITIES, TOLERANCE_OF, Calibration, CalibrationError
 from .tolerances import Tolerances
 
 __all__ = ["SAFETY", "FLOOR_SAFETY", "MATCH_WINDOW_MIN", "CONTACT_WINDOWS", "SPEED_FLOOR_FACTOR",
-           "Side", "Derivation", "DerivedTolerances", "windows", "derive", "ACCURACY_FIELDS"]
+           "Side", "Derivation", "DerivedTolerances", "windows", "derive", "ACCURACY_FIELDS", "Underivable"]
 
 #: the factor on the law's prediction (see the module docstring)
 SAFETY = 2.0
@@ -146,6 +146,13 @@ def windows(sides, facts: dict, impact_time_tol: float, contact_time_tol: float,
 def _term(cal: Calibration, case: str, side: Side, quantity: str, role: str) -> dict:
     law = side.law
     fit = cal.fit(case, side.engine, law.line, quantity)
+    if fit.constant is None and fit.failed and not fit.excluded:
+        # not "below the floor": no calibration run reproduced the case, so nothing says how
+        # large this engine's error is -- a tolerance cannot be derived (never the floor's)
+        raise Underivable(f"{side.engine} ({law.line}) on case {case!r}: no calibration run at "
+                          f"{law.setting} = {', '.join(f'{v:.4g}' for v in fit.failed)} reproduced the case "
+                          f"({cal.path}), so its {quantity.replace('_', ' ')} tolerance cannot be derived; "
+                          "run `mbxval calibrate` with a longer timeout, or compare at another setting")
     value = fit.predict(law.value)
     o, ci = fit.fitted.get("order", math.nan), fit.fitted.get("order_ci95", math.nan)
     return {"role": role, "engine": side.engine, "line": law.line, "setting": law.setting,
@@ -165,6 +172,11 @@ def _law_text(terms, safety, floor_value, floor_factor, value) -> str:
                          f"{t['setting']} = {t['value']:.3g}")
     return (f"{safety:g} × [{' + '.join(parts)}] + {floor_factor:g} × floor {floor_value:.3g} "
             f"= {value:.3g}")
+
+
+class Underivable(CalibrationError):
+    """The laws are calibrated on the case, but no calibration run of one of them reproduced it
+    (they failed or timed out): its tolerances cannot be derived."""
 
 
 def derive(case: str, engine: Side, reference: Side, calibration: Calibration, *,

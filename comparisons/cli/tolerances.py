@@ -16,6 +16,7 @@ supplies the method parameters and engine options; --option adds engine options.
 from __future__ import annotations
 
 import math
+import sys
 
 from ._common import add_scenario_argument, dump_json, parse_options, scenario_from_args
 
@@ -66,6 +67,9 @@ def run(args) -> int:
     cal = calibrated(None, entries, progress=not args.json)
     d = derive_pairs(scenario, [args.engine], reference=args.reference, sets=args.set, calibration=cal,
                      tolerances=profile.tolerances, engine_options=options)[args.engine]
+    if isinstance(d, Exception):  # no calibration run reproduced the case: a finding, not bad input
+        print(f"mbxval tolerances: not derived: {d}", file=sys.stderr)
+        return 1
     if args.json:
         dump_json({"engine": args.engine, "reference": args.reference, "scenario": scenario.name,
                    "options": options.get(args.engine, {}), **d.to_dict()})

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..analysis.calibration import Calibration, case_key
 from ..analysis.compare import PairComparison, compare_pair
-from ..analysis.derivation import DerivedTolerances, Side, derive
+from ..analysis.derivation import DerivedTolerances, Side, Underivable, derive
 from ..analysis.expectations import apply_expectation
 from ..analysis.lyapunov import Spectrum
 from ..analysis.tolerances import Tolerances
@@ -270,8 +270,15 @@ def derive_pairs(scenario, engines, *, reference: str = "reference", sets=(), ca
     engines = [reference] + [e for e in dict.fromkeys(engines) if e != reference]
     sides = _sides(scenario, engines, engine_options or {})
     case = case_key(scenario.name, sets)
-    return {name: derive(case, sides[name], sides[reference], calibration, base=tolerances, by_hand=by_hand)
-            for name in engines if name != reference}
+    out = {}
+    for name in engines:
+        if name != reference:
+            try:
+                out[name] = derive(case, sides[name], sides[reference], calibration, base=tolerances,
+                                   by_hand=by_hand)
+            except Underivable as exc:  # the pair fails with the reason; the others are judged
+                out[name] = exc
+    return out
 
 
 def calibrated(calibration: Calibration | None, entries, *, workers=None, progress=True,
@@ -517,6 +524,9 @@ def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, deriv
             pairs.append(_failed_pair(name, reference, f"{name} failed: {run_errors.get(name)}"))
             continue
         d: DerivedTolerances = derived[name]
+        if isinstance(d, Exception):
+            pairs.append(_failed_pair(name, reference, f"tolerances not derived: {d}"))
+            continue
         sp = (spectra.get(reference), spectra.get(name)) if any_spectra else None
         pair = compare_pair(ref, results[name], scenario, d.tolerances, lambda1=lambda1, lambda1_source=source,
                             growth=growth, spectra=sp, t_valid=d.t_valid)

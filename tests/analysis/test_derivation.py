@@ -23,6 +23,7 @@ from mbxval.comparisons.analysis.derivation import (
     SAFETY,
     SPEED_FLOOR_FACTOR,
     Side,
+    Underivable,
     derive,
 )
 from mbxval.comparisons.analysis.tolerances import Tolerances
@@ -126,6 +127,19 @@ def test_by_hand_and_missing_laws():
         derive("c", Side("a", {}, DOP), Side("ref", {}, RK4), cal)
     with pytest.raises(CalibrationError, match="no case 'other'"):
         derive("other", Side("a", {}, RK4), Side("ref", {}, RK4), cal)
+
+
+def test_a_law_no_calibration_run_reproduced_derives_no_tolerance():
+    """Every calibration run of the engine failed (timed out, or did not reproduce the case):
+    nothing measures its error, so no tolerance is derived -- never the floor's instead."""
+    cal = calibration([("a", RK4, {"state": 30.0}, {"ok": False}), ("ref", RK4, {"state": 2.0}, {})],
+                      floor=1e-12)
+    with pytest.raises(Underivable, match=r"a \(rk4\) on case 'c': no calibration run .* reproduced the case"):
+        derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), cal)
+    # an engine whose errors all sit below the floor is not that: its tolerance is the floor's
+    quiet = calibration([("a", RK4, {"state": 1e-30}, {}), ("ref", RK4, {"state": 1e-30}, {})], floor=1e-12)
+    d = derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), quiet)
+    assert d.tolerances.state_tol == pytest.approx(FLOOR_SAFETY * 1e-12, rel=1e-12)
 
 
 def test_method_parameters_come_from_the_base():
