@@ -165,6 +165,14 @@ def plan_tasks(settings: WorkPrecisionSettings) -> tuple[list, list]:
 
 # ------------------------------------------------------------------ estimate --
 
+def _unavailable(settings) -> dict:
+    """{engine: why} of the registered engines the study did not run because their library is
+    unavailable here (all of them, or of ``settings.engines``): never dropped silently."""
+    from mbxval.engines import ENGINES, unavailable_reason
+    names = settings.engines if settings.engines is not None else tuple(ENGINES)
+    return {e: why for e in names for why in [unavailable_reason(e)] if why}
+
+
 def _work(engine: str, options: dict, scenario) -> float:
     """Work per time unit of ``options`` relative to the engine's defaults: the engine's own
     step-count model (:meth:`mbxval.engines.Engine.relative_work`)."""
@@ -314,7 +322,7 @@ class WorkPrecisionResult:
         return {"study": "workprecision", "settings": self.settings.to_dict(), "configurations": confs,
                 "floors": self.floors, "orders": self.orders, "recommendations": self.recommendations,
                 "pareto": self.fronts, "checks": study_checks(self.floors, self.orders, self.settings.epsilons),
-                "stats": self.stats,
+                "stats": self.stats, "engines_unavailable": _unavailable(self.settings),
                 "netcdf": self.files.get("netcdf"), "summary": self.files.get("summary"),
                 "figures": self.files.get("figures", [])}
 

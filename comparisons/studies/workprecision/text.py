@@ -148,7 +148,12 @@ def workprecision_markdown(summary: dict) -> str:
              f"{_fmt(est.get('seconds'), '.0f')} s), git {(prov.get('git') or {}).get('commit', '?')[:12]}.",
              "Cost: CPU seconds (`time.process_time` of the worker) per unit of simulated "
              "non-dimensional time. Errors against the reference engine's DOPRI5 at rtol 1e-13 "
-             "(non-dimensional; `inf`: the run did not reproduce what is measured).", "",
+             "(non-dimensional; `inf`: the run did not reproduce what is measured).", ""]
+    missing = summary.get("engines_unavailable") or {}
+    if missing:
+        lines += ["Not run, their libraries being unavailable where the study ran: "
+                  + "; ".join(f"{e} ({why})" for e, why in missing.items()) + ".", ""]
+    lines += [
              "## Yardstick floors (DOPRI5 rtol 1e-12 against 1e-13)", "", floors_table(summary["floors"]), "",
              "## Convergence orders (slope of log error against log setting, ± 95% interval)", "",
              orders_table(summary["orders"]), ""]
