@@ -60,10 +60,12 @@ def phases(res, constraint):
     return [c for c in res.contacts if c.constraint == constraint]
 
 
-def check_newton(sc, x, imps, active, *, dpsi_minus_tol=0.0):
+def check_newton(sc, x, imps, active, *, tol=VELOCITY_TOL, dpsi_minus_tol=0.0):
     """One impact record per point of A at t = 0, Λ_A >= 0 (from M Δψ̇ = G_Aᵀ Λ),
     G_A ψ̇⁺ = -e G_A ψ̇⁻ and the kinetic energy loss ½(1 - e²) wᵀ D⁻¹ w, w = G_A ψ̇⁻;
-    the records' ψ̇⁻ is the state's to ``dpsi_minus_tol`` (0: exactly)."""
+    velocities to ``tol`` (the loss to its relative round-off, or to twice ``tol`` of the larger
+    kinetic energy: each velocity to ``tol``); the records' ψ̇⁻ is the state's to
+    ``dpsi_minus_tol`` (0: exactly)."""
     e = sc.params.e
     assert sorted(i.constraint - 1 for i in imps) == sorted(active)
     for i in imps:
@@ -73,15 +75,15 @@ def check_newton(sc, x, imps, active, *, dpsi_minus_tol=0.0):
     vm, vp = x[3:], imps[0].dpsi_plus
     Ga = G[list(active)]
     lam, *_ = np.linalg.lstsq(Ga.T, M @ (vp - vm), rcond=None)
-    np.testing.assert_allclose(Ga.T @ lam, M @ (vp - vm), rtol=0, atol=VELOCITY_TOL)
+    np.testing.assert_allclose(Ga.T @ lam, M @ (vp - vm), rtol=0, atol=tol * max(1.0, np.abs(M).max()))
     assert np.all(lam > 0)
-    np.testing.assert_allclose(Ga @ vp, -e * (Ga @ vm), rtol=0, atol=VELOCITY_TOL)
+    np.testing.assert_allclose(Ga @ vp, -e * (Ga @ vm), rtol=0, atol=tol * max(1.0, np.abs(Ga).max()))
     w = Ga @ vm
     loss = 0.5 * vm @ M @ vm - 0.5 * vp @ M @ vp
     assert loss == pytest.approx(0.5 * (1 - e * e) * w @ np.linalg.solve(
-        Ga @ np.linalg.solve(M, Ga.T), w), rel=1e-12)
+        Ga @ np.linalg.solve(M, Ga.T), w), rel=1e-12, abs=2 * tol * (0.5 * vm @ M @ vm))
     ref_vp, ref_lam = newton(sc, x, active, e)
-    np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=VELOCITY_TOL)
+    np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=tol)
     np.testing.assert_allclose(lam, ref_lam, rtol=1e-9)
     return G @ vp
 

@@ -2,7 +2,7 @@
 with known answers, then the audit of the reference engine on the paper's orbits at round-off.
 
 Constructed results need no engine; the round-off tests run the compiled reference and, for
-the simultaneous impact, its flow from a state on the wall (tests/reference/test_multi_contact.py's
+the simultaneous impact, its flow from a state on the wall (tests/engines/test_contact_rule.py's
 geometry)."""
 import math
 

@@ -353,7 +353,7 @@ def test_explicit_fifth_order_goes_through_the_collapse_into_rest():
     within SAFETY × T_c of the reference's: the rest forgets how it began, and a rest on a
     spring ends within the spring's response time of where the rigid multiplier reaches 0
     (T_c = π sqrt(m*/k), the wall's contact duration at the largest effective mass of the
-    reference's impacts; the penalty wall's argument, tests/engines/test_exudyn_contact.py;
+    reference's impacts; the penalty wall's argument, tests/engines/test_exudyn_penalty.py;
     measured 6e-5 against T_c = 1.7e-3)."""
     from mbxval.engines import make_engine
     from mbxval.reference import load_scenario, model

@@ -1,7 +1,9 @@
 """The Exudyn engines (exudyn-minimal, exudyn-redundant, exudyn-penalty) against independent
 solutions of the reference model: smooth runs to each integrator's accuracy, impacts matched
-in time, the redundant impact map equal to the minimal one, the penalty wall's k^(-1/2)
-convergence, rattling, restarts, bad input.
+in time, the redundant impact map equal to the minimal one, rattling, restarts, bad input.
+The penalty wall's contact law and convergence are in test_exudyn_penalty.py, the rigid walls'
+held phases in test_exudyn_held.py, the contact rule on every engine that declares it in
+test_contact_rule.py.
 
 Independent solutions used here (the engines never evaluate the reference model):
 
@@ -25,9 +27,7 @@ Tolerances, by kind (tests/conftest.py):
   CONVERGED_CHECK) -- plus the floor below 1e-6;
 * orders: the order band of tests/conftest.py;
 * round-off of maps at one state: k · EPS · scale, or the crosscheck's tolerance where two
-  models (or the redundant KKT) are compared;
-* the compliant wall: its contact's own laws (duration T_c, the 1-DOF loading depth, the
-  non-contact forces acting during T_c).
+  models (or the redundant KKT) are compared.
 """
 import math
 
@@ -36,14 +36,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from mbxval.comparisons.analysis.calibration import fit_order
 from mbxval.comparisons.analysis.crosscheck import tolerance as crosscheck_tolerance
 from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
 from mbxval.comparisons.runs.calibrate import arithmetic_spread, variant_runs
 from mbxval.engines import get_engine, make_engine
 from mbxval.engines.exudyn.engines import (
     ExudynMinimalEngine,
-    ExudynPenaltyEngine,
     ExudynRedundantEngine,
 )
 from mbxval.engines.plumbing import EngineOptionError
@@ -336,7 +334,7 @@ def test_unequal_rods_impacts_and_inelastic_collapse():
     (intervals shrink by e per bounce); with persistent_contact = false both the lattice RK4
     and the engine stop at the first impact slower than v_stick = 1e-6, on constraint 3, at
     the same time (with persistent contact, the default, the engine holds the tip there:
-    tests/engines/test_exudyn_contact.py).  The same discrete problem: to FLOOR_SAFETY × the
+    tests/engines/test_exudyn_held.py).  The same discrete problem: to FLOOR_SAFETY × the
     floor of the reference's run with the same option, through the accumulation (measured 3e-10
     on the times, the floor there 1.5e-10)."""
     sc = load_scenario("unequal-rods")
@@ -475,95 +473,6 @@ def test_no_silent_penetration_with_tiny_step_budget():
     sc = impacting(60.0, psi=(0.3, 0.5, 0.9), dpsi=(0.0, 0.0, 0.5), q1=0.0)
     r = ExudynMinimalEngine(sc, max_events_per_step=3, max_rattle_impacts=0).simulate()
     assert r.status in (Status.MAX_EVENTS, Status.IMPACT_ACCUMULATION) and "t =" in r.message
-
-
-# ------------------------------------------------------------------------- penalty --
-
-def penalty_convergence(sc, stiffnesses, rigid):
-    """First-impact time error and post-impact state error of exudyn-penalty against ``rigid``:
-    the penalty run's time of maximum penetration on the rigid run's first impact constraint, and
-    the states half way to the rigid run's second impact (at most one unit after), both O(k^(-1/2))."""
-    res = rigid.simulate(dt_out=0.0)
-    first = res.impacts[0]
-    nxt = res.impacts[1].t if len(res.impacts) > 1 else first.t + 2.0
-    t_c = first.t + min(0.5 * (nxt - first.t), 1.0)
-    x_rigid = rigid.simulate(t_end=t_c, dt_out=0.0).x_final
-    out = []
-    for k in stiffnesses:
-        r = ExudynPenaltyEngine(sc, stiffness=k).simulate(t_end=t_c, dt_out=0.0)
-        mine = [i for i in r.impacts if i.constraint == first.constraint]
-        assert mine and not r.stats.get("open_contacts", 0), f"k = {k:g}: the first contact has not ended"
-        out.append({"stiffness": k, "constraint": first.constraint, "impact_time_error": abs(mine[0].t - first.t),
-                    "state_error": float(np.max(np.abs(r.x_final - x_rigid)))})
-    return out
-
-
-def test_penalty_converges_like_k_to_the_minus_half():
-    """First contact: time of maximum penetration and the state one time unit later, against
-    the rigid impact; the slope of log(error) vs log(k) is the law's -1/2 (the contact time
-    π/2 sqrt(m*/k) (1 + 1/e)), to 0.05: the next term of the error, O(1/k), moves the slope of a
-    fit over k = 1e4 .. 1e7 by at most 10^-2 / 10^-1.5 ≈ 0.03 (a relative term k^(-1/2) at k = 1e4)."""
-    sc = impacting(3.0)
-    res = penalty_convergence(sc, [1e4, 1e5, 1e6, 1e7], rigid=ExudynMinimalEngine(sc))
-    ks = [r["stiffness"] for r in res]
-    assert abs(fit_order(ks, [r["impact_time_error"] for r in res])["order"] + 0.5) < 0.05
-    assert abs(fit_order(ks, [r["state_error"] for r in res])["order"] + 0.5) < 0.05
-    assert res[-1]["impact_time_error"] < 1e-3 and res[-1]["state_error"] < 1e-3
-    assert all(r["constraint"] == 3 for r in res)
-
-
-@pytest.mark.tight
-def test_penalty_force_is_the_contact_law_on_exudyn_markers():
-    """The symbolic force law on the tree == sum over penetrating points of N_k * dy_k/dtheta
-    with y_k, y_k' and dy_k/dtheta from Exudyn's markers; N = k d in, e^2 k d out: to the
-    round-off of the difference of the two right-hand sides and of the markers' law (~100
-    operations): 100 EPS of the largest of them."""
-    sc = impacting(e=0.6)
-    pen, mi = ExudynPenaltyEngine(sc, stiffness=1e5), ExudynMinimalEngine(sc)
-    kp, e2, l1 = pen.stiffness_physical, 0.36, sc.scaling.l1
-    rng = np.random.default_rng(8)
-    hits = 0
-    for _ in range(40):
-        x = np.r_[rng.uniform(-0.6, 0.6, 3), rng.normal(0.0, 1.0, 3)]
-        pen.stepper.set_state(x, 0.3)
-        mi.stepper.set_state(x, 0.3)
-        rhs_pen, rhs_mi = pen.stepper.mass_and_rhs()[1], mi.stepper.mass_and_rhs()[1]
-        extra = rhs_pen - rhs_mi
-        g, gd = mi.stepper.gap_values(), mi.stepper.gap_rates()
-        want = np.zeros(3)
-        for k in range(3):
-            if g[k] < 0:
-                hits += 1
-                want += -kp * g[k] * l1 * (1.0 if gd[k] < 0 else e2) * mi.stepper.normal(k)
-        scale = max(1.0, np.abs(rhs_pen).max(), np.abs(rhs_mi).max(), np.abs(want).max())
-        assert np.max(np.abs(extra - want)) <= 100 * EPS * scale
-    assert hits > 10
-
-
-def test_penalty_contact_record_and_restitution():
-    """e = 0.8: across a stiff contact the normal velocity comes out at -e times the inflow.
-
-    The wall's loading (k) and unloading (e² k) restitute e exactly for the contact alone; the
-    other forces act over its duration T_c (``max_contact_time``) and change the normal rate by
-    at most |ḧ_free| T_c (the free gap acceleration at the touch, Eq. 36; SAFETY × that for its
-    change over the contact), so |e_eff - e| <= SAFETY |ḧ_free| T_c / |ḣ⁻|.  The deepest
-    penetration is the loading's, |ḣ⁻| sqrt(m*/k) = (2/π) |ḣ⁻| T_c / (1 + 1/e) (T_c = (π/2)
-    sqrt(m*/k) (1 + 1/e)), within SAFETY for the same forces."""
-    sc = impacting(2.0, e=0.8)
-    eng = ExudynPenaltyEngine(sc, stiffness=1e7)
-    r = eng.simulate(dt_out=0.0)
-    assert r.impacts and r.impacts[0].constraint == 3
-    a = r.impacts[0]
-    # gap rates at first touch and at separation (Exudyn's marker velocities)
-    mi = ExudynMinimalEngine(sc)
-    _, gd_in = mi.gaps(np.r_[a.psi, a.dpsi_minus])
-    _, gd_out = mi.gaps(np.r_[a.psi, a.dpsi_plus])
-    tc = r.stats["max_contact_time"]
-    x_in = np.r_[a.psi, a.dpsi_minus]
-    hdd = abs(float(np.array(model().gap_acceleration(x_in, a.t, sc.params.vector())).ravel()[2]))
-    assert gd_out[2] / gd_in[2] == pytest.approx(-0.8, abs=SAFETY * hdd * tc / abs(gd_in[2]))
-    depth = 2 / math.pi * abs(gd_in[2]) * tc / (1 + 1 / 0.8)
-    assert 0 < r.stats["max_penetration"] <= SAFETY * depth
 
 
 # ------------------------------------------------------------------ restarts, output --

@@ -27,7 +27,7 @@ Tolerances, by kind (tests/conftest.py):
   unequal rods, and does not move with T); the textbook 'linear' rule converges to its own
   no-tension prediction (0.808 for e = 0.8) alike; a collapse's rest starts within the soft
   contacts' durations summed, T (n + e/(1 - e)) (the penalty wall's argument:
-  tests/engines/test_exudyn_contact.py);
+  tests/engines/test_exudyn_penalty.py);
 * a point resting on the wall: MuJoCo's normal force is the reference's constraint multiplier
   up to the residual motion, F - Λ = m* ḧ exactly for one held point (m* the effective mass,
   ḧ the gap's acceleration, from the last steps), to the models' agreement (the crosscheck's

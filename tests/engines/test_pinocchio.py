@@ -37,6 +37,8 @@ from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
 from mbxval.reference import SimulationError, Status, load_scenario, model, paper_parameters, realize
 from mbxval.reference.scenario import ScenarioError
 
+pytestmark = pytest.mark.pinocchio
+
 EPS = float(np.finfo(float).eps)
 #: DOP853 at rtol τ against τ/100: error(τ) <= 25/24 |run(τ) - run(τ/100)|
 ADAPTIVE_FACTOR = 25 / 24
@@ -409,3 +411,30 @@ def test_wall_clock_limit_ends_the_run_with_a_message():
     assert res.status is Status.TIME_LIMIT and res.t_final < 5.0
     assert res.message.startswith("pinocchio: wall-clock limit of 1e-09 s reached at t = ")
     assert "impacts in the last second" in res.message
+
+
+def test_capabilities_declare_multi_contact():
+    caps = PinocchioEngine.capabilities
+    assert caps.persistent_contact and caps.multi_contact
+    assert caps.to_dict()["multi_contact"] is True
+
+
+def test_held_set_function_gives_the_rules_set():
+    """The engine's own complementarity solve over the touching points (``held_set``, in its
+    internal coordinates and time) at states of two-point-contact: the set the contact rule's
+    LCP has there (tests/engines/test_contact_rule.py: {O3, tip} before O3's release near
+    0.828, the tip alone after), with a positive margin."""
+    from mbxval.engines.pinocchio.contact import Units, held_set
+    sc = load_scenario("two-point-contact")
+    eng = make_engine("pinocchio", sc)
+    res = eng.simulate()
+    units = Units.of(eng.chain)
+    (o3,) = [c for c in res.contacts if c.constraint == 2]
+    p = sc.params.vector()
+    for t in (0.2, 0.6, 2.0, 4.0):
+        x = res.x[np.searchsorted(res.t, t)]
+        y = eng.to_internal(x)
+        h = np.array(model().gaps(x, p)[0]).ravel()
+        touching = [k for k in range(3) if abs(h[k]) <= GAP_TOL]
+        hs = held_set(eng.chain, t / eng.alpha, y[:3], y[3:], touching, units)
+        assert list(hs.rows) == ([1, 2] if t < o3.t_end else [2]) and hs.margin > 0

@@ -1,6 +1,8 @@
 """The reference engine: integrators, events, impacts, persistent contact, statuses, options.
 
-Its agreement with the independent oracle (scipy DOP853) is tested in test_oracle.py.
+Its agreement with the independent oracle (scipy DOP853) is tested in test_oracle.py, its plastic
+impacts, rattles and held points in test_reference_contacts.py, the contact rule on every engine
+that declares it in tests/engines/test_contact_rule.py; the helpers are tests/reference_checks.py.
 
 Tolerances, by kind (tests/conftest.py):
 
@@ -21,6 +23,16 @@ import math
 
 import numpy as np
 import pytest
+from reference_checks import (  # tests/, on pytest's pythonpath
+    ADAPTIVE_FACTOR,
+    EPS,
+    RK4_RHO,
+    gap_roundoff,
+    gaps,
+    located_bound,
+    nd_scenario,
+    rk4_error,
+)
 from scipy.integrate import RK45, simpson
 
 from mbxval.comparisons.analysis.derivation import FLOOR_SAFETY, SAFETY
@@ -29,87 +41,12 @@ from mbxval.engines import make_engine
 from mbxval.engines.plumbing import EngineOptionError
 from mbxval.engines.reference.flow import Flow, IntegratorOptions
 from mbxval.reference import SimulationError, Status, model, paper_parameters
-from mbxval.reference.scenario import scenario_from_params
 
-#: unit round-off (the round-off bounds k · EPS · scale)
-EPS = float(np.finfo(float).eps)
 NOWALL = paper_parameters(0.75, eta=math.inf)
 PAPER = paper_parameters(0.75)
 X_CHAOS = [0.0, 0.5, 1.7, 0.0, 0.0, 0.0]        # impacts a few times per period
 X_RATTLE = [0.3, 0.5, 0.9, 0.0, 0.0, 0.5]
 X_SMOOTH = [0.2, 0.5, 1.0, 0.0, 0.0, 0.0]
-
-
-def nd_scenario(params, x0, **run):
-    return scenario_from_params(params, x0, run={"t_end": 10.0, "dt_out": 0.1, **run}, name="test")
-
-
-def gaps(params, x):
-    h, hd, _ = model().gaps(x, params.vector())
-    return np.asarray(h).ravel(), np.asarray(hd).ravel()
-
-
-def energy(params, x, t):
-    E, fp, dp = model().energy(x, t, params.vector())
-    return float(E), float(fp), float(dp)
-
-
-def gap_roundoff(params) -> float:
-    """Round-off of a gap h_i = η - Σ λ_k cos ψ_k (Eq. 36) evaluated twice (the driver's C and
-    CasADi here): a few operations on terms up to η + 1 + λ2 + λ3, 16 EPS of that."""
-    eta = params.eta if math.isfinite(params.eta) else 0.0
-    return 16 * EPS * (eta + 1.0 + params.lambda2 + params.lambda3)
-
-
-def located_bound(params, impacts, event_tol) -> float:
-    """How far below the wall an event's located state may be: located to event_tol in time,
-    so |h| <= |ḣ⁻| event_tol (the fastest impact's), plus the gap's round-off."""
-    speed = 0.0
-    if impacts:
-        x = np.array([np.r_[i.psi, i.dpsi_minus] for i in impacts]).T
-        hd = np.asarray(model().gaps.map(x.shape[1])(x, params.vector())[1])   # (3, n)
-        rows = np.array([i.constraint - 1 for i in impacts])
-        speed = float(np.abs(hd[rows, np.arange(len(impacts))]).max())
-    return speed * event_tol + gap_roundoff(params)
-
-
-def differences(a, b) -> dict:
-    """Largest differences of two results with the same impacts and contact phases: samples,
-    impact times, contact start/end times."""
-    assert list(a.impact_constraints) == list(b.impact_constraints)
-    assert [c.constraint for c in a.contacts] == [c.constraint for c in b.contacts]
-    ends = lambda r: np.array([[c.t_start, c.t_end] for c in r.contacts]).reshape(-1, 2)  # noqa: E731
-    return {"x": float(np.abs(a.x - b.x).max()),
-            "impacts": float(np.abs(a.impact_times - b.impact_times).max(initial=0.0)),
-            "contacts": float(np.abs(ends(a) - ends(b)).max(initial=0.0))}
-
-
-#: DOPRI5 / DOP853 at rtol τ against τ/100: error(τ) <= 25/24 |run(τ) - run(τ/100)| (global
-#: error ~ τ^q, q >= 0.7: test_dopri5_tolerance_proportionality, test_oracle.py)
-ADAPTIVE_FACTOR = 25 / 24
-
-
-#: the contraction of an RK4 ladder N -> 2N at order 3.8 (the least test_rk4_converges_with_order_4
-#: accepts in the asymptotic range)
-RK4_RHO = 2.0**-3.8
-
-
-def rk4_error(runs) -> dict:
-    """RK4's error at N from runs at N, 2N, 4N (module docstring): E1 / (1 - ρ) per quantity of
-    :func:`differences`, ρ = max(E2 / E1, RK4_RHO): the ladder's measured contraction (its local
-    order: 2^-4 in the asymptotic range, larger where it is not, as at the end of an impact
-    accumulation), at least that of order 3.8, so that an order still falling toward 4 from
-    above is covered; the geometric tail then bounds the rest of the ladder."""
-    d1, d2 = differences(runs[0], runs[1]), differences(runs[1], runs[2])
-    out = {}
-    for k in d1:
-        if d1[k] == 0.0:
-            out[k] = 0.0
-            continue
-        rho = max(d2[k] / d1[k], RK4_RHO)
-        assert rho < 0.5, f"{k}: RK4 ladder not converging ({d1[k]:.3g}, {d2[k]:.3g})"
-        out[k] = d1[k] / (1.0 - rho)
-    return out
 
 
 # ------------------------------------------------------------ integrators --
@@ -502,140 +439,6 @@ def test_driver_sincos_is_accurate_to_an_ulp():
         ref = np.r_[np.sin(x), np.cos(x)]
         worst = max(worst, np.abs(sc - ref).max())
     assert worst <= 2 * EPS, worst  # two ulps of the largest value, 1 (NumPy's own: within one)
-
-
-# ------------------------------------------- plastic impacts and releases --
-
-PLASTIC = paper_parameters(0.75, e=0.0)
-X_PLASTIC = [0.7677, 3.0722, -1.7888, -0.2351, -1.2674, 0.2713]  # tip: impact, rest, release, ...
-
-
-def normal_rates(params, imp):
-    """(hdot-, hdot+) of an impact's own constraint."""
-    i = imp.constraint - 1
-    _, minus = gaps(params, np.r_[imp.psi, imp.dpsi_minus])
-    _, plus = gaps(params, np.r_[imp.psi, imp.dpsi_plus])
-    return minus[i], plus[i]
-
-
-@pytest.fixture(scope="module")
-def plastic_runs():
-    sc = nd_scenario(PLASTIC, X_PLASTIC, t_end=22.0, dt_out=0.01)
-    return sc, {k: make_engine("reference", sc, integrator=k).simulate() for k in ("rk4", "dopri5")}
-
-
-@pytest.mark.tight
-@pytest.mark.parametrize("integrator", ["rk4", "dopri5"])
-def test_plastic_impacts_rest_at_once_and_releases_are_clean(plastic_runs, integrator):
-    """e = 0: every impact leaves the tip at rest -> contact at once; every release is clean.
-
-    Before the fix: zero-rate "impacts" (|hdot| ~ 1e-16) after releases, and MAX_EVENTS at
-    the release t = 18.4447 (DOPRI5) / 21.559 (RK4)."""
-    sc, runs = plastic_runs
-    res = runs[integrator]
-    assert res.status is Status.SUCCESS, res.message
-    assert res.t_final == 22.0
-    assert len(res.impacts) == len(res.contacts) == 6
-    # the release the old code stopped at: the docstring's 18.4447 (DOPRI5), truncated to four
-    # decimals, so within one unit of its last digit (an identification, not an accuracy)
-    assert any(abs(c.t_end - 18.4447) < 1e-4 for c in res.contacts)
-    m, p = model(), PLASTIC.vector()
-    for imp, phase in zip(res.impacts, res.contacts):
-        hd_minus, hd_plus = normal_rates(PLASTIC, imp)
-        assert hd_minus < -1e-3              # a real impact, no round-off record
-        # Eq. 22 with e = 0, to the impact map's round-off (3x3 solve): 100 EPS of |∇h| |ψ̇⁻|
-        grad = np.array(m.gaps(np.r_[imp.psi, imp.dpsi_minus], p)[2])[imp.constraint - 1]
-        assert abs(hd_plus) <= 100 * EPS * np.abs(grad).sum() * np.abs(imp.dpsi_minus).max()
-        assert phase.constraint == imp.constraint == 3
-        assert phase.t_start == imp.t        # the plastic impact itself starts the contact
-    ends = [c.t_end for c in res.contacts if c.t_end < res.t_final]
-    assert all(min([i.t - te for i in res.impacts if i.t >= te] or [1.0]) > 0.5
-               for te in ends)  # no re-impact after a release
-    # no sinking: held on the wall from the impact on, never below it
-    lam = np.array([1.0, PLASTIC.lambda2, PLASTIC.lambda3])
-    h = PLASTIC.eta - np.cumsum(lam * np.cos(res.x[:, :3]), axis=1)   # Eq. 36
-    # samples are in flight or held (projected onto the wall: its round-off); the located
-    # states within |ḣ| event_tol (a plastic impact is the held phase's first state)
-    assert h.min() >= -located_bound(PLASTIC, res.impacts, sc.run.event_tol)
-    assert res.stats["min_gap"] >= -located_bound(PLASTIC, res.impacts, sc.run.event_tol)
-
-
-def agreement_bound(sc, ref_runs, pin_runs, **options) -> dict:
-    """Bound on |reference RK4 (N) - Pinocchio DOP853 (τ)| per quantity of :func:`differences`:
-    the reference's RK4 error (runs at N, 2N, 4N: :func:`rk4_error`), Pinocchio's
-    (25/24 |run(τ) - run(τ/100)|), and FLOOR_SAFETY × the reference's arithmetic floor on the
-    run (what the orbit makes of round-off, measured here)."""
-    rk4 = rk4_error(ref_runs)
-    pin = differences(*pin_runs)
-    floor = arithmetic_spread(sc, options, t_end=sc.run.t_end, dt_out=sc.run.dt_out)
-    return {k: rk4[k] + ADAPTIVE_FACTOR * pin[k] + FLOOR_SAFETY * floor[k] for k in rk4}
-
-
-@pytest.mark.tight
-@pytest.mark.pinocchio
-def test_plastic_contact_phases_match_pinocchio(plastic_runs):
-    """Contact phases, impact times and samples agree to the two engines' errors plus the floor
-    (:func:`agreement_bound`; measured: the reference's RK4 error, 2e-8 on the samples and
-    4e-9 on the times, is all of it), below the issue's 1e-6."""
-    sc, runs = plastic_runs
-    ref = runs["rk4"]
-    pin = make_engine("pinocchio", sc).simulate()
-    assert pin.status is Status.SUCCESS
-    assert [c.constraint for c in pin.contacts] == [c.constraint for c in ref.contacts]
-    # one record per impact in both engines: the plastic impact itself starts the contact
-    assert len(pin.impacts) == len(ref.impacts)
-    refs = [ref] + [make_engine("reference", sc, steps_per_period=n).simulate() for n in (2000, 4000)]
-    pins = [pin, make_engine("pinocchio", sc, rtol=sc.run.rtol / 100, atol=sc.run.atol / 100).simulate()]
-    tol = agreement_bound(sc, refs, pins)
-    diff = differences(ref, pin)
-    print(f"reference vs pinocchio: {diff}; derived {tol}")
-    for k in diff:
-        assert diff[k] <= tol[k], (k, diff, tol)
-    assert max(tol.values()) < 1e-6
-
-
-@pytest.mark.tight
-def test_elastic_rattle_stops_quickly_with_a_clear_message():
-    """e = 1, q1 = 0: the tip's rates decay like 1/n (no finite accumulation point), so the
-    default v_stick = 1e-6 would take ~1e6 impacts; the run of shrinking impacts stops it."""
-    p = paper_parameters(0.0)
-    f = Flow(p, X_RATTLE, 0.0)
-    span = f.advance(40.0)
-    assert span.status is Status.IMPACT_ACCUMULATION
-    assert "constraint 3" in span.message and "t = 19.6" in span.message
-    assert "20000 consecutive impacts" in span.message and "v_stick" in span.message
-    assert len(span.impacts) == 20000
-    assert f.stats["min_gap"] >= -located_bound(p, span.impacts, f.options.event_tol)
-    rates = [-normal_rates(p, i)[0] for i in span.impacts[-50:]]
-    assert np.all(np.diff(rates) < 0) and rates[-1] > 1e-6   # still above the default v_stick
-    # the guard is a run length: with it off, or a larger v_stick, the rattling rule decides
-    g = Flow(p, X_RATTLE, 0.0, options=IntegratorOptions(v_stick=1e-3, max_rattle_impacts=0))
-    assert g.advance(14.0).status.ok and g.contact == 3 and g.impacts_total == 1229
-    with pytest.raises(ValueError, match="max_rattle_impacts"):
-        IntegratorOptions(max_rattle_impacts=-1)
-
-
-@pytest.mark.slow
-@pytest.mark.pinocchio
-def test_rattle_with_larger_v_stick_matches_pinocchio():
-    """1229 ever slower impacts, then the rest: the rest's start, the end of the accumulation,
-    agrees to the two engines' errors plus the floor (:func:`agreement_bound`).  There RK4 at
-    1000 steps per period is not yet of order 4 (local order 2.2 from N to 2N: measured 3.1e-5,
-    6.3e-6, 8.0e-7 off the converged start at N, 2N, 4N), which the ladder's measured ρ takes
-    into account."""
-    sc = nd_scenario(paper_parameters(0.0), X_RATTLE, t_end=14.0, dt_out=0.5)
-    ref = make_engine("reference", sc, v_stick=1e-3).simulate()
-    pin = make_engine("pinocchio", sc, v_stick=1e-3).simulate()
-    assert ref.status.ok and pin.status.ok
-    assert len(ref.impacts) == len(pin.impacts) == 1229
-    assert [c.constraint for c in ref.contacts] == [c.constraint for c in pin.contacts] == [3]
-    refs = [ref] + [make_engine("reference", sc, v_stick=1e-3, steps_per_period=n).simulate() for n in (2000, 4000)]
-    pins = [pin, make_engine("pinocchio", sc, v_stick=1e-3, rtol=sc.run.rtol / 100,
-                             atol=sc.run.atol / 100).simulate()]
-    tol = agreement_bound(sc, refs, pins, v_stick=1e-3)
-    diff = differences(ref, pin)
-    print(f"reference vs pinocchio: {diff}; derived {tol}")
-    assert diff["contacts"] <= tol["contacts"], (diff, tol)
 
 
 # ------------------------------------------------------- return codes, pauses, wall clock --
