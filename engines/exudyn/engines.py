@@ -155,7 +155,7 @@ class ExudynMinimalEngine(_ExudynEngine):
         contact_substeps: implicit steps per lattice step while points are held (default 16:
             the held phases' trapezoidal rule is second order; at 16 substeps its error on the
             contact times is below 5e-7 on the built-in contact scenarios, at 8 it reaches
-            1.5e-6 -- tests/engines/test_exudyn_contact.py).
+            1.5e-6 -- tests/engines/test_exudyn_held.py).
         max_events_per_step: impacts allowed in one step before Status.MAX_EVENTS (1000).
         max_rattle_impacts: a run of this many consecutive impacts of one point stops the run
             (IMPACT_ACCUMULATION); this loop's rule: each less than one step after the last,
