@@ -146,13 +146,6 @@ def windows(sides, facts: dict, impact_time_tol: float, contact_time_tol: float,
 def _term(cal: Calibration, case: str, side: Side, quantity: str, role: str) -> dict:
     law = side.law
     fit = cal.fit(case, side.engine, law.line, quantity)
-    if fit.constant is None and fit.failed and not fit.excluded:
-        # not "below the floor": no calibration run reproduced the case, so nothing says how
-        # large this engine's error is -- a tolerance cannot be derived (never the floor's)
-        raise Underivable(f"{side.engine} ({law.line}) on case {case!r}: no calibration run at "
-                          f"{law.setting} = {', '.join(f'{v:.4g}' for v in fit.failed)} reproduced the case "
-                          f"({cal.path}), so its {quantity.replace('_', ' ')} tolerance cannot be derived; "
-                          "run `mbxval calibrate` with a longer timeout, or compare at another setting")
     value = fit.predict(law.value)
     o, ci = fit.fitted.get("order", math.nan), fit.fitted.get("order_ci95", math.nan)
     return {"role": role, "engine": side.engine, "line": law.line, "setting": law.setting,
@@ -198,7 +191,18 @@ def derive(case: str, engine: Side, reference: Side, calibration: Calibration, *
     cal_case = calibration.case(case)
     t_valid = math.inf
     for side in (engine, reference):
-        calibration.line(case, side.engine, side.law.line)  # raises when missing
+        points = calibration.line(case, side.engine, side.law.line)["points"]  # raises when missing
+        unfinished = [p for p in points if not p.get("ok") and p.get("status", "ERROR") == "ERROR"]
+        if unfinished and not any(p.get("ok") for p in points):
+            # no calibration run finished (timed out, crashed): nothing measured this engine's
+            # error on the case, so no tolerance can be derived -- never the floor's instead.
+            # (Runs that finished without reproducing the case are measured: their engine
+            # cannot reproduce it, and its comparison fails on its own errors.)
+            raise Underivable(
+                f"{side.engine} ({side.law.line}) on case {case!r}: no calibration run finished "
+                f"({'; '.join(str((p.get('why') or ['?'])[0]) for p in unfinished[:2])}; {calibration.path}), "
+                "so its tolerances cannot be derived; run `mbxval calibrate` with a longer timeout, "
+                "or compare at another setting")
         t_valid = min(t_valid, calibration.t_valid(case, side.engine, side.law.line, side.law.value))
     for q in QUANTITIES:
         name = TOLERANCE_OF[q]

@@ -130,12 +130,18 @@ def test_by_hand_and_missing_laws():
 
 
 def test_a_law_no_calibration_run_reproduced_derives_no_tolerance():
-    """Every calibration run of the engine failed (timed out, or did not reproduce the case):
-    nothing measures its error, so no tolerance is derived -- never the floor's instead."""
+    """No calibration run of the engine finished (timed out, crashed): nothing measures its
+    error, so no tolerance is derived -- never the floor's instead."""
     cal = calibration([("a", RK4, {"state": 30.0}, {"ok": False}), ("ref", RK4, {"state": 2.0}, {})],
                       floor=1e-12)
-    with pytest.raises(Underivable, match=r"a \(rk4\) on case 'c': no calibration run .* reproduced the case"):
+    for p in cal.line("c", "a", RK4.line)["points"]:
+        p.update(status="ERROR", why=["TIME_LIMIT: timed out after 300 s"], errors={})
+    with pytest.raises(Underivable, match=r"a \(rk4\) on case 'c': no calibration run finished \(TIME_LIMIT"):
         derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), cal)
+    # runs that finished without reproducing the case measured the engine: derived (and failing)
+    for p in cal.line("c", "a", RK4.line)["points"]:
+        p.update(status="SUCCESS", why=["1 missed impact"])
+    assert derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), cal).tolerances.state_tol > 0
     # an engine whose errors all sit below the floor is not that: its tolerance is the floor's
     quiet = calibration([("a", RK4, {"state": 1e-30}, {}), ("ref", RK4, {"state": 1e-30}, {})], floor=1e-12)
     d = derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), quiet)
