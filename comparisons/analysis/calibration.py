@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -272,7 +273,7 @@ def load_calibration(path=None) -> Calibration:
     missing file is an empty calibration, a damaged one a :class:`CalibrationError`."""
     path = Path(path) if path is not None else default_calibration_path()
     if not path.is_file():
-        return Calibration(path=str(path))
+        return Calibration(path=_shown(path))
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -286,4 +287,16 @@ def load_calibration(path=None) -> Calibration:
                 if not isinstance(entry.get("points"), list) or "order" not in entry:
                     raise CalibrationError(f"calibration {path}: cases.{key}.engines.{engine}.{line}: "
                                            "expected 'order' and a list of 'points'")
-    return Calibration(data=data, path=str(path))
+    return Calibration(data=data, path=_shown(path))
+
+
+def _shown(path: Path) -> str:
+    """How a calibration file is named in messages and derivations (which go into reports):
+    the committed one by its place in the checkout, another relative to the working directory
+    where it lies below it, else as given -- no machine path for the committed file."""
+    try:
+        if path.resolve() == default_calibration_path().resolve() and not os.environ.get("MBXVAL_CALIBRATION"):
+            return "reports/workprecision/calibration.json"
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(path)
