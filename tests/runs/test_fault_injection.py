@@ -17,10 +17,16 @@ import pytest
 GRID = ["basins", "paper-q07885-green", "--resolution", "10", "--exponent-periods", "0", "--quiet"]
 CELLS = 100  # the 10 x 10 grid above: long enough (about 1 s) to interrupt in its middle
 #: the serial sweep's grid: 20 x 20 (about 4 s here), so that the interrupt sent after its first
-#: points lands in its middle also when the machine is loaded (at 10 x 10 a busy machine could
-#: finish the sweep before the signal arrived)
+#: points lands well inside it
 SERIAL = ["--resolution", "20"]
 SERIAL_CELLS = 400
+
+
+def _default_sigint():
+    """In the child, before exec: SIGINT as a terminal delivers it.  A shell's background job
+    inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler: a test run
+    in the background would see the interrupt ignored and the sweep finish."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _records(store: Path) -> int:
@@ -32,7 +38,8 @@ def _records(store: Path) -> int:
 def _start(args, store: Path):
     cmd = [sys.executable, "-m", "mbxval.comparisons.cli", *GRID, "--store", str(store), *args]
     # a later --resolution overrides the grid's
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
 
 
 def _wait_for_records(proc, store: Path, n: int, timeout: float = 120.0) -> int:
