@@ -30,9 +30,11 @@ def _default_sigint():
 
 
 def _records(store: Path) -> int:
-    if not store.exists():
+    try:  # the output check creates the store and removes it again before the sweep begins
+        data = store.read_bytes()
+    except FileNotFoundError:
         return 0
-    return max(sum(1 for line in store.read_bytes().split(b"\n") if line.strip()) - 1, 0)
+    return max(sum(1 for line in data.split(b"\n") if line.strip()) - 1, 0)
 
 
 def _start(args, store: Path):
