@@ -8,56 +8,17 @@ gradients.  No engine computes with these; the tests compare the engines' result
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
-from mbxval.reference import load_scenario, model
+# the rule's formulas are the conformance suite's (written once); the tests add their checks
+from mbxval.comparisons.conformance.formulas import V_PSI, energy, held_kkt, newton, phases, terms, v_scenario
+
+__all__ = ["VELOCITY_TOL", "terms", "held_kkt", "newton", "energy", "phases", "check_newton", "V_PSI",
+           "v_scenario"]
 
 #: impact velocities against the Newton rule at the same state: one linear solve each
 VELOCITY_TOL = 1e-12
-
-
-def terms(sc, x, t):
-    """M, r = M ψ̈_free, G (rows ∇h_i), Ġψ̇ (curvature), h, ḣ from the reference model."""
-    m, p = model(), sc.params.vector()
-    x = np.asarray(x, float)
-    M = np.array(m.mass_matrix(x, p))
-    acc = np.array(m.rhs(x, t, p)).ravel()[3:]
-    h, hd, G = (np.array(a) for a in m.gaps(x, p))
-    curv = np.array(m.gap_acceleration(x, t, p)).ravel() - G @ acc
-    return M, M @ acc, G, curv, h.ravel(), hd.ravel()
-
-
-def held_kkt(sc, x, t, rows):
-    """ψ̈, λ (rows) and ḧ (all three) with ``rows`` held, by a KKT solve."""
-    M, r, G, curv, _, _ = terms(sc, x, t)
-    rows = list(rows)
-    n = len(rows)
-    K = np.zeros((3 + n, 3 + n))
-    K[:3, :3], K[:3, 3:], K[3:, :3] = M, -G[rows].T, G[rows]
-    sol = np.linalg.solve(K, np.r_[r, -curv[rows]])
-    acc, lam = sol[:3], sol[3:]
-    return acc, lam, G @ acc + curv
-
-
-def newton(sc, x, rows, e):
-    """ψ̇⁺, Λ of the generalised Newton impact on ``rows``."""
-    M, _, G, _, _, _ = terms(sc, x, 0.0)
-    Ga = G[list(rows)]
-    D = Ga @ np.linalg.solve(M, Ga.T)
-    lam = np.linalg.solve(D, -(1.0 + e) * (Ga @ x[3:]))
-    return x[3:] + np.linalg.solve(M, Ga.T @ lam), lam
-
-
-def energy(sc, x, t):
-    E, pf, pd = model().energy(np.asarray(x, float), t, sc.params.vector())
-    return float(E), float(pf) - float(pd)
-
-
-def phases(res, constraint):
-    return [c for c in res.contacts if c.constraint == constraint]
 
 
 def check_newton(sc, x, imps, active, *, tol=VELOCITY_TOL, dpsi_minus_tol=0.0):
@@ -86,16 +47,3 @@ def check_newton(sc, x, imps, active, *, tol=VELOCITY_TOL, dpsi_minus_tol=0.0):
     np.testing.assert_allclose(vp, ref_vp, rtol=0, atol=tol)
     np.testing.assert_allclose(lam, ref_lam, rtol=1e-9)
     return G @ vp
-
-
-#: O2 and the tip on the wall (eta = 0.9), rods 2 and 3 an inverted V with O3 above the wall:
-#: an upward percussion at O2 lifts the tip (the Delassus off-diagonal is positive)
-V_PSI = np.array([-math.acos(0.9), math.pi - 1.25, 1.25])
-
-
-def v_scenario():
-    base = load_scenario("two-point-contact")
-    nd = base.params.replace(eta=0.9)
-    return load_scenario({"name": "inverted-v", "nondimensional": nd.as_dict(),
-                          "initial": {"psi": [math.pi] * 3, "dpsi": [0.0, 0.0, 0.0]},
-                          "run": {"t_end": 1e-3, "dt_out": 1e-3}})

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from functools import partial
 
 import numpy as np
 
@@ -48,16 +47,16 @@ from mbxval.reference.results import ContactPhase, Impact, SimulationError, Stat
 
 from ..plumbing import RattleGuard, Stop, WallClock
 from ..protocol import RawRun
-from .build import LeafSystem
 from .contact import OpenContact, hc_alpha, resume_onset_speed
+from .watch import Watch
 
 try:
     from pydrake.multibody.tree import JacobianWrtVariable
-    from pydrake.systems.framework import EventStatus, PublishEvent, WitnessFunctionDirection
+    from pydrake.systems.framework import EventStatus
 except ImportError:  # pragma: no cover - exercised only without drake
     pass
 
-__all__ = ["Watch", "ContinuousRun", "DiscreteRun"]
+__all__ = ["Watch", "ContinuousRun", "DiscreteRun"]  # Watch: .watch, re-exported
 
 #: a contact longer than this many undamped half-periods π sqrt(m*/k) is a contact phase
 PHASE_HALF_PERIODS = 2.0
@@ -67,77 +66,6 @@ MAX_DEPTH = 0.1
 EXPLICIT = ("runge_kutta3", "bogacki_shampine3", "runge_kutta5")
 #: times a continuous run may go back to its last accepted step (see ContinuousRun.recover)
 MAX_RECOVERIES = 20
-
-
-class Watch(LeafSystem):
-    """Witness functions on the gaps of O2, O3, O4 (input: the plant's state).
-
-    Two witnesses: ``onset``, the smallest gap of the points off the wall (positive, then
-    non-positive: a point reaches the wall), and ``separation``, the largest gap of the
-    points on it (negative, then non-negative: a point leaves); both are continuous, so
-    the Simulator isolates their zeros.  ``in_contact[i]`` (set by the loop) says which
-    points are on the wall; a triggered witness appends its kind to ``fired`` and ends the
-    Simulator's ``AdvanceTo`` (the loop then finds the point).  The gaps come from
-    Drake's kinematics on a scratch context of the plant (``CalcPointsPositions`` of the
-    points in their rods' frames), once per distinct state.  Without a wall there are
-    no witnesses.
-    """
-
-    def __init__(self, plant, bodies, offsets, wall_depth: float):
-        super().__init__()
-        self.port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
-        self.plant, self.world = plant, plant.world_frame()
-        self.frames = [b.body_frame() for b in bodies]
-        self.scratch = plant.CreateDefaultContext()
-        self.nq = plant.num_positions()
-        self.offsets = [np.asarray(p, float).reshape(3, 1) for p in offsets]
-        self.depth = float(wall_depth)
-        self.active = math.isfinite(self.depth)
-        self.in_contact = [False, False, False]
-        self.fired: list[str] = []
-        self._key, self._gaps = None, None
-        self.onset = self.MakeWitnessFunction(
-            "a point reaches the wall", WitnessFunctionDirection.kPositiveThenNonPositive,
-            self._onset_value, PublishEvent(partial(self._fire, "onset")))
-        self.separation = self.MakeWitnessFunction(
-            "a point leaves the wall", WitnessFunctionDirection.kNegativeThenNonNegative,
-            self._separation_value, PublishEvent(partial(self._fire, "separation")))
-
-    def gaps(self, q) -> np.ndarray:
-        """h_i l1 = y(O_{i+2}) + h [m] at positions q (3,), from the plant's kinematics."""
-        key = q.tobytes()
-        if key != self._key:
-            self.plant.SetPositions(self.scratch, q)
-            self._gaps = np.array([
-                self.plant.CalcPointsPositions(self.scratch, f, p, self.world)[1, 0] + self.depth
-                for f, p in zip(self.frames, self.offsets)])
-            self._key = key
-        return self._gaps
-
-    def _values(self, context):
-        return self.gaps(self.port.Eval(context)[:self.nq])
-
-    def _onset_value(self, context) -> float:
-        g = self._values(context)
-        return float(min(g[i] for i in range(3) if not self.in_contact[i]))
-
-    def _separation_value(self, context) -> float:
-        g = self._values(context)
-        return float(max(g[i] for i in range(3) if self.in_contact[i]))
-
-    def _fire(self, kind, context, event):
-        self.fired.append(kind)
-        return EventStatus.ReachedTermination(self, kind)
-
-    def DoGetWitnessFunctions(self, context):
-        if not self.active:
-            return []
-        out = []
-        if not all(self.in_contact):
-            out.append(self.onset)
-        if any(self.in_contact):
-            out.append(self.separation)
-        return out
 
 
 class _Run:

@@ -48,8 +48,7 @@ def siconos_version() -> str:
     """Siconos' version as the system Python imports it; :class:`SiconosUnavailable` if it cannot."""
     py = system_python()
     try:
-        proc = subprocess.run([py, "-c", "import siconos, siconos.kernel; print(siconos.version)"],
-                              capture_output=True, text=True, timeout=60)
+        proc = subprocess.run([py, str(WORKER_SCRIPT), "--version"], capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.TimeoutExpired) as exc:
         raise SiconosUnavailable(f"siconos: cannot run the system Python {py} ({exc}); "
                                  f"install Siconos with `{INSTALL_HINT}`", name="siconos") from None

@@ -103,5 +103,13 @@ def main() -> int:
         send(reply)
 
 
+def version() -> int:
+    """``worker.py --version``: Siconos' version on stdout if this Python imports it (exit 0)."""
+    import siconos
+    import siconos.kernel  # noqa: F401 -- the part the engines need
+    sys.stdout.write(f"{siconos.version}\n")
+    return 0
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(version() if sys.argv[1:] == ["--version"] else main())
