@@ -99,9 +99,14 @@ class DerivedTolerances:
     derivations: dict = field(default_factory=dict)
     t_valid: float = math.inf
     case: str = ""
+    #: engine -> why none of its calibrated settings reproduced the case (its runs finished but
+    #: missed events or left the case's orbit): its law has no constant, so its tolerances are
+    #: the floor's, and a failure of the pair is this engine's, not a tolerance's
+    unreproduced: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"case": self.case, "t_valid": self.t_valid if math.isfinite(self.t_valid) else None,
+                "unreproduced": dict(self.unreproduced),
                 "tolerances": self.tolerances.to_dict(),
                 "derivations": {k: d.to_dict() for k, d in self.derivations.items()}}
 
@@ -158,7 +163,9 @@ def _term(cal: Calibration, case: str, side: Side, quantity: str, role: str) -> 
 def _law_text(terms, safety, floor_value, floor_factor, value) -> str:
     parts = []
     for t in terms:
-        if t["constant"] is None:
+        if t["constant"] is None and t["failed"] and not t["points"] and not t["excluded"]:
+            parts.append(f"{t['engine']} ({t['line']}): no calibrated setting reproduces the case")
+        elif t["constant"] is None:
             parts.append(f"{t['engine']} ({t['line']}): below the floor at every calibrated setting")
         else:
             parts.append(f"{t['engine']} {t['constant']:.3g}·{t['setting']}^{t['order']:g} at "
@@ -187,7 +194,7 @@ def derive(case: str, engine: Side, reference: Side, calibration: Calibration, *
     for key in by_hand:
         if key not in Tolerances.keys():
             raise ValueError(f"tolerance {key!r}: unknown (known: {', '.join(Tolerances.keys())})")
-    values, der = {}, {}
+    values, der, unreproduced = {}, {}, {}
     cal_case = calibration.case(case)
     t_valid = math.inf
     for side in (engine, reference):
@@ -203,6 +210,8 @@ def derive(case: str, engine: Side, reference: Side, calibration: Calibration, *
                 f"({'; '.join(str((p.get('why') or ['?'])[0]) for p in unfinished[:2])}; {calibration.path}), "
                 "so its tolerances cannot be derived; run `mbxval calibrate` with a longer timeout, "
                 "or compare at another setting")
+        if points and not any(p.get("ok") for p in points):
+            unreproduced[side.engine] = _unreproduced_text(side, points)
         t_valid = min(t_valid, calibration.t_valid(case, side.engine, side.law.line, side.law.value))
     for q in QUANTITIES:
         name = TOLERANCE_OF[q]
@@ -238,7 +247,20 @@ def derive(case: str, engine: Side, reference: Side, calibration: Calibration, *
         if key not in values:
             der[key] = Derivation(key, getattr(base, key), "method", "a parameter of the comparison method")
     tol = base.updated({k: v for k, v in values.items()}, where="derived tolerances")
-    return DerivedTolerances(tolerances=tol, derivations=der, t_valid=t_valid, case=case)
+    return DerivedTolerances(tolerances=tol, derivations=der, t_valid=t_valid, case=case,
+                             unreproduced=unreproduced)
+
+
+def _unreproduced_text(side: Side, points) -> str:
+    """One line: no calibrated setting of ``side`` reproduces the case, with the finest setting's
+    reason (the calibration's own words)."""
+    law = side.law
+    finest = min(points, key=lambda p: float(p["value"]) if law.order > 0 else -float(p["value"]))
+    settings = ", ".join(f"{float(p['value']):.3g}" for p in sorted(points, key=lambda p: float(p["value"])))
+    why = "; ".join(str(w) for w in (finest.get("why") or ["?"]))
+    return (f"no calibrated setting of {side.engine} reproduces the case ({law.setting} = {settings}; "
+            f"at the finest, {float(finest['value']):.3g}: {why}), so its law has no constant and the "
+            "pair is judged at the arithmetic floor's tolerances")
 
 
 def missing_laws(case: str, sides, calibration: Calibration) -> list[tuple[str, str]]:

@@ -531,6 +531,8 @@ def assemble(scenario, engines, jobs, outcomes, *, expect=None, reference, deriv
         pair = compare_pair(ref, results[name], scenario, d.tolerances, lambda1=lambda1, lambda1_source=source,
                             growth=growth, spectra=sp, t_valid=d.t_valid)
         pair.derivation = d
+        if not pair.passed and d.unreproduced:
+            pair.reasons[:0] = list(d.unreproduced.values())
         if any_spectra and pair.spectrum is None:
             missing = {k: v for k, v in spectrum_errors.items() if k in (reference, name)}
             # an engine without any spectrum method is not a failure of the comparison

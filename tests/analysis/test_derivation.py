@@ -141,11 +141,18 @@ def test_a_law_no_calibration_run_reproduced_derives_no_tolerance():
     # runs that finished without reproducing the case measured the engine: derived (and failing)
     for p in cal.line("c", "a", RK4.line)["points"]:
         p.update(status="SUCCESS", why=["1 missed impact"])
-    assert derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), cal).tolerances.state_tol > 0
+    d = derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), cal)
+    assert d.tolerances.state_tol > 0
+    # ... and the derivation says so, with the finest setting's reason, not "below the floor"
+    assert set(d.unreproduced) == {"a"}
+    assert "no calibrated setting of a reproduces the case" in d.unreproduced["a"]
+    assert f"at the finest, {min(RK4.ladder_values()):.3g}: 1 missed impact" in d.unreproduced["a"]
+    assert "a (rk4): no calibrated setting reproduces the case" in d.derivations["state_tol"].text
     # an engine whose errors all sit below the floor is not that: its tolerance is the floor's
     quiet = calibration([("a", RK4, {"state": 1e-30}, {}), ("ref", RK4, {"state": 1e-30}, {})], floor=1e-12)
     d = derive("c", Side("a", {}, RK4), Side("ref", {}, RK4), quiet)
     assert d.tolerances.state_tol == pytest.approx(FLOOR_SAFETY * 1e-12, rel=1e-12)
+    assert not d.unreproduced and "below the floor at every calibrated setting" in d.derivations["state_tol"].text
 
 
 def test_method_parameters_come_from_the_base():
