@@ -106,6 +106,8 @@ _EXPORTS = {
     "continuation": "mbxval.comparisons.studies:continuation",
     "ContinuationSettings": "mbxval.comparisons.studies:ContinuationSettings",
     "ContinuationResult": "mbxval.comparisons.studies:ContinuationResult",
+    "curves": "mbxval.comparisons.studies:curves",
+    "CurvesResult": "mbxval.comparisons.studies:CurvesResult",
     "workprecision": "mbxval.comparisons.studies:workprecision",
     "WorkPrecisionSettings": "mbxval.comparisons.studies:WorkPrecisionSettings",
     "WorkPrecisionResult": "mbxval.comparisons.studies:WorkPrecisionResult",

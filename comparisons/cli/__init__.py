@@ -40,6 +40,7 @@ COMMANDS = {
     "bench": "mbxval.comparisons.cli.bench",
     "bifurcation": "mbxval.comparisons.cli.bifurcation",
     "continuation": "mbxval.comparisons.cli.continuation",
+    "curves": "mbxval.comparisons.cli.curves",
     "poincare": "mbxval.comparisons.cli.poincare",
     "basins": "mbxval.comparisons.cli.basins",
     "compare": "mbxval.comparisons.cli.compare",

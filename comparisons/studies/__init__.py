@@ -54,6 +54,8 @@ from .continuation.continuation import (
     scenario_seed,
     sweep_seeds,
 )
+from .continuation.curve_records import Codim2Point, Curve, CurvePoint, CurvesResult
+from .continuation.curves import CurveSettings, curves, curves_summary
 from .continuation.orbits import (
     OrbitMeasures,
     OrbitSettings,
@@ -167,6 +169,8 @@ __all__ = [
     "KINDS", "OrbitPoint", "LocatedBifurcation", "BranchSeed", "Branch", "ContinuationResult",
     "continuation_summary", "transition_table", "measure_transitions", "transition_table_text",
     "COMMITTED_SWEEP", "TRANSITION_ROLES",
+    # two-parameter curves of codimension-one points
+    "CurveSettings", "curves", "curves_summary", "CurvesResult", "Curve", "CurvePoint", "Codim2Point",
     # text, the paper
     "bifurcation_summary", "basins_summary", "poincare_summary", "exponent_vs_step_summary",
     "PAPER_TRANSITIONS", "PAPER_WINDOWS",

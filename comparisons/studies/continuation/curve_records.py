@@ -34,7 +34,7 @@ import numpy as np
 from .records import complex_pairs
 
 __all__ = ["CurvePoint", "Codim2Point", "Curve", "CurvesResult", "CURVE_KINDS",
-           "critical_indices", "tests", "RESONANT_ANGLES"]
+           "critical_indices", "codim2_tests", "RESONANT_ANGLES"]
 
 #: the kinds of curves (the codimension-one points continued)
 CURVE_KINDS = ("fold", "period-doubling", "neimark-sacker", "grazing")
@@ -77,7 +77,7 @@ def _sign(v: float) -> int:
     return 1 if v > 0 else -1 if v < 0 else 0
 
 
-def tests(kind: str, mu: np.ndarray, crit: list[int]) -> dict[str, float]:
+def codim2_tests(kind: str, mu: np.ndarray, crit: list[int]) -> dict[str, float]:
     """The codimension-two test functions at one curve point: name -> a value whose sign
     change between two points is that point (names as in the module docstring)."""
     mu = np.asarray(mu, complex)

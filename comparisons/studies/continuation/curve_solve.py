@@ -15,7 +15,7 @@ import numpy as np
 from mbxval.reference.params import NondimParams, ParameterError
 from mbxval.reference.results import SimulationError
 
-from .curve_records import critical_indices, tests
+from .curve_records import codim2_tests, critical_indices
 from .orbits import (
     PeriodMaps,
     multipliers,
@@ -72,7 +72,7 @@ class Solver:
 
     def tests(self, sol: Solution) -> dict:
         if sol._tests is None:
-            sol._tests = tests(self.kind, sol.mu, sol.crit)
+            sol._tests = codim2_tests(self.kind, sol.mu, sol.crit)
         return sol._tests
 
     # -- the defining condition -----------------------------------------

@@ -185,6 +185,7 @@ def _follow(solver: Solver, first: Solution, direction: float, lo2: float, hi2: 
     the end (direction, reason, point)."""
     pts, found = [first], []
     h = step
+    u = 0.0   # p2 - first.p2 in steps: whole steps give p2 = first.p2 ± n step exactly
     bound = hi2 if direction > 0 else lo2
     name = "up" if direction > 0 else "down"
 
@@ -199,7 +200,7 @@ def _follow(solver: Solver, first: Solution, direction: float, lo2: float, hi2: 
             return end("end of the range")
         if time.monotonic() > deadline:
             return end(f"time budget ({s.time_budget:g} s)")
-        p2 = a.p2 + direction * h
+        p2 = first.p2 + direction * (u + h / step) * step
         if (p2 - bound) * direction > 0.0:
             p2 = bound
         if len(pts) >= 2:
@@ -250,6 +251,7 @@ def _follow(solver: Solver, first: Solution, direction: float, lo2: float, hi2: 
         pts.append(b)
         if progress is not None:
             progress(1)
+        u += h / step
         h = min(step, 2.0 * h)
     return end(f"max points ({s.max_points})")
 
