@@ -25,6 +25,7 @@ from . import _budget
 from ._common import (
     add_scenario_argument,
     dump_json,
+    finite_float,
     nonnegative_int,
     parse_options,
     positive_float,
@@ -60,7 +61,7 @@ def add_arguments(p):
     p.add_argument("--param2", required=True, help="second non-dimensional parameter")
     p.add_argument("--range2", required=True, metavar="LO:HI",
                    help="--param2 interval (holding the scenario's value, where curves start)")
-    p.add_argument("--at", type=float, default=None, metavar="VALUE",
+    p.add_argument("--at", type=finite_float, default=None, metavar="VALUE",
                    help="continue the located points nearest this --param value first")
     p.add_argument("--max-curves", type=_bounded_int(MAX_CURVES), default=4, metavar="N",
                    help=f"curves at most (default 4, at most {MAX_CURVES})")
@@ -88,6 +89,9 @@ def add_arguments(p):
                    help="engine option (repeatable)")
     p.add_argument("--tangent-eps", type=positive_float, default=None, metavar="EPS",
                    help="perturbation tangent's step, on an engine without variational equations")
+    p.add_argument("--level", type=finite_float, action="append", default=[], metavar="VALUE",
+                   help="also print where each curve reaches --param = VALUE (linear between "
+                        "its points; repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -167,8 +171,15 @@ def run(args) -> int:
         res = curves(sc, kind=args.kind, param=args.param, lo=lo, hi=hi, param2=args.param2,
                      lo2=lo2, hi2=hi2, seeds=seeds, at=args.at, engine=args.engine,
                      options=options, settings=settings, progress=bar.update)
+    out = res.to_dict()
+    for c, d in zip(res.curves, out["curves"]):
+        d["levels"] = [{"value": v, args.param2: c.level(v)} for v in args.level]
     if args.json:
-        dump_json(res.to_dict())
+        dump_json(out)
     else:
         print(curves_summary(res))
+        for i, c in enumerate(out["curves"]):
+            for lv in c["levels"]:
+                where = ", ".join(f"{v:.8f}" for v in lv[args.param2]) or "nowhere on the curve"
+                print(f"  curve {i} reaches {args.param} = {lv['value']:g} at {args.param2} = {where}")
     return 0 if res.curves else 1
