@@ -58,6 +58,8 @@ def add_arguments(p):
     p.add_argument("--param", default="q1", help="first non-dimensional parameter (default q1)")
     p.add_argument("--range", required=True, metavar="LO:HI",
                    help="--param interval: where the point is located, and the curve stays")
+    p.add_argument("--bounds", default=None, metavar="LO:HI",
+                   help="--param interval the curves stay in (default --range; must hold it)")
     p.add_argument("--param2", required=True, help="second non-dimensional parameter")
     p.add_argument("--range2", required=True, metavar="LO:HI",
                    help="--param2 interval (holding the scenario's value, where curves start)")
@@ -120,6 +122,11 @@ def _check(args, sc):
             except ParameterError as exc:
                 raise ValueError(f"{flag} {a:g}:{b:g}: {name} = {v:g} is not a valid value "
                                  f"({exc})") from None
+    bounds = None
+    if args.bounds is not None:
+        bounds = _range(args.bounds, "--bounds")
+        _require(bounds[0] <= lo and hi <= bounds[1], f"--bounds {args.bounds}: must hold "
+                 f"--range {args.range}")
     v2 = getattr(sc.params, args.param2)
     _require(lo2 <= v2 <= hi2, f"--range2 {args.range2}: the scenario's {args.param2} = {v2:g}, "
              "where the curves start, lies outside it")
@@ -129,7 +136,7 @@ def _check(args, sc):
     _require(args.time_budget * args.max_curves <= _budget.RUN_LIMIT,
              f"--time-budget {args.time_budget:g}: times --max-curves {args.max_curves} is over "
              f"the command's limit of {_budget.RUN_LIMIT:g} s; lower either")
-    return lo, hi, lo2, hi2
+    return lo, hi, lo2, hi2, bounds
 
 
 def run(args) -> int:
@@ -140,7 +147,7 @@ def run(args) -> int:
     from ..studies.continuation.curves import CurveSettings, curves, curves_summary
 
     sc = scenario_from_args(args)
-    lo, hi, lo2, hi2 = _check(args, sc)
+    lo, hi, lo2, hi2, bounds = _check(args, sc)
     orbit = studies.OrbitSettings(rtol=args.rtol, **(
         {"tangent_eps": args.tangent_eps} if args.tangent_eps is not None else {}))
     engine = _engine(args, sc, orbit)
@@ -169,7 +176,7 @@ def run(args) -> int:
                                        max_period=args.max_period, maps=maps)
                  for name, x0 in starts]
         res = curves(sc, kind=args.kind, param=args.param, lo=lo, hi=hi, param2=args.param2,
-                     lo2=lo2, hi2=hi2, seeds=seeds, at=args.at, engine=args.engine,
+                     lo2=lo2, hi2=hi2, seeds=seeds, at=args.at, bounds=bounds, engine=args.engine,
                      options=options, settings=settings, progress=bar.update)
     out = res.to_dict()
     for c, d in zip(res.curves, out["curves"]):

@@ -78,6 +78,41 @@ def test_curve_passes_through_the_one_parameter_points_at_two_omega1(name, kind,
         assert err < 1e3 * TOL
 
 
+def test_neimark_sacker_curve_meets_the_1_3_resonance_where_the_pair_is_at_a_third_turn():
+    # blue's pair turns at 0.391 turns (arg μ / 2π) at ω1 = 1 and slower forcing lowers it:
+    # the curve crosses 1/3 near ω1 = 0.96, where the regula falsi in ω1 locates it
+    sc = load_scenario("paper-q07885-blue")
+    s = studies.CurveSettings(step=5e-3, max_points=10, max_period=1, max_curves=1)
+    (curve,) = studies.curves(sc, kind="neimark-sacker", lo=0.7880, hi=0.7885, param2="omega1",
+                              lo2=0.955, hi2=1.0, at=0.7883, bounds=(0.75, 0.80),
+                              settings=s).curves
+    (r13,) = [c for c in curve.codim2 if c.kind == "1:3 resonance"]
+    q1, w = r13.point
+    assert r13.precision <= s.codim2_tol
+    # independently: the one-parameter continuation at that ω1 (seeded from the nearest curve
+    # orbit) locates a Neimark-Sacker point at the curve's q1 -- within the resonance's
+    # precision, the two locations' TOL and the change of q1 along the curve over it -- whose
+    # pair is at a third of a turn, to the angle's change over the same distances: along the
+    # curve (|dθ/dω1| · precision) and along the branch (|dθ/dq1| · TOL)
+    near = min(curve.points, key=lambda p: abs(p.p2 - w))
+    seed = studies.BranchSeed(label="curve orbit", value=near.p1, state=near.state, period=1)
+    res = studies.continuation(sc.with_params(omega1=w), lo=q1 - 3e-4, hi=q1 + 3e-4, seeds=[seed],
+                               settings=studies.ContinuationSettings(max_period=1, locate_tol=TOL))
+    (branch,) = res.branches
+    (ns,) = [f for f in branch.bifurcations if f.kind == "neimark-sacker"]
+
+    def turns(mu):
+        return abs(np.angle(complex(mu))) / (2 * math.pi)
+    pts = sorted(curve.points, key=lambda p: abs(p.p2 - w))[:2]
+    dtheta_dw = abs(turns(pts[0].critical[0]) - turns(pts[1].critical[0])) / abs(pts[0].p2 - pts[1].p2)
+    dq1_dw = abs(pts[0].p1 - pts[1].p1) / abs(pts[0].p2 - pts[1].p2)
+    bp = sorted(branch.points, key=lambda p: abs(p.value - ns.value))[:2]
+    upper = [max(p.multipliers, key=lambda m: (complex(m).imag > 0, -abs(abs(m) - 1))) for p in bp]
+    dtheta_dq1 = abs(turns(upper[0]) - turns(upper[1])) / abs(bp[0].value - bp[1].value)
+    assert abs(ns.value - q1) <= dq1_dw * r13.precision + 2 * TOL
+    assert abs(turns(ns.critical) - 1 / 3) <= dtheta_dw * r13.precision + dtheta_dq1 * TOL
+
+
 # ---------------------------------------------------------- a known grazing ----
 
 def _depth(params, x0, samples=2000):

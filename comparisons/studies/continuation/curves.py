@@ -315,7 +315,7 @@ def _check(scenario: Scenario, kind, param, lo, hi, param2, lo2, hi2) -> None:
 
 def curves(scenario: Scenario, *, kind: str, param: str = "q1", lo: float, hi: float,
            param2: str, lo2: float, hi2: float, seeds=(), starts=None, at: float | None = None,
-           engine: str = "reference", options: dict | None = None,
+           bounds: tuple[float, float] | None = None, engine: str = "reference", options: dict | None = None,
            settings: CurveSettings | None = None, progress=None) -> CurvesResult:
     """Continue the ``kind`` points of the scenario's periodic orbits in (param, param2).
 
@@ -323,11 +323,15 @@ def curves(scenario: Scenario, *, kind: str, param: str = "q1", lo: float, hi: f
     param2) to start from; None: those of ``kind`` that the one-parameter
     :func:`~.continuation.continuation` in ``param`` over [lo, hi] from ``seeds`` (default:
     the scenario's own seed) locates, nearest ``at`` first, at most ``max_curves``.  Each is
-    continued in param2 over [lo2, hi2] while p1 stays in [lo, hi].  progress: called with 1
+    continued in param2 over [lo2, hi2] while p1 stays in ``bounds`` (default [lo, hi]; it
+    must hold [lo, hi]).  progress: called with 1
     after each curve point.
     """
     s = settings or CurveSettings()
     _check(scenario, kind, param, lo, hi, param2, lo2, hi2)
+    b_lo, b_hi = (lo, hi) if bounds is None else (float(bounds[0]), float(bounds[1]))
+    if not b_lo <= lo < hi <= b_hi:
+        raise ValueError(f"bounds: [{b_lo:g}, {b_hi:g}] must hold [lo, hi] = [{lo:g}, {hi:g}]")
     t0 = time.monotonic()
     maps = PeriodMaps(scenario, engine, dict(options or {}))
     skipped = []
@@ -345,7 +349,7 @@ def curves(scenario: Scenario, *, kind: str, param: str = "q1", lo: float, hi: f
     out = []
     for bif in list(starts)[:s.max_curves]:
         solver = Solver(kind, scenario.params, param, param2, bif.period, settings=s, maps=maps,
-                        lo=lo, hi=hi)
+                        lo=b_lo, hi=b_hi)
         first = solver.first(bif)
         if first is None:
             skipped.append({"start": bif.to_dict(), "reason": "the point does not solve at "
