@@ -119,7 +119,8 @@ class CurvePoint:
     """One point of a curve: the parameters (p1, p2), the orbit's section state, multipliers
     (by decreasing modulus), the critical ones (none for a grazing), impacts per period, gap
     margin (Eq. 36; zero at a grazing from the side without the impact), the smallest impact
-    rate, the max-norm residual |P^k(x) - x| and the Newton iterations of its solve."""
+    rate, the max-norm residual |P^k(x) - x|, the Newton iterations of its solve and, on a
+    fold curve, the fold's quadratic coefficient (zero at a cusp)."""
 
     p1: float
     p2: float
@@ -131,9 +132,11 @@ class CurvePoint:
     min_impact_speed: float | None
     residual: float
     iterations: int
+    quadratic: float | None = None
 
     def to_dict(self) -> dict:
         return {"point": [self.p1, self.p2], "state": list(self.state),
+                "quadratic_coefficient": self.quadratic,
                 "multipliers": complex_pairs(self.multipliers),
                 "multipliers_abs": [abs(complex(m)) for m in self.multipliers],
                 "critical": complex_pairs(self.critical),

@@ -18,6 +18,7 @@ from mbxval.reference.results import SimulationError
 from .curve_records import codim2_tests, critical_indices
 from .orbits import (
     PeriodMaps,
+    angle_residual,
     multipliers,
     newton_orbit,
     orbit_measures,
@@ -44,6 +45,7 @@ class Solution:
     iterations: int
     impacts: int
     measures: object
+    quadratic: float | None = None
     _tests: dict | None = field(default=None, repr=False)
 
     @property
@@ -66,6 +68,7 @@ class Solver:
         self.side = 1.0
         self.measure = "gap margin"
         self.slope: float | None = None
+        self._v_ref = None   # a fold's first null vector: the orientation of the later ones
 
     def at(self, p1: float, p2: float) -> NondimParams:
         return with_value(with_value(self.params, self.param, p1), self.param2, p2)
@@ -120,10 +123,40 @@ class Solver:
             return J
         return None
 
-    def _solution(self, params, x, p1, p2, mu, idx, r, it, impacts) -> Solution:
+    def _solution(self, params, x, p1, p2, mu, idx, r, it, ev) -> Solution:
         meas = orbit_measures(params, x, self.k, self.s.orbit, maps=self.maps)
+        quad = self._quadratic(params, x, ev, mu[idx[0]]) if self.kind == "fold" else None
         return Solution(x=np.array(x, float), p1=float(p1), p2=float(p2), mu=mu, crit=idx,
-                        residual=r, iterations=it, impacts=impacts, measures=meas)
+                        residual=r, iterations=it, impacts=ev.n_impacts + ev.n_contacts,
+                        measures=meas, quadratic=quad)
+
+    def _quadratic(self, params, x, ev, lam, h: float = 1e-3) -> float | None:
+        """The fold's quadratic coefficient a = w·D²P^k(v, v) / 2 (v, w the right and left
+        eigenvectors of the multiplier +1, w·v = 1; v oriented along the curve's first v):
+        zero at a cusp.  D²P^k(v, v) by central second differences of the period map at
+        x ± h v (truncation O(h²), round-off δ/h² with δ the map's error)."""
+        M = ev.monodromy
+        wr, vr = np.linalg.eig(M)
+        v = np.real(vr[:, int(np.argmin(np.abs(wr - lam)))])
+        v /= np.linalg.norm(v)
+        wl, vl = np.linalg.eig(M.T)
+        w = np.real(vl[:, int(np.argmin(np.abs(wl - lam)))])
+        if abs(w @ v) < 1e-12:
+            return None
+        w = w / (w @ v)
+        if self._v_ref is None:
+            self._v_ref = v
+        elif v @ self._v_ref < 0:
+            v, w = -v, -w
+        try:
+            ends = [period_map(params, x + sg * h * v, self.k, self.s.orbit, variational=False,
+                               maps=self.maps) for sg in (1.0, -1.0)]
+        except (SimulationError, ValueError):
+            return None
+        if not all(e.ok and e.n_impacts == ev.n_impacts for e in ends):
+            return None
+        d2 = angle_residual(ends[0].x_end, ev.x_end) + angle_residual(ends[1].x_end, ev.x_end)
+        return float(0.5 * (w @ d2) / h ** 2)
 
     # -- solves -----------------------------------------------------------
     def solve(self, x0, p1: float, p2: float, previous=None) -> Solution | None:
@@ -154,8 +187,7 @@ class Solver:
             if not np.all(np.isfinite(dz)):
                 return None
             if r < o.newton_tol and abs(dz[6]) < s.tol and np.abs(dz[:6]).max() < 1e3 * s.tol:
-                return self._solution(params, x, p1, p2, mu, idx, r, it,
-                                      ev.n_impacts + ev.n_contacts)
+                return self._solution(params, x, p1, p2, mu, idx, r, it, ev)
             # a damped step: at most 0.05 in the state and a quarter of the p1 range
             scale = min(1.0, 0.05 / max(np.abs(dz[:6]).max(), 1e-300),
                         0.25 * (self.hi - self.lo) / max(abs(dz[6]), 1e-300))

@@ -100,7 +100,7 @@ def _record(sol: Solution, k: int) -> CurvePoint:
                       critical=tuple(complex(sol.mu[i]) for i in sol.crit),
                       impacts_per_period=sol.impacts / k, gap_margin=float(m.gap_margin),
                       min_impact_speed=m.min_impact_speed, residual=sol.residual,
-                      iterations=sol.iterations)
+                      iterations=sol.iterations, quadratic=sol.quadratic)
 
 
 def _locate(solver: Solver, a: Solution, b: Solution, name: str, s: CurveSettings,
@@ -161,6 +161,34 @@ def _grazing_end(kind: str, pts: list[Solution], failed_p2: float) -> Codim2Poin
                            detail=f"the orbit's {what} vanishes (extrapolated from the last "
                                   "points): its impacts change and the curve ends")
     return None
+
+
+def _cusp_end(pts: list[Solution], failed_p2: float) -> Codim2Point | None:
+    """A cusp ahead of the last fold points: where the quadratic coefficient a vanishes.  Near
+    a cusp a is linear in the curve's coordinate u and the parameters are quadratic and cubic
+    in it (the normal form's fold curve (β1, β2) = (2u³, -3u²), a ∝ u), so p1 and p2 are
+    c0 + c2 a² + c3 a³ to O(a⁴): fitted through the last three points and taken at a = 0, if
+    |a| fell along them and the zero lies within twice the failed step of the last point.
+    Precision: the change from the lower-order estimate (a² linear, from the last two)."""
+    if len(pts) < 3 or any(q.quadratic is None for q in pts[-3:]):
+        return None
+    q3 = pts[-3:]
+    a = np.array([q.quadratic for q in q3])
+    if not (abs(a[0]) > abs(a[1]) > abs(a[2]) and np.all(np.sign(a) == np.sign(a[0]))):
+        return None
+    A = np.stack([np.ones(3), a ** 2, a ** 3], axis=1)
+    try:
+        p = tuple(float(np.linalg.solve(A, [getattr(q, n) for q in q3])[0]) for n in ("p1", "p2"))
+    except np.linalg.LinAlgError:
+        return None
+    b, c = q3[-1], q3[-2]
+    w = a[2] ** 2 / (a[2] ** 2 - a[1] ** 2)
+    low = (b.p1 + w * (c.p1 - b.p1), b.p2 + w * (c.p2 - b.p2))
+    if not 0.0 <= (p[1] - b.p2) * math.copysign(1.0, failed_p2 - b.p2) <= 2.0 * abs(failed_p2 - b.p2):
+        return None
+    return Codim2Point(kind="cusp", point=p, precision=max(abs(low[0] - p[0]), abs(low[1] - p[1])),
+                       detail="the fold's quadratic coefficient vanishes (extrapolated: the "
+                              "curve cannot be stepped in p2 through it)")
 
 
 def _turns(pts: list[Solution], param: str) -> list[Codim2Point]:
@@ -226,6 +254,11 @@ def _follow(solver: Solver, first: Solution, direction: float, lo2: float, hi2: 
             if g is not None:
                 found.append(g)
                 return end("the orbit grazes: the curve ends", g.point)
+            g = _cusp_end(pts, p2) if solver.kind == "fold" else None
+            if g is not None:
+                found.append(g)
+                return end("a cusp: the curve turns back in both parameters as the other "
+                           "fold curve", g.point)
             return end("the solve failed at the smallest step (the curve turns back in "
                        f"{solver.param2}, a cusp, or the orbit is lost)")
         if not solver.lo <= b.p1 <= solver.hi:
