@@ -7,7 +7,8 @@ the one-parameter continuation (`mbxval continuation`, to --tol), then each is c
 defining condition: a multiplier +1 or -1, the Neimark-Sacker pair's |mu|^2 = 1) or, for a
 grazing, by secant steps driving the orbit's gap margin (or squared impact rate) to zero.
 Along each curve: the codimension-two points met (1:1, 1:2, 1:3, 1:4 resonances, fold-flip,
-fold-Neimark-Sacker, the continued orbit grazing the wall), the turns of --param, the ends.
+fold-Neimark-Sacker, a fold curve's cusp, the continued orbit grazing the wall), the turns
+of --param, the ends.  --bounds widens the --param interval the curves stay in.
 Every curve stops at --max-points per direction and at --time-budget seconds.
 
 --json prints {"curves": [{"kind", "params": [P, P2], "points": [[v1, v2], ...],

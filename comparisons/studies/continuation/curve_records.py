@@ -21,8 +21,10 @@ codimension-two point (Kuznetsov's names for maps):
   and the curve ends.
 
 A turning point of p1 along the curve (dp1/dp2 changes sign) is reported as a turn, not as
-a codimension-two point: a fold curve's cusp is where the curve turns back in p2 as well
-(the curve, followed in p2, ends there; its end says so).
+a codimension-two point.  A fold curve's **cusp** is where the fold's quadratic coefficient
+vanishes and the curve turns back in both parameters as the other fold curve: followed in
+p2 it ends there, and the end is reported as a cusp when the coefficient falls to zero
+(:func:`~.curves._cusp_end`).
 """
 from __future__ import annotations
 

@@ -31,7 +31,8 @@ Along the curve the codimension-two tests of :mod:`.curve_records` are evaluated
 point and a sign change is located by regula falsi (Illinois) in p2, each iterate a solve
 of the point.  A curve ends at the ends of the p2 range, when it leaves the p1 range, where
 its orbit's impacts change (a grazing of the continued orbit: located by extrapolating the
-vanishing measure), where a solve fails at the smallest step (a turn back in p2, a cusp),
+vanishing measure), where a solve fails at the smallest step (a turn back in p2; on a fold
+curve whose quadratic coefficient falls to zero there, a cusp, located by its normal form),
 at ``max_points`` per direction, or at the curve's ``time_budget``.
 """
 from __future__ import annotations
