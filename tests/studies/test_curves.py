@@ -223,8 +223,8 @@ def test_cusp_end_extrapolates_the_normal_form_cusp():
     # the cusp's normal form x³ + β2 x + β1 = 0: its fold curve (β1, β2) = (2u³, -3u²), the
     # quadratic coefficient 3u; in parameters (p1, p2) = (β1 + 0.5 β2, β2 + 0.1 β1) + (0.78, 1)
     # the curve approaches the cusp (0.78, 1) from u = 0.3 down to 0.1, and the next step fails
+    from mbxval.comparisons.studies.continuation.curve_ends import cusp_end
     from mbxval.comparisons.studies.continuation.curve_solve import Solution
-    from mbxval.comparisons.studies.continuation.curves import _cusp_end
 
     def point(u):
         b1, b2 = 2 * u ** 3, -3 * u ** 2
@@ -232,7 +232,7 @@ def test_cusp_end_extrapolates_the_normal_form_cusp():
                         mu=np.ones(6), crit=[0], residual=0.0, iterations=1, impacts=4,
                         measures=None, quadratic=3 * u)
     pts = [point(u) for u in (0.3, 0.2, 0.1)]
-    c = _cusp_end(pts, failed_p2=pts[-1].p2 + 0.5 * (pts[-1].p2 - pts[-2].p2))
+    c = cusp_end(pts, failed_p2=pts[-1].p2 + 0.5 * (pts[-1].p2 - pts[-2].p2))
     assert c is not None and c.kind == "cusp"
     # the fit c0 + c2 a² + c3 a³ is exact on the normal form (to round-off, 1e-12 here), and
     # its stated precision, the change from the a²-linear estimate, is not smaller than that
