@@ -42,6 +42,7 @@ COMMANDS = {
     "continuation": "mbxval.comparisons.cli.continuation",
     "poincare": "mbxval.comparisons.cli.poincare",
     "basins": "mbxval.comparisons.cli.basins",
+    "map": "mbxval.comparisons.cli.map",
     "compare": "mbxval.comparisons.cli.compare",
     "check": "mbxval.comparisons.cli.check",
     "report": "mbxval.comparisons.cli.report",

@@ -35,6 +35,12 @@ _WORKPRECISION = {"status": "str", "message": "str", "errors": "{number?}", "det
                   "?exponents": "[number?]", "?stderr": "[number?]", "?method": "str"}
 
 
+_MAP_POINT = {"i1": "int", "i2": "int", "v1": "number", "v2": "number", "status": "str",
+              "kind": "str", "period": "int?", "impacts_per_period": "number",
+              "lambda1": "number?", "periods_run": "int", "how": "str", "message": "str"}
+_MAP_BLOCK = {"points": "[dict]", "carry": "dict"}
+
+
 def basin_cell(record: dict) -> str | None:
     status = record.get("status") if isinstance(record, dict) else None
     if status not in _BASIN:
@@ -50,9 +56,21 @@ def workprecision_run(record: dict) -> str | None:
     return check(record, _WORKPRECISION)
 
 
+def parameter_map_block(record: dict) -> str | None:
+    """A block of a parameter map (:func:`~mbxval.comparisons.studies.sweeps.parameter_map.map_block`)."""
+    err = check(record, _MAP_BLOCK)
+    if err is None:
+        for k, p in enumerate(record["points"]):
+            err = check(p, _MAP_POINT)
+            if err is not None:
+                return f"points[{k}]: {err}"
+    return err
+
+
 #: study name of a store -> its record validator
 VALIDATORS = {"basins": basin_cell, "bifurcation": bifurcation_point,
-              "bifurcation-refine": bifurcation_point, "workprecision": workprecision_run}
+              "bifurcation-refine": bifurcation_point, "workprecision": workprecision_run,
+              "parameter-map": parameter_map_block}
 
 
 def validator(study: str):
