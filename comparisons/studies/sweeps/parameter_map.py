@@ -48,10 +48,11 @@ from ...runs import sweep
 from ...runs.sweep import SweepStats
 from .._execution import SweepOptions, execute, open_store
 from ..sections.classify import kind_from_exponents
-from ..sections.recurrence import KnownAttractor, RecurrenceSettings, known_attractors
+from ..sections.recurrence import KnownAttractor, RecurrenceSettings
 from ..sections.sections import exponents, make_study_engine
-from .basins import BasinSettings, CellTask, basin_cell
+from .basins import BasinSettings
 from .bifurcation import _with_param
+from .map_point import classify_point
 
 __all__ = ["MapSettings", "ParameterMapResult", "MapTask", "map_block", "parameter_map",
            "point_label", "STARTS", "MAX_POINTS"]
@@ -76,13 +77,16 @@ class MapSettings:
     neighbour's attractor); exponent_periods: periods of λ1 at each
     non-periodic point, from its final state (0: λ1 not computed, NaN);
     block: points per sweep task (the store's granularity; results do not
-    depend on it except through the store's keys).
+    depend on it except through the store's keys); refresh: points in a row
+    that may recognise one non-periodic attractor's net before a point runs by
+    its own rules again (:mod:`.map_point`).
     """
 
     start: str = "paper"
     cell: BasinSettings = MAP_CELL
     exponent_periods: int = 0
     block: int = 10
+    refresh: int = 8
 
     def __post_init__(self):
         if self.start not in STARTS:
@@ -91,10 +95,13 @@ class MapSettings:
             raise ValueError(f"exponent_periods: must be at least 0, got {self.exponent_periods}")
         if self.block < 1:
             raise ValueError(f"block: must be at least 1, got {self.block}")
+        if self.refresh < 1:
+            raise ValueError(f"refresh: must be at least 1, got {self.refresh}")
 
     def to_dict(self) -> dict:
         return {"start": self.start, "cell": self.cell.cell_settings(),
-                "exponent_periods": int(self.exponent_periods), "block": int(self.block)}
+                "exponent_periods": int(self.exponent_periods), "block": int(self.block),
+                "refresh": int(self.refresh)}
 
 
 @dataclass(frozen=True)
@@ -128,44 +135,47 @@ def _known_from_dict(d: dict | None) -> KnownAttractor | None:
 def map_block(task) -> dict:
     """Classify a block's points in order (runs in a worker); ``task`` is ``(MapTask, carry)``.
 
-    carry: None (a row's first block) or the previous block's ``{"x": final state,
-    "known": attractor}``.  Returns ``{"points": [...], "carry": {...}}``: per point its
-    indices, values, status, kind, period, impacts per period, λ1 (None: not computed),
-    periods run and how it was classified.
+    carry: None (a row's first block) or the previous block's ``{"x": final state, "known":
+    attractor, "age": points it has been recognised for}``.  Returns ``{"points": [...],
+    "carry": {...}}``: per point its indices, values, status, kind, period, impacts per
+    period, λ1 (None: not computed), periods run and how it was classified
+    (:func:`~mbxval.comparisons.studies.sweeps.map_point.classify_point`).
     """
     t, carry = task
     s = t.settings
+    carry = carry or {}
     x_paper = tuple(float(v) for v in t.scenario.x0)
-    x_prev = tuple((carry or {}).get("x") or x_paper)
-    known = _known_from_dict((carry or {}).get("known"))
+    x_prev = tuple(carry.get("x") or x_paper)
+    known, age = _known_from_dict(carry.get("known")), int(carry.get("age", 0))
     out = []
     for (v1, v2), (i1, i2) in zip(t.values, t.index):
         sc = _with_param(_with_param(t.scenario, t.params[0], v1), t.params[1], v2)
         x0 = x_prev if s.start == "neighbour" else x_paper
-        cell = basin_cell(CellTask(scenario=sc, x0=x0, engine=t.engine, options=t.options,
-                                   settings=s.cell, known=(known,) if known else ()))
+        stale = known is not None and not known.periodic and age >= s.refresh
+        pt = classify_point(sc, x0, engine=t.engine, options=t.options, cell=s.cell,
+                            known=None if stale else known)
         lam = None
-        kind = cell.kind
-        if cell.status == "ok" and cell.kind != "periodic" and s.exponent_periods:
+        kind = pt["kind"]
+        if pt["status"] == "ok" and kind != "periodic" and s.exponent_periods:
             try:
-                ex = exponents(make_study_engine(t.engine, sc, t.options), cell.x_final,
+                ex = exponents(make_study_engine(t.engine, sc, t.options), pt["x_final"],
                                t_end=s.exponent_periods * sc.period)
             except Exception:  # noqa: BLE001 - λ1 is an extra; the classification stands
                 ex = None
             if ex:
                 lam = float(ex[0])
                 kind = kind_from_exponents(ex, s.cell.classify)
-        out.append({"i1": i1, "i2": i2, "v1": v1, "v2": v2, "status": cell.status,
-                    "kind": kind, "period": cell.period,
-                    "impacts_per_period": float(cell.impacts_per_period),
-                    "lambda1": lam, "periods_run": int(cell.periods_run), "how": cell.how,
-                    "message": cell.message})
-        if cell.status == "ok":
-            x_prev = cell.x_final
-            if cell.how != "recurrence":  # recognised: it stays what it was recognised as
-                own = known_attractors([cell], s.cell.classify, s.cell.recognition)
-                known = own[0] if own else None
-    return {"points": out, "carry": {"x": list(x_prev), "known": _known_to_dict(known)}}
+        out.append({"i1": i1, "i2": i2, "v1": v1, "v2": v2, "status": pt["status"],
+                    "kind": kind, "period": pt["period"],
+                    "impacts_per_period": float(pt["impacts_per_period"]), "lambda1": lam,
+                    "periods_run": int(pt["periods_run"]), "how": pt["how"],
+                    "message": pt["message"]})
+        if pt["status"] == "ok":
+            x_prev = pt["x_final"]
+            recognised = pt["how"] == "recurrence" and not pt["attractor"].periodic
+            known, age = pt["attractor"], (age + 1 if recognised else 0)
+    return {"points": out, "carry": {"x": list(x_prev), "known": _known_to_dict(known),
+                                     "age": age}}
 
 
 def point_label(kind: str, period, impacts_per_period: float) -> str:
