@@ -28,8 +28,11 @@ CURVE_STYLES = {"fold": ("tab:red", "-"), "ns": ("tab:purple", "--"),
 #: the paper's colours for its period-1 orbits (Figs. 4, 6): green none, red 2, blue 4 impacts
 _PAPER_COLORS = {"P1, 0 impacts": "tab:green", "P1, 2 impacts": "tab:red",
                  "P1, 4 impacts": "tab:blue"}
-_OTHER_COLORS = ["tab:orange", "tab:cyan", "tab:pink", "tab:olive", "tab:brown", "gold",
-                 "lightgreen", "salmon", "skyblue", "tab:purple", "khaki", "plum"]
+_P1_OTHER = ["tab:orange", "tab:brown", "tab:olive", "tab:cyan"]
+#: longer periods by period (any number of impacts): one colour each
+_PERIOD_COLORS = {2: "deepskyblue", 3: "magenta", 4: "darkcyan", 5: "gold", 6: "lime",
+                  7: "darkviolet", 8: "navy"}
+_LONG = "black"
 
 
 def load_curves(path, params) -> list[dict]:
@@ -88,14 +91,24 @@ def _edges(ax: np.ndarray) -> np.ndarray:
     return np.concatenate([[2 * ax[0] - mid[0]], mid, [2 * ax[-1] - mid[-1]]])
 
 
+def _group(name: str) -> str:
+    """The legend entry of a class: each period-1 class alone, longer periods by period."""
+    if name.startswith("P") and not name.startswith("P1,"):
+        p = int(name[1:name.index(",")])
+        return f"P{p}" if p in _PERIOD_COLORS else "P9 or longer"
+    return name
+
+
 def _class_colors(names) -> list:
-    colors, k = [], 0
+    colors, other = [], {}
     for n in names:
+        g = _group(n)
         if n in _PAPER_COLORS:
             colors.append(_PAPER_COLORS[n])
+        elif n.startswith("P1,"):
+            colors.append(other.setdefault(n, _P1_OTHER[len(other) % len(_P1_OTHER)]))
         elif n.startswith("P"):
-            colors.append(_OTHER_COLORS[k % len(_OTHER_COLORS)])
-            k += 1
+            colors.append(_PERIOD_COLORS.get(int(g[1:]) if g[1:].isdigit() else 0, _LONG))
         elif n == "failed":
             colors.append("black")
         elif n == "infeasible":
@@ -105,6 +118,25 @@ def _class_colors(names) -> list:
     return colors
 
 
+def _legend_patches(names, colors, label) -> list:
+    from matplotlib.patches import Patch
+    groups: dict[str, list] = {}
+    for k, n in enumerate(names):
+        c = int(np.sum(label == k))
+        if c:
+            groups.setdefault(_group(n), []).append((n, c, colors[k]))
+    out = []
+    for g, members in groups.items():
+        total = sum(c for _, c, _ in members)
+        if len(members) == 1:
+            text = f"{members[0][0]} ({total})"
+        else:
+            imp = sorted(int(n.split(", ")[1].split()[0]) for n, _, _ in members)
+            text = f"{g}, {imp[0]}-{imp[-1]} impacts per cycle ({total})"
+        out.append(Patch(facecolor=members[0][2], edgecolor="0.3", label=text))
+    return out
+
+
 def map_figure(ds, stem, *, curves=(), transitions=None, title: str | None = None) -> list[str]:
     """Draw the map ``ds`` (a Dataset or a NetCDF path) with ``curves`` (:func:`load_curves`)
     and the paper's line and ``transitions`` (default Section 5's, when the first parameter is
@@ -112,7 +144,6 @@ def map_figure(ds, stem, *, curves=(), transitions=None, title: str | None = Non
     import xarray as xr
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     if not isinstance(ds, xr.Dataset):
         with xr.open_dataset(ds) as f:
@@ -132,9 +163,7 @@ def map_figure(ds, stem, *, curves=(), transitions=None, title: str | None = Non
     xe, ye = _edges(x), _edges(y)
     ax.pcolormesh(xe, ye, label, cmap=ListedColormap(colors), vmin=-0.5,
                   vmax=len(names) - 0.5, rasterized=True, shading="flat")
-    counts = [(k, int(np.sum(label == k))) for k in range(len(names))]
-    handles = [Patch(facecolor=colors[k], edgecolor="0.3", label=f"{names[k]} ({c})")
-               for k, c in counts if c]
+    handles = _legend_patches(names, colors, label)
     seen = set()
     for c in curves:
         color, ls = CURVE_STYLES.get(c["kind"].lower(), ("black", "-."))

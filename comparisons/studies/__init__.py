@@ -12,6 +12,8 @@ names start with ``_`` so that no module shadows the study it implements):
   transitions; :mod:`.sections.transitions`: transitions and windows read off them;
 * :mod:`.sweeps.basins`: basins of attraction (Figs. 5a, 6a); :mod:`.sections.recurrence`:
   recognising attractors found earlier (early labels, continuation);
+* :mod:`.sweeps.parameter_map`: the brute-force map of a two-parameter plane (the
+  attractor, impacts per period, period and λ1 at every grid point; :mod:`.sweeps.map_point`);
 * :mod:`.sweeps.poincare`: one solution's section and trajectory (Figs. 5-7), Fig. 8;
 * :mod:`.continuation.continuation`: numerical continuation of periodic orbits (shooting in
   :mod:`.continuation.orbits`, pseudo-arclength steps in :mod:`.continuation.arclength`, folds, period
@@ -116,6 +118,7 @@ from .sweeps.bifurcation import (
     discover_seeds,
     refine_transitions,
 )
+from .sweeps.parameter_map import MapSettings, ParameterMapResult, parameter_map
 from .sweeps.poincare import PoincareResult, exponent_vs_step, poincare
 from .workprecision.matrix import PLANS as WORKPRECISION_PLANS
 from .workprecision.matrix import Line, Plan
@@ -158,6 +161,7 @@ __all__ = [
     "SweepOptions", "BifurcationSettings", "PointTask", "bifurcation", "bifurcation_point",
     "discover_seeds", "refine_transitions", "find_transitions", "find_windows",
     "BasinSettings", "CellTask", "basins", "basin_cell", "poincare", "exponent_vs_step",
+    "MapSettings", "ParameterMapResult", "parameter_map",
     # records
     "BifurcationPoint", "Seed", "Transition", "Window", "BifurcationResult", "BasinCell",
     "AttractorGroup", "Attractor", "BasinsResult", "PoincareResult", "StepRun", "StepStudy",

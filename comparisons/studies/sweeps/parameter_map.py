@@ -20,16 +20,15 @@ the attractor its last point ended on.  Every point starts
   followed from the neighbour's, with the hysteresis that implies; the
   first point of a row starts from the scenario's initial state.
 
-Early stopping by recurrence (:mod:`..sections.recurrence`): a point knows
-the attractor its row neighbour was classified on and stops as soon as its
-section points stay near it for a few periods with the same impacts (a
-periodic orbit is recognised as soon as its section repeats); otherwise it
-runs until its own classification (at most ``cell.max_periods``).  What a
-point knows depends on the grid only, never on the order in which workers
-finish: the map is the same on any executor, and so is a resumed sweep.  The
-limit of recurrence is the basins' too: a point recognised as its neighbour's
-attractor inherits that attractor's period and impacts (a period doubling of
-small amplitude is seen only where a point runs by its own rules).
+Early stopping by recurrence (:mod:`.map_point`): a point knows the attractor
+its row neighbour ended on and stops as soon as it has settled on it -- a
+periodic one by the bifurcation sweep's test (the tail's own period detection
+finds the neighbour's cycle: a periodic orbit is recognised as soon as its
+section repeats, a torus near it is not), a non-periodic one by the basins'
+recurrence on the net of its section points; otherwise it runs until its own
+classification (at most ``cell.max_periods``).  What a point knows depends on
+the grid only, never on the order in which workers finish: the map is the
+same on any executor, with any block size, and so is a resumed sweep.
 """
 from __future__ import annotations
 
