@@ -37,6 +37,8 @@ from ._common import (
 
 #: the most points a map's task runs (--block): a task is what an interruption may lose
 MAX_BLOCK = 200
+#: the longest per-point budget of --max-periods and --exponent-periods (forcing periods)
+MAX_PERIODS = 5000
 
 
 def add_arguments(p):
@@ -163,6 +165,9 @@ def _check(args, sc):
     _require(not (args.scheduler and args.workers),
              "--workers, --scheduler: local processes or a Dask cluster, not both")
     _require(1 <= args.block <= MAX_BLOCK, f"--block: must be 1 to {MAX_BLOCK}, got {args.block}")
+    for flag in ("--max-periods", "--exponent-periods"):
+        v = getattr(args, flag[2:].replace("-", "_"))
+        _require(v <= MAX_PERIODS, f"{flag}: at most {MAX_PERIODS} periods per point, got {v}")
     _params(args, sc)
     r1, r2 = _range(args.range, "--range"), _range(args.range2, "--range2")
     _values(sc, args.param, "--range", *r1)

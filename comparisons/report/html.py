@@ -28,6 +28,8 @@ STUDY_FIGURES = (
     ("fig5a-basins-q0750-100x100.png", "Fig. 5a: basins at q1 = 0.75"),
     ("fig6a-basins-q07885-50x50.png", "Fig. 6a: basins at q1 = 0.7885"),
     ("fig8-exponent-vs-step-q0750.png", "Fig. 8: largest exponent vs integration step"),
+    ("map-q1-omega1-0750-07885-200x200.png",
+     "The (q1, ω1) plane: attractor from the paper's initial state (mbxval map)"),
 )
 
 
@@ -91,7 +93,7 @@ def _studies_section() -> str:
     if folder is None:
         return ""
     parts = ["<h2 id='studies'>Section 5 studies</h2>",
-             "<p class='small'>Made by <code>mbxval bifurcation</code>, <code>basins</code> and "
+             "<p class='small'>Made by <code>mbxval bifurcation</code>, <code>basins</code>, <code>map</code> and "
              "<code>poincare --fig8</code> with the commands listed in reports/figures/README.md, which "
              "also compares the transitions with the paper's.</p>"]
     for name, alt in STUDY_FIGURES:

@@ -71,6 +71,14 @@ def test_recurrence_gives_the_labels_of_every_point_run_by_its_own_rules(base):
     assert base.mean_periods_per_point < own.mean_periods_per_point
 
 
+def test_neighbour_start_continues_along_each_row(base):
+    nb = _map(settings=MapSettings(start="neighbour"))
+    first = RES[0] - 1  # a row runs along q1 decreasing: its first point starts from x0 too
+    assert _classes(nb)[1][first] == _classes(base)[1][first]
+    assert json.loads(nb.to_xarray().attrs["settings"])["start"] == "neighbour"
+    assert set(nb.kind.ravel()) <= {"periodic", "non-periodic"}
+
+
 def test_resumed_store_runs_no_new_point(tmp_path, base):
     store = tmp_path / "map.jsonl"
     first = _map(run=_quiet(workers=1, store=store))
@@ -160,6 +168,8 @@ def test_command_writes_map_netcdf_and_figure(tmp_path, capsys):
     (["--curves", "missing.json", "--figure", "f"], "--curves"),
     (["--block", "0"], "--block"),
     (["--min-periods", "300"], "--min-periods"),
+    (["--max-periods", "100000"], "--max-periods"),
+    (["--exponent-periods", "-1"], "--exponent-periods"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
 ])
 def test_bad_input_exits_2_with_one_line_naming_the_flag(extra, flag, capsys, tmp_path,
