@@ -42,6 +42,8 @@ Lyapunov spectra (:mod:`mbxval.comparisons.analysis.lyapunov`)
 Studies (:mod:`mbxval.comparisons.studies`; all of it as ``mbxval.studies``)
     ``poincare`` (:class:`PoincareResult`), ``bifurcation`` (:class:`BifurcationSettings`,
     :class:`BifurcationResult`), ``basins`` (:class:`BasinSettings`, :class:`BasinsResult`),
+    ``parameter_map`` (:class:`MapSettings`, :class:`ParameterMapResult`: a two-parameter
+    plane, ``.to_xarray()``, ``.to_netcdf(path)``),
     ``continuation`` (:class:`ContinuationSettings`, :class:`ContinuationResult`),
     ``workprecision`` (:class:`WorkPrecisionSettings`, :class:`WorkPrecisionResult`), where
     sweeps run: :class:`SweepOptions`.
@@ -103,6 +105,9 @@ _EXPORTS = {
     "basins": "mbxval.comparisons.studies:basins",
     "BasinSettings": "mbxval.comparisons.studies:BasinSettings",
     "BasinsResult": "mbxval.comparisons.studies:BasinsResult",
+    "parameter_map": "mbxval.comparisons.studies:parameter_map",
+    "MapSettings": "mbxval.comparisons.studies:MapSettings",
+    "ParameterMapResult": "mbxval.comparisons.studies:ParameterMapResult",
     "continuation": "mbxval.comparisons.studies:continuation",
     "ContinuationSettings": "mbxval.comparisons.studies:ContinuationSettings",
     "ContinuationResult": "mbxval.comparisons.studies:ContinuationResult",
