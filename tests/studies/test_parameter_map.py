@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -77,6 +78,24 @@ def test_neighbour_start_continues_along_each_row(base):
     assert _classes(nb)[1][first] == _classes(base)[1][first]
     assert json.loads(nb.to_xarray().attrs["settings"])["start"] == "neighbour"
     assert set(nb.kind.ravel()) <= {"periodic", "non-periodic"}
+
+
+def test_lambda1_at_the_non_periodic_points_names_their_kind():
+    # q1 = 0.770, 0.771 on the paper's line: non-periodic from the paper's initial state (the
+    # committed 200 x 200 map); one value of ω1 is the middle of its range
+    res = parameter_map(load_scenario(BLUE), ranges=((0.770, 0.771), (0.99, 1.01)),
+                        resolution=(2, 1), settings=MapSettings(exponent_periods=5),
+                        run=_quiet(workers=1))
+    assert res.axes[1] == (1.0,)
+    lam, kind = res.lambda1[0], res.kind[0]
+    for v, k in zip(lam, kind):
+        # λ1 only where not periodic, and then the kind is named from it (classify's rule)
+        assert (k == "periodic") == math.isnan(v)
+        if k != "periodic":  # λ2 (not kept) tells chaotic from hyperchaotic
+            eps = studies.ClassifySettings().chaos_eps
+            assert k in ("quasi-periodic", "chaotic", "hyperchaotic")
+            assert (k == "quasi-periodic") == (v < eps)
+    assert not all(k == "periodic" for k in kind)
 
 
 def test_resumed_store_runs_no_new_point(tmp_path, base):
