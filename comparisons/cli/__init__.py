@@ -43,6 +43,7 @@ COMMANDS = {
     "curves": "mbxval.comparisons.cli.curves",
     "poincare": "mbxval.comparisons.cli.poincare",
     "basins": "mbxval.comparisons.cli.basins",
+    "map": "mbxval.comparisons.cli.map",
     "compare": "mbxval.comparisons.cli.compare",
     "check": "mbxval.comparisons.cli.check",
     "report": "mbxval.comparisons.cli.report",
