@@ -27,7 +27,7 @@ from ...analysis.lyapunov import lyapunov_spectrum
 from .classify import ClassifySettings, cycle_distance, detect_period
 from .recurrence import KnownAttractor, RecurrenceSettings
 
-__all__ = ["STATE_NAMES", "OBSERVABLES", "make_study_engine", "SectionRun", "sample_section",
+__all__ = ["STATE_NAMES", "OBSERVABLES", "make_study_engine", "Settling", "event_times", "SectionRun", "sample_section",
            "run_section", "exponents", "observable"]
 
 STATE_NAMES = ("psi1", "psi2", "psi3", "dpsi1", "dpsi2", "dpsi3")
@@ -135,7 +135,7 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
     watch = None
     if (early_stop and reference is not None and recurrence is not None
             and reference.periodic and reference.period):
-        watch = _Settling(reference, recurrence, settings, T)
+        watch = Settling(reference, recurrence, settings, T)
 
     def fail(msg, sec):
         return SectionRun(section=np.array(sec).reshape(-1, 6), impacts=0, periods=0,
@@ -156,7 +156,7 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
                 if not span.status.ok:
                     return fail(span.message or span.status.message, [])
                 x, k = np.asarray(span.x[-1], float), k + m
-                watch.add(span.x, _event_times(span))
+                watch.add(span.x, event_times(span))
                 # inside the requested transient only a converged cycle counts: near a fold
                 # the ghost of the lost orbit looks settled by extrapolation for tens of periods
                 got = watch.settled(converged_only=True)
@@ -178,7 +178,7 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
         impacts += len(span.impacts) + len(span.contacts)
         x, k = np.asarray(span.x[-1], float), k + m
         if watch is not None:
-            watch.add(span.x, _event_times(span))
+            watch.add(span.x, event_times(span))
             got = watch.settled()
             if got is not None:
                 return _settled_run(got, x, k * T, start)
@@ -195,7 +195,8 @@ def run_section(engine, x0, *, transient_periods: int, periods: int,
                       t_final=k * T, ok=True, wall_time=time.perf_counter() - start)
 
 
-def _event_times(span) -> list[float]:
+def event_times(span) -> list[float]:
+    """The times of ``span``'s impacts and contact-phase starts (what a settled section's impacts are counted by)."""
     return [i.t for i in span.impacts] + [c.t_start for c in span.contacts]
 
 
@@ -206,7 +207,7 @@ def _settled_run(got, x, t_final, start) -> SectionRun:
                       recognised=True)
 
 
-class _Settling:
+class Settling:
     """The test of :func:`run_section` for a run settling on a reference cycle.
 
     Keeps the last section points (one per period, the first at t = 0) and the

@@ -33,7 +33,7 @@ from mbxval.reference.geometry import gaps
 from .._records import states
 from ..sections.classify import cycle_distance, detect_period, settled_nonperiodic
 from ..sections.recurrence import KnownAttractor, Recogniser, point_net
-from ..sections.sections import _event_times, _Settling, make_study_engine
+from ..sections.sections import Settling, event_times, make_study_engine
 
 __all__ = ["classify_point"]
 
@@ -57,7 +57,7 @@ def classify_point(sc, x0, *, engine: str, options: dict, cell, known: KnownAttr
     chunk, max_p, min_p, settle = cell.chunk, cell.max_periods, cell.min_periods, cell.settle_periods
     window = cell.window
     use = cell.recurrence and known is not None
-    watch = _Settling(known, r, s, T) if use and known.periodic else None
+    watch = Settling(known, r, s, T) if use and known.periodic else None
     rec = Recogniser([known], r) if use and not known.periodic else None
     if watch is not None:
         watch.add(x0, ())
@@ -86,7 +86,7 @@ def classify_point(sc, x0, *, engine: str, options: dict, cell, known: KnownAttr
         if not res.status.ok:
             return {**out, "status": "failed", "kind": "failed", "periods_run": k,
                     "message": res.message or res.status.message}
-        ev = _event_times(res)
+        ev = event_times(res)
         sec.extend(res.x)
         impact_t.extend(ev)
         x, k = np.asarray(res.x[-1], float), nxt
