@@ -1,0 +1,1 @@
+"""The dynamics study: attractors, transitions and spectra per engine (issue #21)."""
