@@ -17,8 +17,9 @@ stores, progress).  The reference engine's results are computed once per setting
 
 Budget.  What an engine gets is planned from its measured cost per forcing period c (a probe
 of 2 impacting periods, :func:`probe_cost`) within ``budget`` single-core seconds per engine
-(quick 15 s, full 150 s: 12 engines on 2 cores take 1.5 / 15 min): a periodic column costs
-about 42 shooting periods (2 Newton steps from the reference orbit and a second tangent, 13 runs of one period each, at
+(quick 10 s, full 120 s: 12 engines on 2 cores take 1 / 12 min, plus the probes and the
+reference's own runs): a periodic column costs
+about 67 shooting periods (4 Newton steps from the reference orbit, at most 6, and a second tangent, 13 runs of one period each, at
 rtol 1e-12: c times the engine's ``relative_work``), the basins 2 n² P c (P the reference's
 mean periods per feasible cell at that grid size: 15-20 from 8 x 8 up, 40 at 4 x 4, where
 fewer cells recognise an attractor found before), a chaotic column (settle + N)(c_tangent + c)
@@ -54,7 +55,7 @@ __all__ = ["FIGURES", "Plan", "AttractorsResult", "attractors", "reference_attra
 #: figure -> the scenario whose parameters it is drawn at (the initial states are the grid's)
 FIGURES = {"fig5a": "paper-q0750-green", "fig6a": "paper-q07885-green"}
 #: per engine, single-core seconds; grid sizes and chaotic averaging periods, most and least
-BUDGET = {True: 15.0, False: 150.0}
+BUDGET = {True: 10.0, False: 120.0}
 MAX_RESOLUTION = {True: 8, False: 20}
 MIN_RESOLUTION = 4
 #: the grid sizes tried, largest first (a smaller grid needs more periods per cell: fewer of
@@ -64,7 +65,7 @@ MAX_PERIODS = {True: 200, False: 1500}
 MIN_PERIODS = 50
 SETTLE = 10
 #: periods of one periodic column's shooting (see the module docstring)
-SHOOT_PERIODS = 42
+SHOOT_PERIODS = 67
 #: the basins' cell settings: no exponents of non-periodic attractors (the spectra are
 #: Table 1's, computed separately), so a non-periodic attractor stays 'non-periodic'
 CELL_SETTINGS = BasinSettings(exponent_periods=0)
@@ -88,14 +89,15 @@ class Plan:
 
 def probe_cost(engine: str, options: dict | None = None) -> float:
     """Seconds per forcing period of ``engine`` on the hyperchaotic attractor of Fig. 5b (4.3
-    impacts per period): one period to warm up, two timed."""
+    impacts per period): a fifth of a period to warm up (an engine's first run builds it), one
+    timed."""
     sc = load_scenario(CHAOTIC_COLUMNS["5b/c"])
     eng = make_engine(engine, sc, **(options or {}))
     flow = eng.flow(np.array([0.0, 1.92, 1.93, 0.0, 0.0, 0.0]), 0.0)
-    flow.advance(sc.period)
+    flow.advance(0.2 * sc.period)
     start = time.perf_counter()
-    flow.advance(3 * sc.period)
-    return (time.perf_counter() - start) / 2
+    flow.advance(1.2 * sc.period)
+    return time.perf_counter() - start
 
 
 def plan(engine: str, cost: float, *, quick: bool, options: dict | None = None,
@@ -242,6 +244,47 @@ class AttractorsResult:
                 "spectra": list(self.spectra), "plan": self.plan.to_dict(),
                 "status": self.status, "reasons": self.reasons, "wall_time": self.wall_time}
 
+    def summary(self) -> dict:
+        """The numbers a reader compares, per engine (a compact :meth:`to_dict`): the plan and
+        its measured cost, per figure the fractions, the reference's and the agreement, per
+        column the exponents, error bars, differences from the reference and the sum rule."""
+        def r(v, nd=6):
+            return None if v is None else round(float(v), nd)
+        basins_ = {f: {"resolution": b["resolution"],
+                       "fractions": {k: r(v, 4) for k, v in b["fractions"].items()},
+                       "reference_fractions": {k: r(v, 4)
+                                               for k, v in b["reference_fractions"].items()},
+                       "agrees": b["agreement"].get("agrees"),
+                       "worst": max([abs(a["difference"]) / a["bound"]
+                                      for a in b["agreement"].get("attractors", [])] or [0.0]),
+                       "disagreeing_cells": b["agreement"].get("disagreeing_cells"),
+                       "cells": b["agreement"].get("cells"),
+                       "figure_within": all(x["within"] for x in b.get("figure", [])),
+                       "cell_seconds": r(b.get("cell_seconds"), 4)}
+                   for f, b in self.basins.items()}
+        cols = []
+        for c in self.spectra:
+            row = {"column": c["column"], "status": c["status"]}
+            if c["status"] != "ok":
+                row["reason"] = c.get("reason")
+            else:
+                sc = c.get("sum_check") or {}
+                row |= {"method": c.get("method"),
+                        "exponents": [r(v) for v in c["exponents"]],
+                        "error": [r(v, 8) for v in c["error"]],
+                        "difference": [r(v, 8) for v in c.get("difference", [])],
+                        "max_sigma": r(c.get("max_sigma"), 3),
+                        "sum_check": {"exponent_sum": r(sc.get("exponent_sum")),
+                                      "contraction_rate": r(sc.get("contraction_rate")),
+                                      "tolerance": r(sc.get("tolerance"), 9),
+                                      "holds": sc.get("holds")},
+                        "seconds": r(c.get("wall_time"), 2)}
+            cols.append(row)
+        plan_ = self.plan.to_dict()
+        plan_.pop("reasons")
+        return {"engine": self.engine, "status": self.status, "plan": plan_,
+                "wall_time": round(self.wall_time, 1), "basins": basins_, "spectra": cols}
+
     def to_xarray(self):
         """The result as an :class:`xarray.Dataset` (NetCDF-writable): the spectra by
         (column, exponent), the basin fractions by (figure, attractor); the full
@@ -259,7 +302,7 @@ def _column_entry(col: str, rec: dict | None, ref: dict, why: str | None) -> dic
     if rec.get("status") != "ok":
         return out | {"status": "failed", "reason": rec.get("message", "")}
     lam, err = np.array(rec["exponents"], float), np.array(rec["error"], float)
-    out |= {k: rec[k] for k in ("exponents", "error", "error_kind", "method",
+    out |= {k: rec[k] for k in ("exponents", "error", "error_kind", "method", "residual",
                                  "impacts_per_period", "sum_check", "wall_time") if k in rec}
     out["status"] = "ok"
     if ref.get("status") == "ok":
@@ -279,7 +322,7 @@ def attractors(engine: str, *, options: dict | None = None, quick: bool = False,
     options: the engine's options; quick: the quick study's sizes (8x8 grids at most, 200
     averaging periods) instead of the full one's (20x20, 1500); run: parallelism, store,
     resume, progress (None: :class:`SweepOptions` defaults); budget: single-core seconds
-    for this engine (default: quick 15, full 150); reference: :func:`reference_attractors`'
+    for this engine (default: quick 10, full 120); reference: :func:`reference_attractors`'
     result to reuse (default: computed, cached).
     """
     start = time.perf_counter()

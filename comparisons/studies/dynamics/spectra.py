@@ -64,7 +64,8 @@ class ColumnTask:
     x0, t0: where it starts (periodic: the reference's orbit state at t = 0; chaotic: the
     reference's state at t_transient); settle, periods: a chaotic column's own transient and
     averaging window (forcing periods); samples: of the contraction quadrature per period;
-    transient: a periodic column's periods before the shooting.
+    transient: a periodic column's periods before the shooting; newton_steps: its most
+    shooting steps (each 13 runs of one period).
     """
 
     column: str
@@ -76,6 +77,7 @@ class ColumnTask:
     periods: int = 200
     samples: int = 64
     transient: int = 0
+    newton_steps: int = 6
 
 
 def tangent_reason(engine: str, impacting: bool) -> str | None:
@@ -96,21 +98,27 @@ def tangent_reason(engine: str, impacting: bool) -> str | None:
 RATE_BOUND = 10.0
 
 
-def integration_error(engine) -> float:
-    """Error of ln det Φ per unit time of ``engine``'s integrator (the variational tangent
-    integrates Φ and ∫ tr A in one solve, and Liouville's formula det Φ = exp ∫ tr A holds to
-    it): fixed-step RK4 with step h commits (h L)⁵ / 5! per step on y' = A y, so L⁵ h⁴ / 120
-    per unit time (L = :data:`RATE_BOUND`); an error-controlled one keeps each of the six
-    columns to rtol over a period, 6 rtol / T per unit time."""
-    sc = engine.scenario
-    opts = engine.options
-    if opts.get("integrator", sc.run.integrator) == "rk4":
-        h = sc.period / float(opts.get("steps_per_period", sc.run.steps_per_period))
-        return RATE_BOUND**5 * h**4 / 120.0
-    return 6.0 * float(opts.get("rtol", sc.run.rtol)) / sc.period
+def integration_error(engine) -> float | None:
+    """Error of ln det Φ per unit time of ``engine``'s integrator, from its declared error law
+    (:meth:`Engine.error_law`), or None when the law is of its contact model (a stiffness, a
+    contact time), not of its integrator.
+
+    Liouville's formula det Φ = exp ∫ tr A holds for the exact flow; a one-step method of
+    order p with step h commits (h L)^(p+1) / (p+1)! per step on y' = A y (L =
+    :data:`RATE_BOUND`), so L^(p+1) h^p / (p+1)! per unit time (RK4: L⁵ h⁴ / 120); an
+    error-controlled one keeps each of the six columns to rtol over a period: 6 rtol / T.
+    """
+    law = engine.error_law()
+    if law.setting in ("h", "dt"):
+        p = float(law.order)
+        return RATE_BOUND ** (p + 1) * law.value**p / math.gamma(p + 2)
+    if law.setting == "rtol":
+        return 6.0 * law.value / engine.scenario.period
+    return None
 
 
-def sum_tolerance(spec, quadrature_error: float, integration: float, k: float = 3.0) -> float:
+def sum_tolerance(spec, quadrature_error: float, integration: float | None,
+                  k: float = 3.0) -> float | None:
     """How far Σλ may lie from the mean contraction rate (nats per unit time).
 
     Variational: the integration error of ln det Φ per unit time (:func:`integration_error`)
@@ -118,8 +126,11 @@ def sum_tolerance(spec, quadrature_error: float, integration: float, k: float = 
     running average: its standard error is at most sqrt(Σ se_i²) if the exponents'
     fluctuations were independent (they are anti-correlated, the sum being the
     best-determined quantity), so k = 3 of it, plus twice the estimated quadrature error of
-    the contraction along the trajectory, plus the integration error.
+    the contraction along the trajectory, plus the integration error.  None when the
+    integration error is unknown (:func:`integration_error`).
     """
+    if integration is None:
+        return None
     if spec.method == "variational":
         return float(integration + 64 * np.finfo(float).eps)
     se = np.nan_to_num(np.asarray(spec.stderr, float), nan=0.0)
@@ -135,7 +146,8 @@ def _periodic(task: ColumnTask) -> dict:
     name = PERIODIC_COLUMNS[task.column]
     sc = load_scenario(name)
     orbit = periodic_orbit(sc, x0=task.x0, transient_periods=task.transient,
-                           engine=task.engine, options=task.options, rtol=SHOOT_RTOL,
+                           newton_steps=task.newton_steps, engine=task.engine,
+                           options=task.options, rtol=SHOOT_RTOL,
                            eps=SHOOT_EPS, scheme="central")
     run = sc.with_run(integrator="dopri5", rtol=SHOOT_RTOL, atol=SHOOT_RTOL * 0.1,
                       event_tol=1e-12)
@@ -169,10 +181,11 @@ def _periodic_sum(eng, orbit, err, samples: int = 1024) -> dict:
     e = sc.params.e
     rate += 2.0 * orbit["impacts_per_period"] * math.log(e) / sc.period if e > 0 else -math.inf
     s = float(np.sum(orbit["exponents"]))
-    tol = float(np.nansum(err)) + 2.0 * quad + integration_error(eng)
+    integ = integration_error(eng)
+    tol = None if integ is None else float(np.nansum(err)) + 2.0 * quad + integ
     return {"exponent_sum": s, "contraction_rate": float(rate), "difference": s - float(rate),
             "tolerance": tol, "quadrature_error": quad, "applies": True,
-            "holds": bool(abs(s - rate) <= tol)}
+            "holds": None if tol is None else bool(abs(s - rate) <= tol)}
 
 
 def _contraction(eng, x0, t0: float, periods: int, samples: int) -> tuple[float, float]:
@@ -240,8 +253,8 @@ def _chaotic(task: ColumnTask) -> dict:
             "sum_check": {"exponent_sum": spec.exponent_sum, "contraction_rate": rate,
                           "difference": float(spec.exponent_sum - rate), "tolerance": tol,
                           "quadrature_error": quad, "applies": spec.collapsed == 0,
-                          "holds": bool(spec.collapsed == 0
-                                        and abs(spec.exponent_sum - rate) <= tol)}}
+                          "holds": None if tol is None else bool(
+                              spec.collapsed == 0 and abs(spec.exponent_sum - rate) <= tol)}}
 
 
 def column_record(task: ColumnTask) -> dict:
