@@ -16,17 +16,19 @@ stores, progress).  The reference engine's results are computed once per setting
 (:func:`reference_attractors`).
 
 Budget.  What an engine gets is planned from its measured cost per forcing period c (a probe
-of 2 impacting periods, :func:`probe_cost`) within ``budget`` single-core seconds per engine
-(quick 10 s, full 120 s: 12 engines on 2 cores take 1 / 12 min, plus the probes and the
-reference's own runs): a periodic column costs
-about 67 shooting periods (4 Newton steps from the reference orbit, at most 6, and a second tangent, 13 runs of one period each, at
-rtol 1e-12: c times the engine's ``relative_work``), the basins 2 n² P c (P the reference's
-mean periods per feasible cell at that grid size: 15-20 from 8 x 8 up, 40 at 4 x 4, where
-fewer cells recognise an attractor found before), a chaotic column (settle + N)(c_tangent + c)
-(c_tangent = 7 c for forward perturbations).  Measured on 2 shared cores under nice
-(s per impacting period, engines' defaults): reference 0.0006, siconos-event-driven 0.005,
-exudyn-minimal 0.025, siconos-moreau-jean 0.041, exudyn-redundant 0.043, pinocchio 0.044,
-pybullet 0.055, drake-discrete 0.16, exudyn-penalty 0.23, mujoco 0.72, drake 1.14.
+of one impacting period and of one shooting period, :func:`probe_cost`) within ``budget`` single-core seconds per engine
+(quick 12 s, full 120 s: 12 engines on 2 cores take 1.2 / 12 min, plus the probes and the
+reference's own runs).  Estimated costs: a periodic column 67 periods of shooting (4 Newton
+steps from the reference's orbit, at most 6, and a second tangent: 13 runs of one period each,
+at rtol 1e-12, as probed; quick: one step, 28 periods); the
+basins 2 n² P c (P the reference's mean periods per feasible cell at that grid size: 15-20
+from 8 x 8 up, 40 at 4 x 4, where fewer cells recognise an attractor found before); a chaotic
+column (settle + N)(c_tangent + c) (c_tangent = 7 c for forward perturbations).  Measured on
+2 cores shared with other jobs, under nice (s per impacting period at the engines' defaults,
+a quiet and a busy moment): reference 0.0006, siconos-event-driven 0.005-0.017,
+exudyn-minimal 0.025-0.047, siconos-moreau-jean 0.041-0.12, exudyn-redundant 0.043-0.081,
+pinocchio 0.044-0.083, pybullet 0.055-0.16, drake-discrete 0.16-0.45, exudyn-penalty
+0.23-0.34, mujoco 0.72-1.7, drake 1.1-2.3.
 What does not fit gets a reason naming the measured cost.
 """
 from __future__ import annotations
@@ -55,7 +57,7 @@ __all__ = ["FIGURES", "Plan", "AttractorsResult", "attractors", "reference_attra
 #: figure -> the scenario whose parameters it is drawn at (the initial states are the grid's)
 FIGURES = {"fig5a": "paper-q0750-green", "fig6a": "paper-q07885-green"}
 #: per engine, single-core seconds; grid sizes and chaotic averaging periods, most and least
-BUDGET = {True: 10.0, False: 120.0}
+BUDGET = {True: 12.0, False: 120.0}
 MAX_RESOLUTION = {True: 8, False: 20}
 MIN_RESOLUTION = 4
 #: the grid sizes tried, largest first (a smaller grid needs more periods per cell: fewer of
@@ -64,8 +66,11 @@ RESOLUTIONS = {True: (8, 6, 4), False: (20, 16, 12, 10, 8, 6, 4)}
 MAX_PERIODS = {True: 200, False: 1500}
 MIN_PERIODS = 50
 SETTLE = 10
-#: periods of one periodic column's shooting (see the module docstring)
-SHOOT_PERIODS = 67
+#: periods of one periodic column's shooting (see the module docstring), quick and full
+SHOOT_PERIODS = {True: 28, False: 67}
+#: shooting steps at most: quick, one (the monodromy at the reference's orbit state, the
+#: engine's residual there reported); full, six (converged on the engine's own orbit)
+NEWTON_STEPS = {True: 1, False: 6}
 #: the basins' cell settings: no exponents of non-periodic attractors (the spectra are
 #: Table 1's, computed separately), so a non-periodic attractor stays 'non-periodic'
 CELL_SETTINGS = BasinSettings(exponent_periods=0)
@@ -79,6 +84,7 @@ class Plan:
     periodic: tuple[str, ...]
     chaotic_periods: int | None
     cost_per_period: float
+    shooting_cost_per_period: float
     estimated_seconds: float
     budget_seconds: float
     reasons: dict
@@ -87,20 +93,30 @@ class Plan:
         return dataclasses.asdict(self) | {"periodic": list(self.periodic)}
 
 
-def probe_cost(engine: str, options: dict | None = None) -> float:
-    """Seconds per forcing period of ``engine`` on the hyperchaotic attractor of Fig. 5b (4.3
-    impacts per period): a fifth of a period to warm up (an engine's first run builds it), one
-    timed."""
+def probe_cost(engine: str, options: dict | None = None) -> tuple[float, float]:
+    """Seconds per forcing period of ``engine``: (at its defaults, on the hyperchaotic
+    attractor of Fig. 5b, 4.3 impacts per period, a fifth of a period to warm up and one timed;
+    a restart at the shooting's settings (DOPRI5 at rtol 1e-12 where the engine has it) over
+    one period of the orbit of column 6b, 4 impacts, as the perturbation tangent runs it)."""
     sc = load_scenario(CHAOTIC_COLUMNS["5b/c"])
     eng = make_engine(engine, sc, **(options or {}))
     flow = eng.flow(np.array([0.0, 1.92, 1.93, 0.0, 0.0, 0.0]), 0.0)
     flow.advance(0.2 * sc.period)
     start = time.perf_counter()
     flow.advance(1.2 * sc.period)
-    return time.perf_counter() - start
+    cost = time.perf_counter() - start
+    sc = load_scenario(PERIODIC_COLUMNS["6b"])
+    tight = make_engine(engine, sc.with_run(integrator="dopri5", rtol=SHOOT_RTOL,
+                                            atol=SHOOT_RTOL * 0.1, event_tol=1e-12),
+                        **(options or {}))
+    tight.advance(sc.x0, 0.0, 0.1 * sc.period)
+    start = time.perf_counter()
+    tight.advance(sc.x0, 0.0, sc.period)
+    return cost, time.perf_counter() - start
 
 
-def plan(engine: str, cost: float, *, quick: bool, options: dict | None = None,
+def plan(engine: str, cost: float, *, quick: bool, shooting_cost: float | None = None,
+         options: dict | None = None,
          periods_per_cell=20.0, budget: float | None = None,
          reference: dict | None = None) -> Plan:
     """The parts of the study ``engine`` runs at ``cost`` s per period within ``budget``
@@ -110,12 +126,13 @@ def plan(engine: str, cost: float, *, quick: bool, options: dict | None = None,
     budget = BUDGET[quick] if budget is None else float(budget)
     cls = get_engine(engine)
     reasons, left = {}, budget
-    tight = cost * cls.relative_work({"integrator": "dopri5", "rtol": SHOOT_RTOL},
-                                     load_scenario(PERIODIC_COLUMNS["6b"]))
+    tight = (cost * cls.relative_work({"integrator": "dopri5", "rtol": SHOOT_RTOL},
+                                      load_scenario(PERIODIC_COLUMNS["6b"]))
+             if shooting_cost is None else float(shooting_cost))
     periodic = []
     for col in sorted(PERIODIC_COLUMNS, key=lambda c: _impacts(reference, c)):
         why = tangent_reason(engine, _impacts(reference, col) > 0)
-        est = SHOOT_PERIODS * tight
+        est = SHOOT_PERIODS[quick] * tight
         if why is None and est > left:
             why = f"estimated {est:.0f} s (at {tight:.3g} s per period) > the {left:.0f} s left"
         if why:
@@ -148,7 +165,8 @@ def plan(engine: str, cost: float, *, quick: bool, options: dict | None = None,
     else:
         left -= 2 * (N + SETTLE) * (tangent + cost)
     return Plan(resolution=n, periodic=tuple(periodic), chaotic_periods=N,
-                cost_per_period=cost, estimated_seconds=budget - left, budget_seconds=budget,
+                cost_per_period=cost, shooting_cost_per_period=tight,
+                estimated_seconds=budget - left, budget_seconds=budget,
                 reasons=reasons)
 
 
@@ -322,7 +340,7 @@ def attractors(engine: str, *, options: dict | None = None, quick: bool = False,
     options: the engine's options; quick: the quick study's sizes (8x8 grids at most, 200
     averaging periods) instead of the full one's (20x20, 1500); run: parallelism, store,
     resume, progress (None: :class:`SweepOptions` defaults); budget: single-core seconds
-    for this engine (default: quick 10, full 120); reference: :func:`reference_attractors`'
+    for this engine (default: quick 12, full 120); reference: :func:`reference_attractors`'
     result to reuse (default: computed, cached).
     """
     start = time.perf_counter()
@@ -337,15 +355,15 @@ def attractors(engine: str, *, options: dict | None = None, quick: bool = False,
         return max(float(np.mean([b.mean_periods_per_cell * (1.0 - b.infeasible_fraction)
                                   for b in maps.values()])), 10.0)
     try:
-        cost = probe_cost(engine, options)
+        cost, shooting = probe_cost(engine, options)
     except Exception as exc:
         msg = f"the cost probe failed: {type(exc).__name__}: {exc}"
-        p = Plan(None, (), None, math.nan, 0.0, BUDGET[quick] if budget is None else budget,
+        p = Plan(None, (), None, math.nan, math.nan, 0.0, BUDGET[quick] if budget is None else budget,
                  {"all": msg})
         return AttractorsResult(engine, quick, {}, (), p, "failed", {"all": msg},
                                 time.perf_counter() - start)
-    p = plan(engine, cost, quick=quick, options=options, periods_per_cell=per_cell,
-             budget=budget, reference=ref_cols)
+    p = plan(engine, cost, quick=quick, shooting_cost=shooting, options=options,
+             periods_per_cell=per_cell, budget=budget, reference=ref_cols)
     if engine == REFERENCE:  # the reference gets the most the study asks
         p = dataclasses.replace(p, resolution=n_max, periodic=tuple(PERIODIC_COLUMNS),
                                 chaotic_periods=MAX_PERIODS[quick], reasons={})
@@ -353,7 +371,8 @@ def attractors(engine: str, *, options: dict | None = None, quick: bool = False,
     for col in p.periodic:
         r = ref_cols.get(col, {})
         if r.get("status") == "ok":
-            tasks.append(ColumnTask(col, engine, options, x0=tuple(r["x"])))
+            tasks.append(ColumnTask(col, engine, options, x0=tuple(r["x"]),
+                                    newton_steps=NEWTON_STEPS[quick]))
     if p.chaotic_periods:
         for col in CHAOTIC_COLUMNS:
             t = ref["tasks"][col]

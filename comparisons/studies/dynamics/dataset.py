@@ -32,7 +32,9 @@ def to_dataset(d: dict):
             for name, key in (("exponents", "exponents"), ("error", "error"),
                               ("reference", "reference"), ("reference_error", "reference_error"),
                               ("difference", "difference"), ("paper_bits", "paper_bits"))}
-    sums = {name: ("column", np.array([float((s.get("sum_check") or {}).get(key, np.nan))
+    def num(v):
+        return np.nan if v is None else float(v)
+    sums = {name: ("column", np.array([num((s.get("sum_check") or {}).get(key))
                                        for s in d["spectra"]]))
             for name, key in (("exponent_sum", "exponent_sum"),
                               ("contraction_rate", "contraction_rate"),
