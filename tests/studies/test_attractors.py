@@ -67,6 +67,7 @@ def test_pinocchio_and_reference_basins_agree_within_the_bound():
     st = dataclasses.replace(att.CELL_SETTINGS, min_periods=20, chunk=10)
     ref = basins(sc, resolution=3, settings=st, run=SERIAL)
     pin = basins(sc, resolution=3, engine="pinocchio", settings=st, run=SERIAL)
+    assert len(ref.attractors) == 3  # the three periodic solutions of Fig. 6a, even at 3 x 3
     cmp = compare_basins(pin, ref)
     a = cmp["agreement"]
     assert a["agrees"], a

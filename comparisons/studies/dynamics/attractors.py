@@ -16,8 +16,8 @@ stores, progress).  The reference engine's results are computed once per setting
 (:func:`reference_attractors`).
 
 Budget.  What an engine gets is planned from its measured cost per forcing period c (a probe
-of one impacting period and of one shooting period, :func:`probe_cost`) within ``budget`` single-core seconds per engine
-(quick 12 s, full 120 s: 12 engines on 2 cores take 1.2 / 12 min, plus the probes and the
+of one impacting period and of one shooting period, :func:`probe_cost`) within ``budget``
+single-core seconds per engine (quick 12 s, full 120 s: 12 engines on 2 cores take 1.2 / 12 min, plus the probes and the
 reference's own runs).  Estimated costs: a periodic column 67 periods of shooting (4 Newton
 steps from the reference's orbit, at most 6, and a second tangent: 13 runs of one period each,
 at rtol 1e-12, as probed; quick: one step, 28 periods); the
@@ -94,10 +94,11 @@ class Plan:
 
 
 def probe_cost(engine: str, options: dict | None = None) -> tuple[float, float]:
-    """Seconds per forcing period of ``engine``: (at its defaults, on the hyperchaotic
-    attractor of Fig. 5b, 4.3 impacts per period, a fifth of a period to warm up and one timed;
-    a restart at the shooting's settings (DOPRI5 at rtol 1e-12 where the engine has it) over
-    one period of the orbit of column 6b, 4 impacts, as the perturbation tangent runs it)."""
+    """Seconds per forcing period of ``engine``, (c, c_shooting): c at its defaults on the
+    hyperchaotic attractor of Fig. 5b (4.3 impacts per period; a fifth of a period to warm up,
+    one timed), c_shooting a restart at the shooting's settings (DOPRI5 at rtol 1e-12 where
+    the engine has it) over one period of the orbit of column 6b (4 impacts), as the
+    perturbation tangent runs it."""
     sc = load_scenario(CHAOTIC_COLUMNS["5b/c"])
     eng = make_engine(engine, sc, **(options or {}))
     flow = eng.flow(np.array([0.0, 1.92, 1.93, 0.0, 0.0, 0.0]), 0.0)
@@ -116,7 +117,6 @@ def probe_cost(engine: str, options: dict | None = None) -> tuple[float, float]:
 
 
 def plan(engine: str, cost: float, *, quick: bool, shooting_cost: float | None = None,
-         options: dict | None = None,
          periods_per_cell=20.0, budget: float | None = None,
          reference: dict | None = None) -> Plan:
     """The parts of the study ``engine`` runs at ``cost`` s per period within ``budget``
@@ -140,6 +140,7 @@ def plan(engine: str, cost: float, *, quick: bool, shooting_cost: float | None =
             continue
         periodic.append(col)
         left -= est
+
     def cell_cost(n):  # both figures' feasible cells at the reference's periods per cell
         per = periods_per_cell(n) if callable(periods_per_cell) else float(periods_per_cell)
         return 2 * per * cost
@@ -358,12 +359,12 @@ def attractors(engine: str, *, options: dict | None = None, quick: bool = False,
         cost, shooting = probe_cost(engine, options)
     except Exception as exc:
         msg = f"the cost probe failed: {type(exc).__name__}: {exc}"
-        p = Plan(None, (), None, math.nan, math.nan, 0.0, BUDGET[quick] if budget is None else budget,
-                 {"all": msg})
+        p = Plan(None, (), None, math.nan, math.nan, 0.0,
+                 BUDGET[quick] if budget is None else budget, {"all": msg})
         return AttractorsResult(engine, quick, {}, (), p, "failed", {"all": msg},
                                 time.perf_counter() - start)
-    p = plan(engine, cost, quick=quick, shooting_cost=shooting, options=options,
-             periods_per_cell=per_cell, budget=budget, reference=ref_cols)
+    p = plan(engine, cost, quick=quick, shooting_cost=shooting, periods_per_cell=per_cell,
+             budget=budget, reference=ref_cols)
     if engine == REFERENCE:  # the reference gets the most the study asks
         p = dataclasses.replace(p, resolution=n_max, periodic=tuple(PERIODIC_COLUMNS),
                                 chaotic_periods=MAX_PERIODS[quick], reasons={})

@@ -213,11 +213,17 @@ def _contraction(eng, x0, t0: float, periods: int, samples: int) -> tuple[float,
         sides = np.array([v for tj in jumps for v in (tj - 1e-9, tj + 1e-9) if t < v < t1])
         grid = np.unique(np.concatenate([uniform, sides]))
         res = eng.run(x, t, grid, t1)
+        if not res.status.ok or float(res.t_final) < t1 - 1e-9 * T:
+            raise RuntimeError(f"{eng.name}: the contraction's run from t = {t:.6g} stopped at "
+                               f"t = {float(res.t_final):.6g}: {res.message or res.status}")
+        out_t = np.asarray(res.t, float).ravel()
         xs = np.vstack([x[None, :], np.asarray(res.x, float)])
-        ts = np.concatenate([[t], grid])
+        ts = np.concatenate([[t], out_t])
         div = np.asarray(div_fn.map(ts.size)(xs.T, ts[None, :], p)).ravel()
-        keep = np.ones(ts.size, bool)
-        keep[1:][np.isin(grid, uniform[1::2], invert=True) & np.isin(grid, sides, invert=True)] = False
+        # the half sum drops every other uniform point (the times the engine returned)
+        dropped = uniform[0::2]
+        near = np.abs(out_t[:, None] - dropped[None, :]).min(axis=1) < 1e-12 * T
+        keep = np.concatenate([[True], ~near])
         full += float(np.trapezoid(div, ts))
         half += float(np.trapezoid(div[keep], ts[keep]))
         x, t = np.asarray(res.x_final, float), float(res.t_final)
@@ -232,15 +238,22 @@ def _chaotic(task: ColumnTask) -> dict:
     T = sc.period
     t_avg = task.t0 + task.settle * T
     t_end = t_avg + task.periods * T
+    # blocks of at least 10 periods: the local exponents stay correlated over a few periods,
+    # and batch means of shorter blocks under-state the error
     spec = lyapunov_spectrum(eng, x0=task.x0, t0=task.t0, t_transient=t_avg, t_end=t_end,
-                             blocks=min(20, task.periods // 2))
+                             blocks=max(2, min(20, task.periods // 10)))
+    unchecked = None
     if spec.method == "variational":
         rate, quad = spec.contraction_rate, 0.0
     else:  # the engine's own trajectory over the same window
-        flow = eng.flow(np.asarray(task.x0, float), task.t0)
-        flow.advance(t_avg)
-        rate, quad = _contraction(eng, flow.x, t_avg, task.periods, task.samples)
-    tol = sum_tolerance(spec, quad, integration_error(eng))
+        try:
+            flow = eng.flow(np.asarray(task.x0, float), task.t0)
+            flow.advance(t_avg)
+            rate, quad = _contraction(eng, flow.x, t_avg, task.periods, task.samples)
+        except Exception as exc:  # the spectrum stands without its sum check
+            rate, quad = None, None
+            unchecked = f"{type(exc).__name__}: {exc}"
+    tol = None if unchecked else sum_tolerance(spec, quad, integration_error(eng))
     lam = spec.exponents
     err = np.nan_to_num(np.asarray(spec.stderr, float), nan=math.nan)
     order = np.argsort(-np.append(lam, 0.0), kind="stable")
@@ -251,10 +264,13 @@ def _chaotic(task: ColumnTask) -> dict:
             "periods": spec.periods, "blocks": spec.blocks, "kaplan_yorke": spec.kaplan_yorke,
             "mismatched_periods": spec.extra.get("mismatched_periods"),
             "sum_check": {"exponent_sum": spec.exponent_sum, "contraction_rate": rate,
-                          "difference": float(spec.exponent_sum - rate), "tolerance": tol,
-                          "quadrature_error": quad, "applies": spec.collapsed == 0,
-                          "holds": None if tol is None else bool(
-                              spec.collapsed == 0 and abs(spec.exponent_sum - rate) <= tol)}}
+                          "difference": None if rate is None else float(spec.exponent_sum - rate),
+                          "tolerance": tol,
+                          "quadrature_error": quad,
+                          "applies": spec.collapsed == 0 and unchecked is None,
+                          "holds": None if tol is None or unchecked else bool(
+                              spec.collapsed == 0 and abs(spec.exponent_sum - rate) <= tol),
+                          **({"reason": unchecked} if unchecked else {})}}
 
 
 def column_record(task: ColumnTask) -> dict:
