@@ -144,6 +144,9 @@ def test_result_round_trips_through_json_and_netcdf(tmp_path):
         assert b["agreement"]["agrees"] and b["agreement"]["disagreeing_cells"] == 0
         assert sum(b["fractions"].values()) == pytest.approx(1.0)
     assert [s["column"] for s in d["spectra"]] == ["5b/c", "5d", "6b", "6c", "6d", "7a/b/c"]
+    brief = res.summary()
+    assert json.loads(json.dumps(brief)) == brief
+    assert all(c["sum_check"]["holds"] for c in brief["spectra"])
     ds = res.to_xarray()
     path = tmp_path / "attractors.nc"
     ds.to_netcdf(path)

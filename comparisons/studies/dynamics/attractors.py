@@ -29,7 +29,9 @@ a quiet and a busy moment): reference 0.0006, siconos-event-driven 0.005-0.017,
 exudyn-minimal 0.025-0.047, siconos-moreau-jean 0.041-0.12, exudyn-redundant 0.043-0.081,
 pinocchio 0.044-0.083, pybullet 0.055-0.16, drake-discrete 0.16-0.45, exudyn-penalty
 0.23-0.34, mujoco 0.72-1.7, drake 1.1-2.3.
-What does not fit gets a reason naming the measured cost.
+What does not fit gets a reason naming the measured cost.  Measured totals (all 12 engines,
+2 workers, load average 4-7 on the 2 cores): quick 132 s (the reference's part 16 s), full
+870 s (the reference's part 52 s).
 """
 from __future__ import annotations
 
@@ -267,42 +269,8 @@ class AttractorsResult:
         """The numbers a reader compares, per engine (a compact :meth:`to_dict`): the plan and
         its measured cost, per figure the fractions, the reference's and the agreement, per
         column the exponents, error bars, differences from the reference and the sum rule."""
-        def r(v, nd=6):
-            return None if v is None else round(float(v), nd)
-        basins_ = {f: {"resolution": b["resolution"],
-                       "fractions": {k: r(v, 4) for k, v in b["fractions"].items()},
-                       "reference_fractions": {k: r(v, 4)
-                                               for k, v in b["reference_fractions"].items()},
-                       "agrees": b["agreement"].get("agrees"),
-                       "worst": max([abs(a["difference"]) / a["bound"]
-                                      for a in b["agreement"].get("attractors", [])] or [0.0]),
-                       "disagreeing_cells": b["agreement"].get("disagreeing_cells"),
-                       "cells": b["agreement"].get("cells"),
-                       "figure_within": all(x["within"] for x in b.get("figure", [])),
-                       "cell_seconds": r(b.get("cell_seconds"), 4)}
-                   for f, b in self.basins.items()}
-        cols = []
-        for c in self.spectra:
-            row = {"column": c["column"], "status": c["status"]}
-            if c["status"] != "ok":
-                row["reason"] = c.get("reason")
-            else:
-                sc = c.get("sum_check") or {}
-                row |= {"method": c.get("method"),
-                        "exponents": [r(v) for v in c["exponents"]],
-                        "error": [r(v, 8) for v in c["error"]],
-                        "difference": [r(v, 8) for v in c.get("difference", [])],
-                        "max_sigma": r(c.get("max_sigma"), 3),
-                        "sum_check": {"exponent_sum": r(sc.get("exponent_sum")),
-                                      "contraction_rate": r(sc.get("contraction_rate")),
-                                      "tolerance": r(sc.get("tolerance"), 9),
-                                      "holds": sc.get("holds")},
-                        "seconds": r(c.get("wall_time"), 2)}
-            cols.append(row)
-        plan_ = self.plan.to_dict()
-        plan_.pop("reasons")
-        return {"engine": self.engine, "status": self.status, "plan": plan_,
-                "wall_time": round(self.wall_time, 1), "basins": basins_, "spectra": cols}
+        from .dataset import summarize
+        return summarize(self.to_dict())
 
     def to_xarray(self):
         """The result as an :class:`xarray.Dataset` (NetCDF-writable): the spectra by

@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-__all__ = ["to_dataset", "from_dataset"]
+__all__ = ["to_dataset", "from_dataset", "summarize"]
 
 
 def _vec(v, n=7):
@@ -68,3 +68,45 @@ def to_dataset(d: dict):
 def from_dataset(ds) -> dict:
     """The :meth:`to_dict` a Dataset of :func:`to_dataset` was made from."""
     return json.loads(ds.attrs["result_json"])
+
+
+def summarize(d: dict) -> dict:
+    """A result's :meth:`to_dict` in brief: the plan and its measured costs, per figure the
+    fractions next to the reference's and the agreement, per column the exponents, error bars,
+    differences from the reference and the sum rule (rounded)."""
+    def r(v, nd=6):
+        return None if v is None else round(float(v), nd)
+    basins_ = {f: {"resolution": b["resolution"],
+                   "fractions": {k: r(v, 4) for k, v in b["fractions"].items()},
+                   "reference_fractions": {k: r(v, 4)
+                                           for k, v in b["reference_fractions"].items()},
+                   "agrees": b["agreement"].get("agrees"),
+                   "worst": max([abs(a["difference"]) / a["bound"]
+                                  for a in b["agreement"].get("attractors", [])] or [0.0]),
+                   "disagreeing_cells": b["agreement"].get("disagreeing_cells"),
+                   "cells": b["agreement"].get("cells"),
+                   "figure_within": all(x["within"] for x in b.get("figure", [])),
+                   "cell_seconds": r(b.get("cell_seconds"), 4)}
+               for f, b in d["basins"].items()}
+    cols = []
+    for c in d["spectra"]:
+        row = {"column": c["column"], "status": c["status"]}
+        if c["status"] != "ok":
+            row["reason"] = c.get("reason")
+        else:
+            sc = c.get("sum_check") or {}
+            row |= {"method": c.get("method"),
+                    "exponents": [r(v) for v in c["exponents"]],
+                    "error": [r(v, 8) for v in c["error"]],
+                    "difference": [r(v, 8) for v in c.get("difference", [])],
+                    "max_sigma": r(c.get("max_sigma"), 3),
+                    "sum_check": {"exponent_sum": r(sc.get("exponent_sum")),
+                                  "contraction_rate": r(sc.get("contraction_rate")),
+                                  "tolerance": r(sc.get("tolerance"), 9),
+                                  "holds": sc.get("holds")},
+                    "seconds": r(c.get("wall_time"), 2)}
+        cols.append(row)
+    plan_ = dict(d["plan"])
+    plan_.pop("reasons")
+    return {"engine": d["engine"], "status": d["status"], "plan": plan_,
+            "wall_time": round(d["wall_time"], 1), "basins": basins_, "spectra": cols}
