@@ -31,7 +31,7 @@ pinocchio 0.044-0.083, pybullet 0.055-0.16, drake-discrete 0.16-0.45, exudyn-pen
 0.23-0.34, mujoco 0.72-1.7, drake 1.1-2.3.
 What does not fit gets a reason naming the measured cost.  Measured totals (all 12 engines,
 2 workers, load average 4-7 on the 2 cores): quick 132 s (the reference's part 16 s), full
-870 s (the reference's part 52 s).
+913 s (the reference's part 22 s; reports/dynamics/attractors-quick.json, -full.json).
 """
 from __future__ import annotations
 
