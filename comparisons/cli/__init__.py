@@ -40,6 +40,7 @@ COMMANDS = {
     "bench": "mbxval.comparisons.cli.bench",
     "bifurcation": "mbxval.comparisons.cli.bifurcation",
     "continuation": "mbxval.comparisons.cli.continuation",
+    "dynamics": "mbxval.comparisons.cli.dynamics",
     "poincare": "mbxval.comparisons.cli.poincare",
     "basins": "mbxval.comparisons.cli.basins",
     "compare": "mbxval.comparisons.cli.compare",

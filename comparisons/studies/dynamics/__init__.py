@@ -1,0 +1,10 @@
+"""The dynamics study (``mbxval dynamics``, issue #21): Section 5's transitions on every engine
+(:mod:`.transitions`: by continuation where an engine has a usable flow, by sweep where not, a
+compliant wall at three stiffnesses with its order of convergence) and the attractors' part,
+orchestrated by :mod:`.study` into one engine × transition matrix.
+"""
+from .study import DynamicsResult, DynamicsSettings, dynamics
+from .transitions import QUICK, TRANSITIONS, TransitionSpec, convergence_order, engine_plan
+
+__all__ = ["dynamics", "DynamicsResult", "DynamicsSettings", "TRANSITIONS", "QUICK",
+           "TransitionSpec", "engine_plan", "convergence_order"]

@@ -1,0 +1,68 @@
+"""The dynamics study's tables as Markdown (``reports/dynamics/README.md``): the engine × transition
+matrix (value, difference from the reference, order for compliant walls, or the reason), one
+table per engine (each cell run: setting, contact time, value, precision, status, wall time)."""
+from __future__ import annotations
+
+import math
+
+__all__ = ["dynamics_markdown"]
+
+
+def _order(o: dict | None) -> str:
+    if not o or o.get("order") is None or not math.isfinite(o["order"]):
+        return ""
+    band = o.get("band")
+    band = f" ± {band:.2f}" if band is not None and math.isfinite(band) else " (2 points: no band)"
+    return f"; order {o['order']:.2f}{band}"
+
+
+def _cell(c: dict) -> str:
+    if c["value"] is None:
+        return f"— ({c['reason']})"
+    d = "" if c["difference"] is None else f" ({c['difference']:+.1e})"
+    return f"{c['value']:.9f}{d}{_order(c.get('order'))}"
+
+
+def dynamics_markdown(d: dict, command: str = "") -> str:
+    """The matrix and the per-engine tables of ``DynamicsResult.to_dict()``."""
+    engines = d["engines"]
+    keys = [c["transition"] for c in next(iter(engines.values()))["transitions"]]
+    lines = ["# Section 5's transitions on every engine (`mbxval dynamics`)", ""]
+    if command:
+        lines += [f"Made by `{command}` in {d['wall_time']:.0f} s"
+                  + (" (`--quick`)" if d["quick"] else "") + ".", ""]
+    lines += ["Value of each transition in q1 (difference from the reference's value in this "
+              "run; a compliant wall: at its stiffest setting, and the fitted order of "
+              "|value - rigid| against the contact time with its band, the 95 % interval "
+              "plus the local orders' bend), or why there is none.", "",
+              "| engine | method | " + " | ".join(keys) + " |",
+              "|---|---|" + "---|" * len(keys)]
+    for e, row in engines.items():
+        s = row["settings"]
+        how = s["method"] + (f" ({s['setting']} {', '.join(f'{v:g}' for v in s['values'])})"
+                             if s["compliant"] else "")
+        lines.append(f"| {e} | {how} | " + " | ".join(_cell(c) for c in row["transitions"])
+                     + " |")
+    lines += [""]
+    for why in d["left_out"]:
+        lines.append(f"* left out: {why}")
+    lines += ["", "## Per engine", ""]
+    recs = d["records"]
+    for e, row in engines.items():
+        s = row["settings"]
+        lines += [f"### {e}", "", f"{s['method']}"
+                  + (f" ({s['why_sweep']})" if s.get("why_sweep") else "")
+                  + f"; tangent {s['tangent']}; impacts {s['impacts']}; "
+                  f"{row['wall_time']:.0f} s in all.", "",
+                  "| transition | kind | setting | value | precision | |μ| (largest 3) | status | s |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in (r for r in recs if r["engine"] == e):
+            mu = ", ".join(f"{math.hypot(*m):.6f}" for m in (r.get("multipliers") or [])[:3])
+            setting = "" if r.get("setting_value") is None else f"{s['setting']} {r['setting_value']:g}"
+            val = "—" if r["value"] is None else f"{r['value']:.10f}"
+            prec = "" if r.get("precision") is None else f"{r['precision']:.1g}"
+            status = r["status"] + ("" if r["status"] == "ok" else f": {r['message']}")
+            lines.append(f"| {r['transition']} | {r['kind']} | {setting} | {val} | {prec} | {mu} "
+                         f"| {status} | {r['wall_time']:.0f} |")
+        lines.append("")
+    return "\n".join(lines)

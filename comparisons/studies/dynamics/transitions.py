@@ -1,0 +1,333 @@
+"""Section 5's transitions located on one engine: by continuation where it has a usable flow,
+by the bifurcation sweep's classifier where it has not (``mbxval dynamics``).
+
+The transitions (:data:`TRANSITIONS`) are those continuation finds on the reference over
+q1 ∈ [0.75, 0.7885] (``reports/figures/README.md``, "What the branches are"): the 6d orbit's
+fold, blue's Neimark-Sacker point, the 2-impact orbit's grazing, the period-5 fold and grazing,
+the period-7 window's Neimark-Sacker point and fold.  Each is located in a window around the
+reference's value, from the reference's orbit at the window's start (:func:`reference_orbit`:
+Newton shooting after a transient from a scenario's x0, Section 5's solutions, walked to the
+start by the reference's continuation).
+
+How an engine is treated is read off its declarations (:func:`engine_plan`), never its name:
+
+* a rigid wall whose impacts are *located* (event-driven) and a tangent map (variational, or
+  the perturbation tangent of restarts): **continuation** (:func:`locate_by_continuation`,
+  shooting and pseudo-arclength of :mod:`..continuation`, each transition located to
+  ``locate_tol``) with its Floquet multipliers there;
+* a compliant wall (``Engine.compliance``: the option and its values from soft to stiff) with
+  located events: continuation at each of its stiffnesses, and the fitted order of convergence
+  of the value to the rigid one against the contact time (:func:`convergence_order`);
+* impacts resolved only within a time step (``capabilities.impacts == "stepped"``): the period
+  map is not differentiable at the step's resolution (an impact moves by whole steps), so a
+  perturbation tangent of step 1e-5 is no tangent: **sweep** (:func:`locate_by_sweep`, the
+  classifier of ``mbxval bifurcation`` on a grid over the window, bisected).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mbxval.engines import get_engine, spectrum_method
+from mbxval.reference import clock, load_scenario
+
+from ...analysis.calibration import order_band
+from .._execution import SweepOptions
+from ..continuation.continuation import ContinuationSettings, continuation, scenario_seed
+from ..continuation.orbits import OrbitSettings, PeriodMaps, newton_orbit, orbit_measures
+from ..continuation.records import BranchSeed, complex_pairs
+
+__all__ = ["TransitionSpec", "TRANSITIONS", "QUICK", "engine_plan", "reference_orbit",
+           "locate_by_continuation", "locate_by_sweep", "locate", "convergence_order"]
+
+
+@dataclass(frozen=True)
+class TransitionSpec:
+    """One transition of Section 5 and the window it is located in.
+
+    key: its name in the matrix; orbit, kind (as ``mbxval continuation``: fold,
+    neimark-sacker, grazing, period-doubling); period: of the orbit in forcing periods;
+    reference: the reference's committed value (``reports/figures/README.md``), which sets the
+    window; seed: the scenario whose x0, after ``transient`` periods at q1 = ``seed_value``, is
+    on the orbit; start: the q1 where every engine starts (the reference's orbit there);
+    direction: from start towards the transition ('down' or 'up'); width: the window beyond the
+    reference's value; step: the continuation's largest parameter step.
+    """
+
+    key: str
+    orbit: str
+    kind: str
+    period: int
+    reference: float
+    seed: str
+    seed_value: float
+    transient: int
+    start: float
+    direction: str
+    width: float
+    step: float
+
+    def window(self, reach: float = 0.0) -> tuple[float, float]:
+        """[lo, hi] from the start past the reference's value by ``width`` (and ``reach``)."""
+        far = self.reference + (-1.0 if self.direction == "down" else 1.0) * (self.width + reach)
+        return (min(far, self.start), max(far, self.start))
+
+
+#: Section 5's transitions over q1 in [0.75, 0.7885] (reference values: continuation on the
+#: reference, ``reports/figures/README.md``)
+TRANSITIONS = (
+    TransitionSpec("6d fold", "6d", "fold", 1, 0.788307729, "paper-q07885-table1-6d",
+                   0.78832, 300, 0.78832, "down", 1.5e-5, 5e-6),
+    TransitionSpec("blue NS", "blue", "neimark-sacker", 1, 0.788263654, "paper-q07885-blue",
+                   0.78828, 300, 0.78828, "down", 1.5e-5, 5e-6),
+    TransitionSpec("2-impact grazing", "2-impact", "grazing", 1, 0.765127852, "paper-q07885-red",
+                   0.7885, 300, 0.76520, "down", 5e-5, 2e-5),
+    TransitionSpec("period-5 fold", "period-5", "fold", 5, 0.769969840, "paper-q07885-red",
+                   0.767, 2000, 0.76990, "up", 5e-5, 1e-5),
+    TransitionSpec("period-5 grazing", "period-5", "grazing", 5, 0.765661144, "paper-q07885-red",
+                   0.767, 2000, 0.76580, "down", 5e-5, 2e-5),
+    TransitionSpec("period-7 NS", "period-7", "neimark-sacker", 7, 0.753701710,
+                   "paper-q07885-red", 0.754, 2000, 0.75380, "down", 5e-5, 2e-5),
+    TransitionSpec("period-7 fold", "period-7", "fold", 7, 0.754300168, "paper-q07885-red",
+                   0.754, 2000, 0.75425, "up", 3e-5, 1e-5),
+)
+
+#: what ``--quick`` locates: the 6d fold and blue's Neimark-Sacker point
+QUICK = ("6d fold", "blue NS")
+
+
+def engine_plan(name: str) -> dict:
+    """How engine ``name`` is studied, from its declarations: method 'continuation' (a located
+    rigid or compliant wall with a tangent map) or 'sweep' (impacts stepped, or no tangent), the
+    tangent, and for a compliant wall its stiffness option and values (``Engine.compliance``)."""
+    cls = get_engine(name)
+    caps = cls.capabilities
+    tangent = spectrum_method(caps)
+    flow = tangent is not None and caps.impacts == "located"
+    why = ("" if flow else
+           "impacts resolved within a time step: the period map moves by whole steps, no tangent"
+           if caps.impacts != "located" else "no tangent map (no variational equations, no restart)")
+    plan = {"engine": name, "method": "continuation" if flow else "sweep", "tangent": tangent,
+            "impacts": caps.impacts, "contact": list(caps.contact), "why_sweep": why,
+            "compliant": cls.compliance is not None, "setting": None, "values": []}
+    if cls.compliance is not None:
+        plan["setting"], plan["values"] = cls.compliance[0], [float(v) for v in cls.compliance[1]]
+    return plan
+
+
+def reference_orbit(spec: TransitionSpec, *, settings: OrbitSettings | None = None) -> dict:
+    """The reference's orbit at ``spec.start``: {state, period, multipliers}.
+
+    A transient of ``spec.transient`` periods from the seed scenario's x0 at ``spec.seed_value``
+    and Newton shooting of period ``spec.period``, then (start elsewhere) the reference's
+    continuation walks the orbit to ``spec.start`` (a range end is always a point of the branch).
+    """
+    settings = settings or OrbitSettings()
+    sc = load_scenario(spec.seed)
+    seed = scenario_seed(sc.with_params(q1=spec.seed_value), transient=spec.transient,
+                         period=spec.period, settings=settings)
+    if spec.seed_value != spec.start:
+        lo, hi = sorted((spec.seed_value, spec.start))
+        d = "down" if spec.start < spec.seed_value else "up"
+        res = continuation(sc, lo=lo, hi=hi, seeds=[seed], directions=(d,),
+                           settings=ContinuationSettings(orbit=settings, step=(hi - lo) / 10,
+                                                         first_step=1.0, max_points=200,
+                                                         switch_period_doubling=False))
+        pts = [p for b in res.branches for p in b.points if p.value == spec.start]
+        if not pts:
+            raise RuntimeError(f"{spec.key}: the reference's branch from {spec.seed} at "
+                               f"q1 = {spec.seed_value} does not reach start {spec.start}")
+        seed = BranchSeed(label=spec.orbit, value=spec.start, state=tuple(pts[0].state),
+                          period=spec.period, origin="reference")
+    sh = newton_orbit(sc.with_params(q1=spec.start).params, seed.state, spec.period, settings)
+    if not sh.converged:
+        raise RuntimeError(f"{spec.key}: Newton shooting on the reference at q1 = {spec.start} "
+                           f"did not converge ({sh.message})")
+    return {"state": [float(v) for v in sh.x], "period": spec.period}
+
+
+def _scenario(spec: TransitionSpec):
+    return load_scenario(spec.seed).with_params(q1=spec.start)
+
+
+def _test_value(spec, params, x, k, settings, maps):
+    """The kind's test function at an orbit: |μ| - 1 (Neimark-Sacker: linear in q1), 1 - μ
+    (fold: ∝ sqrt|q1 - q*|), the gap margin or smallest impact rate (grazing: linear)."""
+    if spec.kind == "grazing":
+        m = orbit_measures(params, x, k, settings, maps=maps)
+        return min(m.gap_margin, m.min_impact_speed or math.inf)
+    return None
+
+
+def _predicted_reach(spec, maps, orbit, settings, ref_maps) -> float:
+    """How far beyond the reference's value the engine's transition may lie: the reference's
+    distance start -> transition scaled by the ratio of the test functions at start (engine
+    over reference; linear for Neimark-Sacker and grazing, squared for a fold, whose test
+    function 1 - μ vanishes like sqrt|q1 - q*|).  0 when the engine's orbit at start fails."""
+    params = _scenario(spec).params
+    x = np.asarray(orbit["state"], float)
+    out = []
+    for m in (maps, ref_maps):
+        sh = newton_orbit(params, x, spec.period, settings, maps=m)
+        if not sh.converged:
+            return 0.0
+        mu = np.linalg.eigvals(sh.monodromy)
+        if spec.kind == "neimark-sacker":
+            out.append(1.0 - np.abs(mu).max())
+        elif spec.kind == "fold":
+            out.append(1.0 - float(np.max(mu.real[np.abs(mu.imag) < 1e-9], initial=-1.0)))
+        else:
+            out.append(_test_value(spec, params, sh.x, spec.period, settings, m))
+        x = sh.x if m is maps else x
+    e, r = out
+    if not (r and r > 0 and e > 0):
+        return 0.0
+    ratio = e / r if spec.kind != "fold" else (e / r) ** 2
+    return max(0.0, (ratio - 1.0) * abs(spec.start - spec.reference))
+
+
+def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orbit: dict, *,
+                           settings: OrbitSettings | None = None, locate_tol: float = 1e-8,
+                           predict: bool = False, max_points: int = 60) -> dict:
+    """The transition on ``engine`` by continuation from the reference's ``orbit`` at start.
+
+    Continues the period-k orbit in the transition's direction over its window (widened by the
+    predicted reach, :func:`_predicted_reach`, when ``predict``: a compliant wall's transition
+    moves with its contact time) and returns the first located bifurcation of the kind: value,
+    precision (the bisection's bracket), Floquet multipliers there.
+    """
+    settings = settings or OrbitSettings()
+    maps = PeriodMaps(_scenario(spec), engine, options)
+    reach = _predicted_reach(spec, maps, orbit, settings, PeriodMaps(_scenario(spec))) \
+        if predict else 0.0
+    lo, hi = spec.window(1.5 * reach)
+    step = max(spec.step, (hi - lo) / 8.0)
+    seed = BranchSeed(label=spec.orbit, value=spec.start, state=tuple(orbit["state"]),
+                      period=spec.period, origin="reference")
+    res = continuation(_scenario(spec), lo=lo, hi=hi, seeds=[seed], directions=(spec.direction,),
+                       engine=engine, options=options,
+                       settings=ContinuationSettings(orbit=settings, step=step, first_step=1.0,
+                                                     max_points=max_points, locate_tol=locate_tol,
+                                                     switch_period_doubling=False,
+                                                     max_period=spec.period))
+    bifs = [b for br in res.branches for b in br.bifurcations if b.kind == spec.kind]
+    out = {"window": [lo, hi], "points": sum(len(b.points) for b in res.branches),
+           "tangent": res.settings.get("tangent"), "integrator": res.settings.get("integrator")}
+    if not bifs and spec.kind == "fold":
+        turned = _turning_point(res, spec.direction)
+        if turned is not None:
+            return {**out, **turned}
+    if not bifs:
+        ends = "; ".join(f"{e['reason']} at {e['value']:.8f}" for b in res.branches for e in b.ends)
+        skipped = "; ".join(s["reason"] for s in res.skipped)
+        return {**out, "status": "not located", "value": None,
+                "message": f"no {spec.kind} in [{lo:.7f}, {hi:.7f}]" +
+                           (f" (branch: {ends})" if ends else "") +
+                           (f" (seed: {skipped})" if skipped else "")}
+    b = min(bifs, key=lambda b: abs(b.value - spec.start))
+    return {**out, "status": "ok", "value": float(b.value), "precision": float(b.precision),
+            "multipliers": complex_pairs(b.multipliers),
+            "critical_abs": None if b.critical is None else float(abs(complex(b.critical))),
+            "message": b.detail}
+
+
+def _turning_point(res, direction: str) -> dict | None:
+    """A fold the detector passed (a branch that goes beyond the window's start and comes back
+    within the window, with no sign change caught between its points): the extreme orbit in
+    the direction, its precision the larger distance to its two neighbours."""
+    for br in res.branches:
+        pts = sorted(br.points, key=lambda p: p.s)
+        vals = [p.value * (1.0 if direction == "up" else -1.0) for p in pts]
+        i = max(range(len(vals)), key=vals.__getitem__)
+        if 0 < i < len(pts) - 1:
+            p = pts[i]
+            prec = max(abs(p.value - pts[i - 1].value), abs(p.value - pts[i + 1].value))
+            return {"status": "ok", "value": float(p.value), "precision": float(prec),
+                    "multipliers": complex_pairs(p.multipliers), "critical_abs": None,
+                    "message": "turning point of the branch (its extreme orbit; the fold "
+                               "detector caught no sign change between its points)"}
+    return None
+
+
+def locate_by_sweep(spec: TransitionSpec, engine: str, options: dict, orbit: dict, *,
+                    points: int = 12, tol: float = 1e-6, periods: int = 100,
+                    transient: int = 50) -> dict:
+    """The transition on ``engine`` by the sweep's classifier (:func:`..sweeps.bifurcation.
+    bifurcation`): a chain of ``points`` values over the window from the reference's orbit at
+    start, each ``transient`` + up to ``periods`` periods; the transition nearest the start
+    bisected to ``tol``.  What a sweep sees is the end of an attractor, not the bifurcation: a
+    Neimark-Sacker point late or early by the slow convergence around it (Section 5's table)."""
+    from ..sweeps.bifurcation import BifurcationSettings, bifurcation
+    lo, hi = spec.window(3 * spec.width)
+    res = bifurcation(_scenario(spec), lo=lo, hi=hi, points=points,
+                      seeds=[np.asarray(orbit["state"], float)], directions=(spec.direction,),
+                      engine=engine, options=options,
+                      settings=BifurcationSettings(transient=transient, first_transient=transient,
+                                                   periods=periods, refine=tol),
+                      run=SweepOptions(workers=1, progress=False))
+    trs = list(res.refined or res.transitions)
+    out = {"window": [lo, hi], "points": len(res.points)}
+    if not trs:
+        kinds = sorted({p.kind for p in res.points})
+        return {**out, "status": "not located", "value": None,
+                "message": f"no transition in [{lo:.7f}, {hi:.7f}] (points: {', '.join(kinds)})"}
+    t = min(trs, key=lambda t: abs(t.value - spec.start))
+    return {**out, "status": "ok", "value": float(t.value),
+            "precision": float(abs(t.between[1] - t.between[0])), "multipliers": None,
+            "critical_abs": None, "message": f"{t.kind}: {t.from_} -> {t.to}"}
+
+
+def locate(task: dict) -> dict:
+    """One cell of the study (a sweep task: picklable dict in, record out): ``task`` has spec
+    (key), engine, options, method, orbit, budget (seconds; the named status 'time budget
+    exceeded' past it), and the locators' settings."""
+    spec = next(s for s in TRANSITIONS if s.key == task["transition"])
+    t0 = time.perf_counter()
+    base = {"engine": task["engine"], "transition": spec.key, "orbit": spec.orbit,
+            "kind": spec.kind, "method": task["method"], "options": dict(task["options"]),
+            "setting_value": task.get("setting_value")}
+    try:
+        with clock.deadline(task["budget"], f"{task['engine']} {spec.key} budget"):
+            if task["method"] == "continuation":
+                rec = locate_by_continuation(spec, task["engine"], task["options"], task["orbit"],
+                                             settings=OrbitSettings(**task.get("orbit_settings", {})),
+                                             locate_tol=task.get("locate_tol", 1e-8),
+                                             predict=task.get("predict", False))
+            else:
+                rec = locate_by_sweep(spec, task["engine"], task["options"], task["orbit"],
+                                      **task.get("sweep", {}))
+    except clock.WallClockExpired:
+        rec = {"status": "time budget exceeded", "value": None,
+               "message": f"over its budget of {task['budget']:g} s"}
+    except Exception as exc:  # an engine failing in the window: the cell's reason
+        rec = {"status": "failed", "value": None, "message": f"{type(exc).__name__}: {exc}"}
+    rec.setdefault("precision", None)
+    rec.setdefault("multipliers", None)
+    rec.setdefault("critical_abs", None)
+    return {**base, **rec, "wall_time": time.perf_counter() - t0}
+
+
+def convergence_order(contact_times, values, rigid: float) -> dict:
+    """The order p of |value(T_c) - rigid| ∝ T_c^p over the compliant wall's contact times, with
+    its interval (:func:`~mbxval.comparisons.analysis.calibration.order_band`: the fit's 95 %
+    interval plus the bend of the local orders); nan where fewer than two values are finite and
+    non-zero."""
+    pairs = [(t, abs(v - rigid)) for t, v in zip(contact_times, values)
+             if t is not None and v is not None and math.isfinite(v) and abs(v - rigid) > 0]
+    if len(pairs) < 2:
+        return {"order": math.nan, "band": math.nan, "order_ci95": math.nan, "points": len(pairs),
+                "monotonic": None}
+    pairs.sort()
+    b = order_band([p[0] for p in pairs], [p[1] for p in pairs])
+    d = [p[1] for p in pairs]
+    b["monotonic"] = bool(all(x < y for x, y in zip(d, d[1:])))
+    return {k: (v if not isinstance(v, float) or math.isfinite(v) else math.nan)
+            for k, v in b.items()}
+
+
+def describe_spec(spec: TransitionSpec) -> dict:
+    return dataclasses.asdict(spec)

@@ -1,0 +1,159 @@
+"""The dynamics study (``mbxval dynamics``): a transition located through the perturbation tangent
+against the variational one, a compliant wall's transition against its stiffness, the CLI.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+
+import numpy as np
+import pytest
+
+from mbxval.comparisons import studies
+from mbxval.comparisons.analysis.derivation import SAFETY
+from mbxval.comparisons.cli import main
+from mbxval.comparisons.studies.dynamics import TRANSITIONS, engine_plan
+from mbxval.comparisons.studies.dynamics.transitions import (
+    convergence_order,
+    locate_by_continuation,
+    reference_orbit,
+)
+
+BLUE = next(t for t in TRANSITIONS if t.key == "blue NS")
+
+
+@pytest.fixture(scope="module")
+def blue_orbit():
+    return reference_orbit(BLUE)
+
+
+def _critical(mu):
+    """The multiplier of the upper half plane nearest the unit circle (the Neimark-Sacker pair's)."""
+    mu = np.asarray(mu, complex)
+    upper = mu[mu.imag > 1e-10]
+    return upper[np.argmin(np.abs(np.abs(upper) - 1.0))]
+
+
+def test_perturbation_tangent_locates_the_neimark_sacker_point_of_the_variational_one(blue_orbit):
+    """Blue's Neimark-Sacker point on the reference, through its variational monodromy (saltation
+    matrices) and through central differences of restarts (step ε = ``tangent_eps``).
+
+    Derivation of the tolerance.  Both locators bisect the crossing |μ| = 1 of the critical pair
+    to their precision (the bracket kept, at most ``locate_tol`` = 1e-8 each).  The perturbation
+    tangent's monodromy is off the variational one by its truncation ε²/6 |∂³P/∂x³| and by δ/ε
+    (δ the period map's own error; the same orbit, the same engine: no orbit shift), so its
+    critical multiplier is off by some δμ; near the point |μ| moves with slope s = d|μ|/dq1, so
+    the located crossing moves by δμ / s.  δμ is measured at the reference's located orbit (the
+    two monodromies there: the error's size at this ε, not the result under test), s is the
+    smallest secant slope (|μ| - 1)/(q1 - q_NS) of the variational branch's points nearest the
+    point (a lower bound of |s| there, so δμ / s bounds the shift), and the rule's SAFETY covers
+    δμ's change along the bracket.  Tolerance: SAFETY δμ / s + both precisions.
+    """
+    var = studies.OrbitSettings()
+    per = studies.OrbitSettings(tangent="perturbation")
+    r_var = locate_by_continuation(BLUE, "reference", {}, blue_orbit, settings=var)
+    r_per = locate_by_continuation(BLUE, "reference", {}, blue_orbit, settings=per)
+    assert r_var["status"] == r_per["status"] == "ok", (r_var["message"], r_per["message"])
+    assert r_var["tangent"] == {"method": "variational"}
+    assert r_per["tangent"]["method"] == "perturbation"
+    sc = load_blue()
+    params = sc.params.replace(q1=r_var["value"])
+    # the located orbit: Newton on the variational map at the located value
+    sh = studies.newton_orbit(params, blue_orbit["state"], 1, var)
+    assert sh.converged
+    M_var = studies.period_map(params, sh.x, 1, var).monodromy
+    M_per = studies.period_map(params, sh.x, 1, per).monodromy
+    dmu = abs(_critical(np.linalg.eigvals(M_per)) - _critical(np.linalg.eigvals(M_var)))
+    # the slope of |μ| near the crossing, from the variational branch's orbits on either side
+    slopes = []
+    for dq in (5e-6, -5e-6):
+        q = r_var["value"] + dq
+        o = studies.newton_orbit(sc.params.replace(q1=q), sh.x, 1, var)
+        assert o.converged
+        slopes.append(abs(np.abs(np.linalg.eigvals(o.monodromy)).max() - 1.0) / abs(dq))
+    slope = min(slopes)
+    tol = SAFETY * dmu / slope + r_var["precision"] + r_per["precision"]
+    print(f"NS variational {r_var['value']:.12f}, perturbation {r_per['value']:.12f}, "
+          f"δμ {dmu:.3g}, slope {slope:.3g}, tolerance {tol:.3g}")
+    assert abs(r_per["value"] - r_var["value"]) <= tol
+    # and both within the window's Neimark-Sacker point of the committed reference run
+    assert abs(r_var["value"] - BLUE.reference) <= 1e-8 + r_var["precision"]
+
+
+def load_blue():
+    from mbxval.reference import load_scenario
+    return load_scenario(BLUE.seed)
+
+
+#: the cheapest compliant wall with located contacts and a smooth period map (DOPRI5 through
+#: the contact): Exudyn's penalty wall, at three stiffnesses a decade apart
+PENALTY = "exudyn-penalty"
+
+
+@pytest.mark.tight
+def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit):
+    """Blue's Neimark-Sacker point on the penalty wall at k = 1e6, 1e7, 1e8: a stiffer wall puts it
+    nearer the rigid one, on one side, each value apart from the next by more than their
+    locators' precision (``locate_tol`` 1e-6 here; the values move by ~1e-4 a decade, the
+    penalty's error law k^(-1/2) in the contact time), and the fitted order is positive."""
+    plan = engine_plan(PENALTY)
+    assert plan["method"] == "continuation" and plan["compliant"]
+    settings = studies.OrbitSettings(rtol=1e-9)
+    ref = locate_by_continuation(BLUE, "reference", {}, blue_orbit, settings=settings,
+                                 locate_tol=1e-6)
+    vals, times = [], []
+    for k in (1e6, 1e7, 1e8):
+        r = locate_by_continuation(BLUE, PENALTY, {plan["setting"]: k}, blue_orbit,
+                                   settings=settings, locate_tol=1e-6, predict=True,
+                                   max_points=20)
+        assert r["status"] == "ok", r["message"]
+        vals.append((r["value"], r["precision"]))
+        from mbxval.engines import make_engine
+        times.append(make_engine(PENALTY, load_blue(), **{plan["setting"]: k}).contact_duration())
+    d = [v - ref["value"] for v, _ in vals]
+    print("NS on the penalty wall:", vals, "reference", ref["value"])
+    assert all(np.sign(x) == np.sign(d[0]) for x in d)          # one side of the rigid value
+    for (a, pa), (b, pb) in zip(vals, vals[1:]):                  # nearer with every decade
+        assert abs(b - ref["value"]) + pa + pb + 2 * ref["precision"] < abs(a - ref["value"])
+    fit = convergence_order(times, [v for v, _ in vals], ref["value"])
+    assert fit["monotonic"] and fit["order"] > 0
+
+
+def _run(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.parametrize("argv,names", [
+    (["--engines", "nosuch"], "--engines"),
+    (["--transitions", "nosuch"], "--transitions"),
+    (["--out", "x.txt"], "--out"),
+    (["--budget", "-1"], "--budget"),
+    (["--workers", "0"], "--workers"),
+])
+def test_bad_inputs_exit_2_in_one_line(argv, names):
+    code, _, err = _run(["dynamics", *argv])
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and names in lines[0], err
+
+
+def test_json_keys(tmp_path, monkeypatch):
+    """--json on the reference alone (one transition, no store): the issue's keys."""
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _run(["dynamics", "--engines", "reference", "--transitions", "6d fold",
+                           "--no-attractors", "--workers", "1", "--quiet", "--json",
+                           "--out", "d.nc", "--store", "s.jsonl"])
+    assert code == 0, err
+    d = json.loads(out)
+    cell = d["engines"]["reference"]
+    assert isinstance(cell["settings"], dict)
+    (row,) = cell["transitions"]
+    assert {"orbit", "kind", "value", "method", "reference_value", "difference"} <= set(row)
+    assert row["kind"] == "fold" and row["method"] == "continuation"
+    assert row["difference"] == 0.0
+    import xarray as xr
+    with xr.open_dataset(tmp_path / "d.nc") as ds:
+        assert ds["value"].sel(engine="reference", transition="6d fold") == row["value"]
