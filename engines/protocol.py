@@ -239,6 +239,12 @@ class Engine(abc.ABC):
     #: a compliant wall's setting refined in the report's "compliant walls against stiffness"
     #: section: (option, values from soft to stiff), or None
     compliance: ClassVar[tuple | None] = None
+    #: the settings of a compliant wall at which ``mbxval dynamics`` locates Section 5's
+    #: transitions, (option, three values from soft to stiff), for the fitted order of their
+    #: convergence to the rigid values; None: those of :attr:`compliance`.  A transition needs
+    #: the orbit itself to be near the rigid one (a wall soft enough to change the impact
+    #: sequence has other orbits), so these may be stiffer than the report's sweep.
+    dynamics_compliance: ClassVar[tuple | None] = None
     #: how ``mbxval bench`` measures the share of time inside the library: "profile" (cProfile
     #: entries whose names contain one of :attr:`library_markers`), "wrap" (timing wrappers
     #: around :meth:`library_functions`) or "" (not measured); in_process: False for an engine

@@ -289,6 +289,10 @@ class ExudynPenaltyEngine(_ExudynEngine):
     default_integrator = "dopri5"
     work_precision = PENALTY
     compliance = ("stiffness", (1e4, 1e6, 1e8))
+    #: blue's orbit at q1 = 0.78828 is 9.6e-3, 2.8e-3, 8.8e-4 off the rigid one at these (order 1
+    #: in the contact time, measured); the report's softer 1e4 (a contact 10 times longer than
+    #: at 1e6) is left to the sweep of the report
+    dynamics_compliance = ("stiffness", (1e6, 1e7, 1e8))
 
     @classmethod
     def relative_work(cls, options: dict, scenario) -> float:

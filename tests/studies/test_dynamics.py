@@ -91,17 +91,25 @@ def load_blue():
 PENALTY = "exudyn-penalty"
 
 
-@pytest.mark.tight
+@pytest.mark.slow
 def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit):
-    """Blue's Neimark-Sacker point on the penalty wall at k = 1e6, 1e7, 1e8: a stiffer wall puts it
-    nearer the rigid one, on one side, each value apart from the next by more than their
-    locators' precision (``locate_tol`` 1e-6 here; the values move by ~1e-4 a decade, the
-    penalty's error law k^(-1/2) in the contact time), and the fitted order is positive."""
+    """Blue's Neimark-Sacker point on the penalty wall at k = 1e6, 1e7, 1e8 (contact times a
+    factor sqrt(10) apart): a stiffer wall puts it nearer the rigid value, all on one side.
+
+    Tolerance: each located value is off by its bisection's precision (``locate_tol`` 1e-6
+    here, against moves of ~1e-4 per decade: the penalty's error law k^(-1/2)) plus what the
+    perturbation tangent's error moves it by, δμ / (d|μ|/dq1): central differences at ε = 1e-5
+    are off by ~4e-8 in the monodromy on blue (``OrbitSettings``' derivation), the slope is ~29,
+    so ~1e-9, far below the precision.  So two values are ordered when their distances to the
+    rigid value differ by more than the sum of their precisions and the reference's twice.
+    (About 3 x 70 s of Exudyn runs on an idle core: ``slow``.)"""
     plan = engine_plan(PENALTY)
     assert plan["method"] == "continuation" and plan["compliant"]
-    settings = studies.OrbitSettings(rtol=1e-9)
+    settings = studies.OrbitSettings(rtol=1e-10, newton_tol=1e-8)
     ref = locate_by_continuation(BLUE, "reference", {}, blue_orbit, settings=settings,
                                  locate_tol=1e-6)
+    assert ref["status"] == "ok", ref["message"]
+    from mbxval.engines import make_engine
     vals, times = [], []
     for k in (1e6, 1e7, 1e8):
         r = locate_by_continuation(BLUE, PENALTY, {plan["setting"]: k}, blue_orbit,
@@ -109,7 +117,6 @@ def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit
                                    max_points=20)
         assert r["status"] == "ok", r["message"]
         vals.append((r["value"], r["precision"]))
-        from mbxval.engines import make_engine
         times.append(make_engine(PENALTY, load_blue(), **{plan["setting"]: k}).contact_duration())
     d = [v - ref["value"] for v, _ in vals]
     print("NS on the penalty wall:", vals, "reference", ref["value"])

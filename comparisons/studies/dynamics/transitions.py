@@ -15,7 +15,8 @@ How an engine is treated is read off its declarations (:func:`engine_plan`), nev
   the perturbation tangent of restarts): **continuation** (:func:`locate_by_continuation`,
   shooting and pseudo-arclength of :mod:`..continuation`, each transition located to
   ``locate_tol``) with its Floquet multipliers there;
-* a compliant wall (``Engine.compliance``: the option and its values from soft to stiff) with
+* a compliant wall (``Engine.dynamics_compliance``, else ``Engine.compliance``: the option and
+  its values from soft to stiff) with
   located events: continuation at each of its stiffnesses, and the fitted order of convergence
   of the value to the rigid one against the contact time (:func:`convergence_order`);
 * impacts resolved only within a time step (``capabilities.impacts == "stepped"``): the period
@@ -114,8 +115,9 @@ def engine_plan(name: str) -> dict:
     plan = {"engine": name, "method": "continuation" if flow else "sweep", "tangent": tangent,
             "impacts": caps.impacts, "contact": list(caps.contact), "why_sweep": why,
             "compliant": cls.compliance is not None, "setting": None, "values": []}
-    if cls.compliance is not None:
-        plan["setting"], plan["values"] = cls.compliance[0], [float(v) for v in cls.compliance[1]]
+    comp = cls.dynamics_compliance or cls.compliance
+    if comp is not None:
+        plan["setting"], plan["values"] = comp[0], [float(v) for v in comp[1]]
     return plan
 
 
@@ -154,40 +156,54 @@ def _scenario(spec: TransitionSpec):
     return load_scenario(spec.seed).with_params(q1=spec.start)
 
 
-def _test_value(spec, params, x, k, settings, maps):
-    """The kind's test function at an orbit: |μ| - 1 (Neimark-Sacker: linear in q1), 1 - μ
-    (fold: ∝ sqrt|q1 - q*|), the gap margin or smallest impact rate (grazing: linear)."""
-    if spec.kind == "grazing":
-        m = orbit_measures(params, x, k, settings, maps=maps)
-        return min(m.gap_margin, m.min_impact_speed or math.inf)
-    return None
+def _test_function(spec, params, sh, settings, maps) -> float:
+    """The kind's test function at a converged orbit, positive on the orbit's side: 1 - |μ|max
+    (Neimark-Sacker: linear in q1), 1 - μ (fold: the largest real multiplier, ∝ sqrt|q1 - q*|),
+    the gap margin or smallest impact rate (grazing: linear)."""
+    mu = np.linalg.eigvals(sh.monodromy)
+    if spec.kind == "neimark-sacker":
+        return float(1.0 - np.abs(mu).max())
+    if spec.kind == "fold":
+        return float(1.0 - np.max(mu.real[np.abs(mu.imag) < 1e-9], initial=-1.0))
+    m = orbit_measures(params, sh.x, spec.period, settings, maps=maps)
+    return float(min(m.gap_margin, m.min_impact_speed or math.inf))
 
 
-def _predicted_reach(spec, maps, orbit, settings, ref_maps) -> float:
-    """How far beyond the reference's value the engine's transition may lie: the reference's
-    distance start -> transition scaled by the ratio of the test functions at start (engine
-    over reference; linear for Neimark-Sacker and grazing, squared for a fold, whose test
-    function 1 - μ vanishes like sqrt|q1 - q*|).  0 when the engine's orbit at start fails."""
+def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
+    """Where a compliant wall's continuation starts, its state there, and how far its transition
+    is predicted to lie from the reference's.
+
+    The transition moves with the wall's contact time; its predicted value q* is the
+    reference's, moved by the reference's distance start -> transition times (ratio - 1), the
+    ratio of the test functions at start (engine over reference, :func:`_test_function`;
+    squared for a fold, whose test function vanishes like sqrt|q1 - q*|).  The continuation then
+    starts on the engine's orbit a margin (a third of the move, at least the window's width)
+    before q*, reached by Newton shooting from its orbit at start, instead of walking there.
+    """
     params = _scenario(spec).params
     x = np.asarray(orbit["state"], float)
-    out = []
-    for m in (maps, ref_maps):
+    tests, xs = [], []
+    for m in (maps, PeriodMaps(_scenario(spec))):
         sh = newton_orbit(params, x, spec.period, settings, maps=m)
         if not sh.converged:
-            return 0.0
-        mu = np.linalg.eigvals(sh.monodromy)
-        if spec.kind == "neimark-sacker":
-            out.append(1.0 - np.abs(mu).max())
-        elif spec.kind == "fold":
-            out.append(1.0 - float(np.max(mu.real[np.abs(mu.imag) < 1e-9], initial=-1.0)))
-        else:
-            out.append(_test_value(spec, params, sh.x, spec.period, settings, m))
-        x = sh.x if m is maps else x
-    e, r = out
-    if not (r and r > 0 and e > 0):
-        return 0.0
+            return spec.start, list(x), 0.0
+        tests.append(_test_function(spec, params, sh, settings, m))
+        xs.append(sh.x)
+    e, r = tests
+    if not (r > 0 and e > 0):
+        return spec.start, list(xs[0]), 0.0
     ratio = e / r if spec.kind != "fold" else (e / r) ** 2
-    return max(0.0, (ratio - 1.0) * abs(spec.start - spec.reference))
+    towards = -1.0 if spec.direction == "down" else 1.0
+    move = (ratio - 1.0) * abs(spec.start - spec.reference)
+    q_star = spec.reference + towards * move
+    start = q_star - towards * max(spec.width, abs(move) / 3.0)
+    if towards * (start - spec.start) <= 0:   # not beyond the reference's start: begin there
+        return spec.start, list(xs[0]), abs(move)
+    sh = newton_orbit(_scenario(spec).with_params(q1=start).params, xs[0], spec.period,
+                      settings, maps=maps)
+    if not sh.converged:
+        return spec.start, list(xs[0]), abs(move)
+    return float(start), list(sh.x), abs(move)
 
 
 def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orbit: dict, *,
@@ -195,20 +211,21 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
                            predict: bool = False, max_points: int = 60) -> dict:
     """The transition on ``engine`` by continuation from the reference's ``orbit`` at start.
 
-    Continues the period-k orbit in the transition's direction over its window (widened by the
-    predicted reach, :func:`_predicted_reach`, when ``predict``: a compliant wall's transition
-    moves with its contact time) and returns the first located bifurcation of the kind: value,
+    Continues the period-k orbit in the transition's direction over its window (with ``predict``,
+    from the engine's orbit near its predicted value, :func:`_predicted_start`: a compliant
+    wall's transition moves with its contact time) and returns the first located bifurcation of the kind: value,
     precision (the bisection's bracket), Floquet multipliers there.
     """
     settings = settings or OrbitSettings()
     maps = PeriodMaps(_scenario(spec), engine, options)
-    reach = _predicted_reach(spec, maps, orbit, settings, PeriodMaps(_scenario(spec))) \
-        if predict else 0.0
-    lo, hi = spec.window(1.5 * reach)
-    step = max(spec.step, (hi - lo) / 8.0)
-    seed = BranchSeed(label=spec.orbit, value=spec.start, state=tuple(orbit["state"]),
+    start, state, move = (_predicted_start(spec, maps, orbit, settings) if predict
+                          else (spec.start, orbit["state"], 0.0))
+    towards = -1.0 if spec.direction == "down" else 1.0
+    lo, hi = sorted((start, spec.reference + towards * (1.5 * move + spec.width)))
+    step = max(spec.step, (hi - lo) / 6.0)
+    seed = BranchSeed(label=spec.orbit, value=start, state=tuple(state),
                       period=spec.period, origin="reference")
-    res = continuation(_scenario(spec), lo=lo, hi=hi, seeds=[seed], directions=(spec.direction,),
+    res = continuation(_scenario(spec).with_params(q1=start), lo=lo, hi=hi, seeds=[seed], directions=(spec.direction,),
                        engine=engine, options=options,
                        settings=ContinuationSettings(orbit=settings, step=step, first_step=1.0,
                                                      max_points=max_points, locate_tol=locate_tol,
@@ -228,7 +245,7 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
                 "message": f"no {spec.kind} in [{lo:.7f}, {hi:.7f}]" +
                            (f" (branch: {ends})" if ends else "") +
                            (f" (seed: {skipped})" if skipped else "")}
-    b = min(bifs, key=lambda b: abs(b.value - spec.start))
+    b = min(bifs, key=lambda b: abs(b.value - start))
     return {**out, "status": "ok", "value": float(b.value), "precision": float(b.precision),
             "multipliers": complex_pairs(b.multipliers),
             "critical_abs": None if b.critical is None else float(abs(complex(b.critical))),
