@@ -39,7 +39,7 @@ from mbxval.reference.scenario import Scenario, ScenarioError
 from .arclength import Point, Problem
 from .located import detect, grazing_end, locate
 from .orbits import OrbitSettings, PeriodMaps, angle_residual, period_map, with_value
-from .records import Branch, BranchSeed, ContinuationResult
+from .records import KINDS, Branch, BranchSeed, ContinuationResult
 
 __all__ = ["ContinuationSettings", "continuation", "continue_branch", "scenario_seed",
            "sweep_seeds", "continuation_summary"]
@@ -58,7 +58,8 @@ class ContinuationSettings:
     halved); locate_tol: the parameter precision of every located
     bifurcation; transient: forcing periods before the Newton shooting of a
     scenario seed; switch_period_doubling: start the period-2k branch at each
-    period doubling, up to period ``max_period``.
+    period doubling, up to period ``max_period``; stop_at: kinds of bifurcation after whose
+    first located one a direction ends (a study that wants one transition, not the branch).
     """
 
     orbit: OrbitSettings = OrbitSettings()
@@ -72,6 +73,7 @@ class ContinuationSettings:
     transient: int = 300
     switch_period_doubling: bool = True
     max_period: int = 8
+    stop_at: tuple[str, ...] = ()
 
     def __post_init__(self):
         if self.step is not None and not (math.isfinite(self.step) and self.step > 0):
@@ -83,6 +85,9 @@ class ContinuationSettings:
         for name in ("max_points", "corrector_max", "max_period"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be at least 1, got {getattr(self, name)!r}")
+        for kind in self.stop_at:
+            if kind not in KINDS:
+                raise ValueError(f"stop_at: unknown kind {kind!r} (known: {', '.join(KINDS)})")
         if int(self.transient) < 0:
             raise ValueError(f"transient: must be at least 0, got {self.transient!r}")
 
@@ -223,6 +228,9 @@ def _follow(prob: Problem, start: Point, lo: float, hi: float, s: ContinuationSe
             if bif is None:
                 return pts, bifs, {"reason": "corrector failed", "value": a.p}
             bifs.append(dataclasses.replace(bif, s=a.s + sign * (bif.s - a.s)))
+            if bif.kind in s.stop_at:
+                return pts, bifs, {"reason": f"stopped at the first {bif.kind}",
+                                   "value": bif.value}
             across = _across_grazing(prob, a, bif, s)
             if across is None:
                 return pts, bifs, {"reason": "grazing: no orbit continues the branch",
@@ -264,6 +272,9 @@ def _follow(prob: Problem, start: Point, lo: float, hi: float, s: ContinuationSe
         pts.append(b)
         if out:
             return pts, bifs, {"reason": "left the range", "value": b.p}
+        hit = next((f for f in bifs if f.kind in s.stop_at), None)
+        if hit is not None:
+            return pts, bifs, {"reason": f"stopped at the first {hit.kind}", "value": b.p}
         a = b
         if crossed:
             ds = s.first_step

@@ -230,7 +230,8 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
                        settings=ContinuationSettings(orbit=settings, step=step, first_step=1.0,
                                                      max_points=max_points, locate_tol=locate_tol,
                                                      switch_period_doubling=False,
-                                                     max_period=spec.period))
+                                                     max_period=spec.period,
+                                                     stop_at=(spec.kind,)))
     bifs = [b for br in res.branches for b in br.bifurcations if b.kind == spec.kind]
     out = {"window": [lo, hi], "points": sum(len(b.points) for b in res.branches),
            "tangent": res.settings.get("tangent"), "integrator": res.settings.get("integrator")}
