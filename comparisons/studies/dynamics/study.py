@@ -93,7 +93,9 @@ class DynamicsResult:
             out["reason"] = ("not run in --quick (the full study locates it)" if self.quick
                              else "not run")
             return out
-        recs.sort(key=lambda r: (r.get("setting_value") is None, r.get("setting_value") or 0.0))
+        order = self.plans[engine]["values"]   # from soft to stiff: the stiffest last
+        recs.sort(key=lambda r: order.index(r["setting_value"]) if r.get("setting_value") in order
+                  else -1)
         best = recs[-1]
         out["value"], out["status"] = best["value"], best["status"]
         out["precision"], out["multipliers"] = best.get("precision"), best.get("multipliers")

@@ -82,7 +82,7 @@ class TransitionSpec:
 #: reference, ``reports/figures/README.md``)
 TRANSITIONS = (
     TransitionSpec("6d fold", "6d", "fold", 1, 0.788307729, "paper-q07885-table1-6d",
-                   0.78832, 300, 0.78832, "down", 1.5e-5, 5e-6),
+                   0.788315, 300, 0.788315, "down", 1e-5, 2.5e-6),
     TransitionSpec("blue NS", "blue", "neimark-sacker", 1, 0.788263654, "paper-q07885-blue",
                    0.78828, 300, 0.78828, "down", 1.5e-5, 5e-6),
     TransitionSpec("2-impact grazing", "2-impact", "grazing", 1, 0.765127852, "paper-q07885-red",
