@@ -164,3 +164,26 @@ def test_json_keys(tmp_path, monkeypatch):
     import xarray as xr
     with xr.open_dataset(tmp_path / "d.nc") as ds:
         assert ds["value"].sel(engine="reference", transition="6d fold") == row["value"]
+
+
+def test_engine_plans_follow_the_declarations():
+    """Continuation exactly where impacts are located events and a tangent map exists; a
+    compliant wall's settings are its declared ones (three, soft to stiff, for the order)."""
+    from mbxval.engines import engine_classes, spectrum_method
+    for name, cls in engine_classes().items():
+        plan = engine_plan(name)
+        caps = cls.capabilities
+        flow = spectrum_method(caps) is not None and caps.impacts == "located"
+        assert plan["method"] == ("continuation" if flow else "sweep"), name
+        assert plan["compliant"] == (cls.compliance is not None), name
+        if plan["compliant"]:
+            declared = cls.dynamics_compliance or cls.compliance
+            assert plan["setting"] == declared[0] and plan["values"] == list(declared[1])
+
+
+def test_convergence_order_of_an_exact_power_law():
+    """|v - rigid| = c T^p exactly: the fit returns p, a band at rounding level, monotonic."""
+    times = [1e-3, 3e-4, 1e-4]
+    fit = convergence_order(times, [0.5 - 2.0 * t ** 1.5 for t in times], 0.5)
+    assert abs(fit["order"] - 1.5) < 1e-9 and fit["band"] < 1e-9 and fit["monotonic"]
+    assert np.isnan(convergence_order(times[:1], [0.4], 0.5)["order"])
