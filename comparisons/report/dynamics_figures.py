@@ -5,7 +5,7 @@ dynamics` (``DynamicsResult.to_dict()``): for Fig. 4a's range q1 ∈ [0.75, 0.78
 [0.7880, 0.7885], one row per engine; the reference's located transitions are vertical lines
 (fold ▲, Neimark-Sacker ◆, grazing ✕, Section 5), each engine's located values its markers
 (a compliant wall's at each stiffness, lighter where softer), a cell without a value a grey
-cross at the reference's value.  A third panel gives |value - reference| per engine and
+circle at the reference's value.  A third panel gives |value - reference| per engine and
 transition (log scale), the matrix's differences.
 """
 from __future__ import annotations
@@ -48,7 +48,7 @@ def dynamics_figure(result: dict, stem) -> list[str]:
                     ax.plot(v, i, _MARKERS.get(c["kind"], "o"), color=_color(e),
                             alpha=(j + 1) / n, ms=7)
                 if c["value"] is None and ref is not None and lo <= ref <= hi:
-                    ax.plot(ref, i, "x", color="0.6", ms=6)
+                    ax.plot(ref, i, "o", mfc="none", mec="0.6", ms=6)
         ax.set_xlim(lo - 0.01 * (hi - lo), hi + 0.01 * (hi - lo))
         ax.set_yticks(range(len(engines)))
         ax.set_yticklabels(engines)
