@@ -123,7 +123,7 @@ def summary_text(d: dict) -> str:
                 continue
             diff = "" if c["difference"] is None else f"  diff {c['difference']:+.2e}"
             order = c.get("order") or {}
-            o = (f"  order {order['order']:.2f} ± {order['band']:.2f}"
+            o = (f"  order {order['order']:.3f} ± {order['band']:.1g}"
                  if order.get("order") == order.get("order") and order.get("order") is not None
                  else "")
             lines.append(f"  {c['transition']:<18} {c['value']:.10f}{diff}{o}")

@@ -12,8 +12,9 @@ def _order(o: dict | None) -> str:
     if not o or o.get("order") is None or not math.isfinite(o["order"]):
         return ""
     band = o.get("band")
-    band = f" ± {band:.2f}" if band is not None and math.isfinite(band) else " (2 points: no band)"
-    return f"; order {o['order']:.2f}{band}"
+    band = (f" ± {band:.1g}" if band is not None and math.isfinite(band)
+            else f" ({o.get('points', 2)} points: no band)")
+    return f"; order {o['order']:.3f}{band}"
 
 
 def _cell(c: dict) -> str:
@@ -34,7 +35,10 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
     lines += ["Value of each transition in q1 (difference from the reference's value in this "
               "run; a compliant wall: at its stiffest setting, and the fitted order of "
               "|value - rigid| against the contact time with its band, the 95 % interval "
-              "plus the local orders' bend), or why there is none.", "",
+              "plus the local orders' bend), or why there is none.  Each value is a point of its "
+              "locator's bisection, good to the precision in the per-engine tables (≤ 1e-8): two "
+              "engines whose bisections take the same sides give the same digits (difference "
+              "0).", "",
               "| engine | method | " + " | ".join(keys) + " |",
               "|---|---|" + "---|" * len(keys)]
     for e, row in engines.items():
