@@ -102,7 +102,7 @@ def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit
     are off by ~4e-8 in the monodromy on blue (``OrbitSettings``' derivation), the slope is ~29,
     so ~1e-9, far below the precision.  So two values are ordered when their distances to the
     rigid value differ by more than the sum of their precisions and the reference's twice.
-    (About 3 x 70 s of Exudyn runs on an idle core: ``slow``.)"""
+    (184 s of Exudyn runs on two busy cores: ``slow``.)"""
     plan = engine_plan(PENALTY)
     assert plan["method"] == "continuation" and plan["compliant"]
     settings = studies.OrbitSettings(rtol=1e-10, newton_tol=1e-8)
