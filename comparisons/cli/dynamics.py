@@ -34,8 +34,8 @@ def add_arguments(p):
     p.add_argument("--transitions", type=name_list, default=None, metavar="T,U",
                    help="only these transitions (names as in the matrix, e.g. '6d fold')")
     p.add_argument("--budget", type=seconds, default=None, metavar="SECONDS",
-                   help="time per engine x transition x stiffness (default 600; 240 with "
-                        "--quick); past it the cell says 'time budget exceeded'")
+                   help="time per engine x transition x stiffness (default 600); past it the "
+                        "cell says 'time budget exceeded'")
     p.add_argument("--no-attractors", action="store_true",
                    help="the transitions only (no basin fractions or Table 1 spectra)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="write the matrix as NetCDF")
@@ -73,7 +73,7 @@ def run(args) -> int:
     from ..studies.dynamics import DynamicsSettings, dynamics
 
     engines = _check(args)
-    settings = DynamicsSettings(budget=args.budget or (240.0 if args.quick else 600.0))
+    settings = DynamicsSettings(budget=args.budget or 600.0)
     opts = SweepOptions(workers=args.workers, scheduler=args.scheduler, store=args.store,
                         resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
     res = dynamics(engines, quick=args.quick, run=opts, settings=settings,
