@@ -41,6 +41,7 @@ COMMANDS = {
     "bifurcation": "mbxval.comparisons.cli.bifurcation",
     "continuation": "mbxval.comparisons.cli.continuation",
     "curves": "mbxval.comparisons.cli.curves",
+    "dynamics": "mbxval.comparisons.cli.dynamics",
     "poincare": "mbxval.comparisons.cli.poincare",
     "basins": "mbxval.comparisons.cli.basins",
     "map": "mbxval.comparisons.cli.map",
