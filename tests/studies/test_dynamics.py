@@ -93,16 +93,20 @@ PENALTY = "exudyn-penalty"
 
 @pytest.mark.slow
 def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit):
-    """Blue's Neimark-Sacker point on the penalty wall at k = 1e6, 1e7, 1e8 (contact times a
-    factor sqrt(10) apart): a stiffer wall puts it nearer the rigid value, all on one side.
+    """Blue's Neimark-Sacker point on the penalty wall at k = 1e6 and 1e7 (contact times a
+    factor sqrt(10) apart) and on the rigid wall (k = ∞, the reference): a stiffer wall puts it
+    nearer the rigid value, on one side.  (The study's third stiffness, 1e8, costs more than
+    the two softer ones together; at 1e5 the orbit's shooting no longer converges in the
+    predicted window.)
 
     Tolerance: each located value is off by its bisection's precision (``locate_tol`` 1e-6
-    here, against moves of ~1e-4 per decade: the penalty's error law k^(-1/2)) plus what the
+    here, against 3.6e-4 at 1e6 and 1.1e-4 at 1e7 in reports/dynamics: the penalty's error
+    law k^(-1/2)) plus what the
     perturbation tangent's error moves it by, δμ / (d|μ|/dq1): central differences at ε = 1e-5
     are off by ~4e-8 in the monodromy on blue (``OrbitSettings``' derivation), the slope is ~29,
     so ~1e-9, far below the precision.  So two values are ordered when their distances to the
     rigid value differ by more than the sum of their precisions and the reference's twice.
-    (184 s of Exudyn runs on two busy cores: ``slow``.)"""
+    (About 1.5 min of Exudyn runs: ``slow``.)"""
     plan = engine_plan(PENALTY)
     assert plan["method"] == "continuation" and plan["compliant"]
     settings = studies.OrbitSettings(rtol=1e-10, newton_tol=1e-8)
@@ -111,7 +115,7 @@ def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit
     assert ref["status"] == "ok", ref["message"]
     from mbxval.engines import make_engine
     vals, times = [], []
-    for k in (1e6, 1e7, 1e8):
+    for k in (1e6, 1e7):
         r = locate_by_continuation(BLUE, PENALTY, {plan["setting"]: k}, blue_orbit,
                                    settings=settings, locate_tol=1e-6, predict=True,
                                    max_points=20)
