@@ -29,7 +29,8 @@ STUDY_FIGURES = (
     ("fig6a-basins-q07885-50x50.png", "Fig. 6a: basins at q1 = 0.7885"),
     ("fig8-exponent-vs-step-q0750.png", "Fig. 8: largest exponent vs integration step"),
     ("map-q1-omega1-0750-07885-200x200.png",
-     "The (q1, ω1) plane: attractor from the paper's initial state (mbxval map)"),
+     "The (q1, ω1) plane: attractor from the paper's initial state (mbxval map), with the 6d fold "
+     "and blue's Neimark-Sacker curves (mbxval curves)"),
 )
 
 

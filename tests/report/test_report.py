@@ -45,8 +45,11 @@ def test_report_is_self_contained(report):
     assert "<link" not in page and "@import" not in page
     imgs = re.findall(r'<img alt="([^"]*)" src="data:image/png;base64,([^"]+)"', page)
     # walls: psi, error, impacts; spectra: psi, error, impacts, spectra; plus the study figures
+    # (the paper's, alt "Fig. ...", and the others: the parameter map)
+    from mbxval.comparisons.report.html import STUDY_FIGURES
+    others = sum(not alt.startswith("Fig.") for _, alt in STUDY_FIGURES)
     assert len(imgs) == page.count("<img")
-    assert len([alt for alt, _ in imgs if not alt.startswith("Fig.")]) == 7
+    assert len([alt for alt, _ in imgs if not alt.startswith("Fig.")]) == 7 + others
     for alt, b64 in imgs:
         assert base64.b64decode(b64)[:8] == b"\x89PNG\r\n\x1a\n", alt
     assert (out / "index.html").stat().st_size < 3_000_000

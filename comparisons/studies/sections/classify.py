@@ -53,7 +53,7 @@ from .._records import FAILED, INFEASIBLE, AttractorGroup, BasinCell, states
 __all__ = ["same_attractor", "INFEASIBLE", "FAILED", "ClassifySettings", "FixedPoint", "PeriodFit",
            "Classification", "linear_fixed_point", "detect_period", "settled_nonperiodic",
            "kind_from_exponents", "classify_section", "cycle_distance", "set_distance",
-           "merge_attractors"]
+           "merge_attractors", "confirm_period"]
 
 
 @dataclass(frozen=True)
@@ -261,6 +261,18 @@ def classify_section(section: np.ndarray, exponents=None,
     if fit.period is not None:
         return Classification("periodic", fit.period, fit.how, fit.residual, states(fit.cycle))
     return Classification(kind_from_exponents(exponents, settings))
+
+
+def confirm_period(tail: np.ndarray, prev, settings: ClassifySettings):
+    """:func:`detect_period` on ``tail``, confirmed when the check before (``prev``, the
+    candidate this returned last time) found the same period and a cycle within both residuals
+    plus ``match_tol`` (a passage near a saddle can look like convergence for a while):
+    ``(candidate, confirmed, (p, how, residual, cycle))``."""
+    p, how, resid, cyc = detect_period(tail, settings)
+    cand = None if p is None else (p, cyc, resid)
+    confirmed = (cand is not None and prev is not None and prev[0] == p
+                 and cycle_distance(prev[1], cyc) < settings.match_tol + prev[2] + resid)
+    return cand, confirmed, (p, how, resid, cyc)
 
 
 def cycle_distance(a, b) -> float:

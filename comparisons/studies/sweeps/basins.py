@@ -34,8 +34,7 @@ from .._execution import SweepOptions, execute, open_store
 from .._records import FAILED, INFEASIBLE, Attractor, BasinCell, as_lists, states
 from ..sections.classify import (
     ClassifySettings,
-    cycle_distance,
-    detect_period,
+    confirm_period,
     kind_from_exponents,
     merge_attractors,
     settled_nonperiodic,
@@ -226,13 +225,7 @@ def basin_cell(task: CellTask) -> BasinCell:
         if k < min_p or (k % chunk and k < max_p):
             continue
         tail = np.array(sec)
-        p, how, resid, cyc = detect_period(tail, s)
-        # a classification counts once two checks in a row agree (a passage near a
-        # saddle can look like convergence for a while)
-        cand = None if p is None else (p, cyc, resid)
-        confirmed = (cand is not None and prev is not None and prev[0] == p
-                     and cycle_distance(prev[1], cyc) < s.match_tol + prev[2] + resid)
-        prev = cand
+        prev, confirmed, (p, how, resid, cyc) = confirm_period(tail, prev, s)
         if confirmed:
             reps = max(s.repeats, 1)
             return BasinCell(status="ok", kind="periodic", period=p, how=how, residual=resid,

@@ -31,7 +31,7 @@ import numpy as np
 from mbxval.reference.geometry import gaps
 
 from .._records import states
-from ..sections.classify import cycle_distance, detect_period, settled_nonperiodic
+from ..sections.classify import confirm_period, settled_nonperiodic
 from ..sections.recurrence import KnownAttractor, Recogniser, point_net
 from ..sections.sections import Settling, event_times, make_study_engine
 
@@ -116,11 +116,7 @@ def classify_point(sc, x0, *, engine: str, options: dict, cell, known: KnownAttr
         if k < min_p or (k % chunk and k < max_p):
             continue
         tail = np.array(sec)
-        p, how, resid, cyc = detect_period(tail, s)
-        cand = None if p is None else (p, cyc, resid)
-        confirmed = (cand is not None and prev is not None and prev[0] == p
-                     and cycle_distance(prev[1], cyc) < s.match_tol + prev[2] + resid)
-        prev = cand
+        prev, confirmed, (p, how, resid, cyc) = confirm_period(tail, prev, s)
         if confirmed:
             ipp = rate(max(s.repeats, 1) * p)
             return done(kind="periodic", period=p, impacts_per_period=ipp, how=how,
