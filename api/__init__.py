@@ -45,6 +45,10 @@ Studies (:mod:`mbxval.comparisons.studies`; all of it as ``mbxval.studies``)
     ``parameter_map`` (:class:`MapSettings`, :class:`ParameterMapResult`: a two-parameter
     plane, ``.to_xarray()``, ``.to_netcdf(path)``),
     ``continuation`` (:class:`ContinuationSettings`, :class:`ContinuationResult`),
+    ``curves`` (:class:`CurvesResult`: a located fold, period doubling, Neimark-Sacker point or
+    grazing continued in a second parameter, with its codimension-two points),
+    ``dynamics`` (:class:`DynamicsSettings`, :class:`DynamicsResult`: Section 5's transitions
+    per engine as one engine x transition matrix, ``.to_dict()``, ``.to_xarray()``),
     ``workprecision`` (:class:`WorkPrecisionSettings`, :class:`WorkPrecisionResult`), where
     sweeps run: :class:`SweepOptions`.
 
@@ -113,6 +117,9 @@ _EXPORTS = {
     "ContinuationResult": "mbxval.comparisons.studies:ContinuationResult",
     "curves": "mbxval.comparisons.studies:curves",
     "CurvesResult": "mbxval.comparisons.studies:CurvesResult",
+    "dynamics": "mbxval.comparisons.studies.dynamics:dynamics",
+    "DynamicsSettings": "mbxval.comparisons.studies.dynamics:DynamicsSettings",
+    "DynamicsResult": "mbxval.comparisons.studies.dynamics:DynamicsResult",
     "workprecision": "mbxval.comparisons.studies:workprecision",
     "WorkPrecisionSettings": "mbxval.comparisons.studies:WorkPrecisionSettings",
     "WorkPrecisionResult": "mbxval.comparisons.studies:WorkPrecisionResult",
