@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import math
 from pathlib import Path
 
@@ -102,6 +103,57 @@ def _studies_section() -> str:
         if f.is_file():
             parts.append(f"<h3>{_e(alt)}</h3>" + _img(base64.b64encode(f.read_bytes()).decode(), alt))
     return "\n".join(parts) if len(parts) > 2 else ""
+
+
+def _reports_folder() -> Path | None:
+    """The checkout's reports/ folder: from the working directory (an installed copy has none of
+    its own) or beside the package in a source checkout."""
+    candidates = [Path.cwd() / "reports", Path(__file__).resolve().parents[2] / "reports"]
+    return next((c for c in candidates if c.is_dir()), None)
+
+
+def _dynamics_section() -> str:
+    """The committed results of `mbxval dynamics` (reports/dynamics/summary.json): the engine ×
+    transition matrix, each cell the located value and its difference from the reference's, or
+    why there is none; the study is not run here."""
+    folder = _reports_folder()
+    f = folder / "dynamics" / "summary.json" if folder else None
+    if f is None or not f.is_file():
+        return ""
+    d = json.loads(f.read_text())
+    names = list(d.get("reference_values", {}))
+    rows = []
+    for engine, e in d.get("engines", {}).items():
+        by_name = {t.get("transition"): t for t in e.get("transitions", [])}
+        cells = [_e(engine), _e((e.get("settings") or {}).get("method", ""))]
+        for n in names:
+            t = by_name.get(n)
+            if t is None:
+                cells.append("not run")
+            elif t.get("value") is None:
+                cells.append(_e(t.get("reason") or t.get("status") or "no value"))
+            else:
+                text = f"{t['value']:.9f} ({t['difference']:+.1e})"
+                order = t.get("order") or {}
+                if isinstance(order, dict) and order.get("order") is not None:
+                    ci = order.get("order_ci95")
+                    text += f"; order {order['order']:.3f}" + (f" ± {ci:.3f}" if ci == ci and ci is not None else "")
+                cells.append(_e(text))
+        rows.append(cells)
+    parts = ["<h2 id='dynamics'>Dynamics per engine: Section 5's transitions</h2>",
+             f"<p class='small'>Made by <code>{_e(d.get('command', 'mbxval dynamics'))}</code> "
+             "(reports/dynamics/): each transition located on each engine (continuation, or the "
+             "bifurcation sweep on stepped engines; a compliant wall at its stiffest setting, with the "
+             "order of convergence against contact time), its difference from the reference's value.</p>",
+             _table(["engine", "method", *names], rows)]
+    left = d.get("left_out") or []
+    if left:
+        parts.append("<ul class='small'>" + "".join(f"<li>left out: {_e(x)}</li>" for x in left) + "</ul>")
+    fig = folder / "figures" / "dynamics-transitions.png"
+    if fig.is_file():
+        parts.append(_img(base64.b64encode(fig.read_bytes()).decode(),
+                          "Fig. 4a/4c per engine: the transitions each engine locates over the reference's"))
+    return "\n".join(parts)
 
 
 def _workprecision_section(wp) -> str:
@@ -451,6 +503,7 @@ def render_html(profile, data: dict, figures: dict, summary: dict) -> str:
     body.append(_compliance_section(data.get("compliance")))
     body.append(_table1_section(data.get("table1_floquet")))
     body.append(_studies_section())
+    body.append(_dynamics_section())
     body.append(_workprecision_section(data.get("workprecision")))
     body.append(_crosscheck_section(cross))
     body.append(_errata_section(data["errata"]))

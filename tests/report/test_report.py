@@ -38,6 +38,25 @@ def test_report_files_and_verdict(report):
     assert "PASS: 2 of 2 engine comparisons agree" in page
 
 
+def test_report_shows_the_committed_dynamics_study(report):
+    """The report reads `mbxval dynamics`'s committed summary (it does not run the study): one
+    row per engine, each transition's value and its difference from the reference's as the
+    summary has them."""
+    import json
+    from pathlib import Path
+    _, out = report
+    page = (out / "index.html").read_text()
+    summary = json.loads((Path(__file__).resolve().parents[2] / "reports" / "dynamics"
+                          / "summary.json").read_text())
+    section = page[page.index("<h2 id='dynamics'>"):]
+    section = section[:section.index("</table>")]
+    for engine, e in summary["engines"].items():
+        assert f"<tr><td>{engine}</td>" in section
+        for t in e["transitions"]:
+            if t.get("value") is not None:
+                assert f"{t['value']:.9f} ({t['difference']:+.1e})" in section
+
+
 def test_report_is_self_contained(report):
     _, out = report
     page = (out / "index.html").read_text()
