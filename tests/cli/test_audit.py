@@ -3,27 +3,17 @@ property test of its inputs (Hypothesis): any command line exits 0, 1 or 2, and 
 line on stderr, printed before any work (nothing on stdout)."""
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 
 import pytest
+from cli_runner import run_cli
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from mbxval.comparisons.cli import main
-
-
-def _run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(argv)
-    return code, out.getvalue(), err.getvalue()
-
 
 def test_json_has_the_measures_of_the_issue():
-    code, out, err = _run(["audit", "paper-q07885-blue", "--t-end", "20", "--json", "--quiet"])
+    code, out, err = run_cli(["audit", "paper-q07885-blue", "--t-end", "20", "--json", "--quiet"])
     assert code == 0, err
     d = json.loads(out)
     assert d["engine"] == "reference" and d["scenario"] == "paper-q07885-blue"
@@ -40,7 +30,7 @@ def test_json_has_the_measures_of_the_issue():
 
 
 def test_a_stopped_run_is_exit_1_with_its_audit_printed():
-    code, out, err = _run(["audit", "two-point-contact", "--option", "persistent_contact=false", "--quiet"])
+    code, out, err = run_cli(["audit", "two-point-contact", "--option", "persistent_contact=false", "--quiet"])
     assert code == 1 and "IMPACT_ACCUMULATION" in err and len(err.strip().splitlines()) == 1
     assert "penetration" in out and "IMPACT_ACCUMULATION" in out
 
@@ -51,7 +41,7 @@ def test_penalty_wall_restitution_and_depth_converge_as_k_to_the_minus_half():
     limit of a short contact; what gravity and the forcing do during it, and the depth
     v sqrt(m*/k) of a linear spring, fall as k^(-1/2) (README: order -0.501): a hundredfold
     stiffer wall, a tenfold smaller error and depth (within a factor 1.5 for the next order)."""
-    code, out, err = _run(["audit", "unequal-rods", "--engine", "exudyn-penalty", "--t-end", "1",
+    code, out, err = run_cli(["audit", "unequal-rods", "--engine", "exudyn-penalty", "--t-end", "1",
                            "--sweep", "stiffness=1e4,1e6,1e8", "--json", "--quiet"])
     assert code == 0, err
     rows = json.loads(out)["audits"]
@@ -71,7 +61,7 @@ def test_drake_discrete_loses_restitution_as_a_number():
     """drake-discrete at its default step (2π/1000) and k = 1e6: Δt sqrt(k) ~ 7, far beyond
     the ~0.3 where its numerical loss 1 − e_eff/e ≈ 3 Δt sqrt(k) saturates
     (engines/drake/engine.py): its impacts come out nearly plastic, e_eff well below e."""
-    code, out, err = _run(["audit", "unequal-rods", "--engine", "drake-discrete", "--t-end", "1", "--json",
+    code, out, err = run_cli(["audit", "unequal-rods", "--engine", "drake-discrete", "--t-end", "1", "--json",
                            "--quiet"])
     assert code == 0, err
     d = json.loads(out)
@@ -92,7 +82,7 @@ BAD = [
 
 @pytest.mark.parametrize("argv,needle", BAD)
 def test_bad_input_is_one_line_naming_it(argv, needle):
-    code, out, err = _run(argv)
+    code, out, err = run_cli(argv)
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1 and not out
 
 
@@ -132,7 +122,7 @@ def command_lines(draw):
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(command_lines())
 def test_any_command_line_exits_0_1_or_2_and_a_2_is_one_line_before_work(argv):
-    code, out, err = _run(argv)
+    code, out, err = run_cli(argv)
     event(f"exit {code}")
     assert code in (0, 1, 2), (argv, code, err)
     if code == 2:

@@ -3,24 +3,16 @@ it, in bounded time: the cost probe itself is bounded whatever the setting), and
 limit applies to every command (a spectrum, a serial sweep, an in-process job)."""
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import time
 
 import pytest
-
-from mbxval.comparisons.cli import main
+from cli_runner import run_cli
 
 GREEN = "paper-q07885-green"
 HUGE = "1000000000"
 
 
-def _run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(argv)
-    return code, out.getvalue(), err.getvalue()
 
 
 CASES = [
@@ -62,7 +54,7 @@ CASES = [
 def test_a_long_running_knob_is_refused_before_work(tmp_path, monkeypatch, argv, knob):
     monkeypatch.setenv("MBXVAL_RESULTS", str(tmp_path / "results"))
     start = time.monotonic()
-    code, _, err = _run(argv)
+    code, _, err = run_cli(argv)
     lines = err.strip().splitlines()
     assert code == 2, err
     assert len(lines) == 1 and knob in lines[0], lines
@@ -76,7 +68,7 @@ def test_a_spectrum_respects_the_wall_clock_limit_as_a_whole(monkeypatch):
     from mbxval.comparisons.cli import _budget
     monkeypatch.setattr(_budget, "lyapunov", lambda *a, **k: 0.0)  # an estimate that was too low
     start = time.monotonic()
-    code, _, err = _run(["lyapunov", "smooth", "--t-transient", "0", "--t-end", "1e6", "--quiet",
+    code, _, err = run_cli(["lyapunov", "smooth", "--t-transient", "0", "--t-end", "1e6", "--quiet",
                          "--option", "wall_clock_limit=1"])
     assert code == 1 and "TIME_LIMIT" in err and "wall-clock limit of 1 s" in err, err
     assert len(err.strip().splitlines()) == 1
@@ -117,17 +109,17 @@ def test_a_sweep_past_its_limit_stops_keeping_every_finished_point(tmp_path, mon
             "--workers", workers]
     monkeypatch.setattr(_budget, "basins", lambda *a, **k: 0.0)
     start = time.monotonic()
-    assert _run([*grid, "--store", str(tmp_path / "whole.jsonl")])[0] == 0
+    assert run_cli([*grid, "--store", str(tmp_path / "whole.jsonl")])[0] == 0
     limit = 0.5 * (time.monotonic() - start)
     grid += ["--store", str(store)]
     monkeypatch.setattr(basins, "SWEEP_TIME_LIMIT", limit)
     start = time.monotonic()
-    code, _, err = _run(grid)
+    code, _, err = run_cli(grid)
     assert code == 1 and "TIME_LIMIT" in err and "finished points are safe" in err, err
     assert time.monotonic() - start < 2 * limit + 30.0   # stops at the limit (hang detection)
     rows = [json.loads(line) for line in store.read_text().splitlines()[1:]]
     assert 0 < len(rows) < resolution**2 and all(r["record"]["status"] != "failed" for r in rows)
     monkeypatch.undo()
-    code, out, err = _run([*grid, "--resume", "--json"])
+    code, out, err = run_cli([*grid, "--resume", "--json"])
     assert code == 0, err
     assert json.loads(out)["sweep"]["reused"] == len(rows)

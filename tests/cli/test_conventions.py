@@ -2,25 +2,16 @@
 terminal, huge values shortened in one-line errors, --resume with --overwrite refused."""
 from __future__ import annotations
 
-import contextlib
-import io
-
 import pytest
+from cli_runner import run_cli
 
-from mbxval.comparisons.cli import main, shorten
+from mbxval.comparisons.cli import shorten
 from mbxval.engines import ENGINES
 from mbxval.engines.reference import ReferenceEngine
 
 
-def _run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(argv)
-    return code, out.getvalue(), err.getvalue()
-
-
 def test_version_names_mbxval_and_every_engine_library():
-    code, out, _ = _run(["--version"])
+    code, out, _ = run_cli(["--version"])
     lines = out.splitlines()
     assert code == 0 and lines[0].startswith("mbxval ")
     for name in ENGINES:
@@ -32,9 +23,9 @@ def test_debug_before_the_command_shows_the_traceback(monkeypatch):
     def boom(self, *args):
         raise TypeError("boom")
     monkeypatch.setattr(ReferenceEngine, "_simulate_impl", boom)
-    code, _, err = _run(["--debug", "simulate", "smooth", "--t-end", "2"])
+    code, _, err = run_cli(["--debug", "simulate", "smooth", "--t-end", "2"])
     assert code == 3 and "Traceback" in err and "TypeError: boom" in err
-    code, _, err = _run(["simulate", "smooth", "--t-end", "2"])
+    code, _, err = run_cli(["simulate", "smooth", "--t-end", "2"])
     assert code == 3 and "Traceback" not in err
 
 
@@ -44,7 +35,7 @@ def test_debug_before_the_command_shows_the_traceback(monkeypatch):
      "--store", ""],
 ])
 def test_no_progress_bar_when_stderr_is_not_a_terminal(argv):
-    code, _, err = _run(argv)
+    code, _, err = run_cli(argv)
     assert code == 0, err
     assert "\r" not in err and "%|" not in err, err[:300]
 
@@ -53,7 +44,7 @@ def test_a_huge_value_is_shortened_in_the_one_line_error():
     huge = "x" * 1_000_000
     for argv in (["scenarios", "show", huge], ["simulate", "smooth", "--set", f"nondimensional.q1={huge}"],
                  ["simulate", "smooth", "--engine", huge], ["crosscheck", "--states", huge]):
-        code, _, err = _run(argv)
+        code, _, err = run_cli(argv)
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and len(lines[0]) < 1000, (argv[:2], len(err))
         assert "characters left out" in lines[0]
@@ -70,5 +61,5 @@ def test_shorten_keeps_head_and_tail():
                                      ["bifurcation", "paper-q07885-green", "--range", "0.78:0.79"],
                                      ["workprecision"]])
 def test_resume_with_overwrite_is_refused(command):
-    code, _, err = _run([*command, "--resume", "--overwrite"])
+    code, _, err = run_cli([*command, "--resume", "--overwrite"])
     assert code == 2 and "--resume" in err and len(err.strip().splitlines()) == 1

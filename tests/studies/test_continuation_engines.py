@@ -10,17 +10,15 @@ what the perturbation tangent's error can move it, derived in
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import numpy as np
 import pytest
 import scipy.linalg
+from cli_runner import run_cli
 
 from mbxval.comparisons import studies
 from mbxval.comparisons.analysis.derivation import SAFETY
-from mbxval.comparisons.cli import main
 from mbxval.reference import load_scenario
 
 #: the smallest span that holds blue's Neimark-Sacker point (q1 = 0.7882637 on the reference)
@@ -161,11 +159,6 @@ def test_neimark_sacker_point_on_pinocchio_agrees_with_the_reference(blue):
         assert all(p.stable == (p.value > ns_r.value) for p in b.points)
 
 
-def _run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(argv)
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.mark.parametrize("argv,names", [
@@ -177,13 +170,13 @@ def _run(argv):
     (["--tangent-eps", "-1"], "--tangent-eps"),
 ])
 def test_engine_flags_are_checked_before_any_work(argv, names):
-    code, _, err = _run(["continuation", "paper-q07885-blue", "--range", "0.7880:0.7885", *argv])
+    code, _, err = run_cli(["continuation", "paper-q07885-blue", "--range", "0.7880:0.7885", *argv])
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert code == 2 and len(lines) == 1 and names in lines[0], err
 
 
 def test_json_names_the_engine_and_its_tangent():
-    code, out, _ = _run(["continuation", "paper-q07885-table1-6d", "--range", "0.7883:0.7885",
+    code, out, _ = run_cli(["continuation", "paper-q07885-table1-6d", "--range", "0.7883:0.7885",
                          "--transient", "0", "--step", "1e-4", "--engine", "reference",
                          "--option", "rtol=1e-12", "--json"])
     assert code == 0

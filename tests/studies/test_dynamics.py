@@ -3,16 +3,14 @@ against the variational one, a compliant wall's transition against its stiffness
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import numpy as np
 import pytest
+from cli_runner import run_cli
 
 from mbxval.comparisons import studies
 from mbxval.comparisons.analysis.derivation import SAFETY
-from mbxval.comparisons.cli import main
 from mbxval.comparisons.studies.dynamics import TRANSITIONS, engine_plan
 from mbxval.comparisons.studies.dynamics.transitions import (
     convergence_order,
@@ -131,11 +129,6 @@ def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit
     assert fit["monotonic"] and fit["order"] > 0
 
 
-def _run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(argv)
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.mark.parametrize("argv,names", [
@@ -146,7 +139,7 @@ def _run(argv):
     (["--workers", "0"], "--workers"),
 ])
 def test_bad_inputs_exit_2_in_one_line(argv, names):
-    code, _, err = _run(["dynamics", *argv])
+    code, _, err = run_cli(["dynamics", *argv])
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert code == 2 and len(lines) == 1 and names in lines[0], err
 
@@ -154,7 +147,7 @@ def test_bad_inputs_exit_2_in_one_line(argv, names):
 def test_json_keys(tmp_path, monkeypatch):
     """--json on the reference alone (one transition, no store): the issue's keys."""
     monkeypatch.chdir(tmp_path)
-    code, out, err = _run(["dynamics", "--engines", "reference", "--transitions", "6d fold",
+    code, out, err = run_cli(["dynamics", "--engines", "reference", "--transitions", "6d fold",
                            "--no-attractors", "--workers", "1", "--quiet", "--json",
                            "--out", "d.nc", "--store", "s.jsonl"])
     assert code == 0, err
