@@ -186,7 +186,11 @@ class Solver:
                 return None
             if not np.all(np.isfinite(dz)):
                 return None
-            if r < o.newton_tol and abs(dz[6]) < s.tol and np.abs(dz[:6]).max() < 1e3 * s.tol:
+            # converged: every equation of the extended system satisfied (the orbit's to
+            # newton_tol, the critical condition g like the state, to 1e3 tol) and the last
+            # Newton step within tol in p1 and 1e3 tol in the state
+            if r < o.newton_tol and abs(g) < 1e3 * s.tol and abs(dz[6]) < s.tol \
+                    and np.abs(dz[:6]).max() < 1e3 * s.tol:
                 return self._solution(params, x, p1, p2, mu, idx, r, it, ev)
             # a damped step: at most 0.05 in the state and a quarter of the p1 range
             scale = min(1.0, 0.05 / max(np.abs(dz[:6]).max(), 1e-300),

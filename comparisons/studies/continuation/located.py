@@ -20,11 +20,19 @@ Floquet multipliers μ (eigenvalues of the monodromy matrix DP^k):
   ones does not (two real multipliers meeting outside the circle is no
   crossing).
 
-Each detected change is located by bisection in the arclength along the
-predictor of a (every midpoint is a converged orbit, :meth:`Problem.corrector`),
-until the parameter is known to ``tol``: the bracket [p_lo, p_hi] is narrower
-than ``tol`` and |dp/ds| Δs, the most the parameter can move across it (this
+Each detected change is located in the arclength along the predictor of a
+(every trial point is a converged orbit, :meth:`Problem.corrector`) until the
+parameter is known to ``tol``: the bracket [p_lo, p_hi] is narrower than
+``tol`` and |dp/ds| Δs, the most the parameter can move across it (this
 bounds a fold's value, where p_lo and p_hi lie on the same side), is too.
+Where the change has a continuous test function, smooth in the arclength and
+of opposite signs on its two sides (dp/ds at a turning point, det(DP^k - I) at
+a branch point, det(DP^k + I) at a period doubling, the product of |μ| - 1 over
+the complex multipliers above the real axis at a Neimark-Sacker point), the
+trial point is the Illinois (modified regula falsi) zero of the test across the
+bracket, kept a hundredth of the bracket from its ends; else, and once a trial
+point's test disagrees with its side, the bracket's midpoint (bisection).  The
+bracket's guarantee is the same either way; the test's zero needs fewer orbits.
 """
 from __future__ import annotations
 
@@ -60,28 +68,56 @@ def _complex_counts(pt: Point) -> tuple[int, int]:
     return int(cplx.sum()), int((cplx & (np.abs(pt.mu) > 1.0)).sum())
 
 
+def _ns_test(pt: Point) -> float:
+    """The product of |μ| - 1 over the complex multipliers above the real axis: its sign flips
+    whenever a complex pair crosses the unit circle (while the complex count stays)."""
+    mu = pt.mu
+    upper = mu[mu.imag > _IMAG * np.maximum(1.0, np.abs(mu))]
+    return float(np.prod(np.abs(upper) - 1.0)) if upper.size else math.nan
+
+
+def _tested(side, test):
+    """A side function carrying its continuous test function (``side.test``; see the module
+    docstring)."""
+    side.test = test
+    return side
+
+
 def detect(a: Point, b: Point) -> list[tuple[str, str, object]]:
     """The changes between consecutive points: (kind, detail, side function) each.
 
     The side function maps a point to a value that equals its value at a on
-    a's side of the change.
+    a's side of the change; where it has one, its ``test`` attribute is the change's
+    continuous test function (see the module docstring).
     """
     if a.impacts != b.impacts:
         return [("grazing", "", lambda pt: pt.impacts)]
     out = []
     if _sign(a.tau[6]) != _sign(b.tau[6]) and _sign(a.tau[6]) != 0:
         out.append(("fold", "turning point: the branch turns back in the parameter",
-                    lambda pt: _sign(pt.tau[6])))
+                    _tested(lambda pt: _sign(pt.tau[6]), lambda pt: float(pt.tau[6]))))
     elif _det_minus(a) != _det_minus(b):
         out.append(("fold", "branch point: a real multiplier through +1 without a turn of "
                     "the branch (a symmetry-breaking pitchfork or a transcritical point)",
-                    _det_minus))
+                    _tested(lambda pt: _det_minus(pt),
+                            lambda pt: float(np.real(np.prod(pt.mu - 1.0))))))
     if _det_plus(a) != _det_plus(b):
-        out.append(("period-doubling", "", _det_plus))
+        out.append(("period-doubling", "", _tested(lambda pt: _det_plus(pt),
+                                                   lambda pt: float(np.real(np.prod(pt.mu + 1.0))))))
     ca, cb = _complex_counts(a), _complex_counts(b)
     if ca[0] == cb[0] and ca[1] != cb[1]:
-        out.append(("neimark-sacker", "", lambda pt: _complex_counts(pt)[1]))
+        out.append(("neimark-sacker", "", _tested(lambda pt: _complex_counts(pt)[1], _ns_test)))
     return out
+
+
+def _illinois(test, hi, f_lo, f_hi, s_lo, s_hi) -> float | None:
+    """The trial arclength of the Illinois step across [s_lo, s_hi] (None: bisect)."""
+    if test is None or hi is None or not (math.isfinite(f_lo) and math.isfinite(f_hi)) \
+            or f_lo * f_hi >= 0.0:
+        return None
+    w = s_hi - s_lo
+    s = s_lo + w * f_lo / (f_lo - f_hi)
+    return min(max(s, s_lo + 0.01 * w), s_hi - 0.01 * w)
 
 
 def _side(prob: Problem, pt: Point) -> dict:
@@ -171,13 +207,14 @@ def _extrapolate_grazing(los: list[Point]) -> tuple[float, float]:
 def locate(prob: Problem, a: Point, b: Point | None, kind: str, detail: str, side, *,
            tol: float = 1e-8, span: float | None = None, before: tuple = (),
            max_bisections: int = 80) -> LocatedBifurcation | None:
-    """Bisect the change ``kind`` between points a and b.
+    """Locate the change ``kind`` between points a and b (see the module docstring).
 
     The bracket [s_lo, s_hi] is in arclength from a (s_hi = τ_a·(z_b - z_a),
     or ``span`` when b is None: a grazing where the branch ends, the corrector
-    failing beyond it).  Each midpoint is predicted from the current lo point
+    failing beyond it).  Each trial point (the Illinois zero of ``side.test``
+    where it applies, else the midpoint) is predicted from the current lo point
     along its tangent and corrected on the hyperplane normal to it; a
-    midpoint with ``side(pt) == side(a)`` becomes lo.  For a grazing, a
+    trial point with ``side(pt) == side(a)`` becomes lo.  For a grazing, a
     midpoint whose corrector fails counts as the far side, and when the far
     side never converges the grazing value is extrapolated from the orbits on
     this side (``before``: branch points before a, to have some even if no
@@ -199,19 +236,37 @@ def locate(prob: Problem, a: Point, b: Point | None, kind: str, detail: str, sid
         return prob.b * max(taus) * (s_hi - s_lo)
 
     los = list(before) + [a]
+    test = getattr(side, "test", None)
+    f_lo = test(a) if test else math.nan
+    f_hi = test(b) if test and b is not None else math.nan
+    moved = None   # the end the last trial point replaced (Illinois: halve the other's test)
+    known = False  # the bracket is within tol (possibly a and b themselves: nothing to refine)
     for _ in range(max_bisections):
         if abs(hi_p() - lo.p) < tol and bound() < tol:
+            known = True
             break
-        s_mid = 0.5 * (s_lo + s_hi)
+        s_rf = _illinois(test, hi, f_lo, f_hi, s_lo, s_hi)
+        s_mid = 0.5 * (s_lo + s_hi) if s_rf is None else s_rf
         pt = prob.corrector(z(lo) + (s_mid - s_lo) * lo.tau, lo.tau)
         if pt is None and kind != "grazing":
             break
+        f = test(pt) if test and pt is not None else math.nan
         if pt is not None and side(pt) == want:
-            lo, s_lo = pt, s_mid
+            if not f * f_lo > 0.0:
+                test = None   # the test disagrees with the side: bisect from here on
+            lo, s_lo, f_lo = pt, s_mid, f
+            if moved == "lo":
+                f_hi *= 0.5
+            moved = "lo"
             los.append(pt)
         else:
-            hi, s_hi = pt, s_mid
-    if lo is a and hi is b and not (kind == "grazing" and len(los) >= 2):
+            if pt is not None and not f * f_hi > 0.0:
+                test = None
+            hi, s_hi, f_hi = pt, s_mid, f
+            if moved == "hi":
+                f_lo *= 0.5
+            moved = "hi"
+    if lo is a and hi is b and not known and not (kind == "grazing" and len(los) >= 2):
         return None
     precision = max(abs(hi_p() - lo.p), bound())
     ref = lo
