@@ -6,7 +6,10 @@ integrator x step or tolerance x contact setting) on the smooth, the blue period
 study the hyperchaotic one (attractor statistics and spectra); measures each run's CPU
 seconds per simulated time unit and its errors against the reference engine's DOPRI5 at
 rtol 1e-13 (state at a fixed time, impact times and effective restitution over the first
-impacts, contact-phase start/end, energy-balance residual), fits the convergence orders
+impacts, contact-phase start/end, energy-balance residual) and, in the full study, the
+error of a located transition of Section 5 against the CPU seconds of its location (the
+dynamics metric: blue's Neimark-Sacker point on the lines that declare values for it),
+fits the convergence orders
 and writes OUT/workprecision.nc (xarray), OUT/summary.json and the work-precision
 diagrams OUT/wp-*.png/svg; prints the recommendation table (cheapest configuration per
 engine reaching an impact-time error eps, or "cannot" with its floor).
@@ -18,6 +21,7 @@ over its budget (3 min for --quick, 30 min for the full study) is refused unless
 Examples:
   mbxval workprecision --quick
   mbxval workprecision --engines reference,mujoco --scenarios paper-q07885-blue --json
+  mbxval workprecision --kinds dynamics --scenarios paper-q07885-blue --out wp-dynamics
 """
 from __future__ import annotations
 
@@ -44,6 +48,8 @@ def add_arguments(p):
                    help="comma-separated engines (default: every available one)")
     p.add_argument("--scenarios", type=name_list, default=None,
                    help="comma-separated scenarios of the study (default: all of the plan)")
+    p.add_argument("--kinds", type=name_list, default=None, metavar="K,L",
+                   help="only configurations of these kinds: run, spectrum, dynamics (default: all)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="folder of workprecision.nc, summary.json and the figures (default: "
                         "reports/workprecision, the committed results the HTML report shows; "
@@ -61,6 +67,12 @@ def add_arguments(p):
 
 def _check_scenarios(args):
     from ..studies import WORKPRECISION_PLANS as plans
+    from ..studies.workprecision.matrix import KINDS
+    for k in args.kinds or ():
+        if k not in KINDS:
+            raise ValueError(f"--kinds: {k!r} is not a kind of configuration (known: {', '.join(KINDS)})")
+    if args.quick and args.kinds and set(args.kinds) <= {"spectrum", "dynamics"}:
+        raise ValueError(f"--kinds: {', '.join(args.kinds)} run only in the full study (drop --quick)")
     if args.scenarios:
         unknown = [s for s in args.scenarios if s not in plans]
         if unknown:
@@ -104,7 +116,7 @@ def run(args) -> int:
     _check_scenarios(args)
     settings = studies.WorkPrecisionSettings(
         quick=args.quick, engines=engines, scenarios=tuple(args.scenarios) if args.scenarios else None,
-        wall_clock_limit=args.run_limit)
+        kinds=tuple(args.kinds) if args.kinds else None, wall_clock_limit=args.run_limit)
     out = _check(args, settings)
     workers = args.workers or os.cpu_count() or 1
     est = studies.estimate_time(settings, workers=workers)

@@ -10,9 +10,10 @@ same read back from ``summary.json``):
   are marked along the top edge;
 * :func:`orders_figure`: error against the refined setting for the lines with a theoretical
   order, each with its fitted slope and the theory;
-* :func:`workprecision_figures`: all of them into a folder (``wp-SCENARIO`` and
-  ``wp-orders``, and ``headline-blue-impact_time``: the blue orbit's impact-time panel alone,
-  the README's figure), returning the paths.
+* :func:`workprecision_figures`: all of them into a folder (``wp-SCENARIO``, ``wp-orders``,
+  ``wp-SCENARIO-dynamics`` where the study located a transition: its error against the CPU
+  seconds of the location, and ``headline-blue-impact_time``: the blue orbit's impact-time
+  panel alone, the README's figure), returning the paths.
 """
 from __future__ import annotations
 
@@ -38,7 +39,12 @@ _LABEL = {"state": "state error at t_s", "impact_time": "impact-time error (firs
           "contact_end": "contact-phase end error", "energy": "energy-balance residual (max over time)",
           "penetration": "max penetration [l1]",
           "statistics": "KS distance of the section (max over coordinates)",
-          "spectrum": "spectrum error / combined std. error"}
+          "spectrum": "spectrum error / combined std. error",
+          "dynamics": "|q1* - q1*_ref| of the located transition"}
+#: the configurations' kind and cost of a metric's panel (default: timed runs, per time unit)
+_KIND = {"spectrum": "spectrum", "dynamics": "dynamics"}
+_COST = {"dynamics": ("cpu_seconds", "CPU seconds of the location")}
+_PER_UNIT = ("cpu_per_time_unit", "CPU seconds per simulated time unit")
 
 
 def _color(engine: str) -> str:
@@ -75,14 +81,15 @@ def _lines(confs, scenario, kind):
 
 def _panel(ax, summary, scenario, metric):
     confs = summary["configurations"]
-    kind = "spectrum" if metric == "spectrum" else "run"
+    kind = _KIND.get(metric, "run")
+    cost, cost_label = _COST.get(metric, _PER_UNIT)
     groups = _lines(confs, scenario, kind)
     seen: dict = {}
     failed = []
     for (engine, label), cs in groups.items():
         k = seen.setdefault(engine, 0)
         seen[engine] += 1
-        xs = [_num(c["cpu_per_time_unit"]) for c in cs]
+        xs = [_num(c[cost]) for c in cs]
         ys = [_num(c["errors"][metric]) for c in cs]
         ok = [(x, y) for x, y, c in zip(xs, ys, cs) if math.isfinite(x) and math.isfinite(y) and y > 0
               and c["status"] == "SUCCESS"]
@@ -94,7 +101,7 @@ def _panel(ax, summary, scenario, metric):
                 lw=1.0, color=_color(engine), label=f"{engine}: {cs[0]['axis']} ({label})")
     front = (summary.get("pareto", {}).get(scenario, {}) or {}).get(metric)
     if front:
-        pts = sorted((_num(confs[i]["cpu_per_time_unit"]), _num(confs[i]["errors"][metric])) for i in front)
+        pts = sorted((_num(confs[i][cost]), _num(confs[i]["errors"][metric])) for i in front)
         xs, ys = [p[0] for p in pts], [p[1] for p in pts]
         ax.step(xs, ys, where="post", color="k", lw=2.2, alpha=0.35, zorder=0, label="Pareto front")
         ax.plot(xs, ys, "o", mfc="none", mec="k", ms=8, zorder=0)
@@ -106,7 +113,7 @@ def _panel(ax, summary, scenario, metric):
     if failed:
         ax.plot([f[0] for f in failed], [0.98] * len(failed), "x", transform=ax.get_xaxis_transform(),
                 color="0.4", ms=5, label="not reproduced (inf) / run stopped")
-    ax.set_xlabel("CPU seconds per simulated time unit")
+    ax.set_xlabel(cost_label)
     ax.set_ylabel(_LABEL.get(metric, metric))
     ax.grid(True, which="major", alpha=0.3)
     ys_all = [_num(c["errors"][metric]) for cs in groups.values() for c in cs]
@@ -132,8 +139,9 @@ def work_precision_figure(summary: dict, scenario: str, stem, metrics=None) -> l
                 labels.append(lab)
     fig.legend([handles[lab] for lab in labels], labels, loc="center left", bbox_to_anchor=(1.0, 0.5),
                fontsize=8, frameon=False, ncol=1 if len(labels) <= 28 else 2)
-    fig.suptitle(f"work-precision, {scenario} (errors against the reference's DOPRI5 at rtol 1e-13)",
-                 fontsize=10)
+    against = ("the reference engine's value of the transition" if metrics == ("dynamics",)
+               else "the reference's DOPRI5 at rtol 1e-13")
+    fig.suptitle(f"work-precision, {scenario} (errors against {against})", fontsize=10)
     fig.tight_layout()
     return save(fig, stem)
 
@@ -153,15 +161,17 @@ def orders_figure(summary: dict, stem) -> list[str]:
                 continue
             ci = o.get("order_ci95")
             fit = f"{o['order']:.2f}" + (f" ± {ci:.2f}" if ci is not None and math.isfinite(_num(ci)) else "")
+            what = SHORT.get(o["scenario"], o["scenario"])
+            if o.get("metric") == "dynamics":
+                what += f", {o.get('transition')}"
             ax.plot(o["axis_values"], o["errors"], marker=_MARKERS[k % len(_MARKERS)], ms=4,
-                    color=_color(o["engine"]),
-                    label=f"{o['engine']} {o['line']} ({SHORT.get(o['scenario'], o['scenario'])}): "
-                          f"{fit} (theory {o['expected']:g})")
+                    color=_color(o["engine"]), ls="--" if o.get("metric") == "dynamics" else "-",
+                    label=f"{o['engine']} {o['line']} ({what}): {fit} (theory {o['expected']:g})")
             k += 1
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(name)
-        ax.set_ylabel("error (the scenario's primary metric)")
+        ax.set_ylabel("error (the scenario's primary metric; dashed: a transition's value)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     fig.suptitle("convergence orders: slope of log error against log setting (95% interval)", fontsize=10)
@@ -174,10 +184,15 @@ def workprecision_figures(summary: dict, out) -> list[str]:
     out = Path(out)
     scenarios = list(dict.fromkeys(c["scenario"] for c in summary["configurations"]))
     paths = []
+    kinds = {(c["scenario"], c["kind"]) for c in summary["configurations"]}
     for sc in scenarios:
-        paths += work_precision_figure(summary, sc, out / f"wp-{SHORT.get(sc, sc)}")
+        if (sc, "run") in kinds or (sc, "spectrum") in kinds:
+            paths += work_precision_figure(summary, sc, out / f"wp-{SHORT.get(sc, sc)}")
+        if (sc, "dynamics") in kinds:
+            paths += work_precision_figure(summary, sc, out / f"wp-{SHORT.get(sc, sc)}-dynamics",
+                                           metrics=("dynamics",))
     paths += orders_figure(summary, out / "wp-orders")
-    if "paper-q07885-blue" in scenarios:
+    if (("paper-q07885-blue", "run")) in kinds:
         paths += work_precision_figure(summary, "paper-q07885-blue", out / "headline-blue-impact_time",
                                        metrics=("impact_time",))
     return paths

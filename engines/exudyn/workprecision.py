@@ -15,7 +15,7 @@ MINIMAL = (
 REDUNDANT = (
     dict(label="trapezoidal", param="steps_per_period", values=steps(250, 500, 1000, 2000, 4000, 8000),
          quick=steps(250, 500, 1000), fixed={"integrator": "trapezoidal"}, expected=2.0,
-         hyperchaotic=steps(2000)),
+         hyperchaotic=steps(2000), dynamics=steps(500, 1000, 2000)),
 )
 
 PENALTY = (
@@ -23,6 +23,7 @@ PENALTY = (
     dict(label="dopri5", param="stiffness", values=(1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11),
          quick=(1e4, 1e5, 1e6, 1e7), scenarios=("impacting",), expected=-0.5,
          order_scenario="paper-q07885-blue", hyperchaotic=(1e6, 1e8), spectrum=(1e6,), cost="sqrtk",
+         dynamics=(1e6, 1e7, 1e8),
          per_scenario={"unequal-rods-collapse": ((1e4, 1e5, 1e6, 1e7, 1e8, 1e9), (1e4, 1e6))}),
     dict(label="dopri5 k=1e8", param="rtol", values=(1e-6, 1e-8, 1e-10, 1e-12),
          fixed={"stiffness": 1e8}, scenarios=("paper-q07885-blue",), cost="tol5"),

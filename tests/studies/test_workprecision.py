@@ -194,7 +194,46 @@ def test_bad_flags_are_refused_before_work(tmp_path, capsys):
     capsys.readouterr()
     assert main(["workprecision", "--resume", "--overwrite", "--out", str(tmp_path)]) == 2
     assert "--resume" in capsys.readouterr().err
+    assert main(["workprecision", "--kinds", "runs", "--out", str(tmp_path)]) == 2
+    assert "--kinds" in capsys.readouterr().err
+    assert main(["workprecision", "--quick", "--kinds", "dynamics", "--out", str(tmp_path)]) == 2
+    assert "full study" in capsys.readouterr().err
     # an engine without a configuration on the chosen scenario: refused, naming --engines
     assert main(["workprecision", "--quick", "--engines", "exudyn-penalty", "--scenarios", "smooth",
                  "--out", str(tmp_path)]) == 2
     assert "--engines" in capsys.readouterr().err
+
+
+def test_dynamics_metric_is_the_transitions_distance_from_the_yardsticks(tmp_path):
+    """The dynamics metric (issue #21): blue's Neimark-Sacker point located on the reference's
+    fixed-step DOPRI5 at two steps, against the reference at its defaults (the yardstick of
+    the transition).  The error is |value - yardstick| exactly, and refining the step moves the
+    transition toward the yardstick's: the coarse step's error exceeds the fine step's by more
+    than both locations' floors (their precisions, ~1e-12 at dynamics_tol 1e-11, against
+    2e-7 and 3e-8 measured at N = 80 and 100 steps per period: DOPRI5's O(h^5) is 3x apart
+    at these steps).  Only dynamics configurations run (kinds), the README gets their table
+    and the orders their fit."""
+    P = 2 * math.pi / 1.0
+    plans = {"paper-q07885-blue": Plan("paper-q07885-blue", t_end=5.0, t_state=5.0, n_impacts=2,
+                                       transition="blue NS")}
+    line = Line("reference", "dopri5-fixed", "h", (P / 80, P / 100), dynamics=(P / 80, P / 100))
+    res = _study([line], plans, tmp_path, kinds=("dynamics",), dynamics_tol=1e-11)
+    rows = res.rows
+    assert [r["kind"] for r in rows] == ["dynamics", "dynamics"]
+    ref = res.floors["paper-q07885-blue"]["dynamics_yardstick"]
+    assert ref["status"] == "SUCCESS" and ref["precision"] <= 1e-11
+    for r in rows:
+        assert r["status"] == "SUCCESS", r["message"]
+        d = r["details"]
+        assert r["errors"]["dynamics"] == abs(d["value"] - ref["value"])
+        assert d["floor"] == d["precision"] + ref["precision"]
+        assert math.isnan(r["errors"]["impact_time"])
+    coarse, fine = sorted(rows, key=lambda r: -r["axis_value"])
+    assert coarse["errors"]["dynamics"] - fine["errors"]["dynamics"] > (
+        coarse["details"]["floor"] + fine["details"]["floor"])
+    o = next(o for o in res.orders if o.get("metric") == "dynamics")
+    assert o["transition"] == "blue NS" and len(o["errors"]) == 2 and o["order"] > 0
+    summary = res.write(tmp_path / "out")
+    text = (tmp_path / "out" / "README.md").read_text()
+    assert "Transitions located (the dynamics metric)" in text and "blue NS" in text
+    assert summary["pareto"]["paper-q07885-blue"]["dynamics"]

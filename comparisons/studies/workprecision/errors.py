@@ -36,7 +36,12 @@ where it does not apply):
   (:func:`~mbxval.comparisons.analysis.compare_statistics`, whose verdict is kept);
 * ``spectrum`` (spectrum tasks; compared in the main process): the largest difference of
   an exponent in units of the combined standard errors
-  (:func:`~mbxval.comparisons.analysis.compare_spectra`).
+  (:func:`~mbxval.comparisons.analysis.compare_spectra`);
+* ``dynamics`` (dynamics tasks, :func:`transition_record`; compared in the main process):
+  |q1* − q1*_ref|, the distance of the engine's value of the plan's transition (Section 5,
+  located by the dynamics study's locator, :func:`~mbxval.comparisons.studies.dynamics.locate`)
+  from the reference engine's; its floor is the two locations' bisection precisions.  Its
+  cost is the CPU seconds of the whole location (``cpu``), not per time unit.
 """
 from __future__ import annotations
 
@@ -50,11 +55,12 @@ from mbxval.reference.geometry import state_distance
 
 from ...analysis.audit import restitution_errors
 
-__all__ = ["METRICS", "run_task", "run_errors", "yardstick_run", "spectrum_record"]
+__all__ = ["METRICS", "run_task", "run_errors", "yardstick_run", "spectrum_record",
+           "transition_record"]
 
 #: the error metrics of a configuration (the ``metric`` coordinate of the dataset)
 METRICS = ("state", "impact_time", "restitution", "contact_start", "contact_end", "energy",
-           "penetration", "statistics", "spectrum")
+           "penetration", "statistics", "spectrum", "dynamics")
 
 _NAN = math.nan
 
@@ -231,14 +237,53 @@ def spectrum_record(task: dict) -> dict:
             "method": spec.method, "errors": {m: _NAN for m in METRICS}, "details": {}}
 
 
+@lru_cache(maxsize=4)
+def _transition_orbit(key: str) -> dict:
+    from ..dynamics import reference_orbit, transition_spec
+    return reference_orbit(transition_spec(key))
+
+
+def transition_record(task: dict) -> dict:
+    """A dynamics task: the plan's transition located on the engine at the task's options to
+    the task's ``locate_tol``, by the dynamics study's cell
+    (:func:`~mbxval.comparisons.studies.dynamics.locate`, with the other settings of its
+    :class:`~mbxval.comparisons.studies.dynamics.DynamicsSettings`; a compliant wall from its
+    predicted value), timed in CPU seconds."""
+    from mbxval.engines import get_engine
+
+    from ..dynamics import DynamicsSettings, engine_plan, locate
+    key = task["plan"]["transition"]
+    s = DynamicsSettings()
+    options = {k: v for k, v in task["options"].items() if k != "wall_clock_limit"}
+    plan = engine_plan(task["engine"])
+    cell = {"engine": task["engine"], "transition": key, "method": plan["method"],
+            "options": options, "orbit": _transition_orbit(key), "budget": task["budget"],
+            "orbit_settings": {"rtol": s.rtol, "tangent_eps": s.tangent_eps,
+                               "tangent_scheme": "central"},
+            "locate_tol": task.get("locate_tol", s.locate_tol), "predict": get_engine(task["engine"]).compliance is not None,
+            "sweep": {"points": s.sweep_points, "tol": s.sweep_tol}}
+    c0 = time.process_time()
+    rec = locate(cell)
+    cpu = time.process_time() - c0
+    ok = rec["status"] == "ok"
+    return {"status": "SUCCESS" if ok else "error", "message": "" if ok else rec.get("message", ""),
+            "cpu": cpu, "wall": rec["wall_time"], "build_cpu": 0.0, "repeats": 1,
+            "time_units": _NAN, "cpu_per_time_unit": _NAN, "transition": key,
+            "value": rec["value"], "precision": rec["precision"], "method": rec["method"],
+            "errors": {m: _NAN for m in METRICS}, "details": {}}
+
+
 def run_task(task: dict) -> dict:
     """The sweep's task function: one configuration (or floor, or spectrum) -> its record.
 
-    task: {"kind": "run" | "spectrum", "scenario", "engine", "options", "plan" (Plan.to_dict()
-    plus match windows), "yardstick" (options), "min_cpu", "max_repeats"}.
+    task: {"kind": "run" | "spectrum" | "dynamics", "scenario", "engine", "options", "plan"
+    (Plan.to_dict() plus match windows), "yardstick" (options), "min_cpu", "max_repeats",
+    "budget" (of a dynamics task, seconds)}.
     """
     if task["kind"] == "spectrum":
         return spectrum_record(task)
+    if task["kind"] == "dynamics":
+        return transition_record(task)
     from mbxval.engines import get_engine
     sc = _scenario(task["scenario"])
     plan = task["plan"]

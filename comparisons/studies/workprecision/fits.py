@@ -8,8 +8,12 @@
   n = t_s/h steps) and below 0.2, compared with the line's theoretical order where it has
   one (:func:`_verdict`: the verdict and, where the interval excludes the theory, what the
   local orders say);
-* :func:`pareto_front`, :func:`spectrum_front`: per scenario, the configurations no cheaper
-  one beats on an error;
+* :func:`dynamics_orders`: the same slope for the ``dynamics`` metric (a transition's value
+  against the line's setting) over the points above FLOOR_FACTOR × their locations' floor,
+  against the line's theoretical order: a transition value is a smooth function of the period
+  map, which the setting perturbs by its global error O(s^p), so it moves by O(s^p) too;
+* :func:`pareto_front`, :func:`spectrum_front`, :func:`dynamics_front`: per scenario, the
+  configurations no cheaper one beats on an error;
 * :func:`recommend`: for each ε and engine, the cheapest configuration whose impact-time
   error reaches ε on a run that completed, or "cannot" with the engine's floor (its best);
 * :func:`study_checks`: the yardstick's convergence and the orders' verdicts.
@@ -23,8 +27,8 @@ import numpy as np
 from ...analysis.calibration import fit_order
 from .matrix import PLANS, study_lines
 
-__all__ = ["EPSILONS", "PENALTY_SLOPE_TOL", "fit_order", "fit_orders", "pareto_front", "spectrum_front",
-           "recommend", "study_checks"]
+__all__ = ["EPSILONS", "PENALTY_SLOPE_TOL", "fit_order", "fit_orders", "dynamics_orders",
+           "pareto_front", "spectrum_front", "dynamics_front", "recommend", "study_checks"]
 
 #: the impact-time accuracies of the recommendation table
 EPSILONS = (1e-2, 1e-4, 1e-6, 1e-8)
@@ -46,6 +50,20 @@ def _lower_bound(row: dict, floor_bound: float) -> float:
     return floor_bound
 
 
+def _line_table(lines) -> dict:
+    """(engine, label) -> its :class:`~.matrix.Line` (default: every engine's lines)."""
+    return {(ln.engine, ln.label): ln for ln in (study_lines() if lines is None else lines)}
+
+
+def _groups(rows: list, kind: str) -> dict:
+    """The rows of one ``kind`` per (scenario, engine, line): the points of one order fit."""
+    groups: dict = {}
+    for r in rows:
+        if r["kind"] == kind:
+            groups.setdefault((r["scenario"], r["engine"], r["line"]), []).append(r)
+    return groups
+
+
 def fit_orders(rows: list, floors: dict, *, lines=None, primary=None) -> list[dict]:
     """One fitted order per line and scenario (on the scenario's primary error; see the module
     docstring), with the theoretical order where the line has one on that scenario, and the
@@ -53,11 +71,8 @@ def fit_orders(rows: list, floors: dict, *, lines=None, primary=None) -> list[di
 
     primary: scenario -> its primary metric (default: the plans of :data:`PLANS`)."""
     primary = primary or (lambda sc: PLANS[sc].primary)
-    expected = {(ln.engine, ln.label): ln for ln in (study_lines() if lines is None else lines)}
-    groups: dict = {}
-    for r in rows:
-        if r["kind"] == "run":
-            groups.setdefault((r["scenario"], r["engine"], r["line"]), []).append(r)
+    expected = _line_table(lines)
+    groups = _groups(rows, "run")
     out = []
     for (sc, engine, label), rs in groups.items():
         if len(rs) < 2:
@@ -77,6 +92,34 @@ def fit_orders(rows: list, floors: dict, *, lines=None, primary=None) -> list[di
                  "axis_values": [p[0] for p in pts], "errors": [p[1] for p in pts],
                  "local_orders": local}
         if theory is not None:
+            entry.update(_verdict(entry, theory))
+        out.append(entry)
+    return out
+
+
+def dynamics_orders(rows: list, *, lines=None) -> list[dict]:
+    """One fitted order per line and scenario of the ``dynamics`` metric (see the module
+    docstring): points of located transitions whose error exceeds FLOOR_FACTOR × their floor
+    (the two locations' bisection precisions) and stays below ORDER_CAP, with the line's
+    theory (:attr:`~.matrix.Line.expected`) and its verdict."""
+    expected = _line_table(lines)
+    groups = _groups(rows, "dynamics")
+    out = []
+    for (sc, engine, label), rs in groups.items():
+        pts = sorted((r["axis_value"], r["errors"]["dynamics"]) for r in rs
+                     if r["status"] == "SUCCESS" and math.isfinite(r["errors"]["dynamics"])
+                     and FLOOR_FACTOR * r["details"].get("floor", math.inf) < r["errors"]["dynamics"]
+                     < ORDER_CAP)
+        fit = fit_order([p[0] for p in pts], [p[1] for p in pts])
+        line = expected.get((engine, label))
+        theory = line.expected if line is not None else None
+        local = [math.log(b[1] / a[1]) / math.log(b[0] / a[0]) for a, b in zip(pts[:-1], pts[1:])]
+        entry = {"engine": engine, "line": label, "scenario": sc, "axis": rs[0]["axis"],
+                 "metric": "dynamics", "transition": rs[0]["details"].get("transition"), **fit,
+                 "expected": theory, "axis_values": [p[0] for p in pts],
+                 "errors": [p[1] for p in pts], "local_orders": local,
+                 "located": sum(r["status"] == "SUCCESS" for r in rs), "configurations": len(rs)}
+        if theory is not None and len(pts) >= 2:
             entry.update(_verdict(entry, theory))
         out.append(entry)
     return out
@@ -205,3 +248,11 @@ def spectrum_front(rows: list, scenario: str) -> list[int]:
     return _front((r["cpu_per_time_unit"], r["errors"]["spectrum"], i) for i, r in enumerate(rows)
                   if r["scenario"] == scenario and r["kind"] == "spectrum"
                   and math.isfinite(r["errors"]["spectrum"]))
+
+
+def dynamics_front(rows: list, scenario: str) -> list[int]:
+    """:func:`pareto_front` of the located transitions of ``scenario`` (cost: CPU seconds of a
+    location)."""
+    return _front((r["cpu_seconds"], r["errors"]["dynamics"], i) for i, r in enumerate(rows)
+                  if r["scenario"] == scenario and r["kind"] == "dynamics" and r["status"] == "SUCCESS"
+                  and math.isfinite(r["errors"]["dynamics"]) and math.isfinite(r["cpu_seconds"]))

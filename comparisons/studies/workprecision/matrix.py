@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 from mbxval.engines.reference import CONVERGED, CONVERGED_CHECK
 
 __all__ = ["Line", "Plan", "study_lines", "PLANS", "SCENARIO_GROUPS", "Configuration", "configurations",
-           "YARDSTICK", "CHECK", "HUGE_TOL"]
+           "YARDSTICK", "CHECK", "HUGE_TOL", "KINDS"]
 
+#: the kinds of configuration: a timed run, a Lyapunov spectrum, a located transition
+KINDS = ("run", "spectrum", "dynamics")
 #: rtol = atol = HUGE_TOL accepts every step: with h0 = hmax = h the reference's DOPRI5 is a
 #: fixed-step fifth-order scheme (as tests/reference/test_reference_engine.py uses it)
 HUGE_TOL = 1e10
@@ -45,7 +47,10 @@ class Plan:
     over [t0 + statistics_from, t0 + t_end] (None: not measured); spectrum: (t_transient,
     periods) of the Lyapunov spectra (None: none); full_only: only the full study runs it;
     primary: the error of the scenario's orders and Pareto front; probe: the span of the short
-    timed run of the up-front time estimate (past the first impacts, into resting contact).
+    timed run of the up-front time estimate (past the first impacts, into resting contact);
+    transition: a transition of Section 5 (a key of the dynamics study's
+    :data:`~mbxval.comparisons.studies.dynamics.TRANSITIONS`) whose value each line's
+    ``dynamics`` values locate in the full study: the ``dynamics`` metric (None: none).
     """
 
     scenario: str
@@ -59,20 +64,22 @@ class Plan:
     full_only: bool = False
     primary: str = "impact_time"
     probe: float = 5.0
+    transition: str | None = None
 
     def to_dict(self) -> dict:
         return {"scenario": self.scenario, "t_end": self.t_end, "t_state": self.t_state,
                 "n_impacts": self.n_impacts, "dt_energy": self.dt_energy, "contacts": self.contacts,
                 "statistics_from": self.statistics_from, "spectrum": self.spectrum,
                 "full_only": self.full_only, "primary": self.primary,
-                "probe": self.probe}
+                "probe": self.probe, "transition": self.transition}
 
 
 #: the scenarios: smooth flight (orders), the blue periodic orbit (4 impacts per period), an
 #: inelastic collapse into resting contact and lift-off, the hyperchaotic attractor
 PLANS = {
     "smooth": Plan("smooth", t_end=20.0, t_state=20.0, primary="state"),
-    "paper-q07885-blue": Plan("paper-q07885-blue", t_end=25.0, t_state=25.0, n_impacts=10),
+    "paper-q07885-blue": Plan("paper-q07885-blue", t_end=25.0, t_state=25.0, n_impacts=10,
+                              transition="blue NS"),
     "unequal-rods-collapse": Plan("unequal-rods-collapse", t_end=12.0, t_state=12.0, n_impacts=10,
                                   dt_energy=0.005, contacts=True, probe=6.5),
     "paper-q0750-hyperchaotic": Plan("paper-q0750-hyperchaotic", t_end=500.0, t_state=20.0,
@@ -100,6 +107,8 @@ class Line:
     (:data:`SCENARIO_GROUPS`); per_scenario: {scenario: (values, quick)} where a scenario
     needs other values (resting contact is costly for explicit schemes); hyperchaotic: the values run on the hyperchaotic scenario in
     the full study (statistics), spectrum: of those, the ones whose spectrum is computed;
+    dynamics: the values at which the full study locates the transition of every scenario
+    whose plan names one (:attr:`Plan.transition`: the ``dynamics`` metric);
     expected: the theoretical slope on ``order_scenario``; cost: the relative work per time
     unit of a value (for the up-front time estimate: "step" ∝ 1/h, "tol5" ∝ tol^(-1/5),
     "tol8" ∝ tol^(-1/8), "tol3" ∝ tol^(-1/3), "sqrtk" ∝ k^(1/4) (steps in contact), "flat").
@@ -117,6 +126,7 @@ class Line:
     order_scenario: str = "smooth"
     hyperchaotic: tuple = ()
     spectrum: tuple = ()
+    dynamics: tuple = ()
     cost: str = "step"
     per_scenario: dict = field(default_factory=dict)
     note: str = ""
@@ -183,7 +193,8 @@ def study_lines() -> tuple[Line, ...]:
 
 @dataclass(frozen=True)
 class Configuration:
-    """One run of the matrix: a line's value on one scenario (``kind`` 'run' or 'spectrum')."""
+    """One run of the matrix: a line's value on one scenario (``kind`` 'run', 'spectrum' or
+    'dynamics': the location of the scenario's :attr:`Plan.transition`)."""
 
     line: Line
     value: float
@@ -201,9 +212,10 @@ class Configuration:
 
 
 def configurations(*, quick: bool, engines=None, scenarios=None, lines=None,
-                   plans=None) -> list[Configuration]:
+                   plans=None, kinds=None) -> list[Configuration]:
     """The configurations of the quick or the full study, optionally only some engines/scenarios
-    (and only scenarios of ``plans``, default :data:`PLANS`)."""
+    (and only scenarios of ``plans``, default :data:`PLANS`) and only some ``kinds`` ('run',
+    'spectrum', 'dynamics'; None: all)."""
     plans = PLANS if plans is None else plans
     out = []
     for line in (study_lines() if lines is None else lines):
@@ -217,4 +229,8 @@ def configurations(*, quick: bool, engines=None, scenarios=None, lines=None,
         if not quick and hyper in plans and (scenarios is None or hyper in scenarios):
             out += [Configuration(line, v, hyper) for v in line.hyperchaotic]
             out += [Configuration(line, v, hyper, kind="spectrum") for v in line.spectrum]
-    return out
+        if not quick:
+            out += [Configuration(line, v, sc, kind="dynamics") for sc in line.scenario_names()
+                    if sc in plans and plans[sc].transition and (scenarios is None or sc in scenarios)
+                    for v in line.dynamics]
+    return [c for c in out if kinds is None or c.kind in kinds]

@@ -37,6 +37,8 @@ from .errors import METRICS, run_task
 from .fits import (
     EPSILONS,
     PENALTY_SLOPE_TOL,
+    dynamics_front,
+    dynamics_orders,
     fit_order,
     fit_orders,
     pareto_front,
@@ -44,7 +46,7 @@ from .fits import (
     spectrum_front,
     study_checks,
 )
-from .matrix import CHECK, PLANS, YARDSTICK, Configuration, configurations, study_lines
+from .matrix import CHECK, KINDS, PLANS, YARDSTICK, Configuration, configurations, study_lines
 
 __all__ = ["WorkPrecisionSettings", "WorkPrecisionResult", "workprecision", "plan_tasks",
            "fit_orders", "fit_order", "pareto_front", "recommend", "estimate_time", "EPSILONS",
@@ -52,6 +54,10 @@ __all__ = ["WorkPrecisionSettings", "WorkPrecisionResult", "workprecision", "pla
 
 #: wall-clock budgets (seconds): --quick and the full study (on 2 cores)
 QUICK_BUDGET, FULL_BUDGET = 180.0, 1800.0
+#: periods of the period map one transition's location integrates, for the time estimate (the
+#: dynamics study's cells: 5-10 continuation points and the bisection, each a Newton shooting
+#: with a 13-run central perturbation tangent; reports/dynamics/README.md)
+LOCATION_PERIODS = 600
 
 
 @dataclass(frozen=True)
@@ -65,7 +71,11 @@ class WorkPrecisionSettings:
     wall_clock_limit: of every run (seconds; a run that reaches it is a result with status
     TIME_LIMIT); match_window, contact_window: of the impact and contact-phase matching;
     lines, plans: the configuration table and the scenarios' plans (None: every engine's lines, :func:`study_lines`,
-    :data:`PLANS` of :mod:`.matrix`; the tests pass small ones).
+    :data:`PLANS` of :mod:`.matrix`; the tests pass small ones); kinds: only configurations of
+    these kinds (:data:`.matrix.KINDS`; None: all); dynamics_budget: seconds of one
+    transition's location (a dynamics configuration past it is an error naming the budget);
+    dynamics_tol: the precision each transition is located to (far below the engines'
+    errors, so that their convergence is measured above the locations' floor).
     """
 
     quick: bool = False
@@ -79,6 +89,9 @@ class WorkPrecisionSettings:
     contact_window: float = 0.5
     lines: tuple | None = None
     plans: dict | None = None
+    kinds: tuple | None = None
+    dynamics_budget: float = 900.0
+    dynamics_tol: float = 1e-10
 
     @property
     def line_table(self) -> tuple:
@@ -89,7 +102,8 @@ class WorkPrecisionSettings:
         return PLANS if self.plans is None else dict(self.plans)
 
     def __post_init__(self):
-        for name in ("min_cpu", "wall_clock_limit", "match_window", "contact_window"):
+        for name in ("min_cpu", "wall_clock_limit", "match_window", "contact_window",
+                     "dynamics_budget", "dynamics_tol"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a positive number, got {v!r}")
@@ -97,6 +111,11 @@ class WorkPrecisionSettings:
             raise ValueError(f"max_repeats: must be an integer >= 1, got {self.max_repeats!r}")
         if not self.epsilons or any(not (e > 0) for e in self.epsilons):
             raise ValueError(f"epsilons: must be positive numbers, got {self.epsilons!r}")
+        if self.kinds is not None:
+            bad = [k for k in self.kinds if k not in KINDS]
+            if bad or not self.kinds:
+                raise ValueError(f"kinds: {bad[0] if bad else 'none'!r} is not a kind of "
+                                 f"configuration (known: {', '.join(KINDS)})")
         if self.scenarios is not None:
             unknown = [s for s in self.scenarios if s not in self.plan_table]
             if unknown:
@@ -112,11 +131,12 @@ class WorkPrecisionSettings:
         return {"yardstick": YARDSTICK, "check": CHECK, "plans": {k: p.to_dict() for k, p in self.plan_table.items()},
                 "min_cpu": self.min_cpu, "max_repeats": self.max_repeats,
                 "wall_clock_limit": self.wall_clock_limit, "match_window": self.match_window,
-                "contact_window": self.contact_window}
+                "contact_window": self.contact_window, "dynamics_budget": self.dynamics_budget,
+                "dynamics_tol": self.dynamics_tol}
 
     def to_dict(self) -> dict:
         return {"quick": self.quick, "engines": self.engines, "scenarios": self.scenarios,
-                "epsilons": list(self.epsilons), **self.measurement()}
+                "kinds": self.kinds, "epsilons": list(self.epsilons), **self.measurement()}
 
     def primary(self, scenario: str) -> str:
         """The scenario's primary error (of its orders and Pareto front)."""
@@ -136,19 +156,22 @@ def _task(settings, kind, scenario, engine, options) -> dict:
     return {"kind": kind, "scenario": scenario, "engine": engine,
             "options": {**options, "wall_clock_limit": settings.wall_clock_limit},
             "plan": _plan(settings, scenario), "yardstick": YARDSTICK, "min_cpu": settings.min_cpu,
-            "max_repeats": settings.max_repeats}
+            "max_repeats": settings.max_repeats, "budget": settings.dynamics_budget,
+            "locate_tol": settings.dynamics_tol}
 
 
 def _selected(settings) -> list[Configuration]:
     from mbxval.engines import available_engines
     engines = settings.engines if settings.engines is not None else tuple(available_engines())
     return configurations(quick=settings.quick, engines=engines, scenarios=settings.scenarios,
-                          lines=settings.line_table, plans=settings.plan_table)
+                          lines=settings.line_table, plans=settings.plan_table, kinds=settings.kinds)
 
 
 def plan_tasks(settings: WorkPrecisionSettings) -> tuple[list, list]:
     """``(configs, items)``: the configurations run and the sweep's ``(key, task)`` items,
-    the yardstick's floor runs (``floor|SCENARIO``) and spectra (``yardstick|...``) first."""
+    the yardstick's floor runs (``floor|SCENARIO``), spectra and transitions (``yardstick|...``)
+    first.  The yardstick of a transition is the reference engine at its default options, as
+    in the dynamics study: the value every engine's difference there is taken from."""
     configs = _selected(settings)
     scenarios = list(dict.fromkeys(c.scenario for c in configs))
     items = []
@@ -157,6 +180,8 @@ def plan_tasks(settings: WorkPrecisionSettings) -> tuple[list, list]:
         if any(c.kind == "spectrum" and c.scenario == sc for c in configs):
             items.append((f"yardstick|spectrum|{sc}", _task(settings, "spectrum", sc, "reference", YARDSTICK)))
             items.append((f"floor|spectrum|{sc}", _task(settings, "spectrum", sc, "reference", CHECK)))
+        if any(c.kind == "dynamics" and c.scenario == sc for c in configs):
+            items.append((f"yardstick|dynamics|{sc}", _task(settings, "dynamics", sc, "reference", {})))
     for c in configs:
         items.append((f"{c.key}|{_digest(c.options)}", _task(settings, c.kind, c.scenario, c.line.engine,
                                                               c.options)))
@@ -222,6 +247,11 @@ def estimate_time(settings: WorkPrecisionSettings, *, workers: int) -> dict:
             t_tr, periods = plan.spectrum
             run = cost[f"{c.line.engine}|{c.scenario}"] * _work(c.line.engine, c.options, sc) * (
                 t_tr + 7 * periods * sc.period)
+        if c.kind == "dynamics":   # a location: ~600 period maps (measured in the dynamics study)
+            run = cost[f"{c.line.engine}|{c.scenario}"] * _work(c.line.engine, c.options, sc) * (
+                LOCATION_PERIODS * sc.period)
+            total += min(run, settings.dynamics_budget) + overhead[c.line.engine]
+            continue
         rigid = "rigid" in get_engine(c.line.engine).capabilities.contact
         run = min(run, settings.wall_clock_limit) * (2.0 if rigid and c.kind == "run" else 1.0)
         total += max(run, settings.min_cpu) + overhead[c.line.engine]
@@ -270,6 +300,18 @@ def _spectrum_sigma(ref: dict, rec: dict) -> float:
     return float(compare_spectra(a, b)["max_sigma"])
 
 
+def _transition_error(ref: dict, rec: dict) -> tuple[float, dict]:
+    """|value − the yardstick's value| of a dynamics record, with its floor (the two bisection
+    precisions: below it the difference is the locators', not the engine's)."""
+    v, r = rec.get("value"), ref.get("value")
+    det = {"transition": rec.get("transition"), "value": v, "precision": rec.get("precision"),
+           "method": rec.get("method"), "yardstick_value": r}
+    if v is None or r is None:
+        return math.nan, det
+    det["floor"] = _num(rec.get("precision")) + _num(ref.get("precision"))
+    return abs(float(v) - float(r)), det
+
+
 def assemble(configs: list, records: dict, settings: WorkPrecisionSettings) -> tuple[list, dict]:
     """``(rows, floors)`` from the sweep's records (``{key: record}``)."""
     from mbxval.reference import load_scenario
@@ -280,6 +322,14 @@ def assemble(configs: list, records: dict, settings: WorkPrecisionSettings) -> t
         rec = records.get(f"floor|{sc}", {})
         floors[sc] = {m: _num(rec.get("errors", {}).get(m)) for m in METRICS}
         floors[sc]["cpu_per_time_unit"] = _num(rec.get("cpu_per_time_unit"))
+        yd = records.get(f"yardstick|dynamics|{sc}")
+        if yd:
+            floors[sc]["dynamics"] = _num(yd.get("precision"))
+            floors[sc]["dynamics_yardstick"] = {"transition": yd.get("transition"),
+                                                "value": yd.get("value"),
+                                                "precision": yd.get("precision"),
+                                                "status": yd.get("status"),
+                                                "message": yd.get("message")}
         ys, fl = records.get(f"yardstick|spectrum|{sc}"), records.get(f"floor|spectrum|{sc}")
         if ys and fl:
             floors[sc]["spectrum"] = _spectrum_sigma(ys, fl)
@@ -294,6 +344,9 @@ def assemble(configs: list, records: dict, settings: WorkPrecisionSettings) -> t
             row["errors"]["spectrum"] = _spectrum_sigma(ys, rec)
             row["details"] = {"exponents": rec.get("exponents"), "stderr": rec.get("stderr"),
                               "method": rec.get("method")}
+        if c.kind == "dynamics":
+            row["errors"]["dynamics"], row["details"] = _transition_error(
+                records.get(f"yardstick|dynamics|{c.scenario}", {}), rec)
         rows.append(row)
     return rows, floors
 
@@ -425,11 +478,15 @@ def workprecision(settings: WorkPrecisionSettings | None = None, *,
                              unit="runs", total=len(items))
     rows, floors = assemble(configs, records, settings)
     orders = fit_orders(rows, floors, lines=settings.line_table, primary=settings.primary)
+    orders += dynamics_orders(rows, lines=settings.line_table)
     fronts = {}
     for sc in floors:
-        fronts[sc] = {m: f for m in METRICS if m != "spectrum" and (f := pareto_front(rows, sc, m))}
+        fronts[sc] = {m: f for m in METRICS if m not in ("spectrum", "dynamics")
+                      and (f := pareto_front(rows, sc, m))}
         if any(r["kind"] == "spectrum" and r["scenario"] == sc for r in rows):
             fronts[sc]["spectrum"] = spectrum_front(rows, sc)
+        if any(r["kind"] == "dynamics" and r["scenario"] == sc for r in rows):
+            fronts[sc]["dynamics"] = dynamics_front(rows, sc)
     recs = recommend(rows, settings.epsilons)
     st = stats.to_dict()
     st["wall_time"] = time.perf_counter() - t0

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["recommendation_table", "orders_table", "floors_table", "workprecision_summary",
+__all__ = ["recommendation_table", "orders_table", "floors_table", "dynamics_table",
+           "workprecision_summary",
            "workprecision_markdown", "short_settings", "refined", "recommendation_cell",
            "order_findings"]
 
@@ -82,7 +83,8 @@ def orders_table(orders, *, expected_only: bool = True) -> str:
     for o in rows:
         m = o.get("matches")
         crit = "" if o.get("criterion", "").endswith("95% interval") or m is None else f" ({o['criterion']})"
-        out.append(f"| {o['engine']} | {o['line']} | {o['scenario']} | {o['axis']} | "
+        where = o["scenario"] + (f" ({o.get('transition')})" if o.get("metric") == "dynamics" else "")
+        out.append(f"| {o['engine']} | {o['line']} | {where} | {o['axis']} | "
                    f"{_fmt(o['order'], '.3f')} | {_fmt(o.get('order_stderr'), '.2g')} | "
                    f"{_fmt(o['order_ci95'], '.2g')} | {_fmt(o.get('expected'), 'g')} | "
                    f"{yn(o.get('within_ci95'))} | {yn(m)}{crit} |")
@@ -135,6 +137,25 @@ def floors_table(floors: dict) -> str:
     return "\n".join(out)
 
 
+def dynamics_table(confs) -> str:
+    """Markdown: the located transitions (the dynamics metric): per configuration its value,
+    |value - the yardstick's|, the locations' floor and the CPU seconds of the location."""
+    rows = [c for c in confs if c["kind"] == "dynamics"]
+    if not rows:
+        return ""
+    out = ["| engine | line | setting | transition | value | error | floor | CPU s | status |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for c in sorted(rows, key=lambda c: (c["engine"], c["line"], c["axis_value"])):
+        d = c["details"]
+        v = d.get("value")
+        status = "ok" if c["status"] == "SUCCESS" else f"{c['status']}: {c['message'][:80]}"
+        out.append(f"| {c['engine']} | {c['line']} | {c['param']} = {c['value']:g} | "
+                   f"{d.get('transition', '')} | {'–' if v is None else f'{v:.10f}'} | "
+                   f"{_fmt(c['errors']['dynamics'])} | {_fmt(d.get('floor'))} | "
+                   f"{_fmt(c['cpu_seconds'], '.1f')} | {status} |")
+    return "\n".join(out)
+
+
 def workprecision_markdown(summary: dict) -> str:
     """``README.md`` of the study's output folder: how it was made, floors, orders (with the
     local slopes of the lines whose order differs from theory), recommendations, figures."""
@@ -160,6 +181,14 @@ def workprecision_markdown(summary: dict) -> str:
     found = order_findings(summary["orders"])
     if found:
         lines += ["Fits whose 95% interval excludes the theory:", ""] + [f"* {f}" for f in found] + [""]
+    dyn = dynamics_table(summary["configurations"])
+    if dyn:
+        lines += ["## Transitions located (the dynamics metric)", "",
+                  "Each configuration locates its scenario's transition of Section 5 "
+                  "(`mbxval dynamics`' locator, to the study's dynamics_tol); the error is its "
+                  "distance from the reference engine's value at its defaults, the floor the two "
+                  "locations' precisions, the cost the CPU seconds of the whole location.", "",
+                  dyn, ""]
     lines += ["## Cheapest configuration reaching an impact-time error ε (CPU s per time unit)", ""]
     for sc in dict.fromkeys(r["scenario"] for r in summary["recommendations"]):
         lines += [f"### {sc}", "", recommendation_table(summary["recommendations"], sc), ""]
