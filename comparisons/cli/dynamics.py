@@ -8,7 +8,8 @@ classifier (``mbxval bifurcation``, bisected) where they are resolved within a t
 compliant wall at each of its declared stiffnesses, with the fitted order of convergence of
 every value to the rigid one against the contact time.  The reference always runs first: every
 difference is taken from its values.  --quick: the 6d fold and blue's Neimark-Sacker point on
-the rigid event-driven engines only (what it leaves out is stated in the result).
+the rigid event-driven engines only, located to 1e-7 on period maps at rtol 1e-10 (what it
+leaves out is stated in the result).
 
 Example:
   mbxval dynamics --quick --engines pinocchio,exudyn-minimal --out dynamics.nc
@@ -35,7 +36,8 @@ def add_arguments(p):
                    help="only these transitions (names as in the matrix, e.g. '6d fold')")
     p.add_argument("--budget", type=seconds, default=None, metavar="SECONDS",
                    help="time per engine x transition x stiffness (default 600); past it the "
-                        "cell says 'time budget exceeded'")
+                        "cell says 'time budget exceeded', and a cell estimated past it from the "
+                        "engine's probed cost per period is not run ('over budget')")
     p.add_argument("--no-attractors", action="store_true",
                    help="the transitions only (no basin fractions or Table 1 spectra)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="write the matrix as NetCDF")
@@ -70,10 +72,11 @@ def _check(args) -> list[str]:
 
 def run(args) -> int:
     from ..studies import SweepOptions
-    from ..studies.dynamics import DynamicsSettings, dynamics
+    from ..studies.dynamics import QUICK_SETTINGS, DynamicsSettings, dynamics
 
     engines = _check(args)
-    settings = DynamicsSettings(budget=args.budget or 600.0)
+    settings = DynamicsSettings(budget=args.budget or 600.0,
+                                **(QUICK_SETTINGS if args.quick else {}))
     opts = SweepOptions(workers=args.workers, scheduler=args.scheduler, store=args.store,
                         resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
     res = dynamics(engines, quick=args.quick, run=opts, settings=settings,
@@ -92,7 +95,8 @@ def run(args) -> int:
         print(summary_text(out))
     bad = [c for e in out["engines"].values() for c in e["transitions"]
            if c.get("status") not in (None, "ok")]
-    return 1 if any(c["status"] == "time budget exceeded" for c in bad) else 0
+    # a cell past its budget, or estimated past it and not run: the matrix is incomplete
+    return 1 if any(c["status"] in ("time budget exceeded", "over budget") for c in bad) else 0
 
 
 def _write_report(res, out: dict, folder) -> None:

@@ -70,7 +70,7 @@ def dynamics_figure(result: dict, stem) -> list[str]:
     ax.set_yticklabels([])
     ax.invert_yaxis()
     ax.axvline(1e-6, color="0.6", ls=":", lw=0.8)
-    ax.set_xlabel("|value - reference| (1e-16: equal)")
+    ax.set_xlabel("|value - reference by the same method| (1e-16: equal)")
     ax.set_title("differences from the reference", fontsize=10)
     note = "  ".join(f"{m} {k}" for k, m in (("fold", "▲"), ("Neimark-Sacker", "◆"),
                                              ("grazing", "✕")))

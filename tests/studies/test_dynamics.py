@@ -19,6 +19,7 @@ from mbxval.comparisons.studies.dynamics.transitions import (
 )
 
 BLUE = next(t for t in TRANSITIONS if t.key == "blue NS")
+FOLD = next(t for t in TRANSITIONS if t.key == "6d fold")
 
 
 @pytest.fixture(scope="module")
@@ -184,3 +185,49 @@ def test_convergence_order_of_an_exact_power_law():
     fit = convergence_order(times, [0.5 - 2.0 * t ** 1.5 for t in times], 0.5)
     assert abs(fit["order"] - 1.5) < 1e-9 and fit["band"] < 1e-9 and fit["monotonic"]
     assert np.isnan(convergence_order(times[:1], [0.4], 0.5)["order"])
+
+
+def test_sweep_engines_are_measured_from_the_references_sweep_and_planned_by_cost():
+    """A sweep engine's difference is taken from the reference's value found by the same sweep
+    (its bias, sweep minus continuation, is reported), never from the continuation value; a
+    cell whose estimate (the engine's probed seconds per period × the cell's periods) exceeds
+    the budget is not run and says so with the estimate.  Moreau-Jean (stepped impacts: a
+    sweep engine) on the 6d fold, with a 3 s budget: its sweep of 4 points integrates ~1050
+    periods at ~0.06 s each, so it is estimated past the budget on any machine within 20x of
+    this one (else it runs, and its estimate was within the budget)."""
+    from mbxval.comparisons.studies.dynamics import DynamicsSettings, dynamics
+    from mbxval.engines import unavailable_reason
+    engine = "siconos-moreau-jean"
+    if unavailable_reason(engine):
+        pytest.skip(unavailable_reason(engine))
+    res = dynamics([engine], transitions=["6d fold"], include_attractors=False,
+                   settings=DynamicsSettings(budget=3.0, sweep_points=4),
+                   run=studies.SweepOptions(workers=1, store=None, progress=False))
+    d = res.to_dict()
+    ref, sweep = d["reference_values"]["6d fold"], d["sweep_reference_values"]["6d fold"]
+    assert d["sweep_bias"]["6d fold"] == sweep - ref
+    (own,) = d["engines"]["reference"]["transitions"]
+    assert own["method"] == "continuation" and own["value"] == ref
+    (cell,) = d["engines"][engine]["transitions"]
+    assert cell["method"] == "sweep"
+    assert cell["reference_value"] == sweep and cell["reference_continuation_value"] == ref
+    rec = next(r for r in d["records"] if r["engine"] == engine)
+    if rec["status"] == "over budget":
+        assert rec["estimate"] > 3.0 and "estimated" in rec["message"] and rec["wall_time"] == 0.0
+    else:
+        assert rec["estimate"] is None or rec["estimate"] <= 3.0
+
+
+@pytest.mark.tight
+def test_a_fold_already_bracketed_within_the_tolerance_is_located_not_passed():
+    """At --quick's locate_tol (1e-7) and the study's steps, the two branch points either side
+    of the 6d turning point already lie within the tolerance in q1 (q1 is quadratic in the
+    arclength there): the fold detector reports it from that bracket (it used to pass it,
+    leaving the turning-point fallback), within the two tolerances of the fold at 1e-9."""
+    orbit = reference_orbit(FOLD)
+    loose = locate_by_continuation(FOLD, "reference", {}, orbit, locate_tol=1e-7)
+    tight = locate_by_continuation(FOLD, "reference", {}, orbit, locate_tol=1e-9)
+    for r in (loose, tight):
+        assert r["status"] == "ok" and r["message"].startswith("turning point: the branch"), r
+    assert loose["precision"] <= 1e-7 and tight["precision"] <= 1e-9
+    assert abs(loose["value"] - tight["value"]) <= loose["precision"] + tight["precision"]

@@ -8,7 +8,13 @@ The attractors' part (basin fractions of Figs. 5a/6a, Table 1's spectra) is
 :func:`.attractors.attractors`, called once per engine when ``include_attractors``.
 
 The cells run on the sweep machinery (:func:`~mbxval.comparisons.studies._execution.execute`:
-local processes or Dask, a resumable store, progress), each within its time budget.
+local processes or Dask, a resumable store, progress), each within its time budget.  Each
+engine's cost per forcing period is probed first (:func:`.attractors.probe_cost`), and a cell
+whose estimate (:func:`_estimate`: that cost × :func:`.transitions.cell_periods`) exceeds the
+budget is not run: its cell says 'over budget' with the estimate, so the budget buys the
+cells that can finish.  A sweep engine's differences are taken from the reference's own sweep
+of the same window (:attr:`DynamicsResult.sweep_reference_values`), not from its
+continuation values: the sweep's bias is the method's, not the engine's.
 """
 from __future__ import annotations
 
@@ -24,22 +30,29 @@ from .._execution import SweepOptions, execute, open_store
 from .transitions import (
     QUICK,
     TRANSITIONS,
+    cell_periods,
     convergence_order,
     engine_plan,
     locate,
     reference_orbit,
+    transition_spec,
 )
 
-__all__ = ["DynamicsSettings", "DynamicsResult", "dynamics"]
+__all__ = ["DynamicsSettings", "DynamicsResult", "dynamics", "QUICK_SETTINGS"]
 
 #: the rigid engine every difference is taken from
 RIGID = "reference"
+#: what ``--quick`` changes in :class:`DynamicsSettings`: it checks the rigid engines' agreement
+#: to 1e-6 (issue #21), so each transition is located to a tenth of that, on period maps at rtol
+#: 1e-10 (a map's error ~1e-10 moves a transition by far less than 1e-7)
+QUICK_SETTINGS = {"rtol": 1e-10, "locate_tol": 1e-7}
 
 
 @dataclass(frozen=True)
 class DynamicsSettings:
     """The numbers of the study.  budget: seconds per cell (engine × transition × stiffness),
-    past which the cell's status is 'time budget exceeded'; locate_tol: of every located
+    past which the cell's status is 'time budget exceeded' (a cell estimated beyond it from
+    the engine's probed cost is not run: 'over budget', with the estimate); locate_tol: of every located
     transition; rtol: of every period map (DOPRI5 or the engine's default integrator);
     tangent_eps: the perturbation tangent's step; sweep_points, sweep_tol: the sweep's grid
     over a window and its bisection width."""
@@ -64,8 +77,13 @@ class DynamicsSettings:
 class DynamicsResult:
     """What :func:`dynamics` found.  records: one per cell run (engine, transition, the
     compliant setting's value, method, status, value, precision, multipliers, wall time);
-    plans: how each engine was studied; reference_values: the rigid reference's located values
-    (this run), from which every difference is taken; orders: (engine, transition) -> the fitted
+    plans: how each engine was studied; reference_values: the rigid reference's values located by
+    continuation (this run), from which every difference of a continuation engine is taken;
+    sweep_reference_values: the reference's values found by the same sweep (same classifier,
+    grid and bisection), from which a sweep engine's differences are taken: what a sweep sees is
+    the end of an attractor, late or early by the slow convergence near the transition, so only
+    the same method on the reference separates an engine's error from the method's bias
+    (``sweep_bias``: sweep minus continuation on the reference); orders: (engine, transition) -> the fitted
     order against contact time; left_out: what ``quick`` (or a missing part) leaves out."""
 
     engines: tuple[str, ...]
@@ -80,15 +98,31 @@ class DynamicsResult:
     settings: dict
     wall_time: float
     attractors: dict = field(default_factory=dict)
+    sweep_reference_values: dict = field(default_factory=dict)
+
+    def _records(self, engine: str, transition: str) -> list[dict]:
+        """The cells run for the matrix's (engine, transition): the engine's own method's (the
+        reference's sweep cells are the sweep engines' origin, not its row)."""
+        method = self.plans[engine]["method"]
+        return [r for r in self.records if r["engine"] == engine and r["transition"] == transition
+                and r.get("method", method) == method]
+
+    def origin(self, engine: str, transition: str) -> float | None:
+        """The reference's value an engine's difference is taken from: by the engine's method."""
+        if self.plans[engine]["method"] == "sweep":
+            return self.sweep_reference_values.get(transition)
+        return self.reference_values.get(transition)
 
     def cell(self, engine: str, transition: str) -> dict:
         """The matrix's cell: value (a compliant wall's at its stiffest setting), difference from
         the reference's value, method, order with its band, or the reason there is none."""
-        spec = next(s for s in TRANSITIONS if s.key == transition)
-        recs = [r for r in self.records if r["engine"] == engine and r["transition"] == transition]
-        ref = self.reference_values.get(transition)
+        spec = transition_spec(transition)
+        recs = self._records(engine, transition)
+        ref = self.origin(engine, transition)
         out = {"orbit": spec.orbit, "kind": spec.kind, "method": self.plans[engine]["method"],
                "reference_value": ref, "value": None, "difference": None, "reason": ""}
+        if self.plans[engine]["method"] == "sweep":
+            out["reference_continuation_value"] = self.reference_values.get(transition)
         if not recs:
             out["reason"] = ("not run in --quick (the full study locates it)" if self.quick
                              else "not run")
@@ -125,8 +159,11 @@ class DynamicsResult:
                                            if r["engine"] == e)}
             if e in self.attractors:
                 engines[e]["attractors"] = self.attractors[e]
+        bias = {t: v - self.reference_values[t] for t, v in self.sweep_reference_values.items()
+                if t in self.reference_values}
         return {"study": "dynamics", "range": [0.75, 0.7885], "quick": self.quick,
                 "reference": RIGID, "reference_values": dict(self.reference_values),
+                "sweep_reference_values": dict(self.sweep_reference_values), "sweep_bias": bias,
                 "engines": engines, "left_out": list(self.left_out),
                 "records": [dict(r) for r in self.records], "wall_time": self.wall_time}
 
@@ -177,9 +214,45 @@ class DynamicsResult:
         return str(path)
 
 
-def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool):
+def _estimate(spec, plan: dict, options: dict, costs: dict,
+              sweep_points: int = 12) -> tuple[float, str] | None:
+    """(seconds, how) a cell is estimated to take: the engine's probed seconds per period (of a
+    shooting run for continuation, of a run at its defaults for a sweep; :func:`.attractors.
+    probe_cost`) × its relative work at ``options`` × :func:`.transitions.cell_periods`; None
+    when the engine could not be probed."""
+    from mbxval.engines import get_engine
+    probe = costs.get(plan["engine"])
+    if probe is None:
+        return None
+    c = probe[1] if plan["method"] == "continuation" else probe[0]
+    rel = get_engine(plan["engine"]).relative_work(options, load_scenario(spec.seed)) if options else 1.0
+    periods = cell_periods(spec, plan, sweep_points=sweep_points)
+    return c * rel * periods, (f"{c:.2g} s per period" + (f" × {rel:.3g} (its work at "
+                               f"{', '.join(f'{k} {v:g}' for k, v in options.items())})"
+                               if options else "") + f" × {periods:.0f} periods")
+
+
+def _probe_costs(engines, plans) -> dict:
+    """engine -> (s per period at its defaults, s per period of a shooting run), probed here
+    (:func:`.attractors.probe_cost`); an engine whose probe fails is left out (its cells run)."""
+    from .attractors import probe_cost
+    out = {}
+    for e in engines:
+        if e == RIGID:
+            continue
+        try:
+            out[e] = probe_cost(e)
+        except Exception:  # noqa: BLE001 - a probe that fails: the cell's own run says why
+            pass
+    return out
+
+
+def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, costs: dict):
+    """The cells to run (key, task), what ``quick`` leaves out, and the records of the cells
+    not run because their estimate (:func:`_estimate`) exceeds the budget."""
     orbit_settings = {"rtol": s.rtol, "tangent_eps": s.tangent_eps, "tangent_scheme": "central"}
-    items, left = [], []
+    items, left, skipped = [], [], {}
+    sweeps = not quick and any(plans[e]["method"] == "sweep" for e in engines)
     for e in engines:
         plan = plans[e]
         if quick and e != RIGID and (plan["compliant"] or plan["method"] == "sweep"):
@@ -190,13 +263,39 @@ def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool):
             values = plan["values"] if plan["compliant"] else [None]
             for v in values:
                 options = {} if v is None else {plan["setting"]: v}
+                key = f"{e}/{spec.key}/{v}"
+                est = _estimate(spec, plan, options, costs, s.sweep_points) if e != RIGID else None
+                if est is not None and est[0] > s.budget:
+                    skipped[key] = {"engine": e, "transition": spec.key, "orbit": spec.orbit,
+                                    "kind": spec.kind, "method": plan["method"], "options": options,
+                                    "setting_value": v, "status": "over budget", "value": None,
+                                    "precision": None, "multipliers": None, "critical_abs": None,
+                                    "estimate": est[0], "wall_time": 0.0,
+                                    "message": f"not run: estimated {est[0]:.0f} s ({est[1]}) "
+                                               f"over its budget of {s.budget:g} s"}
+                    continue
                 task = {"engine": e, "transition": spec.key, "method": plan["method"],
                         "options": options, "setting_value": v, "orbit": orbits[spec.key],
                         "budget": s.budget, "orbit_settings": orbit_settings,
                         "locate_tol": s.locate_tol, "predict": plan["compliant"],
-                        "sweep": {"points": s.sweep_points, "tol": s.sweep_tol}}
-                items.append((f"{e}/{spec.key}/{v}", task))
-    return items, left
+                        "sweep": {"points": s.sweep_points, "tol": s.sweep_tol},
+                        "estimate": None if est is None else est[0]}
+                items.append((key, task))
+                if e == RIGID and sweeps:   # the sweep engines' origin (DynamicsResult)
+                    items.append((f"{e}/{spec.key}/sweep", {**task, "method": "sweep"}))
+    return items, left, skipped
+
+
+def _cell_order(engines, specs):
+    """Sort key of a cell's key 'engine/transition/setting': engines and transitions in the
+    study's order."""
+    e_idx = {e: i for i, e in enumerate(engines)}
+    t_idx = {t.key: i for i, t in enumerate(specs)}
+
+    def key(k: str):
+        e, t, v = k.split("/", 2)
+        return (e_idx.get(e, len(e_idx)), t_idx.get(t, len(t_idx)), v)
+    return key
 
 
 def _contact_times(engines, plans) -> dict:
@@ -217,14 +316,15 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
 
     engines: names (default every available engine; the reference is always run, first: its
     values are the differences' origin); quick: the transitions of :data:`~.transitions.QUICK`
-    and no compliant walls or sweeps (stated in ``left_out``); transitions: keys of
+    and no compliant walls or sweeps (stated in ``left_out``), at :data:`QUICK_SETTINGS` unless
+    ``settings`` are given; transitions: keys of
     :data:`~.transitions.TRANSITIONS` to run instead; run: where the cells run (their store,
     resume, progress).
     """
     from mbxval.engines import available_engines
     t0 = time.perf_counter()
     run = run or SweepOptions()
-    s = settings or DynamicsSettings()
+    s = settings or DynamicsSettings(**(QUICK_SETTINGS if quick else {}))
     engines = list(dict.fromkeys([RIGID, *(engines or available_engines())]))
     keys = list(transitions) if transitions else ([k for k in QUICK] if quick
                                                   else [t.key for t in TRANSITIONS])
@@ -235,26 +335,33 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
     specs = [t for t in TRANSITIONS if t.key in keys]
     plans = {e: engine_plan(e) for e in engines}
     orbits = {spec.key: reference_orbit(spec) for spec in specs}
-    items, left = _tasks(engines, specs, plans, orbits, s, quick)
+    costs = _probe_costs([e for e in engines if not (quick and (plans[e]["compliant"] or
+                                                                plans[e]["method"] == "sweep"))],
+                         plans)
+    items, left, skipped = _tasks(engines, specs, plans, orbits, s, quick, costs)
     if quick:
         left.insert(0, "transitions other than " + ", ".join(QUICK) + " not run in --quick")
     config = {"study": "dynamics", "settings": dataclasses.asdict(s), "keys": sorted(k for k, _ in items)}
     store = open_store(run, study="dynamics", config=config, scenario="q1-0750-07885")
     results, _ = execute(locate, items=items, run=run, store=store, title="dynamics",
                          unit="transitions", total=len(items))
-    records = tuple(results[k] for k, _ in items if k in results)
+    done = {**results, **skipped}
+    records = tuple(done[k] for k in sorted(done, key=_cell_order(engines, specs)))
     ref_values = {r["transition"]: r["value"] for r in records
-                  if r["engine"] == RIGID and r["value"] is not None}
+                  if r["engine"] == RIGID and r["value"] is not None and r["method"] == "continuation"}
+    sweep_ref = {r["transition"]: r["value"] for r in records
+                 if r["engine"] == RIGID and r["value"] is not None and r["method"] == "sweep"}
     ctimes = _contact_times([e for e in engines if any(r["engine"] == e for r in records)], plans)
     orders = {}
     for e, times in ctimes.items():
+        origin = sweep_ref if plans[e]["method"] == "sweep" else ref_values
         for spec in specs:
-            if spec.key not in ref_values:
+            if spec.key not in origin:
                 continue
             recs = [r for r in records if r["engine"] == e and r["transition"] == spec.key]
             orders[f"{e}|{spec.key}"] = convergence_order(
                 [times.get(str(r["setting_value"])) for r in recs], [r["value"] for r in recs],
-                ref_values[spec.key])
+                origin[spec.key])
     att = {}
     if include_attractors:
         from .attractors import attractors  # the attractors' part (basins, Table 1 spectra)
@@ -266,4 +373,5 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
                           plans=plans, records=records, reference_values=ref_values,
                           contact_times=ctimes, orders=orders, left_out=tuple(left),
                           settings={**dataclasses.asdict(s), "engines": engines},
-                          wall_time=time.perf_counter() - t0, attractors=att)
+                          wall_time=time.perf_counter() - t0, attractors=att,
+                          sweep_reference_values=sweep_ref)

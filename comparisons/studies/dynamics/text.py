@@ -35,10 +35,10 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
     lines += ["Value of each transition in q1 (difference from the reference's value in this "
               "run; a compliant wall: at its stiffest setting, and the fitted order of "
               "|value - rigid| against the contact time with its band, the 95 % interval "
-              "plus the local orders' bend), or why there is none.  Each value is a point of its "
-              "locator's bisection, good to the precision in the per-engine tables (≤ 1e-8): two "
-              "engines whose bisections take the same sides give the same digits (difference "
-              "0).", "",
+              "plus the local orders' bend), or why there is none.  Each value is located to "
+              "the precision in the per-engine tables (≤ the study's locate_tol; the bracket of "
+              "an Illinois or bisection search along the branch): two engines agree when their "
+              "difference is within the sum of their precisions.", "",
               "| engine | method | " + " | ".join(keys) + " |",
               "|---|---|" + "---|" * len(keys)]
     for e, row in engines.items():
@@ -48,6 +48,13 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
         lines.append(f"| {e} | {how} | " + " | ".join(_cell(c) for c in row["transitions"])
                      + " |")
     lines += [""]
+    bias = d.get("sweep_bias") or {}
+    if bias:
+        lines += ["A sweep engine's difference is taken from the reference's value found by the "
+                  "same sweep (same classifier, grid and bisection): the sweep sees an attractor's "
+                  "end, late or early by the slow convergence near the transition.  On the "
+                  "reference, sweep minus continuation: " + ", ".join(
+                      f"{t} {v:+.1e}" for t, v in bias.items()) + ".", ""]
     for why in d["left_out"]:
         lines.append(f"* left out: {why}")
     lines += ["", "## Per engine", ""]
@@ -63,6 +70,8 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
         for r in (r for r in recs if r["engine"] == e):
             mu = ", ".join(f"{math.hypot(*m):.6f}" for m in (r.get("multipliers") or [])[:3])
             setting = "" if r.get("setting_value") is None else f"{s['setting']} {r['setting_value']:g}"
+            if r.get("method", s["method"]) != s["method"]:
+                setting = f"by {r['method']}" + (f", {setting}" if setting else "")
             val = "—" if r["value"] is None else f"{r['value']:.10f}"
             prec = "" if r.get("precision") is None else f"{r['precision']:.1g}"
             status = r["status"] + ("" if r["status"] == "ok" else f": {r['message']}")

@@ -42,7 +42,8 @@ from ..continuation.continuation import ContinuationSettings, continuation, scen
 from ..continuation.orbits import OrbitSettings, PeriodMaps, newton_orbit, orbit_measures
 from ..continuation.records import BranchSeed, complex_pairs
 
-__all__ = ["TransitionSpec", "TRANSITIONS", "QUICK", "engine_plan", "reference_orbit",
+__all__ = ["TransitionSpec", "TRANSITIONS", "QUICK", "transition_spec", "engine_plan", "reference_orbit",
+           "CONTINUATION_PERIODS", "cell_periods",
            "locate_by_continuation", "locate_by_sweep", "locate", "convergence_order"]
 
 
@@ -82,7 +83,7 @@ class TransitionSpec:
 #: reference, ``reports/figures/README.md``)
 TRANSITIONS = (
     TransitionSpec("6d fold", "6d", "fold", 1, 0.788307729, "paper-q07885-table1-6d",
-                   0.788315, 300, 0.788315, "down", 1e-5, 2.5e-6),
+                   0.788315, 300, 0.788315, "down", 1e-5, 5e-6),
     TransitionSpec("blue NS", "blue", "neimark-sacker", 1, 0.788263654, "paper-q07885-blue",
                    0.78828, 300, 0.78828, "down", 1.5e-5, 5e-6),
     TransitionSpec("2-impact grazing", "2-impact", "grazing", 1, 0.765127852, "paper-q07885-red",
@@ -99,6 +100,39 @@ TRANSITIONS = (
 
 #: what ``--quick`` locates: the 6d fold and blue's Neimark-Sacker point
 QUICK = ("6d fold", "blue NS")
+
+
+#: a sweep's periods per value: the transient, then at most this many classified
+SWEEP_TRANSIENT, SWEEP_PERIODS = 50, 100
+#: the sweep's refinement: about this many bisections of the bracket (window / points to
+#: sweep_tol 1e-6 over the windows of TRANSITIONS)
+SWEEP_REFINE = 3
+#: forcing periods one continuation cell integrates per period k of its orbit, for the estimate
+#: that decides what a cell's budget can run (:func:`cell_periods`): ~10 orbits (the
+#: continuation's points and the location's trial points) × 2 Newton iterations × 13 runs of
+#: the central perturbation tangent (the nominal run and ±ε along six directions); a
+#: variational tangent (one run carrying the tangent) costs ~2 runs instead of 13
+CONTINUATION_PERIODS = 260.0
+VARIATIONAL_SHARE = 2.0 / 13.0
+
+
+def cell_periods(spec: TransitionSpec, plan: dict, *, sweep_points: int = 12) -> float:
+    """The forcing periods a cell of ``spec`` on an engine of ``plan`` (:func:`engine_plan`)
+    integrates, estimated: continuation :data:`CONTINUATION_PERIODS` × k (× VARIATIONAL_SHARE
+    on a variational tangent); a sweep (points + SWEEP_REFINE) × (SWEEP_TRANSIENT +
+    SWEEP_PERIODS)."""
+    if plan["method"] == "sweep":
+        return (sweep_points + SWEEP_REFINE) * (SWEEP_TRANSIENT + SWEEP_PERIODS)
+    share = VARIATIONAL_SHARE if plan["tangent"] == "variational" else 1.0
+    return CONTINUATION_PERIODS * spec.period * share
+
+
+def transition_spec(key: str) -> TransitionSpec:
+    """The transition of :data:`TRANSITIONS` named ``key`` (ValueError naming the known ones)."""
+    for spec in TRANSITIONS:
+        if spec.key == key:
+            return spec
+    raise ValueError(f"transition: unknown {key!r} (known: {', '.join(t.key for t in TRANSITIONS)})")
 
 
 def engine_plan(name: str) -> dict:
@@ -214,7 +248,7 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
     Continues the period-k orbit in the transition's direction over its window (with ``predict``,
     from the engine's orbit near its predicted value, :func:`_predicted_start`: a compliant
     wall's transition moves with its contact time) and returns the first located bifurcation of the kind: value,
-    precision (the bisection's bracket), Floquet multipliers there.
+    precision (the located bracket's width), Floquet multipliers there.
     """
     settings = settings or OrbitSettings()
     maps = PeriodMaps(_scenario(spec), engine, options)
@@ -272,8 +306,8 @@ def _turning_point(res, direction: str) -> dict | None:
 
 
 def locate_by_sweep(spec: TransitionSpec, engine: str, options: dict, orbit: dict, *,
-                    points: int = 12, tol: float = 1e-6, periods: int = 100,
-                    transient: int = 50) -> dict:
+                    points: int = 12, tol: float = 1e-6, periods: int = SWEEP_PERIODS,
+                    transient: int = SWEEP_TRANSIENT) -> dict:
     """The transition on ``engine`` by the sweep's classifier (:func:`..sweeps.bifurcation.
     bifurcation`): a chain of ``points`` values over the window from the reference's orbit at
     start, each ``transient`` + up to ``periods`` periods; the transition nearest the start
@@ -303,11 +337,11 @@ def locate(task: dict) -> dict:
     """One cell of the study (a sweep task: picklable dict in, record out): ``task`` has spec
     (key), engine, options, method, orbit, budget (seconds; the named status 'time budget
     exceeded' past it), and the locators' settings."""
-    spec = next(s for s in TRANSITIONS if s.key == task["transition"])
+    spec = transition_spec(task["transition"])
     t0 = time.perf_counter()
     base = {"engine": task["engine"], "transition": spec.key, "orbit": spec.orbit,
             "kind": spec.kind, "method": task["method"], "options": dict(task["options"]),
-            "setting_value": task.get("setting_value")}
+            "setting_value": task.get("setting_value"), "estimate": task.get("estimate")}
     try:
         with clock.deadline(task["budget"], f"{task['engine']} {spec.key} budget"):
             if task["method"] == "continuation":
