@@ -7,7 +7,10 @@ by continuation (shooting on its variational or perturbation tangent, each point
 classifier (``mbxval bifurcation``, bisected) where they are resolved within a time step; a
 compliant wall at each of its declared stiffnesses, with the fitted order of convergence of
 every value to the rigid one against the contact time.  The reference always runs first: every
-difference is taken from its values.  --quick: the 6d fold and blue's Neimark-Sacker point on
+difference is taken from its values by the same method (a sweep engine's from the reference's
+own sweep of the window; the sweep's bias, sweep minus continuation, is reported).  Each
+engine's cost per period is probed first; a cell estimated past --budget is not run and says
+so with its estimate.  --quick: the 6d fold and blue's Neimark-Sacker point on
 the rigid event-driven engines only, located to 1e-7 on period maps at rtol 1e-10 (what it
 leaves out is stated in the result).
 

@@ -133,7 +133,8 @@ def _dynamics_section() -> str:
             elif t.get("value") is None:
                 cells.append(_e(t.get("reason") or t.get("status") or "no value"))
             else:
-                text = f"{t['value']:.9f} ({t['difference']:+.1e})"
+                diff = t.get("difference")
+                text = f"{t['value']:.9f}" + ("" if diff is None else f" ({diff:+.1e})")
                 order = t.get("order") or {}
                 if isinstance(order, dict) and order.get("order") is not None:
                     ci = order.get("order_ci95")
@@ -144,7 +145,8 @@ def _dynamics_section() -> str:
              f"<p class='small'>Made by <code>{_e(d.get('command', 'mbxval dynamics'))}</code> "
              "(reports/dynamics/): each transition located on each engine (continuation, or the "
              "bifurcation sweep on stepped engines; a compliant wall at its stiffest setting, with the "
-             "order of convergence against contact time), its difference from the reference's value.</p>",
+             "order of convergence against contact time), its difference from the reference's value "
+             "by the same method (a sweep engine's from the reference's own sweep).</p>",
              _table(["engine", "method", *names], rows)]
     left = d.get("left_out") or []
     if left:
