@@ -113,8 +113,15 @@ def test_deleting_the_lock_file_admits_no_second_writer(tmp_path):
     lock = store.with_name(store.name + ".lock")
     assert json.loads(lock.read_text())["pid"] == proc.pid  # the lock names its owner
     lock.unlink()
-    second = subprocess.run([*CLI, *GRID, "--store", str(store), "--resume", "--workers", "1"],
-                            capture_output=True, text=True, timeout=120)
+    # the first writer is held still while the second starts (it holds the store's flock, as a
+    # running sweep does): on a fast machine it could otherwise finish its 100 cells before
+    # the second process has imported mbxval, and the second would resume a finished store
+    os.kill(proc.pid, signal.SIGSTOP)
+    try:
+        second = subprocess.run([*CLI, *GRID, "--store", str(store), "--resume", "--workers", "1"],
+                                capture_output=True, text=True, timeout=120)
+    finally:
+        os.kill(proc.pid, signal.SIGCONT)
     assert second.returncode == 2, second.stderr
     assert "in use by another process" in second.stderr and len(second.stderr.strip().splitlines()) == 1
     out, err = proc.communicate(timeout=300)
