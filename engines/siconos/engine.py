@@ -4,7 +4,7 @@ The chain is Siconos' ``LagrangianDS`` in relative joint angles q = θ, physical
 units, its operators derived by :mod:`.equations` from the scenario's PHYSICAL parameters and
 compiled as C plugins (:mod:`.plugins`); one ``LagrangianScleronomousR`` per wall point
 (h_i of Eq. 36 times l1) with ``NewtonImpactNSL(e)`` (Eq. 22-23).  Siconos lives in a worker
-process (:mod:`.client`); states are converted to the project's non-dimensional absolute
+process (:mod:`.connection`); states are converted to the project's non-dimensional absolute
 angles on output (ψ = T_ABS θ, t = α1 τ, dψ/dt = T_ABS θ' / α1) and forces to M1/l1.
 
 * :class:`SiconosEventDrivenEngine` (``siconos-event-driven``) -- ``EventDriven`` +
@@ -42,7 +42,7 @@ from mbxval.reference.results import ContactPhase, Impact, SimulationError, Stat
 from ..laws import ErrorLaw, step_law, tolerance_law
 from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
-from .client import Worker, siconos_version
+from .connection import Worker, siconos_version
 from .plugins import plugin_library
 from .workprecision import EVENT_DRIVEN, MOREAU_JEAN
 

@@ -28,7 +28,7 @@ from mbxval.reference.geometry import ABSOLUTE as T_ABS
 from mbxval.reference.geometry import RELATIVE as T_REL
 from mbxval.reference.params import PhysicalParams, scaling
 
-from .client import Worker, siconos_version
+from .connection import Worker, siconos_version
 from .plugins import plugin_library
 
 __all__ = ["SiconosProbe", "probes"]

@@ -1,7 +1,7 @@
 """The Siconos worker: a persistent process under the system Python that owns every Siconos object.
 
 Siconos (Debian's ``python3-siconos``) is built against the system's NumPy 1.x and cannot be
-imported next to mbxval's NumPy 2, so the engine (:mod:`.client`) starts this script once per
+imported next to mbxval's NumPy 2, so the engine (:mod:`.connection`) starts this script once per
 engine instance with ``/usr/bin/python3`` and talks to it over its standard input and output.
 This file and :mod:`worker_runs` import nothing but the standard library, NumPy and Siconos
 (they are run as scripts, not as part of the mbxval package).

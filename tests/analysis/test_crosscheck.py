@@ -34,7 +34,7 @@ KEYS = {"name", "max_abs_error", "max_rel_error", "tolerance", "passed", "states
 QUANTITIES = {"pinocchio": 11, "exudyn KinematicTree": 8, "exudyn redundant": 2, "lagrangian": 5, "mujoco": 11, "drake": 12,
               "pybullet": 11}
 try:  # Siconos lives under the system Python: where it is missing its probe is a note
-    from mbxval.engines.siconos.client import siconos_version
+    from mbxval.engines.siconos.connection import siconos_version
     siconos_version()
     QUANTITIES["siconos"] = 10
     SICONOS = True

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import pytest
 
-from mbxval.engines.siconos.client import system_python
+from mbxval.engines.siconos.connection import system_python
 
 FINDINGS = Path(__file__).resolve().parents[2] / "reports" / "engine-findings"
 DOC = "reports/engine-findings.md"

@@ -249,8 +249,6 @@ def transition_record(task: dict) -> dict:
     (:func:`~mbxval.comparisons.studies.dynamics.locate`, with the other settings of its
     :class:`~mbxval.comparisons.studies.dynamics.DynamicsSettings`; a compliant wall from its
     predicted value), timed in CPU seconds."""
-    from mbxval.engines import get_engine
-
     from ..dynamics import DynamicsSettings, engine_plan, locate
     key = task["plan"]["transition"]
     s = DynamicsSettings()
@@ -260,7 +258,7 @@ def transition_record(task: dict) -> dict:
             "options": options, "orbit": _transition_orbit(key), "budget": task["budget"],
             "orbit_settings": {"rtol": s.rtol, "tangent_eps": s.tangent_eps,
                                "tangent_scheme": "central"},
-            "locate_tol": task.get("locate_tol", s.locate_tol), "predict": get_engine(task["engine"]).compliance is not None,
+            "locate_tol": task.get("locate_tol", s.locate_tol), "predict": plan["compliant"],
             "sweep": {"points": s.sweep_points, "tol": s.sweep_tol}}
     c0 = time.process_time()
     rec = locate(cell)
