@@ -3,16 +3,18 @@
 For q1 in [0.75, 0.7885] each engine locates the 6d orbit's fold, blue's Neimark-Sacker
 point, the 2-impact grazing, the period-5 fold and grazing and the period-7 window's points:
 by continuation (shooting on its variational or perturbation tangent, each point located to
-1e-8, with its Floquet multipliers) where its impacts are located events, by the sweep's
+--locate-tol, with its Floquet multipliers) where its impacts are located events, by the sweep's
 classifier (``mbxval bifurcation``, bisected) where they are resolved within a time step; a
 compliant wall at each of its declared stiffnesses, with the fitted order of convergence of
 every value to the rigid one against the contact time.  The reference always runs first: every
 difference is taken from its values by the same method (a sweep engine's from the reference's
 own sweep of the window; the sweep's bias, sweep minus continuation, is reported).  Each
 engine's cost per period is probed first; a cell estimated past --budget is not run and says
-so with its estimate.  --quick: the 6d fold and blue's Neimark-Sacker point on
-the rigid event-driven engines only, located to 1e-7 on period maps at rtol 1e-10 (what it
-leaves out is stated in the result).
+so with its estimate; a continuation cell projects its own time from its first maps and
+stops as 'over budget' once the projection exceeds --budget.  Every transition is located to
+1e-7 (--locate-tol) on period maps at rtol 1e-10 (--rtol).  --quick: the 6d fold and blue's
+Neimark-Sacker point on the rigid event-driven engines only (what it leaves out is stated in
+the result).
 
 Example:
   mbxval dynamics --quick --engines pinocchio,exudyn-minimal --out dynamics.nc
@@ -27,6 +29,7 @@ from ._common import (
     engine_list,
     name_list,
     seconds,
+    tolerance,
 )
 
 
@@ -38,9 +41,16 @@ def add_arguments(p):
     p.add_argument("--transitions", type=name_list, default=None, metavar="T,U",
                    help="only these transitions (names as in the matrix, e.g. '6d fold')")
     p.add_argument("--budget", type=seconds, default=None, metavar="SECONDS",
-                   help="time per engine x transition x stiffness (default 600); past it the "
-                        "cell says 'time budget exceeded', and a cell estimated past it from the "
-                        "engine's probed cost per period is not run ('over budget')")
+                   help="time per engine x transition x stiffness (default 120); past it the "
+                        "cell says 'time budget exceeded'; a continuation cell whose time, "
+                        "projected from its first maps, exceeds it stops, and a sweep cell "
+                        "estimated past it from the engine's probed cost is not run ('over "
+                        "budget')")
+    p.add_argument("--locate-tol", type=tolerance, default=None, metavar="DQ1",
+                   help="precision of every located transition, in q1 (default 1e-7: a tenth "
+                        "of the 1e-6 the rigid engines must agree to)")
+    p.add_argument("--rtol", type=tolerance, default=None, metavar="RTOL",
+                   help="relative tolerance of every period map (default 1e-10)")
     p.add_argument("--no-attractors", action="store_true",
                    help="the transitions only (no basin fractions or Table 1 spectra)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="write the matrix as NetCDF")
@@ -75,11 +85,11 @@ def _check(args) -> list[str]:
 
 def run(args) -> int:
     from ..studies import SweepOptions
-    from ..studies.dynamics import QUICK_SETTINGS, DynamicsSettings, dynamics
+    from ..studies.dynamics import DynamicsSettings, dynamics
 
     engines = _check(args)
-    settings = DynamicsSettings(budget=args.budget or 600.0,
-                                **(QUICK_SETTINGS if args.quick else {}))
+    given = {"budget": args.budget, "locate_tol": args.locate_tol, "rtol": args.rtol}
+    settings = DynamicsSettings(**{k: v for k, v in given.items() if v is not None})
     opts = SweepOptions(workers=args.workers, scheduler=args.scheduler, store=args.store,
                         resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
     res = dynamics(engines, quick=args.quick, run=opts, settings=settings,

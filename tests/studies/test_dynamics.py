@@ -130,14 +130,14 @@ def test_compliant_wall_transition_moves_monotonically_with_stiffness(blue_orbit
     assert fit["monotonic"] and fit["order"] > 0
 
 
-
-
 @pytest.mark.parametrize("argv,names", [
     (["--engines", "nosuch"], "--engines"),
     (["--transitions", "nosuch"], "--transitions"),
     (["--out", "x.txt"], "--out"),
     (["--budget", "-1"], "--budget"),
     (["--workers", "0"], "--workers"),
+    (["--locate-tol", "0"], "--locate-tol"),
+    (["--rtol", "1e-20"], "--rtol"),
 ])
 def test_bad_inputs_exit_2_in_one_line(argv, names):
     code, _, err = run_cli(["dynamics", *argv])

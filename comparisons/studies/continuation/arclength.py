@@ -12,6 +12,11 @@ them: :mod:`.orbits`) and ∂P^k/∂p by central differences
 z_a + ds τ_a and corrects by Newton on (F, τ_a·(z - z_pred)) = 0 (Keller's
 pseudo-arclength), so that the branch is followed through folds, where p
 turns back and the stable and unstable orbits meet.
+
+The corrector reuses a Jacobian while it contracts (:meth:`Problem.corrector`): J costs a
+tangent map (13 period maps of a central perturbation tangent, one variational run) and two
+more for ∂P^k/∂p, a chord step one period map; J is evaluated afresh at every converged point,
+so each point's monodromy, multipliers and tangent are its own.
 """
 from __future__ import annotations
 
@@ -50,6 +55,7 @@ class Point:
     impacts: int             # over the k periods
     measures: object         # OrbitMeasures
     s: float = 0.0
+    jacobian: np.ndarray | None = None   # J at (x, p), scaled (6, 7): the next corrector's start
 
     @property
     def stable(self) -> bool:
@@ -114,49 +120,80 @@ class Problem:
         return Point(x=np.asarray(x, float).copy(), p=float(p), tau=tau,
                      monodromy=ev.monodromy.copy(), mu=mu, residual=residual,
                      iterations=iterations, impacts=ev.n_impacts + ev.n_contacts,
-                     measures=meas)
+                     measures=meas, jacobian=np.array(J, float))
 
     # -- points ----------------------------------------------------------
     def at_value(self, x0, p: float, tau_prev=None) -> Point | None:
         """The orbit at the fixed parameter value p by Newton shooting from x0 (None: failed)."""
         params = with_value(self.params, self.param, p)
         sh = newton_orbit(params, x0, self.k, self.settings, maps=self.maps)
-        if not sh.converged:
+        if not sh.converged or sh.evaluation is None:
             return None
-        ev, J = self._jacobian(sh.x, p)
-        if J is None:
-            return None
+        ev = sh.evaluation   # the map at the converged orbit, with its monodromy
+        fp = param_derivative(params, self.param, sh.x, self.k, self.settings, base=ev,
+                              maps=self.maps)
+        J = np.hstack([(ev.monodromy - np.eye(6)) * self.a, (fp * self.b)[:, None]])
         return self._point(sh.x, p, ev, J, tau_prev, sh.residuals[-1], sh.iterations)
 
-    def corrector(self, z_pred, tau_plane) -> Point | None:
+    def _map(self, x, p):
+        return period_map(with_value(self.params, self.param, p), x, self.k, self.settings,
+                          variational=False, maps=self.maps)
+
+    def corrector(self, z_pred, tau_plane, jacobian=None) -> Point | None:
         """Newton on F(x, p) = 0, τ_plane·(z - z_pred) = 0 from the predictor (None: failed).
 
-        Converged when |F| < ``newton_tol`` (max norm, angles modulo 2π).
+        Newton with Jacobian reuse: the steps start from ``jacobian`` (a neighbour's, e.g. of
+        the point the predictor starts from; None: J evaluated at the predictor) and update
+        it by Broyden's rank-one formula from each step's change of F, a step then costing one
+        period map instead of a tangent map, for as long as the residual falls by half at
+        each step.  When it does not, J is evaluated at the iterate; when a step with a J of
+        its own iterate does not halve the residual either, Newton's convergence has stopped
+        (a predictor outside the branch's basin, a map not differentiable there: a grazing
+        within the perturbation's step) and the corrector fails.  Within a decade of
+        ``newton_tol`` a residual that does not halve is the map's own noise: the steps go
+        on, to ``corrector_max``.  Converged when |F| < ``newton_tol`` (max norm, angles modulo
+        2π), with J evaluated at that iterate: the point's monodromy is its own.
         """
         z = np.asarray(z_pred, float).copy()
-        residual = math.inf
+        tol = self.settings.newton_tol
+        J, own, prev = jacobian, False, math.inf   # own: J is of the iterate the step left
+        step = None   # (dz, F) of the last step, for Broyden's update of a reused J
         for it in range(self.corrector_max + 1):
             x, p = self.unz(z)
-            try:
-                ev, J = self._jacobian(x, p)
-            except Exception:  # a predictor into the wall, an invalid parameter value
+            try:  # a predictor into the wall, an invalid parameter value: no point
+                here = J is None
+                ev, J = self._jacobian(x, p) if here else (self._map(x, p), J)
+                if J is None or not ev.ok:
+                    return None
+                residual = float(np.abs(ev.residual).max())
+                stalled = residual > 0.5 * prev and residual > 10.0 * tol
+                if not here and (residual < tol or stalled):
+                    if stalled and own:
+                        return None
+                    ev, J = self._jacobian(x, p)   # J at this iterate
+                    if J is None:
+                        return None
+                    residual, here = float(np.abs(ev.residual).max()), True
+                elif not here and step is not None:
+                    dz, f = step
+                    J = J + np.outer(ev.residual - f - J @ dz, dz) / float(dz @ dz)
+            except Exception:
                 return None
-            if J is None:
-                return None
-            residual = float(np.abs(ev.residual).max())
             if not math.isfinite(residual):
                 return None
-            # the hyperplane condition is linear: every Newton iterate satisfies it
-            g = float(tau_plane @ (z - z_pred))
-            if residual < self.settings.newton_tol:
+            if residual < tol:
                 return self._point(x, p, ev, J, tau_plane, residual, it)
             if it == self.corrector_max:
                 return None
+            # the hyperplane condition is linear: every Newton iterate satisfies it
+            g = float(tau_plane @ (z - z_pred))
+            own, prev = here, residual
             A = np.vstack([J, tau_plane[None, :]])
             try:
                 dz = np.linalg.solve(A, -np.r_[ev.residual, g])
             except np.linalg.LinAlgError:
                 return None
+            step = (dz, np.asarray(ev.residual, float))
             z = z + dz
         return None
 

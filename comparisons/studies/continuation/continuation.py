@@ -214,7 +214,7 @@ def _follow(prob: Problem, start: Point, lo: float, hi: float, s: ContinuationSe
     steps = 0
     while len(pts) < s.max_points and steps < 4 * s.max_points:
         steps += 1
-        b = prob.corrector(_z(prob, a) + ds * a.tau, a.tau)
+        b = prob.corrector(_z(prob, a) + ds * a.tau, a.tau, jacobian=a.jacobian)
         bad = b is None or abs(b.p - a.p) > 1.5 * prob.b \
             or np.abs(angle_residual(b.x, a.x)).max() > 1.5 * prob.a \
             or (a.tau @ b.tau < 0.8 and ds > 8 * s.min_step)

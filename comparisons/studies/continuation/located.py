@@ -247,7 +247,7 @@ def locate(prob: Problem, a: Point, b: Point | None, kind: str, detail: str, sid
             break
         s_rf = _illinois(test, hi, f_lo, f_hi, s_lo, s_hi)
         s_mid = 0.5 * (s_lo + s_hi) if s_rf is None else s_rf
-        pt = prob.corrector(z(lo) + (s_mid - s_lo) * lo.tau, lo.tau)
+        pt = prob.corrector(z(lo) + (s_mid - s_lo) * lo.tau, lo.tau, jacobian=lo.jacobian)
         if pt is None and kind != "grazing":
             break
         f = test(pt) if test and pt is not None else math.nan
@@ -277,14 +277,14 @@ def locate(prob: Problem, a: Point, b: Point | None, kind: str, detail: str, sid
     elif kind == "fold" and hi is not None and _sign(lo.tau[6]) != _sign(hi.tau[6]):
         # the turning point: where dp/ds, linear across the small bracket, vanishes
         w = lo.tau[6] / (lo.tau[6] - hi.tau[6])
-        ref = prob.corrector(z(lo) + w * (s_hi - s_lo) * lo.tau, lo.tau) or lo
+        ref = prob.corrector(z(lo) + w * (s_hi - s_lo) * lo.tau, lo.tau, jacobian=lo.jacobian) or lo
         value = ref.p
     elif kind == "grazing" and hi is not None:
         value = 0.5 * (lo.p + hi_p())
     elif kind == "grazing":
         value = lo.p
     else:
-        ref = prob.corrector(z(lo) + 0.5 * (s_hi - s_lo) * lo.tau, lo.tau) or lo
+        ref = prob.corrector(z(lo) + 0.5 * (s_hi - s_lo) * lo.tau, lo.tau, jacobian=lo.jacobian) or lo
         value = ref.p
     crit = _critical(kind, ref.mu)
     eigvec = pd_eigenvector(ref.monodromy) if kind == "period-doubling" else None

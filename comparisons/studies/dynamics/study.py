@@ -8,11 +8,15 @@ The attractors' part (basin fractions of Figs. 5a/6a, Table 1's spectra) is
 :func:`.attractors.attractors`, called once per engine when ``include_attractors``.
 
 The cells run on the sweep machinery (:func:`~mbxval.comparisons.studies._execution.execute`:
-local processes or Dask, a resumable store, progress), each within its time budget.  Each
-engine's cost per forcing period is probed first (:func:`.attractors.probe_cost`), and a cell
-whose estimate (:func:`_estimate`: that cost × :func:`.transitions.cell_periods`) exceeds the
-budget is not run: its cell says 'over budget' with the estimate, so the budget buys the
-cells that can finish.  A sweep engine's differences are taken from the reference's own sweep
+local processes or Dask, a resumable store, progress), each within its time budget, and the
+budget buys the cells that can finish.  A continuation cell projects its own time as it runs
+(:class:`.transitions.OverBudget`): the work left -- the periods of maps and tangent maps the
+reference's own location of the transition through its perturbation tangent integrated
+(:func:`_perturbation_work`) -- at the cell's measured seconds per period, and stops as 'over
+budget', with the projection, as soon as it exceeds the budget.  A sweep engine's cost per
+period is probed first (:func:`.attractors.probe_cost`), and a sweep cell whose estimate
+(:func:`_estimate`: that cost × :func:`.transitions.cell_periods`) exceeds the budget is not
+run: its cell says 'over budget' with the estimate.  A sweep engine's differences are taken from the reference's own sweep
 of the same window (:attr:`DynamicsResult.sweep_reference_values`), not from its
 continuation values: the sweep's bias is the method's, not the engine's.
 """
@@ -38,28 +42,29 @@ from .transitions import (
     transition_spec,
 )
 
-__all__ = ["DynamicsSettings", "DynamicsResult", "dynamics", "QUICK_SETTINGS"]
+__all__ = ["DynamicsSettings", "DynamicsResult", "dynamics"]
 
 #: the rigid engine every difference is taken from
 RIGID = "reference"
-#: what ``--quick`` changes in :class:`DynamicsSettings`: it checks the rigid engines' agreement
-#: to 1e-6 (issue #21), so each transition is located to a tenth of that, on period maps at rtol
-#: 1e-10 (a map's error ~1e-10 moves a transition by far less than 1e-7)
-QUICK_SETTINGS = {"rtol": 1e-10, "locate_tol": 1e-7}
-
-
 @dataclass(frozen=True)
 class DynamicsSettings:
     """The numbers of the study.  budget: seconds per cell (engine × transition × stiffness),
-    past which the cell's status is 'time budget exceeded' (a cell estimated beyond it from
-    the engine's probed cost is not run: 'over budget', with the estimate); locate_tol: of every located
-    transition; rtol: of every period map (DOPRI5 or the engine's default integrator);
+    past which the cell's status is 'time budget exceeded' (a cell projected or estimated
+    beyond it stops or is not run: 'over budget', with the projection); locate_tol: of every
+    located transition; rtol: of every period map (DOPRI5 or the engine's default integrator);
     tangent_eps: the perturbation tangent's step; sweep_points, sweep_tol: the sweep's grid
-    over a window and its bisection width."""
+    over a window and its bisection width.
 
-    budget: float = 600.0
-    locate_tol: float = 1e-8
-    rtol: float = 1e-12
+    The defaults follow from what the study checks, the rigid engines' agreement to 1e-6
+    (issue #21): each transition located to a tenth of that, on period maps at rtol 1e-10,
+    whose error (~1e-11 per period) moves a transition by far less (measured: the four
+    perturbation-tangent engines within 6.6e-10 of the reference on the 6d fold and blue's NS
+    point, ``reports/dynamics``).  A finer study passes finer ones (``--locate-tol``,
+    ``--rtol``)."""
+
+    budget: float = 120.0
+    locate_tol: float = 1e-7
+    rtol: float = 1e-10
     tangent_eps: float = 1e-5
     sweep_points: int = 12
     sweep_tol: float = 1e-6
@@ -84,7 +89,10 @@ class DynamicsResult:
     the end of an attractor, late or early by the slow convergence near the transition, so only
     the same method on the reference separates an engine's error from the method's bias
     (``sweep_bias``: sweep minus continuation on the reference); orders: (engine, transition) -> the fitted
-    order against contact time; left_out: what ``quick`` (or a missing part) leaves out."""
+    order against contact time; left_out: what ``quick`` (or a missing part) leaves out;
+    reference_perturbation: transition -> the reference's location through its perturbation
+    tangent (the perturbation tangent's own error, and the work in periods a perturbation
+    engine's cell is estimated by)."""
 
     engines: tuple[str, ...]
     transitions: tuple[str, ...]
@@ -99,6 +107,7 @@ class DynamicsResult:
     wall_time: float
     attractors: dict = field(default_factory=dict)
     sweep_reference_values: dict = field(default_factory=dict)
+    reference_perturbation: dict = field(default_factory=dict)
 
     def _records(self, engine: str, transition: str) -> list[dict]:
         """The cells run for the matrix's (engine, transition): the engine's own method's (the
@@ -161,8 +170,15 @@ class DynamicsResult:
                 engines[e]["attractors"] = self.attractors[e]
         bias = {t: v - self.reference_values[t] for t, v in self.sweep_reference_values.items()
                 if t in self.reference_values}
+        perturbed = {t: {"value": r["value"], "precision": r.get("precision"),
+                         "difference": (None if r["value"] is None or t not in self.reference_values
+                                        else r["value"] - self.reference_values[t]),
+                         "periods": r.get("periods"), "wall_time": r["wall_time"],
+                         "status": r["status"]}
+                     for t, r in self.reference_perturbation.items()}
         return {"study": "dynamics", "range": [0.75, 0.7885], "quick": self.quick,
                 "reference": RIGID, "reference_values": dict(self.reference_values),
+                "reference_perturbation": perturbed,
                 "sweep_reference_values": dict(self.sweep_reference_values), "sweep_bias": bias,
                 "engines": engines, "left_out": list(self.left_out),
                 "records": [dict(r) for r in self.records], "wall_time": self.wall_time}
@@ -216,15 +232,16 @@ class DynamicsResult:
 
 def _estimate(spec, plan: dict, options: dict, costs: dict,
               sweep_points: int = 12) -> tuple[float, str] | None:
-    """(seconds, how) a cell is estimated to take: the engine's probed seconds per period (of a
-    shooting run for continuation, of a run at its defaults for a sweep; :func:`.attractors.
-    probe_cost`) × its relative work at ``options`` × :func:`.transitions.cell_periods`; None
-    when the engine could not be probed."""
+    """(seconds, how) a sweep cell is estimated to take: the engine's probed seconds per period
+    at its defaults (:func:`.attractors.probe_cost`) × its relative work at ``options`` ×
+    :func:`.transitions.cell_periods`; None for a continuation cell (it projects its own time
+    from its first maps, :class:`.transitions.OverBudget`) or an engine that could not be
+    probed."""
     from mbxval.engines import get_engine
     probe = costs.get(plan["engine"])
-    if probe is None:
+    if probe is None or plan["method"] != "sweep":
         return None
-    c = probe[1] if plan["method"] == "continuation" else probe[0]
+    c = probe[0]
     rel = get_engine(plan["engine"]).relative_work(options, load_scenario(spec.seed)) if options else 1.0
     periods = cell_periods(spec, plan, sweep_points=sweep_points)
     return c * rel * periods, (f"{c:.2g} s per period" + (f" × {rel:.3g} (its work at "
@@ -233,12 +250,13 @@ def _estimate(spec, plan: dict, options: dict, costs: dict,
 
 
 def _probe_costs(engines, plans) -> dict:
-    """engine -> (s per period at its defaults, s per period of a shooting run), probed here
-    (:func:`.attractors.probe_cost`); an engine whose probe fails is left out (its cells run)."""
+    """sweep engine -> (s per period at its defaults, s per period of a shooting run), probed
+    here (:func:`.attractors.probe_cost`); an engine whose probe fails is left out (its cells
+    run)."""
     from .attractors import probe_cost
     out = {}
     for e in engines:
-        if e == RIGID:
+        if e == RIGID or plans[e]["method"] != "sweep":
             continue
         try:
             out[e] = probe_cost(e)
@@ -247,10 +265,30 @@ def _probe_costs(engines, plans) -> dict:
     return out
 
 
-def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, costs: dict):
+def _orbit_settings(s: DynamicsSettings) -> dict:
+    return {"rtol": s.rtol, "tangent_eps": s.tangent_eps, "tangent_scheme": "central"}
+
+
+def _perturbation_work(specs, orbits, s: DynamicsSettings) -> dict:
+    """transition -> the reference's location of it through its *perturbation* tangent (a
+    cell's record, :func:`.transitions.locate`): its ``work`` (periods of maps and of tangent
+    maps) is what a perturbation engine's cell runs (the same shooting, continuation and
+    location steps: the work a cell projects its time by, at its own measured cost per
+    period), its value against the variational one the perturbation tangent's own error."""
+    out = {}
+    for spec in specs:
+        out[spec.key] = locate({"engine": RIGID, "transition": spec.key, "method": "continuation",
+                                "options": {}, "orbit": orbits[spec.key], "budget": s.budget,
+                                "orbit_settings": {**_orbit_settings(s), "tangent": "perturbation"},
+                                "locate_tol": s.locate_tol})
+    return out
+
+
+def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, costs: dict,
+           work: dict):
     """The cells to run (key, task), what ``quick`` leaves out, and the records of the cells
     not run because their estimate (:func:`_estimate`) exceeds the budget."""
-    orbit_settings = {"rtol": s.rtol, "tangent_eps": s.tangent_eps, "tangent_scheme": "central"}
+    orbit_settings = _orbit_settings(s)
     items, left, skipped = [], [], {}
     sweeps = not quick and any(plans[e]["method"] == "sweep" for e in engines)
     for e in engines:
@@ -279,7 +317,8 @@ def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, cost
                         "budget": s.budget, "orbit_settings": orbit_settings,
                         "locate_tol": s.locate_tol, "predict": plan["compliant"],
                         "sweep": {"points": s.sweep_points, "tol": s.sweep_tol},
-                        "estimate": None if est is None else est[0]}
+                        "estimate": None if est is None else est[0],
+                        "work": None if e == RIGID else work.get(spec.key)}
                 items.append((key, task))
                 if e == RIGID and sweeps:   # the sweep engines' origin (DynamicsResult)
                     items.append((f"{e}/{spec.key}/sweep", {**task, "method": "sweep"}))
@@ -316,15 +355,15 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
 
     engines: names (default every available engine; the reference is always run, first: its
     values are the differences' origin); quick: the transitions of :data:`~.transitions.QUICK`
-    and no compliant walls or sweeps (stated in ``left_out``), at :data:`QUICK_SETTINGS` unless
-    ``settings`` are given; transitions: keys of
+    and no compliant walls or sweeps (stated in ``left_out``); settings: the numbers
+    (:class:`DynamicsSettings`, the same for ``quick``); transitions: keys of
     :data:`~.transitions.TRANSITIONS` to run instead; run: where the cells run (their store,
     resume, progress).
     """
     from mbxval.engines import available_engines
     t0 = time.perf_counter()
     run = run or SweepOptions()
-    s = settings or DynamicsSettings(**(QUICK_SETTINGS if quick else {}))
+    s = settings or DynamicsSettings()
     engines = list(dict.fromkeys([RIGID, *(engines or available_engines())]))
     keys = list(transitions) if transitions else ([k for k in QUICK] if quick
                                                   else [t.key for t in TRANSITIONS])
@@ -338,7 +377,9 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
     costs = _probe_costs([e for e in engines if not (quick and (plans[e]["compliant"] or
                                                                 plans[e]["method"] == "sweep"))],
                          plans)
-    items, left, skipped = _tasks(engines, specs, plans, orbits, s, quick, costs)
+    perturbed = _perturbation_work(specs, orbits, s)
+    work = {k: r["work"] for k, r in perturbed.items() if r["status"] == "ok"}
+    items, left, skipped = _tasks(engines, specs, plans, orbits, s, quick, costs, work)
     if quick:
         left.insert(0, "transitions other than " + ", ".join(QUICK) + " not run in --quick")
     config = {"study": "dynamics", "settings": dataclasses.asdict(s), "keys": sorted(k for k, _ in items)}
@@ -374,4 +415,4 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
                           contact_times=ctimes, orders=orders, left_out=tuple(left),
                           settings={**dataclasses.asdict(s), "engines": engines},
                           wall_time=time.perf_counter() - t0, attractors=att,
-                          sweep_reference_values=sweep_ref)
+                          sweep_reference_values=sweep_ref, reference_perturbation=perturbed)

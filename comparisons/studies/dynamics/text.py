@@ -55,6 +55,15 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
                   "end, late or early by the slow convergence near the transition.  On the "
                   "reference, sweep minus continuation: " + ", ".join(
                       f"{t} {v:+.1e}" for t, v in bias.items()) + ".", ""]
+    pert = d.get("reference_perturbation") or {}
+    if pert:
+        lines += ["The reference through its perturbation tangent (central differences, the "
+                  "tangent every restart engine's continuation uses), minus its variational value, "
+                  "and the forcing periods that location integrated (a perturbation engine's cell "
+                  "is estimated as these periods × its probed seconds per period): " + ", ".join(
+                      f"{t} " + (f"{r['difference']:+.1e}" if r.get("difference") is not None
+                                 else r["status"]) + f" ({r['periods']:.0f} periods)"
+                      for t, r in pert.items()) + ".", ""]
     for why in d["left_out"]:
         lines.append(f"* left out: {why}")
     lines += ["", "## Per engine", ""]
@@ -65,8 +74,9 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
                   + (f" ({s['why_sweep']})" if s.get("why_sweep") else "")
                   + f"; tangent {s['tangent']}; impacts {s['impacts']}; "
                   f"{row['wall_time']:.0f} s in all.", "",
-                  "| transition | kind | setting | value | precision | |μ| (largest 3) | status | s |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "| transition | kind | setting | value | precision | |μ| (largest 3) | status "
+                  "| periods | estimated s | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in recs if r["engine"] == e):
             mu = ", ".join(f"{math.hypot(*m):.6f}" for m in (r.get("multipliers") or [])[:3])
             setting = "" if r.get("setting_value") is None else f"{s['setting']} {r['setting_value']:g}"
@@ -75,7 +85,10 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
             val = "—" if r["value"] is None else f"{r['value']:.10f}"
             prec = "" if r.get("precision") is None else f"{r['precision']:.1g}"
             status = r["status"] + ("" if r["status"] == "ok" else f": {r['message']}")
+            work = r.get("periods")
+            work = "" if work is None or not math.isfinite(work) or not work else f"{work:.0f}"
+            est = "" if r.get("estimate") is None else f"{r['estimate']:.0f}"
             lines.append(f"| {r['transition']} | {r['kind']} | {setting} | {val} | {prec} | {mu} "
-                         f"| {status} | {r['wall_time']:.0f} |")
+                         f"| {status} | {work} | {est} | {r['wall_time']:.0f} |")
         lines.append("")
     return "\n".join(lines)

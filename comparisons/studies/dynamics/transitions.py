@@ -39,11 +39,17 @@ from mbxval.reference import clock, load_scenario
 from ...analysis.calibration import order_band
 from .._execution import SweepOptions
 from ..continuation.continuation import ContinuationSettings, continuation, scenario_seed
-from ..continuation.orbits import OrbitSettings, PeriodMaps, newton_orbit, orbit_measures
+from ..continuation.orbits import (
+    OrbitSettings,
+    PeriodMaps,
+    counted_periods,
+    newton_orbit,
+    orbit_measures,
+)
 from ..continuation.records import BranchSeed, complex_pairs
 
 __all__ = ["TransitionSpec", "TRANSITIONS", "QUICK", "transition_spec", "engine_plan", "reference_orbit",
-           "CONTINUATION_PERIODS", "cell_periods",
+           "cell_periods", "OverBudget",
            "locate_by_continuation", "locate_by_sweep", "locate", "convergence_order"]
 
 
@@ -107,24 +113,47 @@ SWEEP_TRANSIENT, SWEEP_PERIODS = 50, 100
 #: the sweep's refinement: about this many bisections of the bracket (window / points to
 #: sweep_tol 1e-6 over the windows of TRANSITIONS)
 SWEEP_REFINE = 3
-#: forcing periods one continuation cell integrates per period k of its orbit, for the estimate
-#: that decides what a cell's budget can run (:func:`cell_periods`): ~10 orbits (the
-#: continuation's points and the location's trial points) × 2 Newton iterations × 13 runs of
-#: the central perturbation tangent (the nominal run and ±ε along six directions); a
-#: variational tangent (one run carrying the tangent) costs ~2 runs instead of 13
-CONTINUATION_PERIODS = 260.0
-VARIATIONAL_SHARE = 2.0 / 13.0
-
-
 def cell_periods(spec: TransitionSpec, plan: dict, *, sweep_points: int = 12) -> float:
-    """The forcing periods a cell of ``spec`` on an engine of ``plan`` (:func:`engine_plan`)
-    integrates, estimated: continuation :data:`CONTINUATION_PERIODS` × k (× VARIATIONAL_SHARE
-    on a variational tangent); a sweep (points + SWEEP_REFINE) × (SWEEP_TRANSIENT +
-    SWEEP_PERIODS)."""
-    if plan["method"] == "sweep":
-        return (sweep_points + SWEEP_REFINE) * (SWEEP_TRANSIENT + SWEEP_PERIODS)
-    share = VARIATIONAL_SHARE if plan["tangent"] == "variational" else 1.0
-    return CONTINUATION_PERIODS * spec.period * share
+    """The forcing periods a sweep cell of ``spec`` integrates: (points + SWEEP_REFINE) ×
+    (SWEEP_TRANSIENT + SWEEP_PERIODS), for the estimate that decides before it runs whether its
+    budget can hold it.  (A continuation cell projects its own time from its first maps,
+    :class:`OverBudget`.)"""
+    if plan["method"] != "sweep":
+        raise ValueError(f"cell_periods: a {plan['method']} cell projects its own cost")
+    return (sweep_points + SWEEP_REFINE) * (SWEEP_TRANSIENT + SWEEP_PERIODS)
+
+
+class OverBudget(BaseException):
+    """A continuation cell's projected time past its budget (raised by :func:`_projection`;
+    a BaseException, as the clock's deadline: no corrector or shooting swallows it)."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
+def _projection(work: dict | None, budget: float, t0: float):
+    """The watch (:func:`~..continuation.orbits.counted_periods`) that ends a continuation cell
+    whose projected time exceeds ``budget``: the seconds so far plus the work left -- ``work``,
+    the periods of maps and of tangent maps the reference's own location of the transition
+    through its perturbation tangent integrated (the same shooting, continuation and location
+    steps) less those done -- at the cell's own measured seconds per period of each kind
+    (after each kind's first call, which holds the engine's construction)."""
+    def watch(tally):
+        f, g = tally["flow"], tally["tangent"]
+        if not work or f["periods"] <= 0 or g["periods"] <= 0:
+            return
+        rf, rt = f["seconds"] / f["periods"], g["seconds"] / g["periods"]
+        spent = time.perf_counter() - t0
+        left_f, left_t = max(work["flow"] - f["done"], 0.0), max(work["tangent"] - g["done"], 0.0)
+        projected = spent + left_f * rf + left_t * rt
+        if projected > budget:
+            raise OverBudget(
+                f"stopped after {spent:.0f} s: projected {projected:.0f} s ({rf:.2g} s per period "
+                f"of a map × {left_f:.0f} periods and {rt:.2g} s per period of a tangent map × "
+                f"{left_t:.0f} periods still to run, the reference's work on it through its "
+                f"perturbation tangent) over its budget of {budget:g} s")
+    return watch
 
 
 def transition_spec(key: str) -> TransitionSpec:
@@ -339,11 +368,15 @@ def locate(task: dict) -> dict:
     exceeded' past it), and the locators' settings."""
     spec = transition_spec(task["transition"])
     t0 = time.perf_counter()
+    tally = {"periods": math.nan}   # until the count starts
     base = {"engine": task["engine"], "transition": spec.key, "orbit": spec.orbit,
             "kind": spec.kind, "method": task["method"], "options": dict(task["options"]),
             "setting_value": task.get("setting_value"), "estimate": task.get("estimate")}
+    watch = (_projection(task.get("work"), task["budget"], t0)
+             if task["method"] == "continuation" else None)
     try:
-        with clock.deadline(task["budget"], f"{task['engine']} {spec.key} budget"):
+        with clock.deadline(task["budget"], f"{task['engine']} {spec.key} budget"), \
+                counted_periods(watch) as tally:
             if task["method"] == "continuation":
                 rec = locate_by_continuation(spec, task["engine"], task["options"], task["orbit"],
                                              settings=OrbitSettings(**task.get("orbit_settings", {})),
@@ -355,12 +388,16 @@ def locate(task: dict) -> dict:
     except clock.WallClockExpired:
         rec = {"status": "time budget exceeded", "value": None,
                "message": f"over its budget of {task['budget']:g} s"}
+    except OverBudget as exc:
+        rec = {"status": "over budget", "value": None, "message": exc.message}
     except Exception as exc:  # an engine failing in the window: the cell's reason
         rec = {"status": "failed", "value": None, "message": f"{type(exc).__name__}: {exc}"}
     rec.setdefault("precision", None)
     rec.setdefault("multipliers", None)
     rec.setdefault("critical_abs", None)
-    return {**base, **rec, "wall_time": time.perf_counter() - t0}
+    work = {k: tally[k]["done"] for k in ("flow", "tangent")} if "flow" in tally else None
+    return {**base, **rec, "periods": tally["periods"], "work": work,
+            "wall_time": time.perf_counter() - t0}
 
 
 def convergence_order(contact_times, values, rigid: float) -> dict:

@@ -237,6 +237,11 @@ def spectrum_record(task: dict) -> dict:
             "method": spec.method, "errors": {m: _NAN for m in METRICS}, "details": {}}
 
 
+#: the period maps' rtol of a dynamics task: their error (~1e-13 per period) far below the
+#: study's dynamics_tol (1e-10), so that a transition's error is the engine setting's
+DYNAMICS_RTOL = 1e-12
+
+
 @lru_cache(maxsize=4)
 def _transition_orbit(key: str) -> dict:
     from ..dynamics import reference_orbit, transition_spec
@@ -251,7 +256,7 @@ def transition_record(task: dict) -> dict:
     predicted value), timed in CPU seconds."""
     from ..dynamics import DynamicsSettings, engine_plan, locate
     key = task["plan"]["transition"]
-    s = DynamicsSettings()
+    s = DynamicsSettings(rtol=DYNAMICS_RTOL)
     options = {k: v for k, v in task["options"].items() if k != "wall_clock_limit"}
     plan = engine_plan(task["engine"])
     cell = {"engine": task["engine"], "transition": key, "method": plan["method"],
