@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from mbxval.comparisons import studies
+from mbxval.comparisons.studies._metering import counted_periods
 from mbxval.comparisons.studies.continuation.arclength import Problem
-from mbxval.comparisons.studies.continuation.orbits import PeriodMaps, counted_periods
+from mbxval.comparisons.studies.continuation.orbits import PeriodMaps
 from mbxval.comparisons.studies.dynamics import TRANSITIONS
 from mbxval.comparisons.studies.dynamics.transitions import locate, reference_orbit
 from mbxval.reference import load_scenario

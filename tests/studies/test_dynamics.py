@@ -231,3 +231,26 @@ def test_a_fold_already_bracketed_within_the_tolerance_is_located_not_passed():
         assert r["status"] == "ok" and r["message"].startswith("turning point: the branch"), r
     assert loose["precision"] <= 1e-7 and tight["precision"] <= 1e-9
     assert abs(loose["value"] - tight["value"]) <= loose["precision"] + tight["precision"]
+
+
+def test_the_projection_waits_for_each_kinds_cost_and_counts_only_the_work_left():
+    """A cell's projection (the watch of its tally): silent until every kind of work it has
+    left has a measured cost (each kind's first call holds the engine's construction), then
+    the seconds spent plus the work left at those costs against the budget."""
+    import time
+
+    from mbxval.comparisons.studies.dynamics.transitions import OverBudget, _projection
+
+    def tally(flow, tangent):
+        return {k: {"calls": 2, "done": d, "periods": p, "seconds": s}
+                for k, (d, p, s) in (("flow", flow), ("tangent", tangent))}
+
+    watch = _projection({"flow": 100.0, "tangent": 50.0}, 100.0, time.perf_counter())
+    watch(tally((10, 9, 9.0), (0, 0, 0.0)))          # the tangent's cost unknown: no verdict
+    watch(tally((10, 9, 0.9), (10, 9, 9.0)))         # 90 × 0.1 + 40 × 1 = 49 s left
+    with pytest.raises(OverBudget, match="projected"):
+        watch(tally((10, 9, 0.9), (10, 9, 27.0)))    # 9 + 40 × 3 = 129 s left
+    watch(tally((100, 99, 99.0), (50, 49, 490.0)))   # all done: nothing left to project
+    sweep = _projection({"flow": 100.0}, 10.0, time.perf_counter())
+    with pytest.raises(OverBudget):
+        sweep(tally((20, 19, 1.9 * 19), (0, 0, 0.0)))  # 80 × 1.9 s: a sweep has no tangents

@@ -27,8 +27,6 @@ that constraint, i.e. how close a point that does not hit comes to the wall
 from __future__ import annotations
 
 import math
-import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,8 +36,9 @@ from mbxval.reference.params import NONDIM_FIELDS, NondimParams, ParameterError
 from mbxval.reference.results import SimulationError
 from mbxval.reference.scenario import Scenario, scenario_from_params
 
+from .._metering import metered
+
 __all__ = ["OrbitSettings", "PeriodMaps", "MapEval", "Shooting", "OrbitMeasures", "period_map",
-           "counted_periods",
            "newton_orbit", "param_derivative", "orbit_measures", "multipliers", "angle_residual",
            "with_value"]
 
@@ -177,55 +176,6 @@ class PeriodMaps:
 #: the maps of callers that give parameters only: the reference engine
 _REFERENCE = PeriodMaps()
 
-#: the open :func:`counted_periods` tallies
-_TALLIES: list[dict] = []
-
-
-@contextmanager
-def counted_periods(watch=None):
-    """Count the forcing periods integrated within the block, as ``tally["periods"]``.
-
-    A period map counts k periods, its perturbation tangent k × (1 + 12) central (1 + 6
-    forward) -- the nominal run and the perturbed copies --, a variational tangent k (one run
-    carrying the tangent), an orbit's measures k: the work of a shooting, continuation or
-    location in periods of the engine's flow.  By kind, ``tally["flow"]`` (maps without the
-    tangent, measures) and ``tally["tangent"]`` (tangent maps): ``done``, the periods of their
-    calls, and ``periods``, ``seconds`` of the calls after each kind's first (whose time holds
-    an engine's construction), from which a cost per period is measured.  ``watch(tally)`` is
-    called after every counted call (a study's projection of its cost; what it raises ends
-    the block's work)."""
-    tally = {"periods": 0.0, "watch": watch,
-             "flow": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0},
-             "tangent": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0}}
-    _TALLIES.append(tally)
-    try:
-        yield tally
-    finally:
-        _TALLIES.remove(tally)
-
-
-@contextmanager
-def _metered(kind: str, k: int, runs: int = 1):
-    """Count a call of ``kind`` over k periods (``runs`` runs each) that completes in the block."""
-    if not _TALLIES:
-        yield
-        return
-    t0 = time.perf_counter()
-    yield
-    seconds = time.perf_counter() - t0
-    for tally in list(_TALLIES):
-        tally["periods"] += k * runs
-        m = tally[kind]
-        m["calls"] += 1
-        m["done"] += k
-        if m["calls"] > 1:
-            m["periods"] += k
-            m["seconds"] += seconds
-    for tally in list(_TALLIES):
-        if tally["watch"] is not None:
-            tally["watch"](tally)
-
-
 def with_value(params: NondimParams, param: str, value: float) -> NondimParams:
     """``params`` with the non-dimensional parameter ``param`` set to ``value``."""
     if param not in NONDIM_FIELDS:
@@ -283,7 +233,7 @@ def period_map(params: NondimParams, x, k: int = 1, settings: OrbitSettings | No
     x = np.asarray(x, float)
     t1 = k * eng.scenario.period
     if not variational:
-        with _metered("flow", k):
+        with metered("flow", k):
             flow = eng.flow(x, 0.0)
             span = flow.advance(t1)
         x_end = np.asarray(flow.x, float)
@@ -296,7 +246,7 @@ def period_map(params: NondimParams, x, k: int = 1, settings: OrbitSettings | No
     perturbed = (maps or _REFERENCE).tangent_method(params, settings) == "perturbation"
     runs = (13 if settings.tangent_scheme == "central" else 7) if perturbed else 1
     try:
-        with _metered("tangent", k, runs):
+        with metered("tangent", k, runs):
             step = tan.advance(t1, np.eye(6))
     except SimulationError as exc:  # the run stopped (RunStopped among them)
         x_end = np.asarray(tan.x, float)
@@ -477,7 +427,7 @@ def orbit_measures(params: NondimParams, x, k: int = 1,
     T = eng.scenario.period
     n = settings.samples_per_period * k
     grid = np.linspace(0.0, k * T, n + 1)
-    with _metered("flow", k):
+    with metered("flow", k):
         flow = eng.flow(np.asarray(x, float), 0.0)
         span = flow.advance(k * T, t_out=grid)
     lam = np.array([1.0, params.lambda2, params.lambda3])

@@ -38,14 +38,9 @@ from mbxval.reference import clock, load_scenario
 
 from ...analysis.calibration import order_band
 from .._execution import SweepOptions
+from .._metering import counted_periods
 from ..continuation.continuation import ContinuationSettings, continuation, scenario_seed
-from ..continuation.orbits import (
-    OrbitSettings,
-    PeriodMaps,
-    counted_periods,
-    newton_orbit,
-    orbit_measures,
-)
+from ..continuation.orbits import OrbitSettings, PeriodMaps, newton_orbit, orbit_measures
 from ..continuation.records import BranchSeed, complex_pairs
 
 __all__ = ["TransitionSpec", "TRANSITIONS", "QUICK", "transition_spec", "engine_plan", "reference_orbit",
@@ -116,16 +111,16 @@ SWEEP_REFINE = 3
 def cell_periods(spec: TransitionSpec, plan: dict, *, sweep_points: int = 12) -> float:
     """The forcing periods a sweep cell of ``spec`` integrates: (points + SWEEP_REFINE) ×
     (SWEEP_TRANSIENT + SWEEP_PERIODS), for the estimate that decides before it runs whether its
-    budget can hold it.  (A continuation cell projects its own time from its first maps,
-    :class:`OverBudget`.)"""
+    budget can hold it, and for the projection it makes as it runs (:class:`OverBudget`; a
+    continuation cell projects its own from the reference's work)."""
     if plan["method"] != "sweep":
         raise ValueError(f"cell_periods: a {plan['method']} cell projects its own cost")
     return (sweep_points + SWEEP_REFINE) * (SWEEP_TRANSIENT + SWEEP_PERIODS)
 
 
 class OverBudget(BaseException):
-    """A continuation cell's projected time past its budget (raised by :func:`_projection`;
-    a BaseException, as the clock's deadline: no corrector or shooting swallows it)."""
+    """A cell's projected time past its budget (raised by :func:`_projection`; a
+    BaseException, as the clock's deadline: no corrector, shooting or sweep swallows it)."""
 
     def __init__(self, message: str):
         super().__init__(message)
@@ -133,26 +128,30 @@ class OverBudget(BaseException):
 
 
 def _projection(work: dict | None, budget: float, t0: float):
-    """The watch (:func:`~..continuation.orbits.counted_periods`) that ends a continuation cell
-    whose projected time exceeds ``budget``: the seconds so far plus the work left -- ``work``,
-    the periods of maps and of tangent maps the reference's own location of the transition
-    through its perturbation tangent integrated (the same shooting, continuation and location
-    steps) less those done -- at the cell's own measured seconds per period of each kind
+    """The watch (:func:`~.._metering.counted_periods`) that ends a cell whose projected time
+    exceeds ``budget``: the seconds so far plus the work left -- ``work``, periods by kind
+    ('flow', 'tangent') still to run: of a continuation cell, those the reference's own
+    location of the transition through its perturbation tangent integrated (the same
+    shooting, continuation and location steps); of a sweep cell, its points' periods
+    (:func:`cell_periods`) -- at the cell's own measured seconds per period of each kind
     (after each kind's first call, which holds the engine's construction)."""
     def watch(tally):
-        f, g = tally["flow"], tally["tangent"]
-        if not work or f["periods"] <= 0 or g["periods"] <= 0:
+        if not work:
             return
-        rf, rt = f["seconds"] / f["periods"], g["seconds"] / g["periods"]
-        spent = time.perf_counter() - t0
-        left_f, left_t = max(work["flow"] - f["done"], 0.0), max(work["tangent"] - g["done"], 0.0)
-        projected = spent + left_f * rf + left_t * rt
-        if projected > budget:
-            raise OverBudget(
-                f"stopped after {spent:.0f} s: projected {projected:.0f} s ({rf:.2g} s per period "
-                f"of a map × {left_f:.0f} periods and {rt:.2g} s per period of a tangent map × "
-                f"{left_t:.0f} periods still to run, the reference's work on it through its "
-                f"perturbation tangent) over its budget of {budget:g} s")
+        spent, left, how = time.perf_counter() - t0, 0.0, []
+        for kind, total in work.items():
+            m = tally[kind]
+            if total <= 0:
+                continue
+            if m["periods"] <= 0:
+                return   # its cost not measured yet
+            rate, rest = m["seconds"] / m["periods"], max(total - m["done"], 0.0)
+            left += rate * rest
+            how.append(f"{rate:.2g} s per period of a {'tangent map' if kind == 'tangent' else 'run'}"
+                       f" × {rest:.0f} periods")
+        if spent + left > budget:
+            raise OverBudget(f"stopped after {spent:.0f} s: projected {spent + left:.0f} s "
+                             f"({' and '.join(how)} still to run) over its budget of {budget:g} s")
     return watch
 
 
@@ -372,8 +371,12 @@ def locate(task: dict) -> dict:
     base = {"engine": task["engine"], "transition": spec.key, "orbit": spec.orbit,
             "kind": spec.kind, "method": task["method"], "options": dict(task["options"]),
             "setting_value": task.get("setting_value"), "estimate": task.get("estimate")}
-    watch = (_projection(task.get("work"), task["budget"], t0)
-             if task["method"] == "continuation" else None)
+    work = task.get("work")
+    if task["method"] == "sweep" and task["engine"] != "reference":
+        sw = task.get("sweep", {})
+        work = {"flow": cell_periods(spec, {"method": "sweep"},
+                                     sweep_points=sw.get("points", 12))}
+    watch = _projection(work, task["budget"], t0)
     try:
         with clock.deadline(task["budget"], f"{task['engine']} {spec.key} budget"), \
                 counted_periods(watch) as tally:
@@ -395,8 +398,8 @@ def locate(task: dict) -> dict:
     rec.setdefault("precision", None)
     rec.setdefault("multipliers", None)
     rec.setdefault("critical_abs", None)
-    work = {k: tally[k]["done"] for k in ("flow", "tangent")} if "flow" in tally else None
-    return {**base, **rec, "periods": tally["periods"], "work": work,
+    done = {k: tally[k]["done"] for k in ("flow", "tangent")} if "flow" in tally else None
+    return {**base, **rec, "periods": tally["periods"], "work": done,
             "wall_time": time.perf_counter() - t0}
 
 

@@ -25,6 +25,7 @@ from mbxval.reference.scenario import Scenario, ScenarioError
 from ...runs import sweep
 from ...runs.sweep import SweepStats
 from .._execution import SweepOptions, execute, open_store
+from .._metering import count
 from .._records import BifurcationPoint, Seed, Transition, Window, states
 from .._store_schemas import validator
 from ..sections.classify import ClassifySettings, classify_section, merge_attractors
@@ -203,6 +204,7 @@ def bifurcation_point(task: tuple[PointTask, list]) -> BifurcationPoint:
                           settings=pt.classify, reference=ref, recurrence=pt.recognition)
     except Exception as exc:  # an engine error ends nothing but this point
         return failed(f"{type(exc).__name__}: {exc}")
+    count("flow", pt.transient + run.periods, run.wall_time)
     exps, error = None, None
     if pt.exponent_periods and run.ok:
         try:
