@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from contextlib import contextmanager
 
-__all__ = ["counted_periods", "metered", "count"]
+__all__ = ["counted_periods", "metered", "count", "uncounted"]
 
 #: the open :func:`counted_periods` tallies
 _TALLIES: list[dict] = []
@@ -26,13 +26,13 @@ def counted_periods(watch=None):
     forward) -- the nominal run and the perturbed copies --, a variational tangent k (one run
     carrying the tangent), an orbit's measures k, a sweep point its transient and sampled
     periods.  By kind, ``tally["flow"]`` (runs without the tangent) and ``tally["tangent"]``
-    (tangent maps): ``done``, the periods of their calls, and ``periods``, ``seconds`` of the
-    calls after each kind's first (whose time holds an engine's construction), from which a
-    cost per period is measured.  ``watch(tally)`` is called after every counted call (a
+    (tangent maps): ``done``, the periods of their calls, ``runs``, the runs per period of the
+    last call, and ``periods``, ``seconds`` of the calls after each kind's first (whose time
+    holds an engine's construction), from which a cost per period is measured.  ``watch(tally)`` is called after every counted call (a
     study's projection of its cost; what it raises ends the block's work)."""
     tally = {"periods": 0.0, "watch": watch,
-             "flow": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0},
-             "tangent": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0}}
+             "flow": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": 1},
+             "tangent": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": 13}}
     _TALLIES.append(tally)
     try:
         yield tally
@@ -44,16 +44,33 @@ def count(kind: str, k: float, seconds: float, runs: int = 1) -> None:
     """Count a finished call of ``kind`` ('flow' or 'tangent') over k periods (``runs`` runs
     of them), which took ``seconds``."""
     for tally in list(_TALLIES):
+        if tally.get("paused"):
+            continue
         tally["periods"] += k * runs
         m = tally[kind]
         m["calls"] += 1
         m["done"] += k
+        m["runs"] = runs
         if m["calls"] > 1:
             m["periods"] += k
             m["seconds"] += seconds
     for tally in list(_TALLIES):
-        if tally["watch"] is not None:
+        if tally["watch"] is not None and not tally.get("paused"):
             tally["watch"](tally)
+
+
+@contextmanager
+def uncounted():
+    """Within the block nothing is counted (work done for a block's bookkeeping, not its own:
+    e.g. the reference's maps beside an engine's)."""
+    paused = [t for t in _TALLIES if not t.get("paused")]
+    for t in paused:
+        t["paused"] = True
+    try:
+        yield
+    finally:
+        for t in paused:
+            t["paused"] = False
 
 
 @contextmanager

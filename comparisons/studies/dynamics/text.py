@@ -24,6 +24,11 @@ def _cell(c: dict) -> str:
     return f"{c['value']:.9f}{d}{_order(c.get('order'))}"
 
 
+def _paragraph(intro: str, items) -> list[str]:
+    items = list(items)
+    return [intro + ", ".join(items) + ".", ""] if items else []
+
+
 def dynamics_markdown(d: dict, command: str = "") -> str:
     """The matrix and the per-engine tables of ``DynamicsResult.to_dict()``."""
     engines = d["engines"]
@@ -49,21 +54,19 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
                      + " |")
     lines += [""]
     bias = d.get("sweep_bias") or {}
-    if bias:
-        lines += ["A sweep engine's difference is taken from the reference's value found by the "
-                  "same sweep (same classifier, grid and bisection): the sweep sees an attractor's "
-                  "end, late or early by the slow convergence near the transition.  On the "
-                  "reference, sweep minus continuation: " + ", ".join(
-                      f"{t} {v:+.1e}" for t, v in bias.items()) + ".", ""]
+    lines += _paragraph(
+        "A sweep engine's difference is taken from the reference's value found by the same "
+        "sweep (same classifier, grid and bisection): the sweep sees an attractor's end, late or "
+        "early by the slow convergence near the transition.  On the reference, sweep minus "
+        "continuation: ", (f"{t} {v:+.1e}" for t, v in bias.items()))
     pert = d.get("reference_perturbation") or {}
-    if pert:
-        lines += ["The reference through its perturbation tangent (central differences, the "
-                  "tangent every restart engine's continuation uses), minus its variational value, "
-                  "and the forcing periods that location integrated (a perturbation engine's cell "
-                  "is estimated as these periods × its probed seconds per period): " + ", ".join(
-                      f"{t} " + (f"{r['difference']:+.1e}" if r.get("difference") is not None
-                                 else r["status"]) + f" ({r['periods']:.0f} periods)"
-                      for t, r in pert.items()) + ".", ""]
+    lines += _paragraph(
+        "The reference through its perturbation tangent (central differences, the tangent every "
+        "restart engine's continuation uses), minus its variational value, and the forcing "
+        "periods that location integrated (a perturbation engine's cell projects its time as the "
+        "periods left of these at its own measured seconds per period): ",
+        (f"{t} " + (f"{r['difference']:+.1e}" if r.get("difference") is not None
+                    else r["status"]) + f" ({r['periods']:.0f} periods)" for t, r in pert.items()))
     for why in d["left_out"]:
         lines.append(f"* left out: {why}")
     lines += ["", "## Per engine", ""]

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +39,7 @@ from mbxval.reference import clock, load_scenario
 
 from ...analysis.calibration import order_band
 from .._execution import SweepOptions
-from .._metering import counted_periods
+from .._metering import counted_periods, uncounted
 from ..continuation.continuation import ContinuationSettings, continuation, scenario_seed
 from ..continuation.orbits import OrbitSettings, PeriodMaps, newton_orbit, orbit_measures
 from ..continuation.records import BranchSeed, complex_pairs
@@ -134,21 +135,29 @@ def _projection(work: dict | None, budget: float, t0: float):
     location of the transition through its perturbation tangent integrated (the same
     shooting, continuation and location steps); of a sweep cell, its points' periods
     (:func:`cell_periods`) -- at the cell's own measured seconds per period of each kind
-    (after each kind's first call, which holds the engine's construction)."""
+    (after each kind's first call, which holds the engine's construction).  A kind not yet
+    measured is costed from the other by their runs per period (a tangent map's 13 runs of the
+    flow), until it is."""
     def watch(tally):
         if not work:
             return
+        rates = {k: tally[k]["seconds"] / tally[k]["periods"]
+                 for k in ("flow", "tangent") if tally[k]["periods"] > 0}
+        if not rates:
+            return
+        runs = tally["tangent"]["runs"]
+        if "flow" not in rates:
+            rates["flow"] = rates["tangent"] / runs
+        if "tangent" not in rates:
+            rates["tangent"] = rates["flow"] * runs
         spent, left, how = time.perf_counter() - t0, 0.0, []
         for kind, total in work.items():
-            m = tally[kind]
-            if total <= 0:
+            rest = max(total - tally[kind]["done"], 0.0)
+            if rest <= 0:
                 continue
-            if m["periods"] <= 0:
-                return   # its cost not measured yet
-            rate, rest = m["seconds"] / m["periods"], max(total - m["done"], 0.0)
-            left += rate * rest
-            how.append(f"{rate:.2g} s per period of a {'tangent map' if kind == 'tangent' else 'run'}"
-                       f" × {rest:.0f} periods")
+            left += rates[kind] * rest
+            how.append(f"{rates[kind]:.2g} s per period of a "
+                       f"{'tangent map' if kind == 'tangent' else 'run'} × {rest:.0f} periods")
         if spent + left > budget:
             raise OverBudget(f"stopped after {spent:.0f} s: projected {spent + left:.0f} s "
                              f"({' and '.join(how)} still to run) over its budget of {budget:g} s")
@@ -246,10 +255,11 @@ def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
     x = np.asarray(orbit["state"], float)
     tests, xs = [], []
     for m in (maps, PeriodMaps(_scenario(spec))):
-        sh = newton_orbit(params, x, spec.period, settings, maps=m)
-        if not sh.converged:
-            return spec.start, list(x), 0.0
-        tests.append(_test_function(spec, params, sh, settings, m))
+        with (uncounted() if m is not maps else nullcontext()):   # the cell's work is the engine's
+            sh = newton_orbit(params, x, spec.period, settings, maps=m)
+            if not sh.converged:
+                return spec.start, list(x), 0.0
+            tests.append(_test_function(spec, params, sh, settings, m))
         xs.append(sh.x)
     e, r = tests
     if not (r > 0 and e > 0):
