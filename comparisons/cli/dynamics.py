@@ -8,13 +8,13 @@ classifier (``mbxval bifurcation``, bisected) where they are resolved within a t
 compliant wall at each of its declared stiffnesses, with the fitted order of convergence of
 every value to the rigid one against the contact time.  The reference always runs first: every
 difference is taken from its values by the same method (a sweep engine's from the reference's
-own sweep of the window; the sweep's bias, sweep minus continuation, is reported).  Each
-engine's cost per period is probed first; a cell estimated past --budget is not run and says
-so with its estimate; a continuation cell projects its own time from its first maps and
-stops as 'over budget' once the projection exceeds --budget.  Every transition is located to
-1e-7 (--locate-tol) on period maps at rtol 1e-10 (--rtol).  --quick: the 6d fold and blue's
-Neimark-Sacker point on the rigid event-driven engines only (what it leaves out is stated in
-the result).
+own sweep of the window; the sweep's bias, sweep minus continuation, is reported).  A sweep
+engine's cost per period is probed first, and a sweep cell estimated past --budget is not run
+and says so with its estimate; every cell projects its own time as it runs and stops as 'over
+budget' once the projection exceeds --budget.  Every transition is located to 1e-7
+(--locate-tol) on period maps at rtol 1e-12 (--rtol; 1e-10 with --quick).  --quick: the 6d
+fold and blue's Neimark-Sacker point on the rigid event-driven engines only (what it leaves
+out is stated in the result).
 
 Example:
   mbxval dynamics --quick --engines pinocchio,exudyn-minimal --out dynamics.nc
@@ -50,7 +50,8 @@ def add_arguments(p):
                    help="precision of every located transition, in q1 (default 1e-7: a tenth "
                         "of the 1e-6 the rigid engines must agree to)")
     p.add_argument("--rtol", type=tolerance, default=None, metavar="RTOL",
-                   help="relative tolerance of every period map (default 1e-10)")
+                   help="relative tolerance of every period map (default 1e-12; 1e-10 with "
+                        "--quick)")
     p.add_argument("--no-attractors", action="store_true",
                    help="the transitions only (no basin fractions or Table 1 spectra)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="write the matrix as NetCDF")
@@ -85,11 +86,13 @@ def _check(args) -> list[str]:
 
 def run(args) -> int:
     from ..studies import SweepOptions
-    from ..studies.dynamics import DynamicsSettings, dynamics
+    from ..studies.dynamics import QUICK_SETTINGS, DynamicsSettings, dynamics
 
     engines = _check(args)
-    given = {"budget": args.budget, "locate_tol": args.locate_tol, "rtol": args.rtol}
-    settings = DynamicsSettings(**{k: v for k, v in given.items() if v is not None})
+    given = {**(QUICK_SETTINGS if args.quick else {}), **{
+        k: v for k, v in (("budget", args.budget), ("locate_tol", args.locate_tol),
+                          ("rtol", args.rtol)) if v is not None}}
+    settings = DynamicsSettings(**given)
     opts = SweepOptions(workers=args.workers, scheduler=args.scheduler, store=args.store,
                         resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
     res = dynamics(engines, quick=args.quick, run=opts, settings=settings,

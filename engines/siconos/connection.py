@@ -1,9 +1,12 @@
 """The parent's side of the Siconos worker (:mod:`.worker`): start it, talk to it, end it.
 
-One :class:`Worker` per engine instance, started lazily on the first call, persistent across
-calls (``advance`` and the perturbation tangent call it many times per period), ended when
-its engine is garbage collected (``weakref.finalize``) or closes it, and by itself when this
-process dies (its watchdog).  A worker that dies mid-call is an :class:`EngineError` naming
+One :class:`Worker` per engine name in a process, shared by that engine's live instances
+(:func:`shared_worker`: a study makes an instance per parameter value, and a worker's start is
+a system Python importing Siconos), started lazily on the first call, persistent across calls
+(``advance`` and the perturbation tangent call it many times per period), ended when the last
+of its engines is garbage collected (``weakref.finalize``) or one closes it, and by itself when
+this process dies (its watchdog).  Every request carries its whole model: the worker keeps no
+state between calls.  A worker that dies mid-call is an :class:`EngineError` naming
 it, its exit code and the tail of what it printed.
 
 The worker runs under the system Python (``$MBXVAL_SICONOS_PYTHON``, default
@@ -25,7 +28,7 @@ from pathlib import Path
 from mbxval.reference.results import EngineError
 
 __all__ = ["Worker", "WorkerDied", "SiconosUnavailable", "siconos_version", "system_python",
-           "INSTALL_HINT"]
+           "shared_worker", "INSTALL_HINT"]
 
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
 INSTALL_HINT = "apt-get install python3-siconos"
@@ -195,3 +198,17 @@ class Worker:
                 detail = reply.get("traceback", "") if reply.get("kind") == "internal" else ""
                 raise EngineError(f"engine {self.engine}: {reply.get('error')}"
                                   + (f"\n{detail}" if detail else ""))
+
+
+#: the workers of live engine instances, by engine name (an entry goes with its last engine)
+_SHARED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_worker(engine: str) -> Worker:
+    """The worker every live instance of engine ``engine`` in this process shares."""
+    with _SHARED_LOCK:
+        worker = _SHARED.get(engine)
+        if worker is None:
+            worker = _SHARED[engine] = Worker(engine)
+        return worker

@@ -42,8 +42,8 @@ from mbxval.reference.results import ContactPhase, Impact, SimulationError, Stat
 from ..laws import ErrorLaw, step_law, tolerance_law
 from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
-from .connection import Worker, siconos_version
-from .plugins import plugin_library
+from .connection import shared_worker, siconos_version
+from .plugins import forcing_z, plugin_library
 from .workprecision import EVENT_DRIVEN, MOREAU_JEAN
 
 __all__ = ["SiconosEventDrivenEngine", "SiconosMoreauJeanEngine", "T_REL", "T_ABS", "segments"]
@@ -95,7 +95,7 @@ class _SiconosEngine(Engine):
         #: the step 2π/(ω1 N), non-dimensional (the window of ``max_events_per_step``)
         self.step_nd = scenario.period / opts["steps_per_period"]
         self.library = plugin_library(ph)
-        self.worker = Worker(self.name)
+        self.worker = shared_worker(self.name)
 
     @classmethod
     def version(cls) -> str:
@@ -119,6 +119,7 @@ class _SiconosEngine(Engine):
         o, ph = self.options, self.scenario.physical
         q, v = self.to_internal(x0)
         return {"op": "run", "scheme": self.scheme, "library": self.library, "wall": self.has_wall,
+                "forcing": forcing_z(ph),
                 "restitution": float(ph.restitution), "q": q, "v": v, "tau0": t0 / self.alpha,
                 "tau1": t_end / self.alpha, "alpha": self.alpha, "window": self.step_nd / self.alpha,
                 "max_events_per_step": o["max_events_per_step"],

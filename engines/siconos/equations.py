@@ -16,7 +16,8 @@ engine's own coordinates -- the relative joint angles q = (θ1, θ2, θ3), θ1 =
   work q̄1 cos(ω̄1 τ) δφ_1 = q̄1 cos(ω̄1 τ) δθ1;
 
 so that M = ∂²T/∂v², F_gyr = (∂M/∂q · v) v - ∂T/∂q (the Coriolis and centrifugal terms of
-d/dt ∂T/∂v - ∂T/∂q), F_int = ∂V/∂q + c̄ v, F_ext = (q̄1 cos ω̄1 τ, 0, 0).  The gaps are
+d/dt ∂T/∂v - ∂T/∂q), F_int = ∂V/∂q + c̄ v, F_ext = (q̄1 cos ω̄1 τ, 0, 0) with q̄1, ω̄1 the DS's
+parameters z (:data:`.plugins.FORCING_Z`, set per run: one library serves a continuation in q1 or ω1).  The gaps are
 h_i(q) = y(O_{i+1}) + h (metres, the wall h below O_1; Eq. 36 times l1), with their Jacobians
 and the time derivatives of the Jacobians (what Siconos' event-driven scheme needs for the
 gap accelerations).
@@ -29,6 +30,8 @@ from __future__ import annotations
 import math
 
 import sympy as sp
+
+from .plugins import FORCING_Z
 
 __all__ = ["derive", "c_source", "PLUGINS", "RELATION_PLUGINS"]
 
@@ -80,7 +83,10 @@ def derive(physical) -> dict:
     fgyr = (dM_dt * v - dT_dq).applyfunc(sp.expand)
     damping = sp.Matrix([sp.Float(c) for c in ph.joint_damping])
     fint = sp.Matrix([sp.diff(potential, qi) for qi in q]) + sp.matrix_multiply_elementwise(damping, v)
-    fext = sp.Matrix([sp.Float(ph.forcing_amplitude) * sp.cos(sp.Float(ph.forcing_frequency) * tau), 0, 0])
+    # the forcing's amplitude and frequency are the DS's parameters z (FORCING_Z), not constants:
+    # a continuation in q1 or ω1 runs every value on one compiled library
+    amp, freq = sp.symbols(FORCING_Z)
+    fext = sp.Matrix([amp * sp.cos(freq * tau), 0, 0])
     out = {"q": q, "v": v, "tau": tau, "M": M, "fgyr": fgyr, "fint": fint, "fext": fext,
            "jac_fgyr_q": fgyr.jacobian(q), "jac_fgyr_v": fgyr.jacobian(v),
            "jac_fint_q": fint.jacobian(q), "jac_fint_v": fint.jacobian(v)}
@@ -95,9 +101,10 @@ def derive(physical) -> dict:
     return out
 
 
-def _body(expr: sp.Matrix, *, uses_q: bool = True, uses_v: bool = False, uses_time: bool = False) -> str:
+def _body(expr: sp.Matrix, *, uses_q: bool = True, uses_v: bool = False, uses_time: bool = False,
+          uses_z: bool = False) -> str:
     """C statements writing ``expr`` column-major into ``out`` (common subexpressions
-    eliminated), from the arrays ``qa`` (and ``va``) and ``time``."""
+    eliminated), from the arrays ``qa`` (and ``va``), ``time`` and the parameters ``z``."""
     flat = [expr[i, j] for j in range(expr.cols) for i in range(expr.rows)]
     subs, reduced = sp.cse(flat, symbols=sp.numbered_symbols("w"))
     lines = [f"  const double q{i} = qa[{i}];" for i in range(3)] if uses_q else []
@@ -105,6 +112,8 @@ def _body(expr: sp.Matrix, *, uses_q: bool = True, uses_v: bool = False, uses_ti
         lines += [f"  const double v{i} = va[{i}];" for i in range(3)]
     if uses_time:
         lines.append("  const double tau = time;")
+    if uses_z:
+        lines += [f"  const double {name} = z[{i}];" for i, name in enumerate(FORCING_Z)]
     lines += [f"  const double {s} = {sp.ccode(val)};" for s, val in subs]
     lines += [f"  out[{i}] = {sp.ccode(val)};" for i, val in enumerate(reduced)]
     return "\n".join(lines)
@@ -126,7 +135,7 @@ def c_source(ops: dict) -> str:
                    f"{{\n{_body(ops[name], uses_v=True, uses_time=True)}\n}}\n")
     # VectorFunctionOfTime: (t, n, out, nz, z)
     fns.append("void fext(double time, unsigned int n, double *out, unsigned int nz, double *z)\n"
-               f"{{\n{_body(ops['fext'], uses_q=False, uses_time=True)}\n}}\n")
+               f"{{\n{_body(ops['fext'], uses_q=False, uses_time=True, uses_z=True)}\n}}\n")
     for k in (1, 2, 3):
         # FPtr3 (h, G0): (sizeOfq, q, sizeOfy, out, nz, z)
         for name in (f"gap{k}", f"jac_gap{k}"):

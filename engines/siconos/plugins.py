@@ -1,8 +1,10 @@
 """The Siconos plugins of a chain: C source from :mod:`.equations`, compiled once with gcc into
 mbxval's cache folder (``siconos/`` under :func:`mbxval.engines.plumbing.cache_dir`).
 
-The library is named by a hash of the physical parameters and of this package's generator, so
-a second engine for the same chain (any process) loads the compiled file without SymPy work.
+The library is named by a hash of the physical parameters it compiles in (all but the forcing,
+which each run passes as the DS's parameters z) and of this package's generator, so a second
+engine for the same chain (any process), at any forcing, loads the compiled file without SymPy
+work.
 Siconos is given the library as an absolute path without the ``.so`` suffix (its plugin
 manager appends it).
 """
@@ -18,18 +20,27 @@ from mbxval.reference.results import EngineError
 
 from ..plumbing import cache_dir, find_compiler
 
-__all__ = ["plugin_library", "GENERATOR_VERSION"]
+__all__ = ["plugin_library", "forcing_z", "GENERATOR_VERSION", "FORCING_Z"]
+
+#: the dynamical system's parameters z, read by the ``fext`` plugin: the forcing's amplitude
+#: q̄1 and frequency ω̄1 (physical units), given per run (:func:`forcing_z`), not compiled in
+FORCING_Z = ("forcing_amplitude", "forcing_frequency")
 
 #: bump when :mod:`.equations` changes what it writes
-GENERATOR_VERSION = "3"
+GENERATOR_VERSION = "4"
 
 
 def _key(physical) -> str:
     ph = physical
-    fields = (ph.mass, ph.length, ph.com, ph.inertia, ph.gravity, ph.joint_damping,
-              ph.forcing_amplitude, ph.forcing_frequency, ph.wall_depth)
+    # the forcing is not compiled in (the DS's parameters z, FORCING_Z)
+    fields = (ph.mass, ph.length, ph.com, ph.inertia, ph.gravity, ph.joint_damping, ph.wall_depth)
     text = GENERATOR_VERSION + repr(tuple(map(repr, fields)))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def forcing_z(physical) -> list[float]:
+    """The DS's parameters z of ``physical``, in the order of :data:`FORCING_Z`."""
+    return [float(getattr(physical, name)) for name in FORCING_Z]
 
 
 def plugin_library(physical) -> str:

@@ -29,7 +29,7 @@ from mbxval.reference.geometry import RELATIVE as T_REL
 from mbxval.reference.params import PhysicalParams, scaling
 
 from .connection import Worker, siconos_version
-from .plugins import plugin_library
+from .plugins import forcing_z, plugin_library
 
 __all__ = ["SiconosProbe", "probes"]
 
@@ -61,6 +61,7 @@ class SiconosProbe:
             q, v = (T_REL @ x[:3]).tolist(), (self.alpha * (T_REL @ x[3:])).tolist()
             ph = self.physical
             out = self.worker.call({"op": "probe", "library": self.library, "q": q, "v": v,
+                                    "forcing": forcing_z(self.physical),
                                     "tau": float(t) / self.alpha, "wall": math.isfinite(ph.wall_depth),
                                     "restitution": float(ph.restitution)})
             self._cache = (key, {k: np.asarray(val, float) for k, val in out.items()})

@@ -47,6 +47,7 @@ class Model:
     def __init__(self, req: dict, q, v, tau0: float, tau1: float):
         lib = req["library"]  # absolute path, without '.so'
         self.ds = sk.LagrangianDS(np.array(q, float), np.array(v, float))
+        self.ds.setzPtr(np.array(req["forcing"], float))  # fext's parameters (FORCING_Z)
         self.ds.setComputeMassFunction(lib, "mass")
         for setter, fn in DS_PLUGINS:
             getattr(self.ds, setter)(lib, fn)

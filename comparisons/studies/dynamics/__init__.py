@@ -4,7 +4,7 @@ compliant wall at three stiffnesses with its order of convergence) and the attra
 (:mod:`.attractors`: basin fractions of Figs. 5a/6a and Table 1's spectra per engine),
 orchestrated by :mod:`.study` into one engine × transition matrix.
 """
-from .study import DynamicsResult, DynamicsSettings, dynamics
+from .study import QUICK_SETTINGS, DynamicsResult, DynamicsSettings, dynamics
 from .transitions import (
     QUICK,
     TRANSITIONS,
@@ -16,6 +16,6 @@ from .transitions import (
     transition_spec,
 )
 
-__all__ = ["dynamics", "DynamicsResult", "DynamicsSettings", "TRANSITIONS", "QUICK",
+__all__ = ["dynamics", "DynamicsResult", "DynamicsSettings", "QUICK_SETTINGS", "TRANSITIONS", "QUICK",
            "TransitionSpec", "transition_spec", "engine_plan", "convergence_order", "locate",
            "reference_orbit"]

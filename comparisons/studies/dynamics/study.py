@@ -42,10 +42,18 @@ from .transitions import (
     transition_spec,
 )
 
-__all__ = ["DynamicsSettings", "DynamicsResult", "dynamics"]
+__all__ = ["DynamicsSettings", "DynamicsResult", "dynamics", "QUICK_SETTINGS"]
 
 #: the rigid engine every difference is taken from
 RIGID = "reference"
+#: what ``--quick`` changes in :class:`DynamicsSettings`: period maps at rtol 1e-10 for its two
+#: period-1 transitions, which it locates there as at 1e-12 (the four perturbation-tangent
+#: engines within 6.6e-10 of the reference, ``reports/dynamics``); not the period-5 and -7
+#: orbits, whose 5 or 7 periods compound a map's error: Siconos event-driven misses the
+#: period-7 Neimark-Sacker point at 1e-10 and locates it within 4e-8 at 1e-12
+QUICK_SETTINGS = {"rtol": 1e-10}
+
+
 @dataclass(frozen=True)
 class DynamicsSettings:
     """The numbers of the study.  budget: seconds per cell (engine × transition × stiffness),
@@ -56,15 +64,13 @@ class DynamicsSettings:
     over a window and its bisection width.
 
     The defaults follow from what the study checks, the rigid engines' agreement to 1e-6
-    (issue #21): each transition located to a tenth of that, on period maps at rtol 1e-10,
-    whose error (~1e-11 per period) moves a transition by far less (measured: the four
-    perturbation-tangent engines within 6.6e-10 of the reference on the 6d fold and blue's NS
-    point, ``reports/dynamics``).  A finer study passes finer ones (``--locate-tol``,
-    ``--rtol``)."""
+    (issue #21): each transition located to a tenth of that, on period maps at rtol 1e-12,
+    where the perturbation tangent's step ε = 1e-5 is derived (``OrbitSettings``: its error
+    ~4e-8 on blue).  ``--quick``'s two period-1 transitions run at :data:`QUICK_SETTINGS`."""
 
     budget: float = 120.0
     locate_tol: float = 1e-7
-    rtol: float = 1e-10
+    rtol: float = 1e-12
     tangent_eps: float = 1e-5
     sweep_points: int = 12
     sweep_tol: float = 1e-6
@@ -355,15 +361,15 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
 
     engines: names (default every available engine; the reference is always run, first: its
     values are the differences' origin); quick: the transitions of :data:`~.transitions.QUICK`
-    and no compliant walls or sweeps (stated in ``left_out``); settings: the numbers
-    (:class:`DynamicsSettings`, the same for ``quick``); transitions: keys of
+    and no compliant walls or sweeps (stated in ``left_out``), at :data:`QUICK_SETTINGS` unless
+    ``settings`` are given; transitions: keys of
     :data:`~.transitions.TRANSITIONS` to run instead; run: where the cells run (their store,
     resume, progress).
     """
     from mbxval.engines import available_engines
     t0 = time.perf_counter()
     run = run or SweepOptions()
-    s = settings or DynamicsSettings()
+    s = settings or DynamicsSettings(**(QUICK_SETTINGS if quick else {}))
     engines = list(dict.fromkeys([RIGID, *(engines or available_engines())]))
     keys = list(transitions) if transitions else ([k for k in QUICK] if quick
                                                   else [t.key for t in TRANSITIONS])
