@@ -234,20 +234,27 @@ def test_a_fold_already_bracketed_within_the_tolerance_is_located_not_passed():
 
 
 def test_the_projection_waits_for_each_kinds_cost_and_counts_only_the_work_left():
-    """A cell's projection (the watch of its tally): silent until a cost is measured (each
-    kind's first call holds the engine's construction), a kind not yet measured costed from
-    the other by its runs per period, then the seconds spent plus the work left at those
-    costs against the budget."""
+    """A cell's projection (the watch of its tally): from first calls alone (whose time may
+    hold the engine's construction) only past twice the budget, a kind not yet measured costed
+    from the other by its runs per period, then the seconds spent plus the work left at the
+    measured costs against the budget."""
     import time
 
     from mbxval.comparisons.studies.dynamics.transitions import OverBudget, _projection
 
     def tally(flow, tangent):
-        return {k: {"calls": 2, "done": d, "periods": p, "seconds": s, "runs": 13}
+        return {k: {"calls": 2 if d else 0, "done": d, "periods": p, "seconds": s, "runs": 13,
+                    "first": (1.0, s / max(p, 1))}
                 for k, (d, p, s) in (("flow", flow), ("tangent", tangent))}
 
     watch = _projection({"flow": 100.0, "tangent": 50.0}, 100.0, time.perf_counter())
-    watch(tally((0, 0, 0.0), (0, 0, 0.0)))           # no cost measured yet: no verdict
+    first = {"flow": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": 1},
+             "tangent": {"calls": 1, "done": 5.0, "periods": 0.0, "seconds": 0.0, "runs": 13,
+                         "first": (5.0, 15.0)}}
+    watch(first)        # from a first call alone: 100 × 3/13 + 45 × 3 = 158 s, under twice 100
+    first["tangent"]["first"] = (5.0, 25.0)
+    with pytest.raises(OverBudget):   # 100 × 5/13 + 45 × 5 = 263 s: past twice the budget
+        watch(first)
     with pytest.raises(OverBudget):                  # a tangent's cost, 13 runs of a run's:
         watch(tally((0, 0, 0.0), (10, 9, 26.0)))     # 100 × 2/9 + 40 × 26/9 = 138 s left
     watch(tally((10, 9, 0.9), (10, 9, 9.0)))         # 90 × 0.1 + 40 × 1 = 49 s left

@@ -134,15 +134,25 @@ def _projection(work: dict | None, budget: float, t0: float):
     ('flow', 'tangent') still to run: of a continuation cell, those the reference's own
     location of the transition through its perturbation tangent integrated (the same
     shooting, continuation and location steps); of a sweep cell, its points' periods
-    (:func:`cell_periods`) -- at the cell's own measured seconds per period of each kind
-    (after each kind's first call, which holds the engine's construction).  A kind not yet
-    measured is costed from the other by their runs per period (a tangent map's 13 runs of the
-    flow), until it is."""
+    (:func:`cell_periods`) -- at the cell's own measured seconds per period of each kind.  A
+    cost is measured on the calls after each kind's first, whose time may hold the engine's
+    construction; from the first call alone a projection must exceed twice the budget (a
+    period-5 tangent map of a slow engine takes a minute: the second would spend the budget
+    to learn what the first says).  A kind not yet measured is costed from the other by their
+    runs per period (a tangent map's 13 runs of the flow), until it is."""
     def watch(tally):
         if not work:
             return
-        rates = {k: tally[k]["seconds"] / tally[k]["periods"]
-                 for k in ("flow", "tangent") if tally[k]["periods"] > 0}
+        rates, margin = {}, 1.0
+        for k in ("flow", "tangent"):
+            m = tally[k]
+            if m["periods"] > 0:
+                rates[k] = m["seconds"] / m["periods"]
+        if not rates:   # first calls only
+            for k in ("flow", "tangent"):
+                if tally[k]["calls"]:
+                    periods, seconds = tally[k]["first"]
+                    rates[k], margin = seconds / max(periods, 1e-300), 2.0
         if not rates:
             return
         runs = tally["tangent"]["runs"]
@@ -158,7 +168,7 @@ def _projection(work: dict | None, budget: float, t0: float):
             left += rates[kind] * rest
             how.append(f"{rates[kind]:.2g} s per period of a "
                        f"{'tangent map' if kind == 'tangent' else 'run'} × {rest:.0f} periods")
-        if spent + left > budget:
+        if spent + left > margin * budget:
             raise OverBudget(f"stopped after {spent:.0f} s: projected {spent + left:.0f} s "
                              f"({' and '.join(how)} still to run) over its budget of {budget:g} s")
     return watch
