@@ -264,3 +264,18 @@ def test_the_projection_waits_for_each_kinds_cost_and_counts_only_the_work_left(
     sweep = _projection({"flow": 100.0}, 10.0, time.perf_counter())
     with pytest.raises(OverBudget):
         sweep(tally((20, 19, 1.9 * 19), (0, 0, 0.0)))  # 80 × 1.9 s: a sweep has no tangents
+
+
+def test_a_continuation_cell_is_not_run_only_past_twice_its_budget_from_the_probe():
+    """Before it runs, a continuation cell is estimated from one probed period map of its engine
+    at its options × the reference's work on the transition (a tangent map's period 13 runs):
+    one measurement, so it is left out only past twice the budget; below, it runs and
+    projects its own time."""
+    from mbxval.comparisons.studies.dynamics.study import _estimate
+    plan = {"engine": "pinocchio", "method": "continuation"}
+    work = {"flow": 100.0, "tangent": 10.0}            # 100 + 13 × 10 = 230 periods
+    rates = {("pinocchio", ()): 0.5}                   # 115 s
+    assert _estimate(FOLD, plan, {}, {}, work=work, flow_rates=rates, budget=60.0) is None
+    est, how = _estimate(FOLD, plan, {}, {}, work=work, flow_rates=rates, budget=50.0)
+    assert est == 115.0 and "230 periods" in how
+    assert _estimate(FOLD, plan, {}, {}, work=work, flow_rates={}, budget=1.0) is None

@@ -13,11 +13,12 @@ budget buys the cells that can finish.  A continuation cell projects its own tim
 (:class:`.transitions.OverBudget`): the work left -- the periods of maps and tangent maps the
 reference's own location of the transition through its perturbation tangent integrated
 (:func:`_perturbation_work`) -- at the cell's measured seconds per period, and stops as 'over
-budget', with the projection, as soon as it exceeds the budget.  A sweep engine's cost per
-period is probed first (:func:`.attractors.probe_cost`), and a sweep cell whose estimate
-(:func:`_estimate`: that cost × :func:`.transitions.cell_periods`) exceeds the budget is not
-run: its cell says 'over budget' with the estimate.  A sweep engine's differences are taken from the reference's own sweep
-of the same window (:attr:`DynamicsResult.sweep_reference_values`), not from its
+budget', with the projection, as soon as it exceeds the budget; before it runs, that work at
+one probed period map of the engine (:func:`_flow_rates`) past twice the budget, and it is not
+run.  A sweep engine's cost per period is probed first (:func:`.attractors.probe_cost`), and a
+sweep cell whose estimate (:func:`_estimate`: that cost × :func:`.transitions.cell_periods`)
+exceeds the budget is not run; a cell not run says 'over budget' with the estimate.  A sweep
+engine's differences are taken from the reference's own sweep of the same window (:attr:`DynamicsResult.sweep_reference_values`), not from its
 continuation values: the sweep's bias is the method's, not the engine's.
 """
 from __future__ import annotations
@@ -236,16 +237,32 @@ class DynamicsResult:
         return str(path)
 
 
-def _estimate(spec, plan: dict, options: dict, costs: dict,
-              sweep_points: int = 12) -> tuple[float, str] | None:
-    """(seconds, how) a sweep cell is estimated to take: the engine's probed seconds per period
-    at its defaults (:func:`.attractors.probe_cost`) × its relative work at ``options`` ×
-    :func:`.transitions.cell_periods`; None for a continuation cell (it projects its own time
-    from its first maps, :class:`.transitions.OverBudget`) or an engine that could not be
-    probed."""
+def _estimate(spec, plan: dict, options: dict, costs: dict, sweep_points: int = 12,
+              work: dict | None = None, flow_rates: dict | None = None,
+              budget: float = math.inf) -> tuple[float, str] | None:
+    """(seconds, how) a cell is estimated to take before it runs, or None (it runs).
+
+    A sweep cell: the engine's probed seconds per period at its defaults (:func:`.attractors.
+    probe_cost`) × its relative work at ``options`` × :func:`.transitions.cell_periods`,
+    compared with the budget.  A continuation cell: the seconds of one period map at its
+    options (``flow_rates``, :func:`_flow_rates`) × the reference's
+    work on it (``work``: periods of runs, and of tangent maps at their 13 runs each); one
+    measurement, not yet the cell's own costs, so only an estimate past twice the budget is
+    returned (the rule of a cell's projection from its first calls, :class:`.transitions.
+    OverBudget`); below it the cell runs and projects its own time."""
     from mbxval.engines import get_engine
+    if plan["method"] == "continuation":
+        rate = (flow_rates or {}).get((plan["engine"], tuple(sorted(options.items()))))
+        if rate is None or not work:
+            return None
+        periods = work["flow"] + 13 * work["tangent"]
+        est = rate * periods
+        if est <= 2.0 * budget:
+            return None
+        return est, (f"{rate:.2g} s per period of its map × {periods:.0f} periods, the reference's "
+                     "work on it through its perturbation tangent")
     probe = costs.get(plan["engine"])
-    if probe is None or plan["method"] != "sweep":
+    if probe is None:
         return None
     c = probe[0]
     rel = get_engine(plan["engine"]).relative_work(options, load_scenario(spec.seed)) if options else 1.0
@@ -253,6 +270,35 @@ def _estimate(spec, plan: dict, options: dict, costs: dict,
     return c * rel * periods, (f"{c:.2g} s per period" + (f" × {rel:.3g} (its work at "
                                f"{', '.join(f'{k} {v:g}' for k, v in options.items())})"
                                if options else "") + f" × {periods:.0f} periods")
+
+
+def _flow_rates(engines, plans, orbits, s: DynamicsSettings) -> dict:
+    """(engine, options) -> seconds per period of a period map of blue's orbit (4 impacts per
+    period, the study's commonest; the second of two maps, the first holding the engine's
+    construction) at the cell's options, for the continuation engines: what :func:`_estimate`
+    multiplies the reference's work by.  An engine whose map fails here has no rate (its
+    cells run and say why)."""
+    from ..continuation.orbits import OrbitSettings, PeriodMaps, period_map
+    settings = OrbitSettings(**_orbit_settings(s))
+    spec = transition_spec("blue NS")
+    sc = load_scenario(spec.seed).with_params(q1=spec.start)
+    x = orbits[spec.key]["state"] if spec.key in orbits else reference_orbit(spec)["state"]
+    out = {}
+    for e in engines:
+        plan = plans[e]
+        if e == RIGID or plan["method"] != "continuation":
+            continue
+        for v in (plan["values"] if plan["compliant"] else [None]):
+            options = {} if v is None else {plan["setting"]: v}
+            maps = PeriodMaps(sc, e, options)
+            try:
+                period_map(sc.params, x, 1, settings, variational=False, maps=maps)
+                t0 = time.perf_counter()
+                period_map(sc.params, x, 1, settings, variational=False, maps=maps)
+            except Exception:  # noqa: BLE001 - the cell's own run says why
+                continue
+            out[(e, tuple(sorted(options.items())))] = time.perf_counter() - t0
+    return out
 
 
 def _probe_costs(engines, plans) -> dict:
@@ -291,7 +337,7 @@ def _perturbation_work(specs, orbits, s: DynamicsSettings) -> dict:
 
 
 def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, costs: dict,
-           work: dict):
+           work: dict, flow_rates: dict):
     """The cells to run (key, task), what ``quick`` leaves out, and the records of the cells
     not run because their estimate (:func:`_estimate`) exceeds the budget."""
     orbit_settings = _orbit_settings(s)
@@ -308,7 +354,8 @@ def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, cost
             for v in values:
                 options = {} if v is None else {plan["setting"]: v}
                 key = f"{e}/{spec.key}/{v}"
-                est = _estimate(spec, plan, options, costs, s.sweep_points) if e != RIGID else None
+                est = (_estimate(spec, plan, options, costs, s.sweep_points, work.get(spec.key),
+                                 flow_rates, s.budget) if e != RIGID else None)
                 if est is not None and est[0] > s.budget:
                     skipped[key] = {"engine": e, "transition": spec.key, "orbit": spec.orbit,
                                     "kind": spec.kind, "method": plan["method"], "options": options,
@@ -385,7 +432,9 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
                          plans)
     perturbed = _perturbation_work(specs, orbits, s)
     work = {k: r["work"] for k, r in perturbed.items() if r["status"] == "ok"}
-    items, left, skipped = _tasks(engines, specs, plans, orbits, s, quick, costs, work)
+    rates = _flow_rates([e for e in engines if not (quick and plans[e]["compliant"])], plans,
+                        orbits, s)
+    items, left, skipped = _tasks(engines, specs, plans, orbits, s, quick, costs, work, rates)
     if quick:
         left.insert(0, "transitions other than " + ", ".join(QUICK) + " not run in --quick")
     config = {"study": "dynamics", "settings": dataclasses.asdict(s), "keys": sorted(k for k, _ in items)}
