@@ -375,7 +375,30 @@ def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, cost
                 items.append((key, task))
                 if e == RIGID and sweeps:   # the sweep engines' origin (DynamicsResult)
                     items.append((f"{e}/{spec.key}/sweep", {**task, "method": "sweep"}))
-    return items, left, skipped
+    return _longest_first(items, costs, work, flow_rates, s), left, skipped
+
+
+def _longest_first(items, costs, work, flow_rates, s: DynamicsSettings):
+    """The cells in the order the workers take them: by their expected seconds (capped at the
+    budget), longest first, so that the last cell a worker takes is a short one and no worker
+    waits long for another's (a longest-processing-time schedule; the order changes no
+    result).  Expected: a continuation cell's probed map × the reference's work, a sweep
+    cell's estimate, nothing known: the budget (a cell of an unprobed engine may be long)."""
+    def expected(item):
+        task = item[1]
+        if task["engine"] == RIGID:
+            return 0.0
+        plan = {"engine": task["engine"], "method": task["method"]}
+        rate = flow_rates.get((task["engine"], tuple(sorted(task["options"].items()))))
+        w = work.get(task["transition"])
+        if task["method"] == "continuation":
+            sec = None if rate is None or not w else rate * (w["flow"] + 13 * w["tangent"])
+        else:
+            est = _estimate(transition_spec(task["transition"]), plan, task["options"], costs,
+                            s.sweep_points)
+            sec = None if est is None else est[0]
+        return min(s.budget if sec is None else sec, s.budget)
+    return sorted(items, key=expected, reverse=True)
 
 
 def _cell_order(engines, specs):
