@@ -43,7 +43,8 @@ from ..laws import ErrorLaw, step_law, tolerance_law
 from ..plumbing import EngineOptionError, Option, Stop, WallClock, parse_options
 from ..protocol import Capabilities, Engine, RawRun
 from .connection import shared_worker, siconos_version
-from .plugins import forcing_z, plugin_library
+from .forcing import forcing_z
+from .plugins import plugin_library
 from .workprecision import EVENT_DRIVEN, MOREAU_JEAN
 
 __all__ = ["SiconosEventDrivenEngine", "SiconosMoreauJeanEngine", "T_REL", "T_ABS", "segments"]

@@ -17,7 +17,7 @@ engine's own coordinates -- the relative joint angles q = (θ1, θ2, θ3), θ1 =
 
 so that M = ∂²T/∂v², F_gyr = (∂M/∂q · v) v - ∂T/∂q (the Coriolis and centrifugal terms of
 d/dt ∂T/∂v - ∂T/∂q), F_int = ∂V/∂q + c̄ v, F_ext = (q̄1 cos ω̄1 τ, 0, 0) with q̄1, ω̄1 the DS's
-parameters z (:data:`.plugins.FORCING_Z`, set per run: one library serves a continuation in q1 or ω1).  The gaps are
+parameters z (:data:`.forcing.FORCING_Z`, set per run: one library serves a continuation in q1 or ω1).  The gaps are
 h_i(q) = y(O_{i+1}) + h (metres, the wall h below O_1; Eq. 36 times l1), with their Jacobians
 and the time derivatives of the Jacobians (what Siconos' event-driven scheme needs for the
 gap accelerations).
@@ -31,7 +31,7 @@ import math
 
 import sympy as sp
 
-from .plugins import FORCING_Z
+from .forcing import FORCING_Z
 
 __all__ = ["derive", "c_source", "PLUGINS", "RELATION_PLUGINS"]
 

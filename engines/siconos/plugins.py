@@ -20,11 +20,7 @@ from mbxval.reference.results import EngineError
 
 from ..plumbing import cache_dir, find_compiler
 
-__all__ = ["plugin_library", "forcing_z", "GENERATOR_VERSION", "FORCING_Z"]
-
-#: the dynamical system's parameters z, read by the ``fext`` plugin: the forcing's amplitude
-#: q̄1 and frequency ω̄1 (physical units), given per run (:func:`forcing_z`), not compiled in
-FORCING_Z = ("forcing_amplitude", "forcing_frequency")
+__all__ = ["plugin_library", "GENERATOR_VERSION"]
 
 #: bump when :mod:`.equations` changes what it writes
 GENERATOR_VERSION = "4"
@@ -32,15 +28,10 @@ GENERATOR_VERSION = "4"
 
 def _key(physical) -> str:
     ph = physical
-    # the forcing is not compiled in (the DS's parameters z, FORCING_Z)
+    # the forcing is not compiled in (the DS's parameters z, .forcing.FORCING_Z)
     fields = (ph.mass, ph.length, ph.com, ph.inertia, ph.gravity, ph.joint_damping, ph.wall_depth)
     text = GENERATOR_VERSION + repr(tuple(map(repr, fields)))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-
-def forcing_z(physical) -> list[float]:
-    """The DS's parameters z of ``physical``, in the order of :data:`FORCING_Z`."""
-    return [float(getattr(physical, name)) for name in FORCING_Z]
 
 
 def plugin_library(physical) -> str:

@@ -29,7 +29,8 @@ from mbxval.reference.geometry import RELATIVE as T_REL
 from mbxval.reference.params import PhysicalParams, scaling
 
 from .connection import Worker, siconos_version
-from .plugins import forcing_z, plugin_library
+from .forcing import forcing_z
+from .plugins import plugin_library
 
 __all__ = ["SiconosProbe", "probes"]
 
