@@ -27,13 +27,13 @@ def counted_periods(watch=None):
     carrying the tangent), an orbit's measures k, a sweep point its transient and sampled
     periods.  By kind, ``tally["flow"]`` (runs without the tangent) and ``tally["tangent"]``
     (tangent maps): ``done``, the periods of their calls, ``runs``, the runs per period of the
-    last call, ``first``, (periods, seconds) of the first call (whose time may hold an engine's
+    last call (None before one), ``first``, (periods, seconds) of the first call (whose time may hold an engine's
     construction), and ``periods``, ``seconds`` of the calls after it, from which a cost per
     period is measured.  ``watch(tally)`` is called after every counted call (a
     study's projection of its cost; what it raises ends the block's work)."""
     tally = {"periods": 0.0, "watch": watch,
-             "flow": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": 1},
-             "tangent": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": 13}}
+             "flow": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": None},
+             "tangent": {"calls": 0, "done": 0.0, "periods": 0.0, "seconds": 0.0, "runs": None}}
     _TALLIES.append(tally)
     try:
         yield tally

@@ -39,6 +39,7 @@ from mbxval.reference.scenario import Scenario, scenario_from_params
 from .._metering import metered
 
 __all__ = ["OrbitSettings", "PeriodMaps", "MapEval", "Shooting", "OrbitMeasures", "period_map",
+           "PERTURBATION_RUNS",
            "newton_orbit", "param_derivative", "orbit_measures", "multipliers", "angle_residual",
            "with_value"]
 
@@ -176,6 +177,11 @@ class PeriodMaps:
 #: the maps of callers that give parameters only: the reference engine
 _REFERENCE = PeriodMaps()
 
+#: runs per period of a perturbation tangent map, by its differences: the nominal run and
+#: ±ε along six directions (central), or +ε (forward)
+PERTURBATION_RUNS = {"central": 13, "forward": 7}
+
+
 def with_value(params: NondimParams, param: str, value: float) -> NondimParams:
     """``params`` with the non-dimensional parameter ``param`` set to ``value``."""
     if param not in NONDIM_FIELDS:
@@ -244,7 +250,7 @@ def period_map(params: NondimParams, x, k: int = 1, settings: OrbitSettings | No
     tan = eng.tangent(x, 0.0, method=settings.tangent, eps=settings.tangent_eps,
                       scheme=settings.tangent_scheme)
     perturbed = (maps or _REFERENCE).tangent_method(params, settings) == "perturbation"
-    runs = (13 if settings.tangent_scheme == "central" else 7) if perturbed else 1
+    runs = PERTURBATION_RUNS[settings.tangent_scheme] if perturbed else 1
     try:
         with metered("tangent", k, runs):
             step = tan.advance(t1, np.eye(6))

@@ -18,8 +18,9 @@ one probed period map of the engine (:func:`_flow_rates`) past twice the budget,
 run.  A sweep engine's cost per period is probed first (:func:`.attractors.probe_cost`), and a
 sweep cell whose estimate (:func:`_estimate`: that cost × :func:`.transitions.cell_periods`)
 exceeds the budget is not run; a cell not run says 'over budget' with the estimate.  A sweep
-engine's differences are taken from the reference's own sweep of the same window (:attr:`DynamicsResult.sweep_reference_values`), not from its
-continuation values: the sweep's bias is the method's, not the engine's.
+engine's differences are taken from the reference's own sweep of the same window
+(:attr:`DynamicsResult.sweep_reference_values`), not from its continuation values: the sweep's
+bias is the method's, not the engine's.
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ from mbxval.engines import make_engine
 from mbxval.reference import load_scenario
 
 from .._execution import SweepOptions, execute, open_store
+from ..continuation.orbits import PERTURBATION_RUNS, OrbitSettings, PeriodMaps, period_map
 from .transitions import (
     QUICK,
     TRANSITIONS,
@@ -252,13 +254,10 @@ def _estimate(spec, plan: dict, options: dict, costs: dict, sweep_points: int = 
     OverBudget`); below it the cell runs and projects its own time."""
     from mbxval.engines import get_engine
     if plan["method"] == "continuation":
-        rate = (flow_rates or {}).get((plan["engine"], tuple(sorted(options.items()))))
-        if rate is None or not work:
+        expected = _continuation_seconds(plan["engine"], options, work, flow_rates)
+        if expected is None or expected[0] <= 2.0 * budget:
             return None
-        periods = work["flow"] + 13 * work["tangent"]
-        est = rate * periods
-        if est <= 2.0 * budget:
-            return None
+        est, rate, periods = expected
         return est, (f"{rate:.2g} s per period of its map × {periods:.0f} periods, the reference's "
                      "work on it through its perturbation tangent")
     probe = costs.get(plan["engine"])
@@ -272,13 +271,25 @@ def _estimate(spec, plan: dict, options: dict, costs: dict, sweep_points: int = 
                                if options else "") + f" × {periods:.0f} periods")
 
 
+def _continuation_seconds(engine: str, options: dict, work: dict | None,
+                          flow_rates: dict | None) -> tuple[float, float, float] | None:
+    """(seconds, s per period, periods) a continuation cell is expected to take: the engine's
+    probed period map at ``options`` (:func:`_flow_rates`) × the reference's ``work`` (periods
+    of runs, and of tangent maps at their central perturbation's runs each); None when either
+    is unknown."""
+    rate = (flow_rates or {}).get((engine, tuple(sorted(options.items()))))
+    if rate is None or not work:
+        return None
+    periods = work["flow"] + PERTURBATION_RUNS["central"] * work["tangent"]
+    return rate * periods, rate, periods
+
+
 def _flow_rates(engines, plans, orbits, s: DynamicsSettings) -> dict:
     """(engine, options) -> seconds per period of a period map of blue's orbit (4 impacts per
     period, the study's commonest; the second of two maps, the first holding the engine's
     construction) at the cell's options, for the continuation engines: what :func:`_estimate`
     multiplies the reference's work by.  An engine whose map fails here has no rate (its
     cells run and say why)."""
-    from ..continuation.orbits import OrbitSettings, PeriodMaps, period_map
     settings = OrbitSettings(**_orbit_settings(s))
     spec = transition_spec("blue NS")
     sc = load_scenario(spec.seed).with_params(q1=spec.start)
@@ -375,28 +386,25 @@ def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, cost
                 items.append((key, task))
                 if e == RIGID and sweeps:   # the sweep engines' origin (DynamicsResult)
                     items.append((f"{e}/{spec.key}/sweep", {**task, "method": "sweep"}))
-    return _longest_first(items, costs, work, flow_rates, s), left, skipped
+    return _longest_first(items, work, flow_rates, s), left, skipped
 
 
-def _longest_first(items, costs, work, flow_rates, s: DynamicsSettings):
+def _longest_first(items, work, flow_rates, s: DynamicsSettings):
     """The cells in the order the workers take them: by their expected seconds (capped at the
     budget), longest first, so that the last cell a worker takes is a short one and no worker
     waits long for another's (a longest-processing-time schedule; the order changes no
-    result).  Expected: a continuation cell's probed map × the reference's work, a sweep
-    cell's estimate, nothing known: the budget (a cell of an unprobed engine may be long)."""
+    result).  Expected: a continuation cell's :func:`_continuation_seconds`, a sweep cell's
+    estimate, nothing known: the budget (a cell of an unprobed engine may be long)."""
     def expected(item):
         task = item[1]
         if task["engine"] == RIGID:
             return 0.0
-        plan = {"engine": task["engine"], "method": task["method"]}
-        rate = flow_rates.get((task["engine"], tuple(sorted(task["options"].items()))))
-        w = work.get(task["transition"])
         if task["method"] == "continuation":
-            sec = None if rate is None or not w else rate * (w["flow"] + 13 * w["tangent"])
+            sec = _continuation_seconds(task["engine"], task["options"],
+                                        work.get(task["transition"]), flow_rates)
+            sec = None if sec is None else sec[0]
         else:
-            est = _estimate(transition_spec(task["transition"]), plan, task["options"], costs,
-                            s.sweep_points)
-            sec = None if est is None else est[0]
+            sec = task["estimate"]
         return min(s.budget if sec is None else sec, s.budget)
     return sorted(items, key=expected, reverse=True)
 

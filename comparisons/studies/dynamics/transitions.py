@@ -41,7 +41,13 @@ from ...analysis.calibration import order_band
 from .._execution import SweepOptions
 from .._metering import counted_periods, uncounted
 from ..continuation.continuation import ContinuationSettings, continuation, scenario_seed
-from ..continuation.orbits import OrbitSettings, PeriodMaps, newton_orbit, orbit_measures
+from ..continuation.orbits import (
+    PERTURBATION_RUNS,
+    OrbitSettings,
+    PeriodMaps,
+    newton_orbit,
+    orbit_measures,
+)
 from ..continuation.records import BranchSeed, complex_pairs
 
 __all__ = ["TransitionSpec", "TRANSITIONS", "QUICK", "transition_spec", "engine_plan", "reference_orbit",
@@ -155,7 +161,7 @@ def _projection(work: dict | None, budget: float, t0: float):
                     rates[k], margin = seconds / max(periods, 1e-300), 2.0
         if not rates:
             return
-        runs = tally["tangent"]["runs"]
+        runs = tally["tangent"]["runs"] or PERTURBATION_RUNS["central"]
         if "flow" not in rates:
             rates["flow"] = rates["tangent"] / runs
         if "tangent" not in rates:
