@@ -245,6 +245,10 @@ class Engine(abc.ABC):
     #: the orbit itself to be near the rigid one (a wall soft enough to change the impact
     #: sequence has other orbits), so these may be stiffer than the report's sweep.
     dynamics_compliance: ClassVar[tuple | None] = None
+    #: options every period map of ``mbxval dynamics`` runs this engine at, for an engine whose
+    #: accuracy is not set by the scenario's rtol (the study's maps run DOPRI5, or the engine's
+    #: own integrator, at rtol 1e-12): its own setting of a map precise enough for shooting
+    dynamics_options: ClassVar[dict] = {}
     #: how ``mbxval bench`` measures the share of time inside the library: "profile" (cProfile
     #: entries whose names contain one of :attr:`library_markers`), "wrap" (timing wrappers
     #: around :meth:`library_functions`) or "" (not measured); in_process: False for an engine

@@ -12,7 +12,10 @@ own sweep of the window; the sweep's bias, sweep minus continuation, is reported
 engine's cost per period is probed first, and a sweep cell estimated past --budget is not run
 and says so with its estimate; every cell projects its own time as it runs and stops as 'over
 budget' once the projection exceeds --budget.  Every transition is located to 1e-7
-(--locate-tol) on period maps at rtol 1e-12 (--rtol; 1e-10 with --quick).  --quick: the 6d
+(--locate-tol) on period maps at rtol 1e-12 (--rtol; 1e-10 with --quick; an engine whose
+error control the rtol does not reach runs its declared dynamics options, Drake's runge_kutta5
+at accuracy 1e-12); a perturbation tangent's cell measures its map's noise first and shoots
+and differences at what that allows.  --quick: the 6d
 fold and blue's Neimark-Sacker point on the rigid event-driven engines only (what it leaves
 out is stated in the result).
 
@@ -117,6 +120,7 @@ def run(args) -> int:
 
 def _write_report(res, out: dict, folder) -> None:
     import json
+    import shlex
     import sys
     from pathlib import Path
 
@@ -124,7 +128,7 @@ def _write_report(res, out: dict, folder) -> None:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     res.to_netcdf(folder / "dynamics.nc")
-    command = "mbxval " + " ".join(a for a in sys.argv[1:] if a != "--quiet")
+    command = "mbxval " + shlex.join(a for a in sys.argv[1:] if a != "--quiet")
     (folder / "summary.json").write_text(json.dumps({**out, "command": command}, indent=1,
                                                     default=str) + "\n", encoding="utf-8")
     (folder / "README.md").write_text(dynamics_markdown(out, command), encoding="utf-8")

@@ -63,8 +63,10 @@ from .continuation.orbits import (
     OrbitSettings,
     PeriodMaps,
     Shooting,
+    map_noise,
     multipliers,
     newton_orbit,
+    noise_settings,
     orbit_measures,
     period_map,
 )
@@ -169,7 +171,7 @@ __all__ = [
     "AttractorGroup", "Attractor", "BasinsResult", "PoincareResult", "StepRun", "StepStudy",
     # continuation of periodic orbits
     "OrbitSettings", "PeriodMaps", "Shooting", "OrbitMeasures", "period_map", "newton_orbit", "orbit_measures",
-    "multipliers", "ContinuationSettings", "continuation", "scenario_seed", "sweep_seeds",
+    "multipliers", "map_noise", "noise_settings", "ContinuationSettings", "continuation", "scenario_seed", "sweep_seeds",
     "KINDS", "OrbitPoint", "LocatedBifurcation", "BranchSeed", "Branch", "ContinuationResult",
     "continuation_summary", "transition_table", "measure_transitions", "transition_table_text",
     "COMMITTED_SWEEP", "TRANSITION_ROLES",

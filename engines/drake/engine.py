@@ -177,6 +177,24 @@ class DrakeEngine(_DrakeEngine):
     default_integrator = "runge_kutta3"
     work_precision = CONTINUOUS
     compliance = ("stiffness", (1e4, 1e6, 1e8))
+    #: the 6d fold is off the rigid one by -5.8e-4, -3.4e-4, -3.4e-5 at k = 1e4, 1e6, 1e8 (local
+    #: orders 0.23 and 1.00 in the contact time, ``mbxval dynamics`` at the report's stiffnesses,
+    #: before this declaration): 1e4 is short of the
+    #: asymptotic range (and blue's Neimark-Sacker point is not in its predicted window there);
+    #: the study's stiffnesses are Exudyn's penalty wall's, so the two compliant walls also
+    #: compare at equal k
+    dynamics_compliance = ("stiffness", (1e6, 1e7, 1e8))
+    #: the study's rtol does not reach Drake's error control: its maps run runge_kutta5 at
+    #: accuracy 1e-12.  An error-controlled map is noisy (its accepted steps change with the
+    #: start), measured by :func:`~mbxval.comparisons.studies.continuation.orbits.map_noise` on
+    #: blue's period map at q1 = 0.78828: at the default (runge_kutta3, accuracy 1e-6) Newton
+    #: shooting never converged to 1e-10 (the study before it measured the noise); runge_kutta5
+    #: falls with the accuracy at an order near 1 (``tests/studies/test_map_noise.py`` prints it
+    #: at 1e-7 and 1e-9) to 3.9e-11-1.2e-10 at 1e-12, 206-299 s a cell of 210-330 periods
+    #: (``reports/dynamics/drake``).  There the central tangent's step rises to 4.4e-5-6.3e-5 and
+    #: its error to ~3e-6 (``noise_settings``): blue's Neimark-Sacker point located to ~1e-7
+    #: (|μ| moves 29 per unit q1 there)
+    dynamics_options = {"integrator": "runge_kutta5", "accuracy": 1e-12}
 
     @classmethod
     def relative_work(cls, options: dict, scenario) -> float:

@@ -177,6 +177,24 @@ def test_engine_plans_follow_the_declarations():
         if plan["compliant"]:
             declared = cls.dynamics_compliance or cls.compliance
             assert plan["setting"] == declared[0] and plan["values"] == list(declared[1])
+            assert len(set(declared[1])) == len(declared[1]) >= 2, name
+        assert plan["options"] == dict(cls.dynamics_options), name
+
+
+def test_declared_dynamics_options_are_the_engines_own():
+    """An engine's ``dynamics_options`` are options it accepts (its parser names a bad one),
+    and they are what its maps run at: Drake's integrator and accuracy in its error law."""
+    from mbxval.engines import available_engines, engine_classes, make_engine
+    from mbxval.reference import load_scenario
+    sc = load_scenario(BLUE.seed)
+    declared = {n: c.dynamics_options for n, c in engine_classes().items() if c.dynamics_options}
+    assert "drake" in declared
+    for name, options in declared.items():
+        if name not in available_engines():
+            continue
+        eng = make_engine(name, sc, **options)
+        for k, v in options.items():
+            assert eng.options[k] == v, (name, k)
 
 
 def test_convergence_order_of_an_exact_power_law():
@@ -279,3 +297,39 @@ def test_a_continuation_cell_is_not_run_only_past_twice_its_budget_from_the_prob
     est, how = _estimate(FOLD, plan, {}, {}, work=work, flow_rates=rates, budget=50.0)
     assert est == 115.0 and "230 periods" in how
     assert _estimate(FOLD, plan, {}, {}, work=work, flow_rates={}, budget=1.0) is None
+
+
+@pytest.mark.parametrize("kind_spec,engine_test,expect", [
+    # blue's NS (down from 0.78828; reference test 4.7e-4 at the start): an engine whose
+    # orbit is already past it there (test < 0) has it beyond the start, above it
+    (BLUE, -4.7e-4, "beyond"),
+    (BLUE, 2 * 4.7e-4, "ahead"),       # twice the reference's distance: a jump ahead
+    (FOLD, 0.5, "start"),              # a fold: always from the start itself
+])
+def test_a_compliant_walls_predicted_start_and_window(monkeypatch, kind_spec, engine_test, expect):
+    """The rules of the compliant wall's predicted start (``_predicted_start``), on synthetic
+    test functions (the engine's at the start against the reference's, the reference's 4.7e-4
+    for blue's NS, 1 - 0.953 for the 6d fold): the predicted value q* on the test function's
+    line (a fold's: on its square-root law), a Neimark-Sacker point past which the engine's
+    orbit already is lies beyond the start, the continuation starts a margin before q* and
+    its window reaches past q*; a fold's continuation starts at the start."""
+    from mbxval.comparisons.studies.dynamics import transitions as tr
+    ref_test = 4.7e-4 if kind_spec.kind == "neimark-sacker" else 1 - 0.953
+
+    class Shot:
+        converged, x = True, np.zeros(6)
+
+    calls = iter([engine_test, ref_test])
+    monkeypatch.setattr(tr, "newton_orbit", lambda *a, **k: Shot())
+    monkeypatch.setattr(tr, "_test_function", lambda *a, **k: next(calls))
+    start, state, move = tr._predicted_start(kind_spec, "maps", {"state": [0.0] * 6},
+                                             studies.OrbitSettings())
+    towards = -1.0 if kind_spec.direction == "down" else 1.0
+    ratio = engine_test / ref_test if kind_spec.kind != "fold" else (engine_test / ref_test) ** 2
+    assert move == pytest.approx((ratio - 1.0) * abs(kind_spec.start - kind_spec.reference))
+    q_star = kind_spec.reference + towards * move
+    if expect == "start":
+        assert start == kind_spec.start
+    else:
+        assert towards * (q_star - start) == pytest.approx(max(kind_spec.width, abs(move) / 3))
+        assert (towards * (start - kind_spec.start) < 0) == (expect == "beyond")

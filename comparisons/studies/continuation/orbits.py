@@ -27,7 +27,7 @@ that constraint, i.e. how close a point that does not hit comes to the wall
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from mbxval.reference.scenario import Scenario, scenario_from_params
 from .._metering import metered
 
 __all__ = ["OrbitSettings", "PeriodMaps", "MapEval", "Shooting", "OrbitMeasures", "period_map",
-           "PERTURBATION_RUNS",
+           "PERTURBATION_RUNS", "TANGENT_CURVATURE", "map_noise", "noise_settings",
            "newton_orbit", "param_derivative", "orbit_measures", "multipliers", "angle_residual",
            "with_value"]
 
@@ -64,7 +64,9 @@ class OrbitSettings:
     the blue orbit |∂³P/∂x³| reaches ~1.4e3 through its impacts and Pinocchio's δ is
     ~2e-13 at rtol 1e-12, so ε = (3δ / |∂³P|)^(1/3) ≈ 1e-5 minimises that bound (~4e-8;
     measured: 2.3e-8 at 1e-5, 2.3e-6 at 1e-4).  Forward differences (7 runs) are off by
-    ε/2 |∂²P| + 2δ/ε: no better than ~3e-6 at any ε (measured: 3.5e-6 at ε = 1e-7).
+    ε/2 |∂²P| + 2δ/ε: no better than ~3e-6 at any ε (measured: 3.5e-6 at ε = 1e-7).  A
+    noisier map (an engine's own error control) raises ε and newton_tol to what its
+    measured noise allows (:func:`map_noise`, :func:`noise_settings`).
     """
 
     rtol: float = 1e-12
@@ -180,6 +182,61 @@ _REFERENCE = PeriodMaps()
 #: runs per period of a perturbation tangent map, by its differences: the nominal run and
 #: ±ε along six directions (central), or +ε (forward)
 PERTURBATION_RUNS = {"central": 13, "forward": 7}
+
+
+#: |∂³P/∂x³| on the blue orbit through its impacts (measured; :class:`OrbitSettings`): the
+#: scale of the central perturbation tangent's truncation error ε²/6 |∂³P|
+TANGENT_CURVATURE = 1.4e3
+#: the probe step of :func:`map_noise`: its smooth part s²/2 |∂²P| (~1e-14) is below the noise
+#: of any integrator the maps run (DOPRI5 at rtol 1e-12: ~1e-14, measured)
+NOISE_STEP = 1e-8
+
+
+def map_noise(params: NondimParams, x, k: int = 1, settings: OrbitSettings | None = None, *,
+              maps: PeriodMaps | None = None, step: float = NOISE_STEP) -> float:
+    """δ: the noise of the engine's period map P^k at ``x``, the largest second difference
+    |P^k(x + s e_j) + P^k(x - s e_j) - 2 P^k(x)| / 2 over the six axes e_j (13 maps, s =
+    ``step``).
+
+    An error-controlled integrator's map is smooth only piecewise: a start moved by far less
+    than its tolerance changes its accepted steps, and the end state jumps by up to its error.
+    A smooth map's second difference is s²/2 |∂²P|, far below any such jump; what is left is
+    that noise, at every s (Drake's runge_kutta5 at accuracy 1e-10: 4.6e-9, 2.7e-9, 3.2e-9 at
+    s = 1e-8, 1e-9, 1e-7; the reference: 1.3e-14 at 1e-8).  It bounds what Newton shooting
+    and the perturbation tangent can resolve on that map (:func:`noise_settings`)."""
+    settings = settings or OrbitSettings()
+    x = np.asarray(x, float)
+
+    def end(y):
+        ev = period_map(params, y, k, settings, variational=False, maps=maps)
+        if not ev.ok:
+            raise SimulationError(f"map_noise: the period map stopped ({ev.message})")
+        return np.asarray(ev.x_end, float)
+
+    centre, worst = end(x), 0.0
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = step
+        worst = max(worst, float(np.abs(end(x + e) + end(x - e) - 2.0 * centre).max()) / 2.0)
+    return worst
+
+
+def noise_settings(settings: OrbitSettings, noise: float) -> OrbitSettings:
+    """``settings`` on a map of noise δ (:func:`map_noise`): Newton's tolerance and the
+    perturbation tangent's step raised to what δ allows, never lowered.
+
+    * newton_tol ≥ 2δ: at the noise floor a Newton iterate's residual is the difference of
+      two maps' noise (x_n - x* = -(J - I)⁻¹ η(x_{n-1}), so P(x_n) - x_n = η(x_n) - η(x_{n-1})),
+      as the probe's second difference is; twice the probe's largest, so that the first
+      iterate at the floor passes, not a lucky one (Drake at accuracy 1e-10: residuals
+      1.9e-9 to 8.8e-9 for fifteen iterations against newton_tol 1e-10, never converged).
+    * tangent_eps ≥ (3δ / |∂³P|)^(1/3) (:data:`TANGENT_CURVATURE`): the step that minimises
+      the central tangent's bound ε²/6 |∂³P| + δ/ε (:class:`OrbitSettings`)."""
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise: must be a finite non-negative number, got {noise!r}")
+    eps = (3.0 * noise / TANGENT_CURVATURE) ** (1.0 / 3.0)
+    return replace(settings, newton_tol=max(settings.newton_tol, 2.0 * noise),
+                   tangent_eps=max(settings.tangent_eps, eps))
 
 
 def with_value(params: NondimParams, param: str, value: float) -> NondimParams:

@@ -195,7 +195,8 @@ class DynamicsResult:
     def to_xarray(self):
         """The matrix (engine × transition: value, difference, reference value, order and its
         band; method and reason as strings) and the cells run (record: engine, transition,
-        setting value, contact time, value, status, wall time)."""
+        setting value, contact time, value, its precision, the map noise a perturbation
+        tangent's cell measured (``map_noise``), status, wall time)."""
         import numpy as np
         import xarray as xr
 
@@ -222,6 +223,8 @@ class DynamicsResult:
                "record_contact_time": ("record", np.array([num(self.contact_times.get(
                    r["engine"], {}).get(str(r.get("setting_value")))) for r in recs])),
                "record_value": ("record", np.array([num(r["value"]) for r in recs])),
+               "record_precision": ("record", np.array([num(r.get("precision")) for r in recs])),
+               "record_map_noise": ("record", np.array([num(r.get("noise")) for r in recs])),
                "record_status": ("record", np.array([r["status"] for r in recs], dtype=object)),
                "record_wall_time": ("record", np.array([r["wall_time"] for r in recs]))}
         return xr.Dataset({**grid, **rec}, coords={"engine": E, "transition": T},
@@ -300,7 +303,7 @@ def _flow_rates(engines, plans, orbits, s: DynamicsSettings) -> dict:
         if e == RIGID or plan["method"] != "continuation":
             continue
         for v in (plan["values"] if plan["compliant"] else [None]):
-            options = {} if v is None else {plan["setting"]: v}
+            options = _cell_options(plan, v)
             maps = PeriodMaps(sc, e, options)
             try:
                 period_map(sc.params, x, 1, settings, variational=False, maps=maps)
@@ -326,6 +329,12 @@ def _probe_costs(engines, plans) -> dict:
         except Exception:  # noqa: BLE001 - a probe that fails: the cell's own run says why
             pass
     return out
+
+
+def _cell_options(plan: dict, value) -> dict:
+    """A cell's engine options: the engine's own for the study's maps (``Engine.dynamics_options``)
+    and a compliant wall's setting at ``value`` (None: a rigid wall)."""
+    return {**plan.get("options", {}), **({} if value is None else {plan["setting"]: value})}
 
 
 def _orbit_settings(s: DynamicsSettings) -> dict:
@@ -363,7 +372,7 @@ def _tasks(engines, specs, plans, orbits, s: DynamicsSettings, quick: bool, cost
         for spec in specs:
             values = plan["values"] if plan["compliant"] else [None]
             for v in values:
-                options = {} if v is None else {plan["setting"]: v}
+                options = _cell_options(plan, v)
                 key = f"{e}/{spec.key}/{v}"
                 est = (_estimate(spec, plan, options, costs, s.sweep_points, work.get(spec.key),
                                  flow_rates, s.budget) if e != RIGID else None)
@@ -468,7 +477,8 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
     items, left, skipped = _tasks(engines, specs, plans, orbits, s, quick, costs, work, rates)
     if quick:
         left.insert(0, "transitions other than " + ", ".join(QUICK) + " not run in --quick")
-    config = {"study": "dynamics", "settings": dataclasses.asdict(s), "keys": sorted(k for k, _ in items)}
+    config = {"study": "dynamics", "settings": dataclasses.asdict(s), "keys": sorted(k for k, _ in items),
+              "options": {k: t["options"] for k, t in sorted(items)}}
     store = open_store(run, study="dynamics", config=config, scenario="q1-0750-07885")
     results, _ = execute(locate, items=items, run=run, store=store, title="dynamics",
                          unit="transitions", total=len(items))

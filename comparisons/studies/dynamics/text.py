@@ -67,6 +67,12 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
         "periods left of these at its own measured seconds per period): ",
         (f"{t} " + (f"{r['difference']:+.1e}" if r.get("difference") is not None
                     else r["status"]) + f" ({r['periods']:.0f} periods)" for t, r in pert.items()))
+    lines += [
+        "A perturbation tangent's cell first measures its period map's noise δ at the start (the "
+        "map noise column: the largest second difference over the six axes at step 1e-8, what an "
+        "error-controlled integrator's changing steps leave) and shoots to 2δ and differences at "
+        "ε = (3δ / |∂³P|)^(1/3) where these exceed the defaults 1e-10 and 1e-5 "
+        "(``noise_settings``).", ""]
     for why in d["left_out"]:
         lines.append(f"* left out: {why}")
     lines += ["", "## Per engine", ""]
@@ -76,10 +82,11 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
         lines += [f"### {e}", "", f"{s['method']}"
                   + (f" ({s['why_sweep']})" if s.get("why_sweep") else "")
                   + f"; tangent {s['tangent']}; impacts {s['impacts']}; "
-                  f"{row['wall_time']:.0f} s in all.", "",
+                  + "".join(f"{k} {v}; " for k, v in (s.get("options") or {}).items())
+                  + f"{row['wall_time']:.0f} s in all.", "",
                   "| transition | kind | setting | value | precision | |μ| (largest 3) | status "
-                  "| periods | estimated s | s |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| map noise | periods | estimated s | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in recs if r["engine"] == e):
             mu = ", ".join(f"{math.hypot(*m):.6f}" for m in (r.get("multipliers") or [])[:3])
             setting = "" if r.get("setting_value") is None else f"{s['setting']} {r['setting_value']:g}"
@@ -91,7 +98,8 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
             work = r.get("periods")
             work = "" if work is None or not math.isfinite(work) or not work else f"{work:.0f}"
             est = "" if r.get("estimate") is None else f"{r['estimate']:.0f}"
+            noise = "" if r.get("noise") is None else f"{r['noise']:.1e}"
             lines.append(f"| {r['transition']} | {r['kind']} | {setting} | {val} | {prec} | {mu} "
-                         f"| {status} | {work} | {est} | {r['wall_time']:.0f} |")
+                         f"| {status} | {noise} | {work} | {est} | {r['wall_time']:.0f} |")
         lines.append("")
     return "\n".join(lines)

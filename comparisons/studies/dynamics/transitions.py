@@ -14,7 +14,10 @@ How an engine is treated is read off its declarations (:func:`engine_plan`), nev
 * a rigid wall whose impacts are *located* (event-driven) and a tangent map (variational, or
   the perturbation tangent of restarts): **continuation** (:func:`locate_by_continuation`,
   shooting and pseudo-arclength of :mod:`..continuation`, each transition located to
-  ``locate_tol``) with its Floquet multipliers there;
+  ``locate_tol``) with its Floquet multipliers there; on a perturbation tangent the cell first
+  measures its map's noise (:func:`~..continuation.orbits.map_noise`: an error-controlled
+  integrator's map is smooth only piecewise) and shoots and differences at what that noise
+  allows (:func:`~..continuation.orbits.noise_settings`);
 * a compliant wall (``Engine.dynamics_compliance``, else ``Engine.compliance``: the option and
   its values from soft to stiff) with
   located events: continuation at each of its stiffnesses, and the fitted order of convergence
@@ -45,7 +48,9 @@ from ..continuation.orbits import (
     PERTURBATION_RUNS,
     OrbitSettings,
     PeriodMaps,
+    map_noise,
     newton_orbit,
+    noise_settings,
     orbit_measures,
 )
 from ..continuation.records import BranchSeed, complex_pairs
@@ -191,7 +196,8 @@ def transition_spec(key: str) -> TransitionSpec:
 def engine_plan(name: str) -> dict:
     """How engine ``name`` is studied, from its declarations: method 'continuation' (a located
     rigid or compliant wall with a tangent map) or 'sweep' (impacts stepped, or no tangent), the
-    tangent, and for a compliant wall its stiffness option and values (``Engine.compliance``)."""
+    tangent, the options its maps run at (``Engine.dynamics_options``), and for a compliant
+    wall its stiffness option and values (``Engine.compliance``)."""
     cls = get_engine(name)
     caps = cls.capabilities
     tangent = spectrum_method(caps)
@@ -201,7 +207,8 @@ def engine_plan(name: str) -> dict:
            if caps.impacts != "located" else "no tangent map (no variational equations, no restart)")
     plan = {"engine": name, "method": "continuation" if flow else "sweep", "tangent": tangent,
             "impacts": caps.impacts, "contact": list(caps.contact), "why_sweep": why,
-            "compliant": cls.compliance is not None, "setting": None, "values": []}
+            "compliant": cls.compliance is not None, "setting": None, "values": [],
+            "options": dict(cls.dynamics_options)}
     comp = cls.dynamics_compliance or cls.compliance
     if comp is not None:
         plan["setting"], plan["values"] = comp[0], [float(v) for v in comp[1]]
@@ -258,7 +265,7 @@ def _test_function(spec, params, sh, settings, maps) -> float:
 
 def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
     """Where a compliant wall's continuation starts, its state there, and how far its transition
-    is predicted to lie from the reference's.
+    is predicted to lie from the reference's (signed: positive in the transition's direction).
 
     The transition moves with the wall's contact time; its predicted value q* is the
     reference's, moved by the reference's distance start -> transition times (ratio - 1), the
@@ -266,6 +273,14 @@ def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
     squared for a fold, whose test function vanishes like sqrt|q1 - q*|).  The continuation then
     starts on the engine's orbit a margin (a third of the move, at least the window's width)
     before q*, reached by Newton shooting from its orbit at start, instead of walking there.
+    An engine's orbit already past a Neimark-Sacker point or a grazing at start (its test
+    function negative there: the transition moved against the direction, beyond the start)
+    has a negative ratio, and q* beyond the start, on the linear test function's line.
+    A fold's continuation starts at the start itself, on the engine's orbit there: its test
+    function follows sqrt|q1 - q*| only near the fold, so a far fold's q* may overshoot, and a
+    start past the fold is on the branch beyond it, where no fold lies ahead (Drake and
+    Exudyn's penalty wall at k = 1e6: the window missed a fold the walk reaches); its ratio is
+    never negative (no orbit past a fold).
     """
     params = _scenario(spec).params
     x = np.asarray(orbit["state"], float)
@@ -278,20 +293,20 @@ def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
             tests.append(_test_function(spec, params, sh, settings, m))
         xs.append(sh.x)
     e, r = tests
-    if not (r > 0 and e > 0):
+    if not (r > 0 and (e > 0 or (e < 0 and spec.kind != "fold"))):
         return spec.start, list(xs[0]), 0.0
     ratio = e / r if spec.kind != "fold" else (e / r) ** 2
     towards = -1.0 if spec.direction == "down" else 1.0
     move = (ratio - 1.0) * abs(spec.start - spec.reference)
     q_star = spec.reference + towards * move
     start = q_star - towards * max(spec.width, abs(move) / 3.0)
-    if towards * (start - spec.start) <= 0:   # not beyond the reference's start: begin there
-        return spec.start, list(xs[0]), abs(move)
+    if spec.kind == "fold" or (e > 0 and towards * (start - spec.start) <= 0):
+        return spec.start, list(xs[0]), move   # begin at the start
     sh = newton_orbit(_scenario(spec).with_params(q1=start).params, xs[0], spec.period,
                       settings, maps=maps)
     if not sh.converged:
-        return spec.start, list(xs[0]), abs(move)
-    return float(start), list(sh.x), abs(move)
+        return spec.start, list(xs[0]), move if e > 0 else 0.0
+    return float(start), list(sh.x), move
 
 
 def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orbit: dict, *,
@@ -302,14 +317,24 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
     Continues the period-k orbit in the transition's direction over its window (with ``predict``,
     from the engine's orbit near its predicted value, :func:`_predicted_start`: a compliant
     wall's transition moves with its contact time) and returns the first located bifurcation of the kind: value,
-    precision (the located bracket's width), Floquet multipliers there.
+    precision (the located bracket's width), Floquet multipliers there.  A perturbation
+    tangent's cell first measures the engine's map noise at the start (:func:`map_noise`;
+    ``noise``) and shoots and differences at what it allows (:func:`noise_settings`:
+    ``newton_tol``, ``tangent_eps``).
     """
     settings = settings or OrbitSettings()
     maps = PeriodMaps(_scenario(spec), engine, options)
+    noise = None
+    params = _scenario(spec).params
+    if maps.tangent_method(params, settings) == "perturbation":
+        noise = map_noise(params, orbit["state"], spec.period, settings, maps=maps)
+        settings = noise_settings(settings, noise)
     start, state, move = (_predicted_start(spec, maps, orbit, settings) if predict
                           else (spec.start, orbit["state"], 0.0))
     towards = -1.0 if spec.direction == "down" else 1.0
-    lo, hi = sorted((start, spec.reference + towards * (1.5 * move + spec.width)))
+    # the window: from the start past the predicted value by half the move and the width
+    q_star = spec.reference + towards * move
+    lo, hi = sorted((start, q_star + towards * (0.5 * abs(move) + spec.width)))
     step = max(spec.step, (hi - lo) / 6.0)
     seed = BranchSeed(label=spec.orbit, value=start, state=tuple(state),
                       period=spec.period, origin="reference")
@@ -322,7 +347,8 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
                                                      stop_at=(spec.kind,)))
     bifs = [b for br in res.branches for b in br.bifurcations if b.kind == spec.kind]
     out = {"window": [lo, hi], "points": sum(len(b.points) for b in res.branches),
-           "tangent": res.settings.get("tangent"), "integrator": res.settings.get("integrator")}
+           "tangent": res.settings.get("tangent"), "integrator": res.settings.get("integrator"),
+           "noise": noise, "newton_tol": settings.newton_tol, "tangent_eps": settings.tangent_eps}
     if not bifs and spec.kind == "fold":
         turned = _turning_point(res, spec.direction)
         if turned is not None:
