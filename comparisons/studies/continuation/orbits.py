@@ -39,7 +39,7 @@ from mbxval.reference.scenario import Scenario, scenario_from_params
 from .._metering import metered
 
 __all__ = ["OrbitSettings", "PeriodMaps", "MapEval", "Shooting", "OrbitMeasures", "period_map",
-           "PERTURBATION_RUNS", "TANGENT_CURVATURE", "map_noise", "noise_settings",
+           "PERTURBATION_RUNS", "TANGENT_CURVATURE", "NOISE_STEP", "map_noise", "noise_settings",
            "newton_orbit", "param_derivative", "orbit_measures", "multipliers", "angle_residual",
            "with_value"]
 
@@ -201,9 +201,9 @@ def map_noise(params: NondimParams, x, k: int = 1, settings: OrbitSettings | Non
     An error-controlled integrator's map is smooth only piecewise: a start moved by far less
     than its tolerance changes its accepted steps, and the end state jumps by up to its error.
     A smooth map's second difference is s²/2 |∂²P|, far below any such jump; what is left is
-    that noise, at every s (Drake's runge_kutta5 at accuracy 1e-10: 4.6e-9, 2.7e-9, 3.2e-9 at
-    s = 1e-8, 1e-9, 1e-7; the reference: 1.3e-14 at 1e-8).  It bounds what Newton shooting
-    and the perturbation tangent can resolve on that map (:func:`noise_settings`)."""
+    that noise (``tests/studies/test_map_noise.py`` prints the reference's and Drake's
+    runge_kutta5 at accuracies 1e-7 and 1e-9).  It bounds what Newton shooting and the
+    perturbation tangent can resolve on that map (:func:`noise_settings`)."""
     settings = settings or OrbitSettings()
     x = np.asarray(x, float)
 
@@ -228,8 +228,8 @@ def noise_settings(settings: OrbitSettings, noise: float) -> OrbitSettings:
     * newton_tol ≥ 2δ: at the noise floor a Newton iterate's residual is the difference of
       two maps' noise (x_n - x* = -(J - I)⁻¹ η(x_{n-1}), so P(x_n) - x_n = η(x_n) - η(x_{n-1})),
       as the probe's second difference is; twice the probe's largest, so that the first
-      iterate at the floor passes, not a lucky one (Drake at accuracy 1e-10: residuals
-      1.9e-9 to 8.8e-9 for fifteen iterations against newton_tol 1e-10, never converged).
+      iterate at the floor passes, not a lucky one (on Drake's noisy map at its default
+      accuracy Newton never reached the default 1e-10, ``DrakeEngine.dynamics_options``).
     * tangent_eps ≥ (3δ / |∂³P|)^(1/3) (:data:`TANGENT_CURVATURE`): the step that minimises
       the central tangent's bound ε²/6 |∂³P| + δ/ε (:class:`OrbitSettings`)."""
     if not (math.isfinite(noise) and noise >= 0):

@@ -478,7 +478,7 @@ def dynamics(engines=None, *, quick: bool = False, run: SweepOptions | None = No
     if quick:
         left.insert(0, "transitions other than " + ", ".join(QUICK) + " not run in --quick")
     config = {"study": "dynamics", "settings": dataclasses.asdict(s), "keys": sorted(k for k, _ in items),
-              "options": {k: t["options"] for k, t in sorted(items)}}
+              "options": {k: t["options"] for k, t in items}}
     store = open_store(run, study="dynamics", config=config, scenario="q1-0750-07885")
     results, _ = execute(locate, items=items, run=run, store=store, title="dynamics",
                          unit="transitions", total=len(items))

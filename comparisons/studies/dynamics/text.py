@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import math
 
+from ..continuation.orbits import NOISE_STEP, OrbitSettings
+
 __all__ = ["dynamics_markdown"]
+
+
+def _sci(v: float) -> str:
+    """1e-08 as 1e-8."""
+    return f"{v:.0e}".replace("e-0", "e-").replace("e+0", "e+")
 
 
 def _order(o: dict | None) -> str:
@@ -67,12 +74,13 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
         "periods left of these at its own measured seconds per period): ",
         (f"{t} " + (f"{r['difference']:+.1e}" if r.get("difference") is not None
                     else r["status"]) + f" ({r['periods']:.0f} periods)" for t, r in pert.items()))
+    base = OrbitSettings()
     lines += [
         "A perturbation tangent's cell first measures its period map's noise δ at the start (the "
-        "map noise column: the largest second difference over the six axes at step 1e-8, what an "
-        "error-controlled integrator's changing steps leave) and shoots to 2δ and differences at "
-        "ε = (3δ / |∂³P|)^(1/3) where these exceed the defaults 1e-10 and 1e-5 "
-        "(``noise_settings``).", ""]
+        "map noise column: the largest second difference over the six axes at step "
+        f"{_sci(NOISE_STEP)}, what an error-controlled integrator's changing steps leave) and "
+        "shoots to 2δ and differences at ε = (3δ / |∂³P|)^(1/3) where these exceed the defaults "
+        f"{_sci(base.newton_tol)} and {_sci(base.tangent_eps)} (``noise_settings``).", ""]
     for why in d["left_out"]:
         lines.append(f"* left out: {why}")
     lines += ["", "## Per engine", ""]
