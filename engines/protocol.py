@@ -249,6 +249,14 @@ class Engine(abc.ABC):
     #: accuracy is not set by the scenario's rtol (the study's maps run DOPRI5, or the engine's
     #: own integrator, at rtol 1e-12): its own setting of a map precise enough for shooting
     dynamics_options: ClassVar[dict] = {}
+
+    @classmethod
+    def capabilities_at(cls, options: dict) -> Capabilities:
+        """What the engine can do at ``options`` (parsed values), for an option that changes it
+        (MuJoCo's ``align_onsets`` locates its contact onsets): the class's
+        :attr:`capabilities` unless the engine says otherwise; an instance built with such
+        options carries them as its ``capabilities``."""
+        return cls.capabilities
     #: how ``mbxval bench`` measures the share of time inside the library: "profile" (cProfile
     #: entries whose names contain one of :attr:`library_markers`), "wrap" (timing wrappers
     #: around :meth:`library_functions`) or "" (not measured); in_process: False for an engine

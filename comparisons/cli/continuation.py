@@ -7,8 +7,9 @@ period map runs on --engine (default: the reference) with its --option settings,
 at DOPRI5 (or the engine's default integrator) with --rtol; the monodromy is the
 engine's tangent map: the variational equations with Müller's saltation matrices
 through every impact where the engine has them (the reference), else central
-differences of restarts (--tangent-eps; 13 runs per map: blue's branch over
-0.7880:0.7885 takes 116 s on Pinocchio against 1.1 s on the reference, and its
+differences of restarts (--tangent-eps; it and Newton's tolerance are raised to what
+the maps' noise, measured first from the scenario's x0, allows; 13 runs per map: blue's
+branch over 0.7880:0.7885 takes 116 s on Pinocchio against 1.1 s on the reference, and its
 budget, a branch at its worst, needs a lower --max-period or --max-points).
 Along each branch: Floquet multipliers, stability, impacts per period and the
 gap margin (how close a point that does not hit comes to the wall); folds
@@ -33,6 +34,7 @@ Example (blue's Neimark-Sacker point on Pinocchio, its perturbation tangent; ~2 
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 from . import _budget
@@ -180,6 +182,10 @@ def run(args) -> int:
     options = parse_options(args.option)
     with _budget.command_deadline(_budget.RUN_LIMIT):
         maps = studies.PeriodMaps(sc, args.engine, options)
+        # a perturbation tangent's maps: their noise, measured once, sets what every shooting asks
+        orbit, noise = studies.probed_settings(orbit, sc.params, sc.x0, args.period or 1,
+                                               maps=maps)
+        settings = dataclasses.replace(settings, orbit=orbit, noise=noise)
         seeds = [studies.scenario_seed(sc, param=args.param, x0=x0, label=name, period=args.period,
                                        transient=args.transient, settings=orbit,
                                        max_period=args.max_period, maps=maps)

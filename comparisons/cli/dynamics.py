@@ -3,7 +3,8 @@
 For q1 in [0.75, 0.7885] each engine locates the 6d orbit's fold, blue's Neimark-Sacker
 point, the 2-impact grazing, the period-5 fold and grazing and the period-7 window's points:
 by continuation (shooting on its variational or perturbation tangent, each point located to
---locate-tol, with its Floquet multipliers) where its impacts are located events, by the sweep's
+--locate-tol, with its Floquet multipliers) where its impacts are located events at its
+declared dynamics options (MuJoCo: its steps cut at every contact onset), by the sweep's
 classifier (``mbxval bifurcation``, bisected) where they are resolved within a time step; a
 compliant wall at each of its declared stiffnesses, with the fitted order of convergence of
 every value to the rigid one against the contact time.  The reference always runs first: every
@@ -15,7 +16,8 @@ budget' once the projection exceeds --budget.  Every transition is located to 1e
 (--locate-tol) on period maps at rtol 1e-12 (--rtol; 1e-10 with --quick; an engine whose
 error control the rtol does not reach runs its declared dynamics options, Drake's runge_kutta5
 at accuracy 1e-12); a perturbation tangent's cell measures its map's noise first and shoots
-and differences at what that allows.  --quick: the 6d
+and differences at what that allows; a compliant wall whose orbit Newton does not reach from
+the reference's is shot again after a transient of its own flow.  --quick: the 6d
 fold and blue's Neimark-Sacker point on the rigid event-driven engines only (what it leaves
 out is stated in the result).
 

@@ -64,7 +64,8 @@ def _floor(ctx: Context, scenario, t_end: float) -> float:
 # ----------------------------------------------------------------------- declarations --
 
 def declares(ctx: Context) -> None:
-    """Name, capabilities, version, error laws and (for a compliant wall) a contact duration."""
+    """Name, capabilities (also at the dynamics study's options), version, error laws and (for a
+    compliant wall) a contact duration."""
     from mbxval.engines import Capabilities, ErrorLaw
     cls = ctx.cls
     assert cls.name == ctx.engine, f"registered as {ctx.engine!r} but its class says name = {cls.name!r}"
@@ -81,6 +82,10 @@ def declares(ctx: Context) -> None:
             f"error law {law.line}: options_at does not run the setting asked for"
         assert math.isclose(ctx.build(sc, **opts).error_law().value, law.value_of(opts), rel_tol=1e-9), \
             f"error law {law.line}: the engine built at options_at reports another setting"
+    dyn = cls.capabilities_at(dict(cls.dynamics_options))
+    assert isinstance(dyn, Capabilities), "capabilities_at(dynamics_options): not a Capabilities"
+    assert ctx.build(ctx.wall, **cls.dynamics_options).capabilities == dyn, \
+        "an engine built at its dynamics_options must carry capabilities_at(those options)"
     compliant = bool(set(cls.capabilities.contact) & {"penalty", "soft"})
     d = ctx.build(ctx.wall).contact_duration(1.0)
     if compliant or cls.capabilities.impacts == "stepped":

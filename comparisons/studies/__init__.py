@@ -67,6 +67,7 @@ from .continuation.orbits import (
     multipliers,
     newton_orbit,
     noise_settings,
+    probed_settings,
     orbit_measures,
     period_map,
 )
@@ -171,7 +172,7 @@ __all__ = [
     "AttractorGroup", "Attractor", "BasinsResult", "PoincareResult", "StepRun", "StepStudy",
     # continuation of periodic orbits
     "OrbitSettings", "PeriodMaps", "Shooting", "OrbitMeasures", "period_map", "newton_orbit", "orbit_measures",
-    "multipliers", "map_noise", "noise_settings", "ContinuationSettings", "continuation", "scenario_seed", "sweep_seeds",
+    "multipliers", "map_noise", "noise_settings", "probed_settings", "ContinuationSettings", "continuation", "scenario_seed", "sweep_seeds",
     "KINDS", "OrbitPoint", "LocatedBifurcation", "BranchSeed", "Branch", "ContinuationResult",
     "continuation_summary", "transition_table", "measure_transitions", "transition_table_text",
     "COMMITTED_SWEEP", "TRANSITION_ROLES",

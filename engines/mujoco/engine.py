@@ -33,8 +33,9 @@ sensors; Eq. 36) the loop only *records*:
 * a contact still open at the end of a run is not an Impact (stats
   ``open_contacts``); a chain open longer than PHASE_FACTOR T is closed as a phase there.
 
-Output samples and the final state off the step grid are partial steps from the
-last grid state (the trajectory itself stays on its grid, so a :meth:`flow` advanced
+With ``align_onsets`` the loop cuts the step at each contact onset (located as
+below) and steps on from there (:meth:`_Run._aligned`).  Output samples and the final
+state off the step grid are partial steps from the last grid state (the trajectory itself stays on its grid, so a :meth:`flow` advanced
 span by span is the same trajectory as one run).
 
 Measured (``mbxval workprecision``, ``mbxval calibrate``; RK4, 20 steps per contact):
@@ -51,6 +52,7 @@ third), ~950x the reference engine; a Python loop over ``mj_step`` costs the sam
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -102,6 +104,9 @@ _OWN = {
     "diagexact": Option("bool", True, "MuJoCo's exact constraint-space inertia diagonal (flag diagexact)"),
     "forcing": Option("choice", "native", "how the forcing reaches MuJoCo (see .forcing)",
                       choices=FORCING_MODES),
+    "align_onsets": Option("bool", False, "cut the step at every contact onset, located on the "
+                           "point's free flight, and step on from there: the period map becomes "
+                           "continuous (impacts located, not stepped; see .trajectory._Run._aligned)"),
 }
 
 
@@ -139,6 +144,14 @@ class MuJoCoEngine(Engine):
         solref, solimp: MuJoCo's contact parameters directly (SI units; 2 and 5 numbers),
             instead of the mapping; diagexact (True): MuJoCo's exact inertia diagonal.
         forcing: 'native' (C control callback, default), 'python' or 'hold' (see .forcing).
+        align_onsets (False): cut the step at every contact onset and step on from there
+            (:meth:`.trajectory._Run._aligned`): MuJoCo's own steps, re-phased, so that no
+            start moved by less than a step changes the stage that first feels the damper;
+            the period map is then continuous and its impacts located (``capabilities_at``),
+            which the dynamics study runs (``dynamics_options``).  Measured on blue's period
+            map at contact time 1e-2: central differences at 1e-5 and 1e-4 differ by 3.0e-6
+            with the cut (the reference: 2.3e-6) and by 18 without it
+            (``tests/engines/test_mujoco.py``).
         event_tol: precision of contact onset/separation times (non-dimensional).
         wall_clock_limit: seconds before Status.TIME_LIMIT.
     """
@@ -177,6 +190,22 @@ class MuJoCoEngine(Engine):
                                 multi_contact=True,
                                 coordinates="minimal", time="physical", impacts="stepped")
 
+    #: the dynamics study's maps cut the step at every onset: continuous, so shot and
+    #: differenced (continuation), not swept (see :meth:`capabilities_at`)
+    dynamics_options = {"align_onsets": True}
+    #: the contact times of the dynamics study's order: at the report's softest, 1e-2, the 6d
+    #: orbit has no fold within [0.78211, 0.788315] (its fold 1.2e-3 below the rigid one at
+    #: 3e-3 and 4.0e-4 at 1e-3: order 1 would put it at 0.7843), short of the asymptotic range
+    dynamics_compliance = ("contact_time", (3e-3, 2e-3, 1e-3))
+
+    @classmethod
+    def capabilities_at(cls, options: dict) -> Capabilities:
+        """With ``align_onsets`` every contact onset is a step boundary located to
+        ``event_tol`` (:meth:`.trajectory._Run._aligned`): impacts 'located'."""
+        if options.get("align_onsets") is True:
+            return dataclasses.replace(cls.capabilities, impacts="located")
+        return cls.capabilities
+
     def __init__(self, scenario, **options):
         _require_mujoco()
         opts = dict(options)
@@ -188,6 +217,7 @@ class MuJoCoEngine(Engine):
         if solimp is not None:
             o["solimp"] = _pair("solimp", solimp, 5)
         super().__init__(scenario, **o)
+        self.capabilities = self.capabilities_at(o)
         ph = scenario.physical
         self.physical = ph
         self.sc = scaling(ph)

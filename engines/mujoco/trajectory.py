@@ -89,6 +89,8 @@ class _Run:
         self.clock = WallClock(eng.name, o["wall_clock_limit"],
                                cause=lambda: f"{self.n_contacts} contacts so far, timestep {eng.timestep:.3g}")
         self.t_nominal = eng.contact_time
+        self.align = bool(o.get("align_onsets", False))
+        self.n_aligned = 0
         self.status, self.message = Status.SUCCESS, ""
         self.n_steps = self.n_chunks = self.n_contacts = self.n_locate = 0
         self.max_penetration = 0.0
@@ -211,7 +213,8 @@ class _Run:
         recs = sorted(recs, key=lambda r: r[0].t)
         out = {"steps": self.n_steps, "rollout_calls": self.n_chunks, "contacts": self.n_contacts,
                "resumed_contacts": self.n_resumed,
-               "event_evaluations": self.n_locate, "max_penetration": self.max_penetration,
+               "event_evaluations": self.n_locate, "aligned_onsets": self.n_aligned,
+               "max_penetration": self.max_penetration,
                "restitution": [r[1] for r in recs[:MAX_IMPACT_STATS]],
                "contact_durations": [r[2] for r in recs[:MAX_IMPACT_STATS]]}
         if recs:
@@ -251,15 +254,55 @@ class _Run:
                 mujoco.mj_forward(m, d)
                 rows = np.vstack((self.state[None, :], st))
                 sens = np.vstack((sd, np.array(d.sensordata)[None, :]))
+                aligned = self._aligned(rows, sens) if self.align and ch.has_wall else None
+                if aligned is not None:   # the steps re-phased at the chunk's first onset
+                    rows, sens = aligned
+                    n = len(rows) - 1
                 if ch.has_wall:
-                    self._events(rows, sens)
+                    self._events(rows, sens, cut=aligned is not None)
                 self._samples_in(rows)
                 self.state, self.sens = rows[-1].copy(), sens[-1].copy()
                 self.n_steps += n
                 self.n_chunks += 1
-                n_left -= n
+                n_left = (n_left - n if aligned is None else
+                          int(math.floor((tau1 - self.state[0]) / h + 1e-9)))
         finally:
             roll.close()
+
+    def _aligned(self, rows, sens):
+        """With ``align_onsets``: the chunk's states up to its first contact onset, which
+        becomes a step boundary (None: no onset in the chunk, or one already on a boundary).
+
+        A fixed step feels a contact from the first RK4 stage that lies inside the wall, and
+        MuJoCo's damper pushes at once (b v at zero penetration), so a start moved by far less
+        than a step changes the stage that first feels it, and the end state jumps: the
+        period map moves by whole steps (``capabilities.impacts == "stepped"``).  Here the
+        onset is located on the point's free flight (:meth:`_locate`, to ``event_tol``), the
+        step cut there and the free flight taken ``2 event_tol`` past it, inside the wall by
+        |ḣ| 2 event_tol (the root lies within ``event_tol`` of the located time), so that every
+        step after it feels the contact from its first stage: the map is continuous (its
+        residual noise the onset's location, ``mbxval.studies.map_noise``), and the steps
+        continue from the onset on their own grid.  A separation needs no cut: MuJoCo's
+        contact never pulls, its force is already zero where the point leaves."""
+        G = self._gaps(sens)
+        enter = (G[1:] < 0.0) & (G[:-1] >= 0.0)
+        steps = np.flatnonzero(enter.any(axis=1))
+        if not len(steps):
+            return None
+        k = int(steps[0])
+        best = None
+        for i in np.flatnonzero(enter[k]):
+            if G[k, i] == 0.0:       # already on a boundary
+                continue
+            tau_c, _, _ = self._locate(rows[k], int(i), entering=True, g0=G[k, i], g1=G[k + 1, i])
+            if best is None or tau_c < best[0]:
+                best = (tau_c, int(i))
+        if best is None or best[0] >= rows[k + 1, 0]:
+            return None
+        tau_c, i = best
+        row, s = self._partial(rows[k], tau_c - rows[k, 0] + 2.0 * self.xtol, free=i)
+        self.n_aligned += 1
+        return np.vstack((rows[:k + 1], row[None, :])), np.vstack((sens[:k + 1], s[None, :]))
 
     def _samples_rest(self):
         """Samples at the grid times left after the last grid state (partial steps from it)."""
@@ -282,8 +325,9 @@ class _Run:
             self._xs.append(self._external(row))
             self._gi += 1
 
-    def _events(self, rows, sens):
-        """Contact onsets and separations between consecutive ``rows`` (states with ``sens``)."""
+    def _events(self, rows, sens, cut: bool = False):
+        """Contact onsets and separations between consecutive ``rows`` (states with ``sens``;
+        ``cut``: the last step ends at an aligned onset, shorter than the timestep)."""
         G = self._gaps(sens)  # (n+1, 3)
         inside = G < 0.0
         if inside[1:].any():
@@ -302,7 +346,9 @@ class _Run:
                 if ep is not None:
                     ep.force_t.extend(times[prev + 1:k + 1])
                     ep.force.extend(F[prev + 1:k + 1, i])
-                tau_c, row, s = self._locate(rows[k], i, entering=bool(inside[k + 1, i]), g0=G[k, i], g1=G[k + 1, i])
+                last = cut and k == len(rows) - 2
+                tau_c, row, s = self._locate(rows[k], i, entering=bool(inside[k + 1, i]), g0=G[k, i],
+                                             g1=G[k + 1, i], h=rows[-1, 0] - rows[k, 0] if last else None)
                 t_c = tau_c * self.alpha
                 x_c = self._external(row)
                 hdot = float(self._rates(s)[i])
@@ -320,16 +366,17 @@ class _Run:
             if p is not None and times[-1] - p.t_sep >= self.t_nominal:
                 self._finalize(i)
 
-    def _locate(self, row, i, *, entering, g0, g1):
+    def _locate(self, row, i, *, entering, g0, g1, h=None):
         """The time (τ) where h_i crosses zero within the step from ``row``, with that state and sensors.
 
         An onset is located on the point's free flight (its contact geom off for the partial
         steps, the other points' contacts on): its contact is not active before it reaches the
         wall, and a partial step ending at the wall would otherwise feel it in its last RK4 stages
         (the pre-impact rates are the free ones).  A separation is located on the trajectory with
-        its contact.
+        its contact.  ``h``: the step's length (default the timestep; a step cut at an
+        aligned onset is shorter).
         """
-        h = self.h
+        h = self.h if h is None else h
         free = i if entering else None
         if entering and g0 == 0.0:
             s = self._partial(row, 0.0, free=free)

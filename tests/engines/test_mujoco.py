@@ -415,3 +415,65 @@ def test_options_are_checked():
     assert eng.settings()["solref"] == [-1e6, -100.0]
     with pytest.raises(Exception, match="restitution"):
         make_engine("mujoco", load_scenario("impacting-periodic", ["nondimensional.e=0"]))
+
+
+def _central_tangent(maps, params, x, eps):
+    from mbxval.comparisons.studies import period_map
+    cols = []
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = eps
+        a, b = (period_map(params, x + sgn * e, 1, variational=False, maps=maps).x_end
+                for sgn in (1.0, -1.0))
+        cols.append((a - b) / (2.0 * eps))
+    return np.array(cols).T
+
+
+def test_aligned_onsets_make_the_period_map_differentiable():
+    """``align_onsets`` (:meth:`_Run._aligned`): the step cut at every contact onset makes
+    blue's period map smooth, so the perturbation tangent is a tangent.
+
+    On a smooth map the central differences at ε = 1e-5 and 1e-4 differ by their truncation,
+    (ε_b² - ε_a²)/6 |∂³P| (``TANGENT_CURVATURE``, measured on the reference's blue orbit: the
+    same orbit, moved by the soft wall's O(T)), plus each one's noise δ/ε (``map_noise``);
+    SAFETY × that bounds the reference and aligned MuJoCo alike (measured: 2.3e-6 and 3.0e-6
+    against 2.3e-6 before SAFETY).  MuJoCo's fixed steps without the cut feel the damper's
+    jump at whichever RK4 stage first lies inside, and its differences at the two steps are
+    no derivative (measured: 18 against entries of ~2), past the bound by orders; the
+    dynamics study therefore shoots MuJoCo only with the cut (``dynamics_options``)."""
+    from mbxval.comparisons.studies import PeriodMaps, map_noise
+    from mbxval.comparisons.studies.continuation.orbits import TANGENT_CURVATURE
+    from mbxval.comparisons.studies.dynamics.transitions import reference_orbit, transition_spec
+    spec = transition_spec("blue NS")
+    sc = load_scenario(spec.seed).with_params(q1=spec.start)
+    x = np.asarray(reference_orbit(spec)["state"], float)
+    ea, eb = 1e-5, 1e-4
+    spread = {}
+    for name, opts in (("reference", {}), ("aligned", {"contact_time": 1e-2, "align_onsets": True}),
+                       ("stepped", {"contact_time": 1e-2})):
+        maps = PeriodMaps(sc, "reference" if name == "reference" else "mujoco", opts)
+        noise = map_noise(sc.params, x, 1, maps=maps) if name != "stepped" else 0.0
+        bound = SAFETY * ((eb**2 - ea**2) / 6.0 * TANGENT_CURVATURE + noise / ea + noise / eb)
+        spread[name] = (float(np.abs(_central_tangent(maps, sc.params, x, ea)
+                                     - _central_tangent(maps, sc.params, x, eb)).max()), bound)
+    print({k: f"{d:.3g} (bound {b:.3g})" for k, (d, b) in spread.items()})
+    assert spread["reference"][0] <= spread["reference"][1]
+    assert spread["aligned"][0] <= spread["aligned"][1]
+    assert spread["stepped"][0] > 100 * spread["stepped"][1]
+
+
+def test_aligned_onsets_declare_located_impacts():
+    """The cut changes what the engine declares: its onsets are located (to ``event_tol``),
+    so the dynamics study continues it instead of sweeping it; its default steps stay stepped."""
+    from mbxval.comparisons.studies.dynamics.transitions import engine_plan
+    from mbxval.engines import get_engine
+    cls = get_engine("mujoco")
+    sc = load_scenario("impacting-periodic")
+    assert make_engine("mujoco", sc).capabilities.impacts == cls.capabilities.impacts == "stepped"
+    aligned = make_engine("mujoco", sc, contact_time=1e-2, align_onsets=True)
+    assert aligned.capabilities.impacts == "located"
+    assert aligned.capabilities == cls.capabilities_at({"align_onsets": True})
+    plan = engine_plan("mujoco")
+    assert plan["method"] == "continuation" and plan["options"] == {"align_onsets": True}
+    with pytest.raises(ValueError, match="align_onsets"):
+        make_engine("mujoco", sc, align_onsets="yes")

@@ -10,6 +10,7 @@ what the perturbation tangent's error can move it, derived in
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -93,7 +94,11 @@ def test_neimark_sacker_point_on_pinocchio_agrees_with_the_reference(blue):
     sc, settings, ref, pin = blue
     branch, ns_r = _ns(ref)
     _, ns_e = _ns(pin)
-    orbit = settings.orbit
+    # Pinocchio's continuation measured its maps' noise first and ran at what it allows
+    noise = pin.settings["noise"]
+    assert noise is not None and ref.settings["noise"] is None
+    orbit = studies.noise_settings(settings.orbit, noise)
+    assert pin.settings["orbit"] == dataclasses.asdict(orbit)
     eps, rtol = orbit.tangent_eps, orbit.rtol
     assert pin.settings["tangent"] == {"method": "perturbation", "eps": eps, "scheme": "central"}
     assert ref.settings["tangent"] == {"method": "variational"}
@@ -184,4 +189,5 @@ def test_json_names_the_engine_and_its_tangent():
     assert d["engine"] == "reference" and d["options"] == {"rtol": 1e-12}
     assert d["settings"]["tangent"] == {"method": "variational"}
     assert d["settings"]["integrator"] == "dopri5, rtol 1e-12, atol 1e-13"
+    assert d["settings"]["noise"] is None    # a variational tangent: no noise probe
     assert [b["kind"] for b in d["branches"][0]["bifurcations"]] == ["fold"]

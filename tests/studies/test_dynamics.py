@@ -165,12 +165,13 @@ def test_json_keys(tmp_path, monkeypatch):
 
 
 def test_engine_plans_follow_the_declarations():
-    """Continuation exactly where impacts are located events and a tangent map exists; a
-    compliant wall's settings are its declared ones (three, soft to stiff, for the order)."""
+    """Continuation exactly where impacts are located events and a tangent map exists at the
+    engine's dynamics options (MuJoCo's aligned onsets); a compliant wall's settings are its
+    declared ones (three, soft to stiff, for the order)."""
     from mbxval.engines import engine_classes, spectrum_method
     for name, cls in engine_classes().items():
         plan = engine_plan(name)
-        caps = cls.capabilities
+        caps = cls.capabilities_at(dict(cls.dynamics_options))
         flow = spectrum_method(caps) is not None and caps.impacts == "located"
         assert plan["method"] == ("continuation" if flow else "sweep"), name
         assert plan["compliant"] == (cls.compliance is not None), name
@@ -309,10 +310,11 @@ def test_a_continuation_cell_is_not_run_only_past_twice_its_budget_from_the_prob
 def test_a_compliant_walls_predicted_start_and_window(monkeypatch, kind_spec, engine_test, expect):
     """The rules of the compliant wall's predicted start (``_predicted_start``), on synthetic
     test functions (the engine's at the start against the reference's, the reference's 4.7e-4
-    for blue's NS, 1 - 0.953 for the 6d fold): the predicted value q* on the test function's
+    for blue's NS, 1 - 0.953 for the 6d fold): the predicted move on the test function's
     line (a fold's: on its square-root law), a Neimark-Sacker point past which the engine's
-    orbit already is lies beyond the start, the continuation starts a margin before q* and
-    its window reaches past q*; a fold's continuation starts at the start."""
+    orbit already is lies beyond the start, the continuation starts at the near end of the
+    move's range (``PREDICTION_SPREAD``) and its window reaches the far end; a fold's
+    continuation starts at the start."""
     from mbxval.comparisons.studies.dynamics import transitions as tr
     ref_test = 4.7e-4 if kind_spec.kind == "neimark-sacker" else 1 - 0.953
 
@@ -322,14 +324,92 @@ def test_a_compliant_walls_predicted_start_and_window(monkeypatch, kind_spec, en
     calls = iter([engine_test, ref_test])
     monkeypatch.setattr(tr, "newton_orbit", lambda *a, **k: Shot())
     monkeypatch.setattr(tr, "_test_function", lambda *a, **k: next(calls))
-    start, state, move = tr._predicted_start(kind_spec, "maps", {"state": [0.0] * 6},
-                                             studies.OrbitSettings())
+    start, state, move, home = tr._predicted_start(kind_spec, "maps", {"state": [0.0] * 6},
+                                                   studies.OrbitSettings())
+    assert home == [0.0] * 6      # the engine's orbit at the spec's start, for a second try
     towards = -1.0 if kind_spec.direction == "down" else 1.0
     ratio = engine_test / ref_test if kind_spec.kind != "fold" else (engine_test / ref_test) ** 2
     assert move == pytest.approx((ratio - 1.0) * abs(kind_spec.start - kind_spec.reference))
-    q_star = kind_spec.reference + towards * move
+    spread = tr.PREDICTION_SPREAD
+    near, far = sorted((move / spread, move * spread))
     if expect == "start":
         assert start == kind_spec.start
-    else:
-        assert towards * (q_star - start) == pytest.approx(max(kind_spec.width, abs(move) / 3))
+    else:   # at the near end of the predicted range, less the width
+        assert start == pytest.approx(kind_spec.reference + towards * (near - kind_spec.width))
         assert (towards * (start - kind_spec.start) < 0) == (expect == "beyond")
+    # the window reaches the range's far end and the width past it
+    lo, hi = tr._window(kind_spec, start, move)
+    end = kind_spec.reference + towards * (far + kind_spec.width)
+    assert (lo, hi) == tuple(sorted((start, end)))
+    assert lo <= kind_spec.reference + towards * move <= hi
+
+
+def test_a_compliant_wall_too_far_for_newton_is_shot_after_its_own_flow(monkeypatch):
+    """Where Newton shooting from the reference's orbit does not converge on the engine's maps
+    (a soft wall's orbit out of its reach), the engine's orbit at start is shot again from
+    ``SETTLE_PERIODS`` periods of the engine's own flow from it (``_settled``); the reference's
+    maps are never settled, and a start Newton reaches at once is not."""
+    from mbxval.comparisons.studies.dynamics import transitions as tr
+    settled = np.full(6, 0.5)
+    shots, flows = [], []
+
+    class Shot:
+        def __init__(self, ok):
+            self.converged, self.x = ok, np.zeros(6)
+
+    def newton(params, x, k, settings, maps=None):
+        shots.append((maps if isinstance(maps, str) else "reference", np.asarray(x).copy()))
+        # the engine's shot converges only from the settled state
+        return Shot(not isinstance(maps, str) or bool(np.all(np.asarray(x) == settled)))
+
+    class Ev:
+        ok, x_end = True, settled
+
+    def flow(params, x, k, settings, variational=True, maps=None):
+        flows.append((maps, k, variational))
+        return Ev()
+
+    monkeypatch.setattr(tr, "newton_orbit", newton)
+    monkeypatch.setattr(tr, "period_map", flow)
+    monkeypatch.setattr(tr, "_test_function", lambda *a, **k: 0.5)
+    tr._predicted_start(FOLD, "maps", {"state": [0.0] * 6}, studies.OrbitSettings())
+    assert flows == [("maps", tr.SETTLE_PERIODS * FOLD.period, False)]
+    assert [m for m, _ in shots] == ["maps", "maps", "reference"]
+    assert np.all(shots[1][1] == settled) and np.all(shots[2][1] == 0.0)
+
+
+def test_a_cell_that_locates_nothing_from_its_predicted_start_walks_from_the_start(monkeypatch):
+    """A compliant wall's cell whose continuation from the predicted start locates nothing
+    continues once more from the engine's orbit at the spec's start, over the window from
+    there (``locate_by_continuation``); the record says what the first try missed, and a
+    cell already started at the start is not repeated."""
+    from mbxval.comparisons.studies.dynamics import transitions as tr
+    runs = []
+
+    class Res:
+        def __init__(self, found):
+            self.branches = [type("B", (), {"bifurcations": found, "points": [], "ends": []})()]
+            self.skipped, self.settings = [], {}
+
+    class Bif:
+        kind, value, precision, multipliers, critical, detail = (
+            "neimark-sacker", 0.7875, 1e-8, [], None, "pair")
+
+    def cont(spec, engine, options, start, state, move, *rest):
+        runs.append((start, tuple(state)))
+        return Res([Bif()] if start == spec.start else []), tr._window(spec, start, move)
+
+    monkeypatch.setattr(tr, "_continue", cont)
+    monkeypatch.setattr(tr, "probed_settings", lambda s, *a, **k: (s, None))
+    monkeypatch.setattr(tr, "PeriodMaps", lambda *a, **k: "maps")
+    for predicted in (0.7877, BLUE.start):
+        runs.clear()
+        monkeypatch.setattr(tr, "_predicted_start",
+                            lambda *a, q=predicted: (q, [1.0] * 6, 5e-4, [2.0] * 6))
+        rec = tr.locate_by_continuation(BLUE, "mujoco", {}, {"state": [0.0] * 6}, predict=True)
+        if predicted != BLUE.start:
+            assert runs == [(0.7877, (1.0,) * 6), (BLUE.start, (2.0,) * 6)]
+            assert rec["status"] == "ok" and rec["start"] == BLUE.start
+            assert "from 0.7877000" in rec["message"]
+        else:
+            assert runs == [(BLUE.start, (1.0,) * 6)] and rec["status"] == "ok"

@@ -51,6 +51,12 @@ def test_noise_settings_reject_a_bad_noise(bad):
         noise_settings(studies.OrbitSettings(), bad)
 
 
+@pytest.mark.parametrize("bad", [-1e-9, math.nan, math.inf, "1e-9"])
+def test_a_continuations_noise_is_checked(bad):
+    with pytest.raises(ValueError, match="noise"):
+        studies.ContinuationSettings(noise=bad)
+
+
 @pytest.fixture(scope="module")
 def blue():
     from mbxval.reference import load_scenario
@@ -67,6 +73,9 @@ def test_the_references_map_is_smooth_enough_for_the_defaults(blue):
     noise = map_noise(sc.params, x, 1, base, maps=PeriodMaps(sc, "reference"))
     print(f"reference map noise {noise:.2e}")
     assert noise_settings(base, noise) == base
+    # the reference's variational tangent differences nothing: its shooting is not probed
+    assert studies.probed_settings(base, sc.params, x, 1, maps=PeriodMaps(sc, "reference")) \
+        == (base, None)
 
 
 @pytest.mark.skipif("drake" not in available_engines(), reason="needs Drake (pip install drake)")

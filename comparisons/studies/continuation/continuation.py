@@ -38,7 +38,14 @@ from mbxval.reference.scenario import Scenario, ScenarioError
 
 from .arclength import Point, Problem
 from .located import detect, grazing_end, locate
-from .orbits import OrbitSettings, PeriodMaps, angle_residual, period_map, with_value
+from .orbits import (
+    OrbitSettings,
+    PeriodMaps,
+    angle_residual,
+    period_map,
+    probed_settings,
+    with_value,
+)
 from .records import KINDS, Branch, BranchSeed, ContinuationResult
 
 __all__ = ["ContinuationSettings", "continuation", "continue_branch", "scenario_seed",
@@ -59,7 +66,12 @@ class ContinuationSettings:
     bifurcation; transient: forcing periods before the Newton shooting of a
     scenario seed; switch_period_doubling: start the period-2k branch at each
     period doubling, up to period ``max_period``; stop_at: kinds of bifurcation after whose
-    first located one a direction ends (a study that wants one transition, not the branch).
+    first located one a direction ends (a study that wants one transition, not the branch);
+    noise: the period map's noise ``orbit`` was raised to
+    (:func:`~mbxval.comparisons.studies.continuation.orbits.probed_settings`), None until it
+    is measured: a continuation on a perturbation tangent measures it at its first seed (at the
+    scenario's x0 without one) and shoots and differences at what it allows; 0 runs at
+    ``orbit`` as given.
     """
 
     orbit: OrbitSettings = OrbitSettings()
@@ -74,6 +86,7 @@ class ContinuationSettings:
     switch_period_doubling: bool = True
     max_period: int = 8
     stop_at: tuple[str, ...] = ()
+    noise: float | None = None
 
     def __post_init__(self):
         if self.step is not None and not (math.isfinite(self.step) and self.step > 0):
@@ -90,6 +103,10 @@ class ContinuationSettings:
                 raise ValueError(f"stop_at: unknown kind {kind!r} (known: {', '.join(KINDS)})")
         if int(self.transient) < 0:
             raise ValueError(f"transient: must be at least 0, got {self.transient!r}")
+        if self.noise is not None and not (isinstance(self.noise, (int, float))
+                                           and math.isfinite(self.noise) and self.noise >= 0):
+            raise ValueError(f"noise: must be None or a finite non-negative number, "
+                             f"got {self.noise!r}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -415,7 +432,8 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
     DOPRI5 at ``settings.orbit.rtol``); its monodromy is its variational tangent where it
     declares one (the reference), else its perturbation tangent
     (``settings.orbit.tangent_eps``, ``tangent_scheme``).  An engine that offers neither
-    is refused (ValueError) before any run.
+    is refused (ValueError) before any run.  On a perturbation tangent the maps' noise is
+    measured first (``settings.noise``) and every shooting runs at what it allows.
     """
     settings = settings or ContinuationSettings()
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
@@ -435,7 +453,15 @@ def continuation(scenario: Scenario, *, param: str = "q1", lo: float, hi: float,
                          f"{caps.restart}), which the shooting needs for its monodromy matrix")
     step = settings.step or (hi - lo) / 40.0
     t_start = time.perf_counter()
-    seeds = list(seeds) or [scenario_seed(scenario, param=param, transient=settings.transient,
+    seeds = list(seeds)
+    if method == "perturbation" and settings.noise is None:
+        first = seeds[0] if seeds else None
+        orbit, noise = probed_settings(
+            settings.orbit, with_value(scenario.params, param, first.value) if first
+            else scenario.params, first.state if first else scenario.x0,
+            first.period if first else 1, maps=maps)
+        settings = dataclasses.replace(settings, orbit=orbit, noise=noise)
+    seeds = seeds or [scenario_seed(scenario, param=param, transient=settings.transient,
                                           settings=settings.orbit,
                                           max_period=settings.max_period, maps=maps)]
     branches, skipped, done = [], [], []   # done: (k, points) of continued branches
@@ -520,6 +546,9 @@ def continuation_summary(res: ContinuationResult, figures=()) -> str:
     how = ", ".join(v for v in (res.settings.get("integrator"), tangent.get("method") and (
         f"{tangent['method']} tangent" + (f" (eps {tangent['eps']:g}, {tangent['scheme']})"
                                           if "eps" in tangent else ""))) if v)
+    if res.settings.get("noise") is not None:
+        how += (f"; map noise {res.settings['noise']:.2g}, Newton's tolerance "
+                f"{res.settings['orbit']['newton_tol']:.2g}")
     lines = [f"continuation of {res.scenario} in {res.param} over [{res.lo:g}, {res.hi:g}] on "
              f"{res.engine}" + (f" ({how})" if how else "") + ": "
              f"{len(res.branches)} branches, {sum(len(b.points) for b in res.branches)} orbits, "

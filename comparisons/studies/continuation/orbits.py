@@ -39,7 +39,7 @@ from mbxval.reference.scenario import Scenario, scenario_from_params
 from .._metering import metered
 
 __all__ = ["OrbitSettings", "PeriodMaps", "MapEval", "Shooting", "OrbitMeasures", "period_map",
-           "PERTURBATION_RUNS", "TANGENT_CURVATURE", "NOISE_STEP", "map_noise", "noise_settings",
+           "PERTURBATION_RUNS", "TANGENT_CURVATURE", "NOISE_STEP", "map_noise", "noise_settings", "probed_settings",
            "newton_orbit", "param_derivative", "orbit_measures", "multipliers", "angle_residual",
            "with_value"]
 
@@ -237,6 +237,19 @@ def noise_settings(settings: OrbitSettings, noise: float) -> OrbitSettings:
     eps = (3.0 * noise / TANGENT_CURVATURE) ** (1.0 / 3.0)
     return replace(settings, newton_tol=max(settings.newton_tol, 2.0 * noise),
                    tangent_eps=max(settings.tangent_eps, eps))
+
+
+def probed_settings(settings: OrbitSettings, params: NondimParams, x, k: int = 1, *,
+                    maps: PeriodMaps) -> tuple[OrbitSettings, float | None]:
+    """``settings`` raised to the noise of ``maps``' period map P^k at ``x`` (:func:`map_noise`,
+    :func:`noise_settings`) where the maps' tangent is the perturbation one, with that noise;
+    ``(settings, None)`` where it is variational (its monodromy is integrated, not differenced).
+    What the shooting of ``mbxval continuation`` and of each continuation cell of ``mbxval
+    dynamics`` runs at."""
+    if maps.tangent_method(params, settings) != "perturbation":
+        return settings, None
+    noise = map_noise(params, x, k, settings, maps=maps)
+    return noise_settings(settings, noise), noise
 
 
 def with_value(params: NondimParams, param: str, value: float) -> NondimParams:

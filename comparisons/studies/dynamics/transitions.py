@@ -48,10 +48,10 @@ from ..continuation.orbits import (
     PERTURBATION_RUNS,
     OrbitSettings,
     PeriodMaps,
-    map_noise,
     newton_orbit,
-    noise_settings,
     orbit_measures,
+    period_map,
+    probed_settings,
 )
 from ..continuation.records import BranchSeed, complex_pairs
 
@@ -199,7 +199,7 @@ def engine_plan(name: str) -> dict:
     tangent, the options its maps run at (``Engine.dynamics_options``), and for a compliant
     wall its stiffness option and values (``Engine.compliance``)."""
     cls = get_engine(name)
-    caps = cls.capabilities
+    caps = cls.capabilities_at(cls.dynamics_options)
     tangent = spectrum_method(caps)
     flow = tangent is not None and caps.impacts == "located"
     why = ("" if flow else
@@ -263,24 +263,65 @@ def _test_function(spec, params, sh, settings, maps) -> float:
     return float(min(m.gap_margin, m.min_impact_speed or math.inf))
 
 
-def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
-    """Where a compliant wall's continuation starts, its state there, and how far its transition
-    is predicted to lie from the reference's (signed: positive in the transition's direction).
+#: how far off a compliant wall's predicted move may be (:func:`_predicted_start`): the test
+#: function's extrapolation from the start put MuJoCo's blue NS 1.17, 1.49 and 2.02 times as
+#: far as it was located at contact times 1e-3, 2e-3, 3e-3, and its 6d fold 8.3 to 2.7 times
+#: (a fold starts at the start: only its far end matters; reports/dynamics/mujoco); the range
+#: searched runs from the move over this factor to the move times it
+PREDICTION_SPREAD = 3.0
 
-    The transition moves with the wall's contact time; its predicted value q* is the
-    reference's, moved by the reference's distance start -> transition times (ratio - 1), the
-    ratio of the test functions at start (engine over reference, :func:`_test_function`;
-    squared for a fold, whose test function vanishes like sqrt|q1 - q*|).  The continuation then
-    starts on the engine's orbit a margin (a third of the move, at least the window's width)
-    before q*, reached by Newton shooting from its orbit at start, instead of walking there.
-    An engine's orbit already past a Neimark-Sacker point or a grazing at start (its test
-    function negative there: the transition moved against the direction, beyond the start)
-    has a negative ratio, and q* beyond the start, on the linear test function's line.
-    A fold's continuation starts at the start itself, on the engine's orbit there: its test
-    function follows sqrt|q1 - q*| only near the fold, so a far fold's q* may overshoot, and a
-    start past the fold is on the branch beyond it, where no fold lies ahead (Drake and
-    Exudyn's penalty wall at k = 1e6: the window missed a fold the walk reaches); its ratio is
-    never negative (no orbit past a fold).
+
+def _window(spec, start, move) -> tuple[float, float]:
+    """[lo, hi] of a continuation from ``start``: to the far end of the predicted range, the
+    reference's value moved by ``move`` × :data:`PREDICTION_SPREAD` (over it for a negative
+    move, beyond the start) and the width (``move`` 0: the spec's own window)."""
+    towards = -1.0 if spec.direction == "down" else 1.0
+    far = max(move / PREDICTION_SPREAD, move * PREDICTION_SPREAD)
+    return tuple(sorted((start, spec.reference + towards * (far + spec.width))))
+
+
+#: forcing periods of a compliant wall's own flow from the reference's orbit at start when Newton
+#: shooting from it does not converge (:func:`_settled`): MuJoCo at contact time 3e-3 (onsets
+#: aligned) on blue at 0.78828 starts 1.3e-2 from its orbit, where Newton wanders; after 100
+#: periods (multipliers 0.935) the residual is 4.3e-4 and Newton converges in three steps
+SETTLE_PERIODS = 100
+
+
+def _settled(spec, params, x, settings, maps) -> np.ndarray:
+    """The state ``SETTLE_PERIODS`` × the orbit's period after ``x`` on the engine's maps: the
+    orbit at start is an attractor of every engine near the reference's (its multipliers
+    below one there), so its flow brings a start too far for Newton into its reach."""
+    try:
+        ev = period_map(params, x, SETTLE_PERIODS * spec.period, settings, variational=False,
+                        maps=maps)
+    except Exception:   # the flow stopped: no better start than the reference's
+        return x
+    return np.asarray(ev.x_end, float) if ev.ok else x
+
+
+def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float, list | None]:
+    """Where a compliant wall's continuation starts, its state there, how far its transition
+    is predicted to lie from the reference's (signed: positive in the transition's direction),
+    and the engine's orbit at the spec's start (None where Newton did not find it).
+
+    The transition moves with the wall's contact time; its predicted move is the reference's
+    distance start -> transition times (ratio - 1), the ratio of the test functions at start
+    (engine over reference, :func:`_test_function`; squared for a fold, whose test function
+    vanishes like sqrt|q1 - q*|).  The test function is linear (a fold's square root) only
+    near the transition, so a far transition's move is known to a factor
+    :data:`PREDICTION_SPREAD` only: the continuation starts on the engine's orbit at the near
+    end of that range (the move over the spread, less the window's width), reached by Newton
+    shooting from its orbit at start instead of walking there, and its window reaches the far
+    end (the move times the spread, :func:`_window`).  An engine's orbit already past a
+    Neimark-Sacker point or a grazing at start (its test function negative there: the
+    transition moved against the direction, beyond the start) has a negative move, and its
+    range lies beyond the start.  A fold's continuation starts at the start itself, on the
+    engine's orbit there: a start past the fold is on the branch beyond it, where no fold lies
+    ahead (Drake and Exudyn's penalty wall at k = 1e6: a window missed a fold the walk
+    reaches); its ratio is never negative (no orbit past a fold).
+    The engine's orbit at start is shot from the reference's, and where that does not
+    converge from the state :data:`SETTLE_PERIODS` of the engine's flow later
+    (:func:`_settled`: a soft wall's orbit may lie beyond Newton's reach of the rigid one).
     """
     params = _scenario(spec).params
     x = np.asarray(orbit["state"], float)
@@ -288,25 +329,29 @@ def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float]:
     for m in (maps, PeriodMaps(_scenario(spec))):
         with (uncounted() if m is not maps else nullcontext()):   # the cell's work is the engine's
             sh = newton_orbit(params, x, spec.period, settings, maps=m)
+            if not sh.converged and m is maps:
+                sh = newton_orbit(params, _settled(spec, params, x, settings, maps),
+                                  spec.period, settings, maps=maps)
             if not sh.converged:
-                return spec.start, list(x), 0.0
+                return spec.start, list(x), 0.0, None
             tests.append(_test_function(spec, params, sh, settings, m))
         xs.append(sh.x)
     e, r = tests
+    home = list(xs[0])
     if not (r > 0 and (e > 0 or (e < 0 and spec.kind != "fold"))):
-        return spec.start, list(xs[0]), 0.0
+        return spec.start, home, 0.0, home
     ratio = e / r if spec.kind != "fold" else (e / r) ** 2
     towards = -1.0 if spec.direction == "down" else 1.0
     move = (ratio - 1.0) * abs(spec.start - spec.reference)
-    q_star = spec.reference + towards * move
-    start = q_star - towards * max(spec.width, abs(move) / 3.0)
+    near = min(move / PREDICTION_SPREAD, move * PREDICTION_SPREAD)
+    start = spec.reference + towards * (near - spec.width)
     if spec.kind == "fold" or (e > 0 and towards * (start - spec.start) <= 0):
-        return spec.start, list(xs[0]), move   # begin at the start
+        return spec.start, home, move, home   # begin at the start
     sh = newton_orbit(_scenario(spec).with_params(q1=start).params, xs[0], spec.period,
                       settings, maps=maps)
     if not sh.converged:
-        return spec.start, list(xs[0]), move if e > 0 else 0.0
-    return float(start), list(sh.x), move
+        return spec.start, home, move if e > 0 else 0.0, home
+    return float(start), list(sh.x), move, home
 
 
 def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orbit: dict, *,
@@ -316,55 +361,67 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
 
     Continues the period-k orbit in the transition's direction over its window (with ``predict``,
     from the engine's orbit near its predicted value, :func:`_predicted_start`: a compliant
-    wall's transition moves with its contact time) and returns the first located bifurcation of the kind: value,
+    wall's transition moves with its contact time; where nothing is located from there, once
+    more from the engine's orbit at the start, over the whole predicted range) and returns
+    the first located bifurcation of the kind: value,
     precision (the located bracket's width), Floquet multipliers there.  A perturbation
-    tangent's cell first measures the engine's map noise at the start (:func:`map_noise`;
-    ``noise``) and shoots and differences at what it allows (:func:`noise_settings`:
-    ``newton_tol``, ``tangent_eps``).
+    tangent's cell first measures the engine's map noise at the start (:func:`probed_settings`;
+    ``noise``) and shoots and differences at what it allows (``newton_tol``, ``tangent_eps``).
     """
     settings = settings or OrbitSettings()
     maps = PeriodMaps(_scenario(spec), engine, options)
-    noise = None
-    params = _scenario(spec).params
-    if maps.tangent_method(params, settings) == "perturbation":
-        noise = map_noise(params, orbit["state"], spec.period, settings, maps=maps)
-        settings = noise_settings(settings, noise)
-    start, state, move = (_predicted_start(spec, maps, orbit, settings) if predict
-                          else (spec.start, orbit["state"], 0.0))
-    towards = -1.0 if spec.direction == "down" else 1.0
-    # the window: from the start past the predicted value by half the move and the width
-    q_star = spec.reference + towards * move
-    lo, hi = sorted((start, q_star + towards * (0.5 * abs(move) + spec.width)))
+    settings, noise = probed_settings(settings, _scenario(spec).params, orbit["state"],
+                                      spec.period, maps=maps)
+    start, state, move, home = (_predicted_start(spec, maps, orbit, settings) if predict
+                                else (spec.start, orbit["state"], 0.0, None))
+    # from the predicted start, then (nothing located there) walking from the spec's start:
+    # a shot far from the start may land on another branch (MuJoCo at contact time 3e-3: from
+    # its shot 7.4e-4 below blue's start no NS, from the start 0.7871631, reports/dynamics/mujoco)
+    tries = [(start, state)] + ([(spec.start, home)] if home is not None and start != spec.start
+                                else [])
+    missed = []
+    for start, state in tries:
+        res, (lo, hi) = _continue(spec, engine, options, start, state, move, settings, noise,
+                                  locate_tol, max_points)
+        bifs = [b for br in res.branches for b in br.bifurcations if b.kind == spec.kind]
+        out = {"window": [lo, hi], "start": float(start),
+               "points": sum(len(b.points) for b in res.branches),
+               "tangent": res.settings.get("tangent"), "integrator": res.settings.get("integrator"),
+               "noise": noise, "newton_tol": settings.newton_tol, "tangent_eps": settings.tangent_eps}
+        turned = _turning_point(res, spec.direction) if not bifs and spec.kind == "fold" else None
+        if turned is not None:
+            return {**out, **turned}
+        if bifs:
+            b = min(bifs, key=lambda b: abs(b.value - start))
+            return {**out, "status": "ok", "value": float(b.value), "precision": float(b.precision),
+                    "multipliers": complex_pairs(b.multipliers),
+                    "critical_abs": None if b.critical is None else float(abs(complex(b.critical))),
+                    "message": b.detail + "".join(f"; {m}" for m in missed)}
+        ends = "; ".join(f"{e['reason']} at {e['value']:.8f}" for b in res.branches for e in b.ends)
+        skipped = "; ".join(s["reason"] for s in res.skipped)
+        missed.append(f"no {spec.kind} in [{lo:.7f}, {hi:.7f}] from {start:.7f}" +
+                      (f" (branch: {ends})" if ends else "") +
+                      (f" (seed: {skipped})" if skipped else ""))
+    return {**out, "status": "not located", "value": None, "message": "; ".join(missed)}
+
+
+def _continue(spec, engine, options, start, state, move, settings, noise, locate_tol,
+              max_points):
+    """The continuation of one cell from (``start``, ``state``) over its window
+    (:func:`_window`), stopping at the first located bifurcation of the kind."""
+    lo, hi = _window(spec, start, move)
     step = max(spec.step, (hi - lo) / 6.0)
     seed = BranchSeed(label=spec.orbit, value=start, state=tuple(state),
                       period=spec.period, origin="reference")
-    res = continuation(_scenario(spec).with_params(q1=start), lo=lo, hi=hi, seeds=[seed], directions=(spec.direction,),
-                       engine=engine, options=options,
+    res = continuation(_scenario(spec).with_params(q1=start), lo=lo, hi=hi, seeds=[seed],
+                       directions=(spec.direction,), engine=engine, options=options,
                        settings=ContinuationSettings(orbit=settings, step=step, first_step=1.0,
                                                      max_points=max_points, locate_tol=locate_tol,
                                                      switch_period_doubling=False,
                                                      max_period=spec.period,
-                                                     stop_at=(spec.kind,)))
-    bifs = [b for br in res.branches for b in br.bifurcations if b.kind == spec.kind]
-    out = {"window": [lo, hi], "points": sum(len(b.points) for b in res.branches),
-           "tangent": res.settings.get("tangent"), "integrator": res.settings.get("integrator"),
-           "noise": noise, "newton_tol": settings.newton_tol, "tangent_eps": settings.tangent_eps}
-    if not bifs and spec.kind == "fold":
-        turned = _turning_point(res, spec.direction)
-        if turned is not None:
-            return {**out, **turned}
-    if not bifs:
-        ends = "; ".join(f"{e['reason']} at {e['value']:.8f}" for b in res.branches for e in b.ends)
-        skipped = "; ".join(s["reason"] for s in res.skipped)
-        return {**out, "status": "not located", "value": None,
-                "message": f"no {spec.kind} in [{lo:.7f}, {hi:.7f}]" +
-                           (f" (branch: {ends})" if ends else "") +
-                           (f" (seed: {skipped})" if skipped else "")}
-    b = min(bifs, key=lambda b: abs(b.value - start))
-    return {**out, "status": "ok", "value": float(b.value), "precision": float(b.precision),
-            "multipliers": complex_pairs(b.multipliers),
-            "critical_abs": None if b.critical is None else float(abs(complex(b.critical))),
-            "message": b.detail}
+                                                     stop_at=(spec.kind,),
+                                                     noise=noise))
+    return res, (lo, hi)
 
 
 def _turning_point(res, direction: str) -> dict | None:
