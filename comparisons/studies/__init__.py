@@ -67,9 +67,9 @@ from .continuation.orbits import (
     multipliers,
     newton_orbit,
     noise_settings,
-    probed_settings,
     orbit_measures,
     period_map,
+    probed_settings,
 )
 from .continuation.records import (
     KINDS,

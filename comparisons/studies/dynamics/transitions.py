@@ -390,7 +390,7 @@ def locate_by_continuation(spec: TransitionSpec, engine: str, options: dict, orb
                "noise": noise, "newton_tol": settings.newton_tol, "tangent_eps": settings.tangent_eps}
         turned = _turning_point(res, spec.direction) if not bifs and spec.kind == "fold" else None
         if turned is not None:
-            return {**out, **turned}
+            return {**out, **turned, "message": turned["message"] + "".join(f"; {m}" for m in missed)}
         if bifs:
             b = min(bifs, key=lambda b: abs(b.value - start))
             return {**out, "status": "ok", "value": float(b.value), "precision": float(b.precision),
