@@ -89,8 +89,9 @@ class _Run:
         self.clock = WallClock(eng.name, o["wall_clock_limit"],
                                cause=lambda: f"{self.n_contacts} contacts so far, timestep {eng.timestep:.3g}")
         self.t_nominal = eng.contact_time
-        self.align = bool(o.get("align_onsets", False))
+        self.align = o["align_onsets"]
         self.n_aligned = 0
+        self._cut_onset = None   # (τ of the step's start, point, _locate's answer): _aligned's onset
         self.status, self.message = Status.SUCCESS, ""
         self.n_steps = self.n_chunks = self.n_contacts = self.n_locate = 0
         self.max_penetration = 0.0
@@ -294,13 +295,15 @@ class _Run:
         for i in np.flatnonzero(enter[k]):
             if G[k, i] == 0.0:       # already on a boundary
                 continue
-            tau_c, _, _ = self._locate(rows[k], int(i), entering=True, g0=G[k, i], g1=G[k + 1, i])
-            if best is None or tau_c < best[0]:
-                best = (tau_c, int(i))
-        if best is None or best[0] >= rows[k + 1, 0]:
+            found = self._locate(rows[k], int(i), entering=True, g0=G[k, i], g1=G[k + 1, i])
+            if best is None or found[0] < best[1][0]:
+                best = (int(i), found)
+        if best is None or best[1][0] >= rows[k + 1, 0]:
             return None
-        tau_c, i = best
-        row, s = self._partial(rows[k], tau_c - rows[k, 0] + 2.0 * self.xtol, free=i)
+        i, found = best
+        # :meth:`_events` records this onset from the same location (not a second search)
+        self._cut_onset = (float(rows[k, 0]), i, found)
+        row, s = self._partial(rows[k], found[0] - rows[k, 0] + 2.0 * self.xtol, free=i)
         self.n_aligned += 1
         return np.vstack((rows[:k + 1], row[None, :])), np.vstack((sens[:k + 1], s[None, :]))
 
@@ -376,6 +379,8 @@ class _Run:
         its contact.  ``h``: the step's length (default the timestep; a step cut at an
         aligned onset is shorter).
         """
+        if entering and self._cut_onset is not None and self._cut_onset[:2] == (float(row[0]), i):
+            return self._cut_onset[2]      # located by _aligned already
         h = self.h if h is None else h
         free = i if entering else None
         if entering and g0 == 0.0:

@@ -281,9 +281,12 @@ def _window(spec, start, move) -> tuple[float, float]:
 
 
 #: forcing periods of a compliant wall's own flow from the reference's orbit at start when Newton
-#: shooting from it does not converge (:func:`_settled`): MuJoCo at contact time 3e-3 (onsets
-#: aligned) on blue at 0.78828 starts 1.3e-2 from its orbit, where Newton wanders; after 100
-#: periods (multipliers 0.935) the residual is 4.3e-4 and Newton converges in three steps
+#: shooting from it does not converge (:func:`_settled`), a choice, not a derived number: the
+#: orbit at start attracts, slowly near a transition (a multiplier of 0.95 shrinks the distance
+#: by 0.006 over 100 periods, one of 0.99 by 0.37).  (An ad hoc run, not reproduced by a
+#: test: MuJoCo at contact time 3e-3 on blue at 0.78828 starts 1.3e-2 from its orbit, where
+#: Newton wandered; after 100 periods the residual was 4.3e-4 and Newton converged in three
+#: steps.)
 SETTLE_PERIODS = 100
 
 
