@@ -257,6 +257,17 @@ class Engine(abc.ABC):
         :attr:`capabilities` unless the engine says otherwise; an instance built with such
         options carries them as its ``capabilities``."""
         return cls.capabilities
+
+    @classmethod
+    def dynamics_rung(cls, value: float) -> dict:
+        """The options of ``mbxval dynamics``'s compliant wall at ``value`` of its setting
+        (:attr:`dynamics_compliance`, else :attr:`compliance`): that one option, unless the
+        engine must refine another with it for its values to converge to the rigid ones (Drake's
+        discrete plant refines its step with the stiffness)."""
+        comp = cls.dynamics_compliance or cls.compliance
+        if comp is None:
+            raise ValueError(f"{cls.name}: dynamics_rung: the engine declares no compliant wall")
+        return {comp[0]: float(value)}
     #: how ``mbxval bench`` measures the share of time inside the library: "profile" (cProfile
     #: entries whose names contain one of :attr:`library_markers`), "wrap" (timing wrappers
     #: around :meth:`library_functions`) or "" (not measured); in_process: False for an engine

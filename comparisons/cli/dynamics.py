@@ -137,11 +137,12 @@ def _write_report(res, out: dict, folder) -> None:
 
 
 def summary_text(d: dict) -> str:
+    from ..studies.dynamics.text import ladder_text
     lines = [f"dynamics: {len(d['engines'])} engines, {d['wall_time']:.0f} s"
              + (" (--quick)" if d["quick"] else "")]
     for e, row in d["engines"].items():
         s = row["settings"]
-        lines.append(f"{e} ({s['method']}" + (f", {s['setting']} {s['values']}" if s["compliant"]
+        lines.append(f"{e} ({s['method']}" + (f", {ladder_text(s)}" if s["compliant"]
                                               else "") + f", {row['wall_time']:.0f} s):")
         for c in row["transitions"]:
             if c["value"] is None:

@@ -65,7 +65,8 @@ def _floor(ctx: Context, scenario, t_end: float) -> float:
 
 def declares(ctx: Context) -> None:
     """Name, capabilities (also at the dynamics study's options), version, error laws and (for a
-    compliant wall) a contact duration."""
+    compliant wall) a contact duration, and an engine built at each rung of its dynamics ladder
+    (``dynamics_rung``: the setting at that value among its options)."""
     from mbxval.engines import Capabilities, ErrorLaw
     cls = ctx.cls
     assert cls.name == ctx.engine, f"registered as {ctx.engine!r} but its class says name = {cls.name!r}"
@@ -86,6 +87,12 @@ def declares(ctx: Context) -> None:
     assert isinstance(dyn, Capabilities), "capabilities_at(dynamics_options): not a Capabilities"
     assert ctx.build(ctx.wall, **cls.dynamics_options).capabilities == dyn, \
         "an engine built at its dynamics_options must carry capabilities_at(those options)"
+    ladder = cls.dynamics_compliance or cls.compliance
+    for value in (ladder[1] if ladder else ()):
+        rung = cls.dynamics_rung(value)
+        assert rung.get(ladder[0]) == value, \
+            f"dynamics_rung({value:g}): expected {ladder[0]} = {value:g} among its options, got {rung!r}"
+        ctx.build(ctx.wall, **{**cls.dynamics_options, **rung})
     compliant = bool(set(cls.capabilities.contact) & {"penalty", "soft"})
     d = ctx.build(ctx.wall).contact_duration(1.0)
     if compliant or cls.capabilities.impacts == "stepped":

@@ -247,6 +247,14 @@ def _watch_factory(plant, physical):
     return Watch(plant, bodies, offsets, physical.wall_depth)
 
 
+#: ω Δt of the discrete plant's softest rung in ``mbxval dynamics`` (unit effective mass): the
+#: largest at which finding D1's law of the step's restitution, e_eff = exp(−π ω Δt/2), holds
+#: to 3 % of the loss (its first-order part (π/2) ω Δt to 8 %; ``reports/engine-findings.md``),
+#: the cheapest ladder whose rungs lie in that law's range
+#: (:meth:`DrakeDiscreteEngine.dynamics_rung`)
+LADDER_OMEGA_DT = 0.1
+
+
 class DrakeDiscreteEngine(_DrakeEngine):
     """Drake MultibodyPlant, discrete time (time_step > 0), Drake's default discrete contact solver.
 
@@ -263,6 +271,23 @@ class DrakeDiscreteEngine(_DrakeEngine):
     default_integrator = "discrete"
     work_precision = DISCRETE
     compliance = ("stiffness", (1e4, 1e6))
+    #: the continuous plant's stiffnesses (``DrakeEngine.dynamics_compliance``), each at a step
+    #: refined with it (:meth:`dynamics_rung`), so the two plants compare at equal k
+    dynamics_compliance = ("stiffness", (1e6, 1e7, 1e8))
+
+    @classmethod
+    def dynamics_rung(cls, value: float) -> dict:
+        """Stiffness k and the step Δt = LADDER_OMEGA_DT sqrt(k0) / k (k0 the softest rung's).
+
+        A transition of the discrete plant is off the rigid one by two parts: its contact's,
+        ∝ the contact time τ = π/ω (ω = sqrt(k), unit effective mass; the continuous plant's
+        order 1, ``reports/dynamics/drake``), and its step's, which takes 1 − e_eff =
+        (π/2) ω Δt of the restitution at every impact (finding D1, measured at e = 1,
+        ``reports/engine-findings.md``).  At a fixed step the second grows with k; both fall
+        at order 1 in τ only when ω Δt does: ω Δt = LADDER_OMEGA_DT τ/τ0, Δt ∝ τ² ∝ 1/k.  Its
+        work per period therefore grows as k (``relative_work``: 1/Δt)."""
+        k0 = min(cls.dynamics_compliance[1])
+        return {"stiffness": float(value), "time_step": LADDER_OMEGA_DT * math.sqrt(k0) / float(value)}
 
     @classmethod
     def relative_work(cls, options: dict, scenario) -> float:

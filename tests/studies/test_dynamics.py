@@ -179,7 +179,55 @@ def test_engine_plans_follow_the_declarations():
             declared = cls.dynamics_compliance or cls.compliance
             assert plan["setting"] == declared[0] and plan["values"] == list(declared[1])
             assert len(set(declared[1])) == len(declared[1]) >= 2, name
+            assert plan["rungs"] == [cls.dynamics_rung(v) for v in plan["values"]], name
+            for v, rung in zip(plan["values"], plan["rungs"]):
+                assert rung[plan["setting"]] == v, name
+        else:
+            assert plan["rungs"] == [], name
+            with pytest.raises(ValueError, match=f"{name}: dynamics_rung"):
+                cls.dynamics_rung(1.0)
         assert plan["options"] == dict(cls.dynamics_options), name
+
+
+def test_a_cell_runs_at_its_rungs_options():
+    """A compliant cell's options are the engine's dynamics options and its rung's (the setting
+    and what the engine refines with it); a rigid cell's the dynamics options alone."""
+    from mbxval.comparisons.studies.dynamics.study import _cell_options
+    plan = {"options": {"integrator": "x"}, "setting": "stiffness", "values": [1e6, 1e8],
+            "rungs": [{"stiffness": 1e6, "time_step": 1e-4}, {"stiffness": 1e8, "time_step": 1e-6}]}
+    assert _cell_options(plan, 1e8) == {"integrator": "x", "stiffness": 1e8, "time_step": 1e-6}
+    assert _cell_options(plan, None) == {"integrator": "x"}
+
+
+def test_the_discrete_plant_refines_its_step_with_its_stiffness():
+    """Drake's discrete plant's ladder: its step's restitution deficit, (π/2) ω Δt (finding D1),
+    falls as its contact time τ = π/ω, so both parts of a transition's offset fall at order 1
+    (``DrakeDiscreteEngine.dynamics_rung``): ω Δt / τ is one number over the rungs, the
+    softest rung's ω Δt is LADDER_OMEGA_DT, the stiffnesses are the continuous plant's, and a
+    sweep cell's estimated work grows as k.  Built at each rung where Drake is installed: the
+    engine runs at that step and its contact time is the study's."""
+    from mbxval.engines import get_engine, make_engine, unavailable_reason
+    from mbxval.engines.drake.engine import LADDER_OMEGA_DT
+    from mbxval.reference import load_scenario
+    cls = get_engine("drake-discrete")
+    plan = engine_plan("drake-discrete")
+    assert plan["method"] == "sweep" and plan["setting"] == "stiffness"
+    assert plan["values"] == list(get_engine("drake").dynamics_compliance[1])
+    ks = np.array(plan["values"])
+    dts = np.array([r["time_step"] for r in plan["rungs"]])
+    tau = np.pi / np.sqrt(ks)
+    omega_dt = np.sqrt(ks) * dts
+    assert omega_dt[0] == pytest.approx(LADDER_OMEGA_DT, rel=1e-12)
+    np.testing.assert_allclose(omega_dt / tau, omega_dt[0] / tau[0], rtol=1e-12)
+    sc = load_scenario(BLUE.seed)
+    work = np.array([cls.relative_work(r, sc) for r in plan["rungs"]])
+    np.testing.assert_allclose(work / work[0], ks / ks[0], rtol=1e-12)
+    if unavailable_reason("drake-discrete"):
+        return
+    for rung, t in zip(plan["rungs"], tau):
+        eng = make_engine("drake-discrete", sc, **rung)
+        assert eng.time_step == rung["time_step"]
+        assert eng.contact_duration() == pytest.approx(t, rel=1e-12)
 
 
 def test_declared_dynamics_options_are_the_engines_own():
@@ -413,3 +461,15 @@ def test_a_cell_that_locates_nothing_from_its_predicted_start_walks_from_the_sta
             assert "from 0.7877000" in rec["message"]
         else:
             assert runs == [(BLUE.start, (1.0,) * 6)] and rec["status"] == "ok"
+
+
+def test_the_text_names_every_option_of_a_rung():
+    """The matrix's method column lists a ladder an option at a time, the per-engine tables a
+    rung's options; a plan without rungs (a store written before them) shows its setting."""
+    from mbxval.comparisons.studies.dynamics.text import _rung, ladder_text
+    s = {"setting": "stiffness", "values": [1e6, 1e7],
+         "rungs": [{"stiffness": 1e6, "time_step": 1e-4}, {"stiffness": 1e7, "time_step": 1e-5}]}
+    assert ladder_text(s) == "stiffness 1e+06, 1e+07; time_step 0.0001, 1e-05"
+    assert _rung(s, 1e7) == "stiffness 1e+07, time_step 1e-05"
+    old = {"setting": "contact_time", "values": [3e-3, 1e-3]}
+    assert ladder_text(old) == "contact_time 0.003, 0.001" and _rung(old, 1e-3) == "contact_time 0.001"

@@ -333,8 +333,11 @@ def _probe_costs(engines, plans) -> dict:
 
 def _cell_options(plan: dict, value) -> dict:
     """A cell's engine options: the engine's own for the study's maps (``Engine.dynamics_options``)
-    and a compliant wall's setting at ``value`` (None: a rigid wall)."""
-    return {**plan.get("options", {}), **({} if value is None else {plan["setting"]: value})}
+    and a compliant wall's options at ``value`` of its setting (the plan's ``rungs``; None: a
+    rigid wall)."""
+    if value is None:
+        return dict(plan.get("options", {}))
+    return {**plan.get("options", {}), **plan["rungs"][plan["values"].index(value)]}
 
 
 def _orbit_settings(s: DynamicsSettings) -> dict:
@@ -436,8 +439,8 @@ def _contact_times(engines, plans) -> dict:
     sc = load_scenario(TRANSITIONS[0].seed)
     for e in engines:
         if plans[e]["compliant"]:
-            out[e] = {str(v): make_engine(e, sc, **{plans[e]["setting"]: v}).contact_duration()
-                      for v in plans[e]["values"]}
+            out[e] = {str(v): make_engine(e, sc, **r).contact_duration()
+                      for v, r in zip(plans[e]["values"], plans[e]["rungs"])}
     return out
 
 

@@ -7,7 +7,7 @@ import math
 
 from ..continuation.orbits import NOISE_STEP, OrbitSettings
 
-__all__ = ["dynamics_markdown"]
+__all__ = ["dynamics_markdown", "ladder_text"]
 
 
 def _sci(v: float) -> str:
@@ -55,8 +55,7 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
               "|---|---|" + "---|" * len(keys)]
     for e, row in engines.items():
         s = row["settings"]
-        how = s["method"] + (f" ({s['setting']} {', '.join(f'{v:g}' for v in s['values'])})"
-                             if s["compliant"] else "")
+        how = s["method"] + (f" ({ladder_text(s)})" if s["compliant"] else "")
         lines.append(f"| {e} | {how} | " + " | ".join(_cell(c) for c in row["transitions"])
                      + " |")
     lines += [""]
@@ -97,7 +96,7 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in recs if r["engine"] == e):
             mu = ", ".join(f"{math.hypot(*m):.6f}" for m in (r.get("multipliers") or [])[:3])
-            setting = "" if r.get("setting_value") is None else f"{s['setting']} {r['setting_value']:g}"
+            setting = "" if r.get("setting_value") is None else _rung(s, r["setting_value"])
             if r.get("method", s["method"]) != s["method"]:
                 setting = f"by {r['method']}" + (f", {setting}" if setting else "")
             val = "—" if r["value"] is None else f"{r['value']:.10f}"
@@ -111,3 +110,24 @@ def dynamics_markdown(d: dict, command: str = "") -> str:
                          f"| {status} | {noise} | {work} | {est} | {r['wall_time']:.0f} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _rung_options(s: dict, value) -> dict:
+    """A compliant wall's options at ``value`` of its setting (the plan's ``rungs``; a plan
+    written before rungs existed: the setting alone)."""
+    rungs = s.get("rungs") or [{s["setting"]: v} for v in s["values"]]
+    return rungs[s["values"].index(value)] if value in s["values"] else {s["setting"]: value}
+
+
+def _rung(s: dict, value) -> str:
+    """'stiffness 1e+06' or, where the engine refines another option with it,
+    'stiffness 1e+06, time_step 0.0001'."""
+    return ", ".join(f"{k} {v:g}" for k, v in _rung_options(s, value).items())
+
+
+def ladder_text(s: dict) -> str:
+    """A compliant wall's ladder, an option at a time: 'stiffness 1e+06, 1e+07, 1e+08' (and
+    '; time_step ...' for an option refined with it)."""
+    rungs = [_rung_options(s, v) for v in s["values"]]
+    names = list(dict.fromkeys(k for r in rungs for k in r))
+    return "; ".join(f"{k} " + ", ".join(f"{r[k]:g}" for r in rungs if k in r) for k in names)

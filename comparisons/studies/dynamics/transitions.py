@@ -197,7 +197,8 @@ def engine_plan(name: str) -> dict:
     """How engine ``name`` is studied, from its declarations: method 'continuation' (a located
     rigid or compliant wall with a tangent map) or 'sweep' (impacts stepped, or no tangent), the
     tangent, the options its maps run at (``Engine.dynamics_options``), and for a compliant
-    wall its stiffness option and values (``Engine.compliance``)."""
+    wall its stiffness option and values (``Engine.dynamics_compliance``, else
+    ``Engine.compliance``) with each value's options (``rungs``, ``Engine.dynamics_rung``)."""
     cls = get_engine(name)
     caps = cls.capabilities_at(cls.dynamics_options)
     tangent = spectrum_method(caps)
@@ -208,10 +209,11 @@ def engine_plan(name: str) -> dict:
     plan = {"engine": name, "method": "continuation" if flow else "sweep", "tangent": tangent,
             "impacts": caps.impacts, "contact": list(caps.contact), "why_sweep": why,
             "compliant": cls.compliance is not None, "setting": None, "values": [],
-            "options": dict(cls.dynamics_options)}
+            "rungs": [], "options": dict(cls.dynamics_options)}
     comp = cls.dynamics_compliance or cls.compliance
     if comp is not None:
         plan["setting"], plan["values"] = comp[0], [float(v) for v in comp[1]]
+        plan["rungs"] = [cls.dynamics_rung(v) for v in plan["values"]]
     return plan
 
 
