@@ -161,3 +161,52 @@ def test_result_round_trips_through_json_and_netcdf(tmp_path):
             rows = d["basins"][f]["agreement"]["attractors"]
             got = back["basin_fraction"].sel(figure=f).values[:len(rows)]
             np.testing.assert_array_equal(got, [r["fraction"] for r in rows])
+
+
+def test_a_noisy_maps_chaotic_spectrum_needs_the_central_tangent(monkeypatch):
+    """Siconos event-driven on 7a/b/c (the torus, from the reference's state at t_transient, as
+    the study starts it), 100 periods: at the chaotic columns' tangent (``CHAOTIC_TANGENT``,
+    central at 1e-5) its two most contracting exponents and Σλ agree with the reference's
+    variational ones within a Bonferroni bound of their standard errors; at
+    ``lyapunov_spectrum``'s default forward 1e-7 its map noise (δ/ε against the period's
+    smallest stretch, 7e-4) costs it contraction: λ6 beyond the bound, Σλ above the
+    reference's by more than their summed error bars."""
+    from mbxval.comparisons.studies.dynamics import spectra
+    engine = "siconos-event-driven"
+    if unavailable_reason(engine):
+        pytest.skip(unavailable_reason(engine))
+    sc = load_scenario(spectra.CHAOTIC_COLUMNS["7a/b/c"])
+    t0 = sc.lyapunov.t_transient
+    x0 = tuple(make_engine("reference", sc).advance(sc.x0, sc.t0, t0).tolist())
+    task = ColumnTask("7a/b/c", engine, {}, x0=x0, t0=t0, settle=2, periods=100)
+    ref = column_record(dataclasses.replace(task, engine="reference"))
+    assert ref["status"] == "ok", ref
+    lam_r, err_r = np.array(ref["exponents"]), np.array(ref["error"])
+    k = bonferroni_k(6, 0.01)
+
+    def against_reference(rec):
+        assert rec["status"] == "ok", rec
+        lam, err = np.array(rec["exponents"]), np.array(rec["error"])
+        z = np.abs(lam - lam_r) / np.hypot(np.maximum(err, 1e-4), np.maximum(err_r, 1e-4))
+        return z, lam.sum() - lam_r.sum(), err.sum() + err_r.sum()
+    z, dsum, bars = against_reference(column_record(task))
+    assert np.all(z[4:] <= k) and abs(dsum) <= bars, (z, dsum, bars)
+    monkeypatch.setattr(spectra, "CHAOTIC_TANGENT", {"eps": 1e-7, "scheme": "forward"})
+    z, dsum, bars = against_reference(column_record(task))
+    assert z[5] > k and dsum > bars, (z, dsum, bars)
+
+
+def test_the_plan_keeps_the_chaotic_columns_least_before_the_basins():
+    """A perturbation engine whose budget holds the chaotic columns' least (MIN_PERIODS at the
+    central tangent's 13 runs a period) and a grid gets both, the grid from what the columns
+    leave; with the columns' least alone, no grid."""
+    cost = 0.01
+    least = 2 * (att.MIN_PERIODS + att.SETTLE) * 13 * cost
+    cell = 2 * 20.0 * cost
+    small = att.MIN_RESOLUTION ** 2 * cell
+    p = att.plan("pinocchio", cost, quick=False, shooting_cost=1e-9, periods_per_cell=20.0,
+                 budget=least + small / 0.6 * 1.01)
+    assert p.resolution == att.MIN_RESOLUTION and p.chaotic_periods >= att.MIN_PERIODS, p
+    p = att.plan("pinocchio", cost, quick=False, shooting_cost=1e-9, periods_per_cell=20.0,
+                 budget=least * 1.01)
+    assert p.resolution is None and p.chaotic_periods >= att.MIN_PERIODS, p

@@ -23,7 +23,9 @@ steps from the reference's orbit, at most 6, and a second tangent: 13 runs of on
 at rtol 1e-12, as probed; quick: one step, 28 periods); the
 basins 2 n² P c (P the reference's mean periods per feasible cell at that grid size: 15-20
 from 8 x 8 up, 40 at 4 x 4, where fewer cells recognise an attractor found before); a chaotic
-column (settle + N)(c_tangent + c) (c_tangent = 7 c for forward perturbations).  Measured on
+column (settle + N)(c_tangent + c) (c_tangent = 12 c for the central perturbations of
+``spectra.CHAOTIC_TANGENT``), whose least (``MIN_PERIODS``) is kept aside before the basins
+take their share, so that the two parts do not displace each other.  Measured on
 2 cores shared with other jobs, under nice (s per impacting period at the engines' defaults,
 a quiet and a busy moment): reference 0.0006, siconos-event-driven 0.005-0.017,
 exudyn-minimal 0.025-0.047, siconos-moreau-jean 0.041-0.12, exudyn-redundant 0.043-0.081,
@@ -49,9 +51,17 @@ from mbxval.reference import load_scenario
 from ...analysis.lyapunov import Spectrum, compare_spectra
 from ...analysis.table1 import PAPER_TABLE1, PERIODIC_COLUMNS
 from .._execution import SweepOptions, execute, open_store
+from ..continuation.orbits import PERTURBATION_RUNS
 from ..sweeps.basins import BasinSettings, basins
 from .basin_agreement import compare_basins, compare_with_figure
-from .spectra import CHAOTIC_COLUMNS, SHOOT_RTOL, ColumnTask, column_record, tangent_reason
+from .spectra import (
+    CHAOTIC_COLUMNS,
+    CHAOTIC_TANGENT,
+    SHOOT_RTOL,
+    ColumnTask,
+    column_record,
+    tangent_reason,
+)
 
 __all__ = ["FIGURES", "Plan", "AttractorsResult", "attractors", "reference_attractors", "plan",
            "probe_cost"]
@@ -146,16 +156,20 @@ def plan(engine: str, cost: float, *, quick: bool, shooting_cost: float | None =
     def cell_cost(n):  # both figures' feasible cells at the reference's periods per cell
         per = periods_per_cell(n) if callable(periods_per_cell) else float(periods_per_cell)
         return 2 * per * cost
-    n = next((m for m in RESOLUTIONS[quick] if m * m * cell_cost(m) <= 0.6 * left), None)
+    # runs a period of the chaotic columns' tangent besides the nominal one (CHAOTIC_TANGENT)
+    tangent = cost * (1 if "variational" in cls.capabilities.spectra
+                      else PERTURBATION_RUNS[CHAOTIC_TANGENT["scheme"]] - 1)
+    why = tangent_reason(engine, True)
+    least = 2 * (MIN_PERIODS + SETTLE) * (tangent + cost)   # the chaotic columns' least
+    room = left - least if why is None and least < left else left
+    n = next((m for m in RESOLUTIONS[quick] if m * m * cell_cost(m) <= 0.6 * room), None)
     if n is None:
         m = MIN_RESOLUTION
         reasons["basins"] = (f"a {m}x{m} grid of both figures takes ~{m * m * cell_cost(m):.0f} s "
                              f"({cost:.3g} s per period, {cell_cost(m) / (2 * cost):.0f} periods "
-                             f"per cell) > {0.6 * left:.0f} s")
+                             f"per cell) > {0.6 * room:.0f} s")
     else:
         left -= n * n * cell_cost(n)
-    tangent = cost * (1 if "variational" in cls.capabilities.spectra else 7)
-    why = tangent_reason(engine, True)
     N = int(left / (2 * (tangent + cost))) - SETTLE
     N = min(MAX_PERIODS[quick], N)
     if why is None and N < MIN_PERIODS:

@@ -15,7 +15,8 @@ step), error = |λ - λ'| per exponent.
 Chaotic columns (5b/c hyperchaotic, 7a/b/c quasi-periodic): the engine starts on the
 reference's attractor (the reference's state at the scenario's t_transient), runs
 ``settle`` periods of its own transient and then the QR loop of
-:func:`~mbxval.comparisons.analysis.lyapunov.lyapunov_spectrum` over ``periods`` forcing periods;
+:func:`~mbxval.comparisons.analysis.lyapunov.lyapunov_spectrum` over ``periods`` forcing periods
+(a perturbation engine on :data:`CHAOTIC_TANGENT`, its periodic columns' central differences);
 the error bar is the batch-means standard error of the running average (20 blocks).
 
 Sum rule (Eq. 29-35 with e = 1: det S = e² = 1 at every impact): Σλ equals the time average of
@@ -45,7 +46,7 @@ from mbxval.reference.geometry import LN2
 from ...analysis.lyapunov import lyapunov_spectrum
 from ...analysis.table1 import PAPER_TABLE1, PERIODIC_COLUMNS, periodic_orbit
 
-__all__ = ["CHAOTIC_COLUMNS", "ColumnTask", "column_record", "tangent_reason", "sum_tolerance",
+__all__ = ["CHAOTIC_COLUMNS", "CHAOTIC_TANGENT", "ColumnTask", "column_record", "tangent_reason", "sum_tolerance",
            "integration_error", "RATE_BOUND"]
 
 #: the chaotic columns of Table 1 and the built-in scenario on each attractor
@@ -55,6 +56,20 @@ CHAOTIC_COLUMNS = {"5b/c": "paper-q0750-hyperchaotic", "7a/b/c": "paper-q0786-qu
 SHOOT_RTOL = 1e-12
 #: the perturbation step of the shooting's tangent (central differences) and of the second one
 SHOOT_EPS = 1e-5
+#: a perturbation engine's chaotic columns: the same tangent as its periodic ones, central
+#: differences at :data:`SHOOT_EPS`, not the forward 1e-7 of ``lyapunov_spectrum``'s default.
+#: Each differenced column must resolve the smallest stretch of a period, e^(λ_min T) =
+#: 1.1e-4 on 5b/c (the reference's λ = −1.45, T = 2π) and 7.0e-4 for 7a/b/c's −1.16: a map of
+#: noise δ puts δ/ε into every column.  Forward at 1e-7 leaves 1e-4 for δ = 1e-11; Siconos
+#: event-driven's map noise probes at 1.2e-12-1.8e-12 at the columns' starts
+#: (:func:`~..continuation.orbits.map_noise`), and its restarts along a run see more: there
+#: its spectrum lost 0.15 nats of contraction (7a/b/c's λ6 −1.00 against −1.16, 26 σ, and
+#: Σλ off its own sum rule by 0.15), while at central 1e-5 the same 200 periods gave λ6
+#: −1.157 and Σλ −3.393 against the reference's −3.394 (``tests/studies/test_attractors.py``).
+#: Central at 1e-5 leaves δ/ε = 2e-6 for δ = 2e-11 and a truncation of ε²/6 |∂³P| = 2.3e-8
+#: (:data:`~..continuation.orbits.TANGENT_CURVATURE`), both far below 1.1e-4; it costs
+#: ``PERTURBATION_RUNS["central"]`` runs a period instead of the forward scheme's 7
+CHAOTIC_TANGENT = {"eps": SHOOT_EPS, "scheme": "central"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,7 +256,7 @@ def _chaotic(task: ColumnTask) -> dict:
     # blocks of at least 10 periods: the local exponents stay correlated over a few periods,
     # and batch means of shorter blocks under-state the error
     spec = lyapunov_spectrum(eng, x0=task.x0, t0=task.t0, t_transient=t_avg, t_end=t_end,
-                             blocks=max(2, min(20, task.periods // 10)))
+                             blocks=max(2, min(20, task.periods // 10)), **CHAOTIC_TANGENT)
     unchecked = None
     if spec.method == "variational":
         rate, quad = spec.contraction_rate, 0.0
