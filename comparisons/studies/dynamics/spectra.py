@@ -63,9 +63,11 @@ SHOOT_EPS = 1e-5
 #: noise δ puts δ/ε into every column.  Forward at 1e-7 leaves 1e-4 for δ = 1e-11; Siconos
 #: event-driven's map noise probes at 1.2e-12-1.8e-12 at the columns' starts
 #: (:func:`~..continuation.orbits.map_noise`), and its restarts along a run see more: there
-#: its spectrum lost 0.15 nats of contraction (7a/b/c's λ6 −1.00 against −1.16, 26 σ, and
-#: Σλ off its own sum rule by 0.15), while at central 1e-5 the same 200 periods gave λ6
-#: −1.157 and Σλ −3.393 against the reference's −3.394 (``tests/studies/test_attractors.py``).
+#: its spectrum lost 0.15 nats of contraction (the full study before this choice: 7a/b/c's
+#: λ6 at 26 σ, Σλ off its own sum rule by 0.15; an ad hoc run of 200 periods, not a test's:
+#: λ6 −0.997 forward at 1e-7, −1.157 central at 1e-5, the reference's −1.156; Σλ −3.201,
+#: −3.393, −3.394).  ``tests/studies/test_attractors.py`` holds both tangents to the
+#: reference on 100 periods: the forward one fails, the central one agrees.
 #: Central at 1e-5 leaves δ/ε = 2e-6 for δ = 2e-11 and a truncation of ε²/6 |∂³P| = 2.3e-8
 #: (:data:`~..continuation.orbits.TANGENT_CURVATURE`), both far below 1.1e-4; it costs
 #: ``PERTURBATION_RUNS["central"]`` runs a period instead of the forward scheme's 7
