@@ -61,8 +61,9 @@ SHOOT_EPS = 1e-5
 #: Each differenced column must resolve the smallest stretch of a period, e^(λ_min T) =
 #: 1.1e-4 on 5b/c (the reference's λ = −1.45, T = 2π) and 7.0e-4 for 7a/b/c's −1.16: a map of
 #: noise δ puts δ/ε into every column.  Forward at 1e-7 leaves 1e-4 for δ = 1e-11; Siconos
-#: event-driven's map noise probes at 1.2e-12-1.8e-12 at the columns' starts
-#: (:func:`~..continuation.orbits.map_noise`), and its restarts along a run see more: there
+#: event-driven's map noise probed at 1.2e-12-1.8e-12 at the columns' starts
+#: (:func:`~..continuation.orbits.map_noise`, an ad hoc run; its blue-orbit cells record
+#: 1.2e-12-2.8e-11, ``reports/dynamics``), and its restarts along a run see more: there
 #: its spectrum lost 0.15 nats of contraction (the full study before this choice: 7a/b/c's
 #: λ6 at 26 σ, Σλ off its own sum rule by 0.15; an ad hoc run of 200 periods, not a test's:
 #: λ6 −0.997 forward at 1e-7, −1.157 central at 1e-5, the reference's −1.156; Σλ −3.201,

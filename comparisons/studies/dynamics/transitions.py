@@ -273,12 +273,17 @@ def _test_function(spec, params, sh, settings, maps) -> float:
 PREDICTION_SPREAD = 3.0
 
 
+def _predicted_range(move: float) -> tuple[float, float]:
+    """(near, far): the predicted move's range, ``move`` over and times
+    :data:`PREDICTION_SPREAD` (for a negative move, the move times it is the nearer)."""
+    return tuple(sorted((move / PREDICTION_SPREAD, move * PREDICTION_SPREAD)))
+
+
 def _window(spec, start, move) -> tuple[float, float]:
-    """[lo, hi] of a continuation from ``start``: to the far end of the predicted range, the
-    reference's value moved by ``move`` × :data:`PREDICTION_SPREAD` (over it for a negative
-    move, beyond the start) and the width (``move`` 0: the spec's own window)."""
+    """[lo, hi] of a continuation from ``start``: to the far end of the predicted range
+    (:func:`_predicted_range`) and the width past it (``move`` 0: the spec's own window)."""
     towards = -1.0 if spec.direction == "down" else 1.0
-    far = max(move / PREDICTION_SPREAD, move * PREDICTION_SPREAD)
+    far = _predicted_range(move)[1]
     return tuple(sorted((start, spec.reference + towards * (far + spec.width))))
 
 
@@ -348,7 +353,7 @@ def _predicted_start(spec, maps, orbit, settings) -> tuple[float, list, float, l
     ratio = e / r if spec.kind != "fold" else (e / r) ** 2
     towards = -1.0 if spec.direction == "down" else 1.0
     move = (ratio - 1.0) * abs(spec.start - spec.reference)
-    near = min(move / PREDICTION_SPREAD, move * PREDICTION_SPREAD)
+    near = _predicted_range(move)[0]
     start = spec.reference + towards * (near - spec.width)
     if spec.kind == "fold" or (e > 0 and towards * (start - spec.start) <= 0):
         return spec.start, home, move, home   # begin at the start
